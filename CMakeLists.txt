@@ -1,0 +1,58 @@
+cmake_minimum_required(VERSION 3.18)
+project(codetalker VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(CODETALKER_BUILD_TESTS "Build the test suite" ON)
+option(CODETALKER_WITH_TORCH "Build the model layers (needs LibTorch)" ON)
+
+set(CODETALKER_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
+
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json REQUIRED)
+pkg_check_modules(SNDFILE REQUIRED IMPORTED_TARGET sndfile)
+pkg_check_modules(SOXR REQUIRED IMPORTED_TARGET soxr)
+
+# ---- codetalker_io: file formats, no LibTorch (fast to build, fuzzable) ----
+file(GLOB CODETALKER_IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp src/data/*.cpp src/eval/*.cpp)
+add_library(codetalker_io STATIC ${CODETALKER_IO_SOURCES})
+target_include_directories(codetalker_io PUBLIC include PRIVATE src)
+target_compile_options(codetalker_io PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(codetalker_io PUBLIC Threads::Threads
+  PRIVATE ZLIB::ZLIB yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR nlohmann_json::nlohmann_json)
+set_target_properties(codetalker_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_compile_definitions(codetalker_io PUBLIC CODETALKER_VERSION="${PROJECT_VERSION}")
+
+# ---- codetalker: models, training, inference (LibTorch) ----
+if(CODETALKER_WITH_TORCH)
+  find_package(Torch REQUIRED)
+  file(GLOB CODETALKER_SOURCES CONFIGURE_DEPENDS
+    src/nn/*.cpp src/models/*.cpp src/train/*.cpp src/infer/*.cpp src/runtime/*.cpp)
+  add_library(codetalker STATIC ${CODETALKER_SOURCES})
+  target_include_directories(codetalker PUBLIC include PRIVATE src)
+  target_compile_options(codetalker PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(codetalker PUBLIC codetalker_io ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS}
+    PRIVATE nlohmann_json::nlohmann_json)
+  target_precompile_headers(codetalker PRIVATE src/torch_pch.h)
+
+  file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
+  add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
+  set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
+  target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(codetalker_cli PRIVATE codetalker nlohmann_json::nlohmann_json)
+  target_precompile_headers(codetalker_cli REUSE_FROM codetalker)
+endif()
+
+if(CODETALKER_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,31 @@
+// The CLI's subcommands. Each lives in its own cmd_*.cpp and is listed once in
+// commands.cpp; a subcommand only parses flags and calls the library.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace codetalker::cli {
+
+struct GlobalOptions {
+  bool quiet = false;
+  int threads = 0;
+};
+
+struct Command {
+  const char* name;
+  const char* summary;
+  // Declares the flags on `sub` and returns the action to run after parsing.
+  std::function<std::function<int()>(CLI::App& sub, const GlobalOptions& globals)> setup;
+};
+
+// Every subcommand, in --help order.
+const std::vector<Command>& commands();
+
+// Subcommand definitions (one per cmd_*.cpp).
+Command selfcheck_command();
+
+}  // namespace codetalker::cli

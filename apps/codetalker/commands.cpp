@@ -1,0 +1,12 @@
+#include "command.h"
+
+namespace codetalker::cli {
+
+const std::vector<Command>& commands() {
+  static const std::vector<Command> all = {
+      selfcheck_command(),
+  };
+  return all;
+}
+
+}  // namespace codetalker::cli

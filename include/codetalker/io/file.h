@@ -1,0 +1,29 @@
+// Whole-file and memory-mapped reads, and atomic writes.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace codetalker::io {
+
+// Reads a whole file; refuses files larger than `max_bytes`.
+std::vector<uint8_t> read_file(const std::string& path, uint64_t max_bytes = (uint64_t(1) << 34));
+
+// A read-only memory map of a whole file. The shared_ptr keeps the mapping alive.
+struct MappedFile {
+  std::shared_ptr<const uint8_t> data;
+  uint64_t size = 0;
+};
+MappedFile map_file(const std::string& path);
+
+// Writes a file atomically: `write` fills a temporary file next to `path`,
+// which is fsync'ed and renamed over `path` only when `write` returns
+// normally. On any exception the temporary is removed and `path` is untouched.
+void write_file_atomic(const std::string& path, const std::function<void(std::FILE*)>& write);
+void write_file_atomic(const std::string& path, const void* data, size_t size);
+
+}  // namespace codetalker::io

@@ -1,0 +1,27 @@
+// Process-wide runtime set-up: threads and BLAS, and a description of both.
+#pragma once
+
+#include <string>
+
+namespace codetalker {
+
+struct RuntimeInfo {
+  std::string version;        // codetalker version
+  std::string torch_version;  // LibTorch the library was built against
+  std::string blas;           // BLAS library actually loaded (path) and its self-description
+  bool blas_is_reference = false;  // Debian's slow reference BLAS is in use
+  int torch_threads = 0;      // LibTorch intra-op threads
+  int blas_threads = 0;       // OpenBLAS threads (0 if unknown)
+  int cores = 0;              // online CPUs
+};
+
+// Threads policy (measured on 2 cores, see docs/PERFORMANCE.md): LibTorch keeps
+// one intra-op thread and the pthread OpenBLAS its own pool of one thread per
+// core, so matrix products use every core without the two pools fighting.
+// `threads` > 0 sets the BLAS pool size explicitly.
+void configure_runtime(int threads = 0);
+
+RuntimeInfo runtime_info();
+std::string format_runtime_info(const RuntimeInfo& info);
+
+}  // namespace codetalker

@@ -1,0 +1,80 @@
+#include "codetalker/runtime.h"
+
+#include <dlfcn.h>
+#include <unistd.h>
+
+#include <ATen/Parallel.h>
+#include <ATen/Version.h>
+#include <torch/version.h>
+
+#include <fstream>
+#include <sstream>
+
+namespace codetalker {
+
+namespace {
+
+// OpenBLAS entry points, looked up at run time: the BLAS behind libblas.so.3 is
+// chosen by Debian's alternatives system, not at link time.
+using GetInt = int (*)();
+using SetInt = void (*)(int);
+using GetStr = char* (*)();
+
+template <typename F>
+F blas_symbol(const char* name) {
+  return reinterpret_cast<F>(dlsym(RTLD_DEFAULT, name));
+}
+
+std::string loaded_library(const std::string& needle) {
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  while (std::getline(maps, line)) {
+    auto slash = line.find('/');
+    if (slash == std::string::npos) continue;
+    std::string path = line.substr(slash);
+    if (path.find(needle) != std::string::npos) return path;
+  }
+  return "";
+}
+
+}  // namespace
+
+void configure_runtime(int threads) {
+  at::set_num_threads(1);
+  if (threads > 0)
+    if (auto set = blas_symbol<SetInt>("openblas_set_num_threads")) set(threads);
+}
+
+RuntimeInfo runtime_info() {
+  RuntimeInfo info;
+  info.version = CODETALKER_VERSION;
+  info.torch_version = TORCH_VERSION;
+  info.torch_threads = at::get_num_threads();
+  info.cores = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
+  std::string lib = loaded_library("libblas.so");
+  std::string openblas = loaded_library("libopenblas");
+  if (auto cfg = blas_symbol<GetStr>("openblas_get_config")) {
+    info.blas = "OpenBLAS " + std::string(cfg());
+    if (!openblas.empty()) info.blas += " (" + openblas + ")";
+    if (auto n = blas_symbol<GetInt>("openblas_get_num_threads")) info.blas_threads = n();
+  } else {
+    info.blas = lib.empty() ? "unknown" : lib;
+    info.blas_is_reference = lib.find("/blas/") != std::string::npos;
+  }
+  return info;
+}
+
+std::string format_runtime_info(const RuntimeInfo& info) {
+  std::ostringstream os;
+  os << "codetalker " << info.version << "\n"
+     << "LibTorch   " << info.torch_version << "\n"
+     << "BLAS       " << info.blas << "\n"
+     << "threads    LibTorch intra-op " << info.torch_threads << ", BLAS "
+     << (info.blas_threads ? std::to_string(info.blas_threads) : std::string("?")) << ", cores "
+     << info.cores << "\n";
+  if (info.blas_is_reference)
+    os << "WARNING    the reference BLAS is in use (~30x slower): apt-get install libopenblas-dev\n";
+  return os.str();
+}
+
+}  // namespace codetalker

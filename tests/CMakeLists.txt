@@ -1,0 +1,46 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Where the read-only reference material lives (tests skip when it is absent).
+set(CODETALKER_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH "shared/ reference folder")
+
+add_library(codetalker_test_support STATIC support/test_support.cpp)
+target_include_directories(codetalker_test_support PUBLIC support)
+target_link_libraries(codetalker_test_support PUBLIC codetalker_io GTest::gtest)
+target_compile_definitions(codetalker_test_support PRIVATE
+  CODETALKER_SHARED_DIR="${CODETALKER_SHARED_DIR}"
+  CODETALKER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  CODETALKER_BINARY_DIR="${PROJECT_BINARY_DIR}")
+
+# Format and data tests: no LibTorch, quick to build.
+file(GLOB TEST_IO_SOURCES CONFIGURE_DEPENDS io/*.cpp data/*.cpp eval/*.cpp)
+add_executable(test_io ${TEST_IO_SOURCES})
+target_compile_options(test_io PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(test_io PRIVATE codetalker_io codetalker_test_support GTest::gtest_main)
+gtest_discover_tests(test_io DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
+if(CODETALKER_WITH_TORCH)
+  file(GLOB TEST_MODEL_SOURCES CONFIGURE_DEPENDS models/*.cpp train/*.cpp cli/*.cpp)
+  if(TEST_MODEL_SOURCES)
+    add_executable(test_models ${TEST_MODEL_SOURCES})
+    target_compile_options(test_models PRIVATE ${CODETALKER_WARNINGS})
+    target_link_libraries(test_models PRIVATE codetalker codetalker_test_support GTest::gtest_main)
+    target_precompile_headers(test_models REUSE_FROM codetalker)
+    target_compile_definitions(test_models PRIVATE CODETALKER_CLI="$<TARGET_FILE:codetalker_cli>")
+    add_dependencies(test_models codetalker_cli)
+    gtest_discover_tests(test_models DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
+  endif()
+endif()
+
+# libFuzzer targets (clang only): cmake -DCODETALKER_FUZZ=ON -DCMAKE_CXX_COMPILER=clang++
+option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
+if(CODETALKER_FUZZ)
+  file(GLOB FUZZ_SOURCES CONFIGURE_DEPENDS fuzz/fuzz_*.cpp)
+  foreach(src ${FUZZ_SOURCES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_compile_options(${name} PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_options(${name} PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_libraries(${name} PRIVATE codetalker_io)
+  endforeach()
+endif()

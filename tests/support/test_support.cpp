@@ -1,0 +1,50 @@
+#include "test_support.h"
+
+#include <sys/stat.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+
+namespace codetalker::test {
+
+std::string shared_dir() {
+  if (const char* e = std::getenv("CODETALKER_SHARED")) return e;
+  return CODETALKER_SHARED_DIR;
+}
+
+std::string shared_path(const std::string& rel) {
+  std::string p = shared_dir() + "/" + rel;
+  return std::filesystem::exists(p) ? p : std::string();
+}
+
+std::string source_dir() { return CODETALKER_SOURCE_DIR; }
+std::string binary_dir() { return CODETALKER_BINARY_DIR; }
+
+std::string temp_dir(const std::string& name) {
+  std::filesystem::path p = std::filesystem::path(CODETALKER_BINARY_DIR) / "test-tmp" / name;
+  std::filesystem::remove_all(p);
+  std::filesystem::create_directories(p);
+  return p.string();
+}
+
+int run_command(const std::string& cmd, std::string* output) {
+  std::FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) return -1;
+  std::array<char, 4096> buf;
+  std::string out;
+  size_t n;
+  while ((n = std::fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+  int status = ::pclose(p);
+  if (output) *output = out;
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+bool have_python_torch() {
+  static const bool ok = run_command("/usr/bin/python3 -c 'import torch, numpy' >/dev/null") == 0;
+  return ok;
+}
+
+}  // namespace codetalker::test
