@@ -1,0 +1,35 @@
+// Between LibTorch modules and the named arrays of checkpoint files.
+#pragma once
+
+#include <torch/nn/module.h>
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "codetalker/io/array.h"
+
+namespace codetalker {
+
+using NamedArrays = std::vector<std::pair<std::string, io::Array>>;
+
+torch::Tensor to_tensor(const io::Array& a);    // copies
+io::Array from_tensor(const torch::Tensor& t);  // copies (contiguous, CPU)
+
+// Parameters and buffers in PyTorch's state_dict() order (per module: own
+// parameters, own buffers, then children), names joined with '.'.
+std::vector<std::pair<std::string, torch::Tensor>> module_state(const torch::nn::Module& m);
+NamedArrays state_dict(const torch::nn::Module& m, const std::string& prefix = "");
+
+struct LoadOptions {
+  std::string prefix;                        // take only keys under this prefix, stripping it
+  std::vector<std::string> ignore_prefixes;  // model keys allowed to be missing (e.g. a frozen part)
+  bool strict = true;                        // missing/unexpected keys are errors
+};
+
+// Copies matching arrays into the module's parameters and buffers. Errors name
+// `source` and the first offending key: missing, unexpected, shape or dtype mismatch.
+void load_state_dict(torch::nn::Module& m, const NamedArrays& arrays, const std::string& source,
+                     const LoadOptions& opts = {});
+
+}  // namespace codetalker
