@@ -1,0 +1,252 @@
+#include <gtest/gtest.h>
+#include <sndfile.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "codetalker/io/audio.h"
+#include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
+#include "test_support.h"
+
+using namespace codetalker;
+using namespace codetalker::io;
+
+namespace {
+
+// Minimal reader for little-endian float32 1-D .npy files (test only).
+std::vector<float> read_npy_f32(const std::string& path) {
+  const std::vector<uint8_t> b = read_file(path);
+  EXPECT_GE(b.size(), 10u);
+  EXPECT_EQ(std::memcmp(b.data(), "\x93NUMPY", 6), 0);
+  const size_t hlen = b[6] == 1 ? size_t(b[8] | (b[9] << 8)) : size_t(b[8] | (b[9] << 8) | (b[10] << 16));
+  const size_t off = (b[6] == 1 ? 10 : 12) + hlen;
+  const std::string header(reinterpret_cast<const char*>(b.data()) + (b[6] == 1 ? 10 : 12), hlen);
+  EXPECT_NE(header.find("'<f4'"), std::string::npos) << header;
+  std::vector<float> v((b.size() - off) / 4);
+  std::memcpy(v.data(), b.data() + off, v.size() * 4);
+  return v;
+}
+
+std::vector<float> sine(double freq, int rate, double seconds, double amp) {
+  std::vector<float> s(size_t(seconds * rate));
+  for (size_t i = 0; i < s.size(); ++i) s[i] = float(amp * std::sin(2 * M_PI * freq * double(i) / rate));
+  return s;
+}
+
+// Amplitude of the best-matching sinusoid near `freq` (least squares on sin/cos).
+double tone_amplitude(const std::vector<float>& s, double freq, int rate, size_t skip) {
+  double c = 0, si = 0;
+  size_t n = 0;
+  for (size_t i = skip; i + skip < s.size(); ++i, ++n) {
+    const double ph = 2 * M_PI * freq * double(i) / rate;
+    c += s[i] * std::cos(ph);
+    si += s[i] * std::sin(ph);
+  }
+  return 2.0 * std::sqrt(c * c + si * si) / double(n);
+}
+
+std::string write_text(const std::string& dir, const std::string& name, const std::string& body) {
+  const std::string p = dir + "/" + name;
+  std::ofstream(p, std::ios::binary) << body;
+  return p;
+}
+
+void expect_format_error_naming(const std::string& path) {
+  try {
+    read_audio(path);
+    ADD_FAILURE() << "no error for " << path;
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+
+TEST(Audio, StereoDemoWavIsAveragedAndResampled) {
+  CT_REQUIRE_SHARED(p, "data/Doubiiu+CodeTalker/demo/wav/man.wav");
+  const AudioInfo info = audio_info(p);
+  EXPECT_EQ(info.channels, 2);
+  EXPECT_EQ(info.sample_rate, 44100);
+  EXPECT_EQ(info.frames, 559776);
+  const Audio a = read_audio(p);
+  EXPECT_EQ(a.sample_rate, 44100);
+  ASSERT_EQ(a.samples.size(), 559776u);
+  // Mono = mean of the two channels.
+  SF_INFO si{};
+  SNDFILE* f = sf_open(p.c_str(), SFM_READ, &si);
+  ASSERT_NE(f, nullptr);
+  std::vector<float> st(size_t(si.frames) * 2);
+  sf_readf_float(f, st.data(), si.frames);
+  sf_close(f);
+  for (size_t i = 0; i < a.samples.size(); i += 997) EXPECT_EQ(a.samples[i], (st[2 * i] + st[2 * i + 1]) / 2.0f);
+  const Audio s = load_speech_16k(p);
+  EXPECT_EQ(s.sample_rate, 16000);
+  EXPECT_EQ(s.samples.size(), size_t(std::ceil(559776.0 * 16000.0 / 44100.0)));
+  EXPECT_NEAR(double(s.samples.size()), 559776.0 / 44100.0 * 16000.0, 1.0);
+}
+
+TEST(Audio, VocaClipsAt22kResampleTo16k) {
+  for (const char* rel : {"data/TimoBolkart+voca/audio/test_sentence.wav",
+                          "data/tbesnier+ScanTalk/branch-federico/FaceTalk_170725_00137_TA_sentence01.wav"}) {
+    CT_REQUIRE_SHARED(p, rel);
+    const Audio a = read_audio(p);
+    EXPECT_EQ(a.sample_rate, 22000) << rel;
+    const Audio s = load_speech_16k(p);
+    EXPECT_EQ(s.samples.size(), size_t(std::ceil(double(a.samples.size()) * 16000.0 / 22000.0))) << rel;
+    // Energy is preserved by resampling speech (band-limited well below 8 kHz).
+    double e1 = 0, e2 = 0;
+    for (float v : a.samples) e1 += double(v) * v;
+    for (float v : s.samples) e2 += double(v) * v;
+    EXPECT_NEAR(e2 / s.samples.size(), e1 / a.samples.size(), 0.05 * e1 / a.samples.size()) << rel;
+  }
+}
+
+TEST(Audio, FaceFormerClips) {
+  CT_REQUIRE_SHARED(p44, "data/EvelynFan+FaceFormer/demo/wav/test.wav");
+  const Audio a = read_audio(p44);
+  EXPECT_EQ(a.sample_rate, 44100);
+  EXPECT_EQ(a.samples.size(), 507904u);
+  EXPECT_EQ(load_speech_16k(p44).samples.size(), size_t(std::ceil(507904.0 * 16000 / 44100)));
+  for (const char* rel : {"data/EvelynFan+FaceFormer/pull-68/demo/wav/resampled/sr16000/test.wav",
+                          "data/EvelynFan+FaceFormer/pull-68/demo/wav/resampled/sr16000/test_shortened_1_second.wav",
+                          "data/EvelynFan+FaceFormer/pull-68/demo/wav/resampled/sr16000/test_shortened_2_second.wav"}) {
+    CT_REQUIRE_SHARED(p, rel);
+    const Audio r = read_audio(p);
+    EXPECT_EQ(r.sample_rate, 16000);
+    const Audio s = load_speech_16k(p);
+    EXPECT_EQ(s.samples, r.samples) << "16k -> 16k must be the identity: " << rel;
+  }
+}
+
+TEST(Audio, GoldenSpeechAndNormalisation) {
+  CT_REQUIRE_SHARED(wav, "golden/golden-tiny-100/vocaset/input/speech.wav");
+  CT_REQUIRE_SHARED(raw_p, "golden/golden-tiny-100/vocaset/input/audio_raw.npy");
+  CT_REQUIRE_SHARED(in_p, "golden/golden-tiny-100/vocaset/input/audio_input.npy");
+  const Audio a = load_speech_16k(wav);
+  const std::vector<float> raw = read_npy_f32(raw_p);
+  ASSERT_EQ(a.samples.size(), raw.size());
+  EXPECT_EQ(a.samples, raw);
+  const std::vector<float> want = read_npy_f32(in_p);
+  const std::vector<float> got = normalize_speech(raw);
+  ASSERT_EQ(got.size(), want.size());
+  float maxdiff = 0;
+  size_t exact = 0;
+  for (size_t i = 0; i < got.size(); ++i) {
+    maxdiff = std::max(maxdiff, std::fabs(got[i] - want[i]));
+    exact += got[i] == want[i];
+  }
+  EXPECT_LE(maxdiff, 1e-6f);
+  EXPECT_EQ(exact, got.size()) << "numpy-float32 emulation should be bit exact; max diff " << maxdiff;
+}
+
+TEST(Audio, NormalisationBasics) {
+  EXPECT_TRUE(normalize_speech({}).empty());
+  const std::vector<float> c(100, 0.25f);
+  for (float v : normalize_speech(c)) EXPECT_EQ(v, 0.0f);
+  std::vector<float> x = sine(3.0, 1000, 1.0, 0.5);
+  const std::vector<float> y = normalize_speech(x);
+  double m = 0, v = 0;
+  for (float t : y) m += t;
+  m /= double(y.size());
+  for (float t : y) v += (t - m) * (t - m);
+  v /= double(y.size());
+  EXPECT_NEAR(m, 0.0, 1e-6);
+  EXPECT_NEAR(v, 0.125 / (0.125 + 1e-5), 1e-4);
+  // Pairwise sum equals numpy's for small counts (sequential below 8).
+  const float s3[3] = {1.0f, 2.0f, 3.0f};
+  EXPECT_EQ(numpy_pairwise_sum(s3, 3), 6.0f);
+}
+
+TEST(Audio, ResampleSineKeepsFrequencyAndAmplitude) {
+  const std::vector<float> x = sine(1000.0, 44100, 2.0, 0.5);
+  const std::vector<float> y = resample(x, 44100, 16000);
+  EXPECT_EQ(y.size(), size_t(std::ceil(x.size() * 16000.0 / 44100.0)));
+  const size_t skip = 400;
+  // Zero crossings over the steady part: 2 per period.
+  size_t zc = 0;
+  for (size_t i = skip + 1; i + skip < y.size(); ++i) zc += (y[i - 1] < 0) != (y[i] < 0);
+  const double secs = double(y.size() - 2 * skip) / 16000.0;
+  EXPECT_NEAR(double(zc) / secs / 2.0, 1000.0, 10.0);
+  EXPECT_NEAR(tone_amplitude(y, 1000.0, 16000, skip), 0.5, 0.005);
+  EXPECT_LT(tone_amplitude(y, 1100.0, 16000, skip), 0.01);  // the peak is at 1 kHz
+  EXPECT_EQ(resample(x, 44100, 44100), x);
+  EXPECT_THROW(resample(x, 0, 16000), Error);
+}
+
+TEST(Audio, WriteAndReadBack) {
+  const std::string dir = test::temp_dir("audio_rw");
+  const std::vector<float> x = sine(440.0, 16000, 0.5, 0.8);
+  write_wav(dir + "/f32.wav", x, 16000, /*pcm16=*/false);
+  Audio a = read_audio(dir + "/f32.wav");
+  EXPECT_EQ(a.sample_rate, 16000);
+  EXPECT_EQ(a.samples, x);
+  write_wav(dir + "/p16.wav", x, 16000);
+  a = read_audio(dir + "/p16.wav");
+  ASSERT_EQ(a.samples.size(), x.size());
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_NEAR(a.samples[i], x[i], 1.0 / 32768);
+  write_wav(dir + "/p16.flac", x, 22050);
+  EXPECT_EQ(audio_info(dir + "/p16.flac").sample_rate, 22050);
+  const Audio fl = read_audio(dir + "/p16.flac");
+  ASSERT_EQ(fl.samples.size(), x.size());
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_NEAR(fl.samples[i], x[i], 1.0 / 32768);
+  write_wav(dir + "/p24.flac", x, 16000, false);
+  const Audio f24 = read_audio(dir + "/p24.flac");
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_NEAR(f24.samples[i], x[i], 1.0 / 8388608 * 2);
+  // Clipping instead of wrap-around.
+  write_wav(dir + "/clip.wav", {2.0f, -2.0f}, 16000);
+  a = read_audio(dir + "/clip.wav");
+  EXPECT_GT(a.samples[0], 0.99f);
+  EXPECT_LT(a.samples[1], -0.99f);
+  EXPECT_THROW(write_wav(dir + "/bad.wav", x, 0), FormatError);
+}
+
+TEST(Audio, MultichannelFlacIsAveraged) {
+  const std::string dir = test::temp_dir("audio_mc");
+  const std::string p = dir + "/three.flac";
+  SF_INFO info{};
+  info.samplerate = 16000;
+  info.channels = 3;
+  info.format = SF_FORMAT_FLAC | SF_FORMAT_PCM_16;
+  SNDFILE* f = sf_open(p.c_str(), SFM_WRITE, &info);
+  ASSERT_NE(f, nullptr);
+  std::vector<float> fr = {0.25f, 0.5f, -0.125f, 0.0f, 0.75f, 0.75f};
+  sf_writef_float(f, fr.data(), 2);
+  sf_close(f);
+  const Audio a = read_audio(p);
+  ASSERT_EQ(a.samples.size(), 2u);
+  EXPECT_NEAR(a.samples[0], 0.625f / 3, 1e-4);  // PCM16 quantisation
+  EXPECT_NEAR(a.samples[1], 0.5f, 1e-4);
+}
+
+TEST(Audio, BadFilesNameThePath) {
+  const std::string dir = test::temp_dir("audio_bad");
+  expect_format_error_naming(dir + "/missing.wav");
+  expect_format_error_naming(write_text(dir, "empty.wav", ""));
+  expect_format_error_naming(write_text(dir, "text.wav", "this is not audio at all, just some text\n"));
+  expect_format_error_naming(write_text(dir, "trunc.wav", std::string("RIFF\x24\x08\x00\x00WAVEfmt ", 16)));
+  // A valid header with zero frames.
+  write_wav(dir + "/zero.wav", {}, 16000);
+  expect_format_error_naming(dir + "/zero.wav");
+  // An absurd sample rate (written with libsndfile directly).
+  SF_INFO info{};
+  info.samplerate = 100;
+  info.channels = 1;
+  info.format = SF_FORMAT_WAV | SF_FORMAT_PCM_16;
+  const std::string low = dir + "/low.wav";
+  SNDFILE* f = sf_open(low.c_str(), SFM_WRITE, &info);
+  ASSERT_NE(f, nullptr);
+  const float z[4] = {0, 0, 0, 0};
+  sf_writef_float(f, z, 4);
+  sf_close(f);
+  try {
+    read_audio(low);
+    ADD_FAILURE();
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("sample rate 100"), std::string::npos) << e.what();
+  }
+}
