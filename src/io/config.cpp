@@ -1,0 +1,945 @@
+#include "codetalker/io/config.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <limits>
+#include <regex>
+#include <sstream>
+
+#include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
+
+namespace codetalker::io {
+
+// ---------------------------------------------------------------- ConfigValue
+
+ConfigValue ConfigValue::of_bool(bool v) {
+  ConfigValue c;
+  c.type = ConfigType::Bool;
+  c.b = v;
+  return c;
+}
+ConfigValue ConfigValue::of_int(int64_t v) {
+  ConfigValue c;
+  c.type = ConfigType::Int;
+  c.i = v;
+  return c;
+}
+ConfigValue ConfigValue::of_float(double v) {
+  ConfigValue c;
+  c.type = ConfigType::Float;
+  c.f = v;
+  return c;
+}
+ConfigValue ConfigValue::of_string(std::string v) {
+  ConfigValue c;
+  c.type = ConfigType::String;
+  c.s = std::move(v);
+  return c;
+}
+ConfigValue ConfigValue::of_list(std::vector<ConfigValue> v) {
+  ConfigValue c;
+  c.type = ConfigType::List;
+  c.list = std::move(v);
+  return c;
+}
+
+bool ConfigValue::operator==(const ConfigValue& o) const {
+  if (type != o.type) return false;
+  switch (type) {
+    case ConfigType::None: return true;
+    case ConfigType::Bool: return b == o.b;
+    case ConfigType::Int: return i == o.i;
+    case ConfigType::Float: return f == o.f || (std::isnan(f) && std::isnan(o.f));
+    case ConfigType::String: return s == o.s;
+    case ConfigType::List: return list == o.list;
+    case ConfigType::Map: return map == o.map;
+    default: return false;
+  }
+}
+
+namespace {
+
+std::string format_float(double v) {
+  if (std::isnan(v)) return "nan";
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  char buf[40];
+  for (int prec = 1; prec <= 17; ++prec) {
+    std::snprintf(buf, sizeof buf, "%.*g", prec, v);
+    if (std::strtod(buf, nullptr) == v) break;
+  }
+  std::string s = buf;
+  const bool has_exp = s.find('e') != std::string::npos;
+  if (s.find('.') == std::string::npos) {
+    if (has_exp) s.insert(s.find('e'), ".0");
+    else s += ".0";
+  }
+  return s;
+}
+
+std::string py_quote(const std::string& s) {
+  std::string out = "'";
+  for (unsigned char c : s) {
+    if (c == '\'' || c == '\\') { out += '\\'; out += char(c); }
+    else if (c == '\n') out += "\\n";
+    else if (c < 0x20 || c == 0x7f) { char b[8]; std::snprintf(b, sizeof b, "\\x%02x", c); out += b; }
+    else out += char(c);
+  }
+  return out + "'";
+}
+
+}  // namespace
+
+std::string ConfigValue::repr() const {
+  switch (type) {
+    case ConfigType::None: return "None";
+    case ConfigType::Bool: return b ? "True" : "False";
+    case ConfigType::Int: return std::to_string(i);
+    case ConfigType::Float: return format_float(f);
+    case ConfigType::String: return py_quote(s);
+    case ConfigType::List: {
+      std::string out = "[";
+      for (size_t k = 0; k < list.size(); ++k) out += (k ? ", " : "") + list[k].repr();
+      return out + "]";
+    }
+    case ConfigType::Map: {
+      std::string out = "{";
+      for (size_t k = 0; k < map.size(); ++k) out += (k ? ", " : "") + py_quote(map[k].first) + ": " + map[k].second.repr();
+      return out + "}";
+    }
+    default: return "?";
+  }
+}
+
+const char* config_type_name(ConfigType t) {
+  switch (t) {
+    case ConfigType::None: return "NoneType";
+    case ConfigType::Bool: return "bool";
+    case ConfigType::Int: return "int";
+    case ConfigType::Float: return "float";
+    case ConfigType::String: return "str";
+    case ConfigType::List: return "list";
+    case ConfigType::Map: return "dict";
+    case ConfigType::IntList: return "list of int";
+    case ConfigType::StringList: return "list of str";
+    case ConfigType::Any: return "any";
+  }
+  return "?";
+}
+
+// ------------------------------------------------------ YAML 1.1 (PyYAML) rules
+
+namespace {
+
+std::string strip_underscores(const std::string& s) {
+  std::string out;
+  for (char c : s) if (c != '_') out += c;
+  return out;
+}
+
+// Parses digits in `base` into a magnitude; false on overflow or bad digit.
+bool parse_uint(const std::string& d, int base, uint64_t* out) {
+  if (d.empty()) return false;
+  uint64_t v = 0;
+  for (char c : d) {
+    int x;
+    if (c >= '0' && c <= '9') x = c - '0';
+    else if (c >= 'a' && c <= 'f') x = c - 'a' + 10;
+    else if (c >= 'A' && c <= 'F') x = c - 'A' + 10;
+    else return false;
+    if (x >= base) return false;
+    if (v > (std::numeric_limits<uint64_t>::max() - uint64_t(x)) / uint64_t(base)) return false;
+    v = v * uint64_t(base) + uint64_t(x);
+  }
+  *out = v;
+  return true;
+}
+
+bool signed_from(bool neg, uint64_t mag, int64_t* out) {
+  if (!neg && mag > uint64_t(std::numeric_limits<int64_t>::max())) return false;
+  if (neg && mag > uint64_t(std::numeric_limits<int64_t>::max()) + 1) return false;
+  *out = neg ? int64_t(0 - mag) : int64_t(mag);
+  return true;
+}
+
+const std::regex& yaml_bool_re() {
+  static const std::regex re("yes|Yes|YES|no|No|NO|true|True|TRUE|false|False|FALSE|on|On|ON|off|Off|OFF");
+  return re;
+}
+const std::regex& yaml_int_re() {
+  static const std::regex re(
+      "[-+]?0b[0-1_]+|[-+]?0[0-7_]+|[-+]?(?:0|[1-9][0-9_]*)|[-+]?0x[0-9a-fA-F_]+|"
+      "[-+]?[1-9][0-9_]*(?::[0-5]?[0-9])+");
+  return re;
+}
+const std::regex& yaml_float_re() {
+  static const std::regex re(
+      "[-+]?(?:[0-9][0-9_]*)\\.[0-9_]*(?:[eE][-+][0-9]+)?|\\.[0-9_]+(?:[eE][-+][0-9]+)?|"
+      "[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\\.[0-9_]*|[-+]?\\.(?:inf|Inf|INF)|\\.(?:nan|NaN|NAN)");
+  return re;
+}
+
+// PyYAML construct_yaml_int; nullopt when out of int64 range.
+std::optional<int64_t> yaml_int_value(const std::string& text) {
+  std::string v = strip_underscores(text);
+  bool neg = false;
+  if (!v.empty() && (v[0] == '-' || v[0] == '+')) { neg = v[0] == '-'; v.erase(0, 1); }
+  uint64_t mag = 0;
+  bool ok;
+  if (v == "0") { mag = 0; ok = true; }
+  else if (v.rfind("0b", 0) == 0) ok = parse_uint(v.substr(2), 2, &mag);
+  else if (v.rfind("0x", 0) == 0) ok = parse_uint(v.substr(2), 16, &mag);
+  else if (v[0] == '0') ok = parse_uint(v.substr(1), 8, &mag);
+  else if (v.find(':') != std::string::npos) {
+    mag = 0;
+    ok = true;
+    std::stringstream ss(v);
+    std::string part;
+    while (ok && std::getline(ss, part, ':')) {
+      uint64_t d = 0;
+      ok = parse_uint(part, 10, &d) && mag <= (std::numeric_limits<uint64_t>::max() - d) / 60;
+      if (ok) mag = mag * 60 + d;
+    }
+  } else ok = parse_uint(v, 10, &mag);
+  int64_t out;
+  if (!ok || !signed_from(neg, mag, &out)) return std::nullopt;
+  return out;
+}
+
+double yaml_float_value(const std::string& text) {
+  std::string v = strip_underscores(text);
+  for (auto& c : v) c = char(std::tolower(static_cast<unsigned char>(c)));
+  double sign = 1;
+  if (!v.empty() && (v[0] == '-' || v[0] == '+')) { if (v[0] == '-') sign = -1; v.erase(0, 1); }
+  if (v == ".inf") return sign * std::numeric_limits<double>::infinity();
+  if (v == ".nan") return std::numeric_limits<double>::quiet_NaN();
+  if (v.find(':') != std::string::npos) {
+    double value = 0;
+    std::stringstream ss(v);
+    std::string part;
+    while (std::getline(ss, part, ':')) value = value * 60 + std::strtod(part.c_str(), nullptr);
+    return sign * value;
+  }
+  return sign * std::strtod(v.c_str(), nullptr);
+}
+
+}  // namespace
+
+ConfigValue resolve_yaml_scalar(const std::string& t) {
+  if (t.empty() || t == "~" || t == "null" || t == "Null" || t == "NULL") return ConfigValue::none();
+  if (t.size() > 64) return ConfigValue::of_string(t);  // no number/bool is that long
+  if (std::regex_match(t, yaml_bool_re())) {
+    const char c = char(std::tolower(static_cast<unsigned char>(t[0])));
+    return ConfigValue::of_bool(c == 'y' || c == 't' || (c == 'o' && (t[1] == 'n' || t[1] == 'N')));
+  }
+  if (std::regex_match(t, yaml_int_re())) {
+    if (auto v = yaml_int_value(t)) return ConfigValue::of_int(*v);
+    return ConfigValue::of_string(t);  // caller reports out-of-range ints
+  }
+  if (std::regex_match(t, yaml_float_re())) return ConfigValue::of_float(yaml_float_value(t));
+  return ConfigValue::of_string(t);
+}
+
+// ------------------------------------------------------- Python literal_eval
+
+namespace {
+
+struct PyParser {
+  const std::string& s;
+  size_t p = 0;
+  int depth = 0;
+  bool unsupported = false;  // parsed, but a value we cannot represent
+
+  void ws() { while (p < s.size() && (s[p] == ' ' || s[p] == '\t' || s[p] == '\n' || s[p] == '\r')) ++p; }
+  bool eat(char c) {
+    ws();
+    if (p < s.size() && s[p] == c) { ++p; return true; }
+    return false;
+  }
+  static bool ident_char(char c) { return std::isalnum(static_cast<unsigned char>(c)) || c == '_'; }
+
+  std::optional<ConfigValue> value() {
+    if (++depth > 64) return std::nullopt;
+    auto v = value_inner();
+    --depth;
+    return v;
+  }
+
+  std::optional<ConfigValue> value_inner() {
+    ws();
+    if (p >= s.size()) return std::nullopt;
+    const char c = s[p];
+    if (c == '[' || c == '(') return sequence(c == '[' ? ']' : ')');
+    if (c == '{') return dict();
+    if (c == '+' || c == '-') {
+      const bool neg = c == '-';  // one sign only: literal_eval rejects "--3"
+      ++p;
+      ws();
+      auto v = number();
+      if (!v) return std::nullopt;
+      if (v->type == ConfigType::Int) {
+        if (neg) {
+          if (v->i == std::numeric_limits<int64_t>::min()) { unsupported = true; return v; }
+          v->i = -v->i;
+        }
+      } else {
+        if (neg) v->f = -v->f;
+      }
+      return v;
+    }
+    if (std::isdigit(static_cast<unsigned char>(c)) || (c == '.' && p + 1 < s.size() && std::isdigit(static_cast<unsigned char>(s[p + 1]))))
+      return number();
+    if (c == '\'' || c == '"') return string_run();
+    if (std::isalpha(static_cast<unsigned char>(c)) || c == '_') {
+      size_t q = p;
+      while (q < s.size() && ident_char(s[q])) ++q;
+      const std::string id = s.substr(p, q - p);
+      if (q < s.size() && (s[q] == '\'' || s[q] == '"')) {
+        std::string lower = id;
+        for (auto& ch : lower) ch = char(std::tolower(static_cast<unsigned char>(ch)));
+        if (lower == "r" || lower == "u") return string_run();
+        if (lower == "b" || lower == "f" || lower == "rb" || lower == "br") { unsupported = true; }
+        return std::nullopt;
+      }
+      p = q;
+      if (id == "None") return ConfigValue::none();
+      if (id == "True") return ConfigValue::of_bool(true);
+      if (id == "False") return ConfigValue::of_bool(false);
+      return std::nullopt;  // a name: ValueError
+    }
+    return std::nullopt;
+  }
+
+  std::optional<ConfigValue> sequence(char close) {
+    ++p;
+    std::vector<ConfigValue> items;
+    bool comma = false;
+    for (;;) {
+      if (eat(close)) break;
+      if (!items.empty() && !comma) return std::nullopt;
+      auto v = value();
+      if (!v) return std::nullopt;
+      items.push_back(std::move(*v));
+      comma = eat(',');
+      if (!comma) {
+        if (!eat(close)) return std::nullopt;
+        break;
+      }
+    }
+    if (close == ')' && items.size() == 1 && !comma) return std::move(items[0]);  // (x) is x
+    return ConfigValue::of_list(std::move(items));
+  }
+
+  std::optional<ConfigValue> dict() {
+    ++p;
+    ConfigValue d;
+    d.type = ConfigType::Map;
+    if (eat('}')) return d;
+    for (;;) {
+      auto k = value();
+      if (!k) return std::nullopt;
+      if (!eat(':')) { unsupported = true; return std::nullopt; }  // a set, or bad syntax
+      auto v = value();
+      if (!v) return std::nullopt;
+      if (k->type != ConfigType::String) { unsupported = true; return std::nullopt; }
+      bool replaced = false;
+      for (auto& kv : d.map) if (kv.first == k->s) { kv.second = *v; replaced = true; }
+      if (!replaced) d.map.emplace_back(k->s, std::move(*v));
+      if (eat('}')) return d;
+      if (!eat(',')) return std::nullopt;
+      if (eat('}')) return d;
+    }
+  }
+
+  std::optional<ConfigValue> number() {
+    const size_t start = p;
+    while (p < s.size() && (std::isalnum(static_cast<unsigned char>(s[p])) || s[p] == '_' || s[p] == '.' ||
+                            ((s[p] == '+' || s[p] == '-') && p > start && (s[p - 1] == 'e' || s[p - 1] == 'E'))))
+      ++p;
+    const std::string t = s.substr(start, p - start);
+    static const std::regex dec("(?:[1-9](?:_?[0-9])*|0(?:_?0)*)");
+    static const std::regex hex("0[xX](?:_?[0-9a-fA-F])+");
+    static const std::regex oct("0[oO](?:_?[0-7])+");
+    static const std::regex bin("0[bB](?:_?[01])+");
+    static const std::regex flt(
+        "(?:(?:[0-9](?:_?[0-9])*)?\\.[0-9](?:_?[0-9])*|[0-9](?:_?[0-9])*\\.)(?:[eE][-+]?[0-9](?:_?[0-9])*)?|"
+        "[0-9](?:_?[0-9])*[eE][-+]?[0-9](?:_?[0-9])*");
+    if (t.size() > 400) return std::nullopt;
+    const std::string d = strip_underscores(t);
+    uint64_t mag = 0;
+    bool is_int = true, ok = false;
+    if (std::regex_match(t, dec)) ok = parse_uint(d, 10, &mag);
+    else if (std::regex_match(t, hex)) ok = parse_uint(d.substr(2), 16, &mag);
+    else if (std::regex_match(t, oct)) ok = parse_uint(d.substr(2), 8, &mag);
+    else if (std::regex_match(t, bin)) ok = parse_uint(d.substr(2), 2, &mag);
+    else if (std::regex_match(t, flt)) is_int = false;
+    else {
+      if (!t.empty() && (t.back() == 'j' || t.back() == 'J')) unsupported = true;  // complex
+      return std::nullopt;
+    }
+    if (!is_int) return ConfigValue::of_float(std::strtod(d.c_str(), nullptr));
+    int64_t v = 0;
+    if (!ok || !signed_from(false, mag, &v)) { unsupported = true; return ConfigValue::of_int(0); }
+    return ConfigValue::of_int(v);
+  }
+
+  // One or more adjacent string literals.
+  std::optional<ConfigValue> string_run() {
+    std::string out;
+    bool any = false;
+    for (;;) {
+      ws();
+      size_t q = p;
+      bool raw = false;
+      if (q < s.size() && (s[q] == 'r' || s[q] == 'R' || s[q] == 'u' || s[q] == 'U')) {
+        raw = s[q] == 'r' || s[q] == 'R';
+        ++q;
+      }
+      if (q >= s.size() || (s[q] != '\'' && s[q] != '"')) break;
+      p = q;
+      if (!one_string(raw, &out)) return std::nullopt;
+      any = true;
+    }
+    if (!any) return std::nullopt;
+    return ConfigValue::of_string(out);
+  }
+
+  bool one_string(bool raw, std::string* out) {
+    const char q = s[p];
+    if (s.compare(p, 3, std::string(3, q)) == 0) {  // triple-quoted
+      p += 3;
+      for (;;) {
+        if (p >= s.size()) return false;
+        if (s.compare(p, 3, std::string(3, q)) == 0) { p += 3; return true; }
+        if (!string_char(raw, out, true)) return false;
+      }
+    }
+    ++p;
+    for (;;) {
+      if (p >= s.size() || s[p] == '\n') return false;
+      if (s[p] == q) { ++p; return true; }
+      if (!string_char(raw, out, false)) return false;
+    }
+  }
+
+  bool string_char(bool raw, std::string* out, bool triple) {
+    const char c = s[p++];
+    if (c != '\\') { *out += c; return true; }
+    if (p >= s.size()) return false;
+    const char e = s[p++];
+    if (raw) { *out += '\\'; *out += e; return true; }
+    switch (e) {
+      case '\n': return true;
+      case '\\': *out += '\\'; return true;
+      case '\'': *out += '\''; return true;
+      case '"': *out += '"'; return true;
+      case 'a': *out += '\a'; return true;
+      case 'b': *out += '\b'; return true;
+      case 'f': *out += '\f'; return true;
+      case 'n': *out += '\n'; return true;
+      case 'r': *out += '\r'; return true;
+      case 't': *out += '\t'; return true;
+      case 'v': *out += '\v'; return true;
+      case 'x': {
+        if (p + 2 > s.size()) return false;
+        uint64_t v;
+        if (!parse_uint(s.substr(p, 2), 16, &v)) return false;
+        p += 2;
+        append_utf8(uint32_t(v), out);
+        return true;
+      }
+      case 'u': case 'U': {
+        const size_t n = e == 'u' ? 4 : 8;
+        if (p + n > s.size()) return false;
+        uint64_t v;
+        if (!parse_uint(s.substr(p, n), 16, &v) || v > 0x10FFFF) return false;
+        p += n;
+        append_utf8(uint32_t(v), out);
+        return true;
+      }
+      default:
+        if (e >= '0' && e <= '7') {
+          uint32_t v = uint32_t(e - '0');
+          for (int k = 0; k < 2 && p < s.size() && s[p] >= '0' && s[p] <= '7'; ++k) v = v * 8 + uint32_t(s[p++] - '0');
+          append_utf8(v, out);
+          return true;
+        }
+        (void)triple;
+        *out += '\\';
+        *out += e;
+        return true;
+    }
+  }
+
+  static void append_utf8(uint32_t cp, std::string* out) {
+    if (cp < 0x80) *out += char(cp);
+    else if (cp < 0x800) { *out += char(0xC0 | (cp >> 6)); *out += char(0x80 | (cp & 0x3F)); }
+    else if (cp < 0x10000) {
+      *out += char(0xE0 | (cp >> 12)); *out += char(0x80 | ((cp >> 6) & 0x3F)); *out += char(0x80 | (cp & 0x3F));
+    } else {
+      *out += char(0xF0 | (cp >> 18)); *out += char(0x80 | ((cp >> 12) & 0x3F));
+      *out += char(0x80 | ((cp >> 6) & 0x3F)); *out += char(0x80 | (cp & 0x3F));
+    }
+  }
+};
+
+}  // namespace
+
+std::optional<ConfigValue> parse_python_literal(const std::string& text) {
+  PyParser parser{text};
+  auto v = parser.value();
+  // A bare top-level tuple: "1, 2" (trailing comma allowed).
+  if (v && parser.eat(',')) {
+    std::vector<ConfigValue> items{std::move(*v)};
+    for (;;) {
+      parser.ws();
+      if (parser.p == text.size()) break;
+      auto next = parser.value();
+      if (!next) { v.reset(); break; }
+      items.push_back(std::move(*next));
+      if (!parser.eat(',')) break;
+    }
+    if (v) v = ConfigValue::of_list(std::move(items));
+  }
+  parser.ws();
+  if (parser.unsupported) {
+    throw Error("cannot represent the Python literal " + text + " (complex, bytes, set or an int beyond 64 bits)");
+  }
+  if (!v || parser.p != text.size()) return std::nullopt;
+  return v;
+}
+
+// ------------------------------------------------------------------- loading
+
+namespace {
+
+struct Converter {
+  const std::string& name;
+  size_t nodes = 0;
+
+  ConfigValue convert(const YAML::Node& n, int depth, const std::string& where) {
+    if (++nodes > Config::kMaxNodes) throw FormatError(name, "YAML document has too many nodes (aliases?)");
+    if (depth > Config::kMaxDepth) throw FormatError(name, where + ": YAML nesting deeper than " + std::to_string(Config::kMaxDepth));
+    switch (n.Type()) {
+      case YAML::NodeType::Undefined:
+      case YAML::NodeType::Null:
+        return ConfigValue::none();
+      case YAML::NodeType::Scalar: return scalar(n, where);
+      case YAML::NodeType::Sequence: {
+        std::vector<ConfigValue> items;
+        for (const auto& it : n) items.push_back(convert(it, depth + 1, where));
+        return ConfigValue::of_list(std::move(items));
+      }
+      case YAML::NodeType::Map: {
+        ConfigValue m;
+        m.type = ConfigType::Map;
+        for (const auto& kv : n) {
+          const std::string k = key_text(kv.first, where);
+          ConfigValue v = convert(kv.second, depth + 1, where + "." + k);
+          bool replaced = false;
+          for (auto& e : m.map) if (e.first == k) { e.second = v; replaced = true; }  // PyYAML: last wins
+          if (!replaced) m.map.emplace_back(k, std::move(v));
+        }
+        return m;
+      }
+    }
+    return ConfigValue::none();
+  }
+
+  std::string key_text(const YAML::Node& k, const std::string& where) {
+    if (k.Type() == YAML::NodeType::Null) return "None";
+    if (k.Type() != YAML::NodeType::Scalar) throw FormatError(name, where + ": mapping keys must be scalars");
+    return k.Scalar();
+  }
+
+  ConfigValue scalar(const YAML::Node& n, const std::string& where) {
+    const std::string& text = n.Scalar();
+    const std::string& tag = n.Tag();
+    if (tag == "!" ) return ConfigValue::of_string(text);  // quoted
+    ConfigValue v;
+    if (tag == "?" || tag.empty()) {
+      v = resolve_yaml_scalar(text);
+      if (v.type == ConfigType::String && std::regex_match(text, yaml_int_re()) && text.size() <= 64) {
+        throw FormatError(name, where + ": integer " + text + " is out of the 64-bit range");
+      }
+      return v;
+    }
+    const std::string pre = "tag:yaml.org,2002:";
+    const std::string t = tag.rfind(pre, 0) == 0 ? tag.substr(pre.size()) : tag;
+    if (t == "str") return ConfigValue::of_string(text);
+    v = resolve_yaml_scalar(text);
+    const bool ok = (t == "null" && v.type == ConfigType::None) || (t == "bool" && v.type == ConfigType::Bool) ||
+                    (t == "int" && v.type == ConfigType::Int) ||
+                    (t == "float" && (v.type == ConfigType::Float || v.type == ConfigType::Int));
+    if (!ok) throw FormatError(name, where + ": unsupported tag or value '" + tag + " " + text + "'");
+    if (t == "float" && v.type == ConfigType::Int) v = ConfigValue::of_float(double(v.i));
+    return v;
+  }
+};
+
+std::string describe_expected(ConfigType t) {
+  switch (t) {
+    case ConfigType::None: return "None";
+    case ConfigType::Bool: return "a boolean";
+    case ConfigType::Int: return "an integer";
+    case ConfigType::Float: return "a number";
+    case ConfigType::String: return "a string";
+    case ConfigType::List: return "a list";
+    case ConfigType::Map: return "a mapping";
+    case ConfigType::IntList: return "a list of integers";
+    case ConfigType::StringList: return "a string or a list of strings";
+    case ConfigType::Any: return "any value";
+  }
+  return "?";
+}
+
+std::string shown(const ConfigValue& v) {
+  if (v.type == ConfigType::String) return "'" + v.s + "'";
+  if (v.type == ConfigType::None) return "None (empty)";
+  return "'" + v.repr() + "'";
+}
+
+bool matches(const ConfigValue& v, ConfigType t) {
+  switch (t) {
+    case ConfigType::Any: return true;
+    case ConfigType::Float: return v.type == ConfigType::Float || v.type == ConfigType::Int;
+    case ConfigType::IntList:
+      if (v.type != ConfigType::List) return false;
+      for (const auto& e : v.list) if (e.type != ConfigType::Int) return false;
+      return true;
+    case ConfigType::StringList:
+      if (v.type == ConfigType::String) return true;
+      if (v.type != ConfigType::List) return false;
+      for (const auto& e : v.list) if (e.type != ConfigType::String) return false;
+      return true;
+    default: return v.type == t;
+  }
+}
+
+size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const bool same = std::tolower(static_cast<unsigned char>(a[i - 1])) == std::tolower(static_cast<unsigned char>(b[j - 1]));
+      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (same ? 0 : 1)});
+    }
+    std::swap(prev, cur);
+  }
+  return prev[b.size()];
+}
+
+}  // namespace
+
+Config Config::from_string(const std::string& text, const std::string& name) {
+  if (text.size() > kMaxBytes) {
+    throw FormatError(name, "config is " + std::to_string(text.size()) + " bytes; refusing more than " +
+                                std::to_string(kMaxBytes));
+  }
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    throw FormatError(name, std::string("invalid YAML: ") + e.what());
+  } catch (const std::exception& e) {
+    throw FormatError(name, std::string("invalid YAML: ") + e.what());
+  }
+  Config cfg;
+  cfg.source_ = name;
+  try {
+    if (root.Type() == YAML::NodeType::Null || root.Type() == YAML::NodeType::Undefined) {
+      throw FormatError(name, "empty config (expected sections such as DATA:, NETWORK:, TRAIN:)");
+    }
+    if (root.Type() != YAML::NodeType::Map) {
+      throw FormatError(name, "top level must be a mapping of sections (DATA:, NETWORK:, ...)");
+    }
+    Converter conv{name};
+    std::map<std::string, bool> seen_sections;
+    for (const auto& sec : root) {
+      const std::string section = conv.key_text(sec.first, "top level");
+      if (seen_sections.count(section)) throw FormatError(name, "section '" + section + "' appears twice");
+      seen_sections[section] = true;
+      if (sec.second.Type() == YAML::NodeType::Null) continue;  // an empty section
+      if (sec.second.Type() != YAML::NodeType::Map) {
+        throw FormatError(name, "section '" + section + "' must be a mapping of keys, not " +
+                                    (sec.second.Type() == YAML::NodeType::Sequence ? "a list" : "a scalar"));
+      }
+      for (const auto& kv : sec.second) {
+        const std::string key = conv.key_text(kv.first, section);
+        ConfigValue v = conv.convert(kv.second, 1, section + "." + key);
+        auto it = cfg.entries_.find(key);
+        if (it != cfg.entries_.end()) {
+          if (it->second.section == section) throw FormatError(name, "key '" + key + "' appears twice in section '" + section + "'");
+          throw FormatError(name, "key '" + key + "' appears in both section '" + it->second.section +
+                                      "' and section '" + section + "' (keys share one flat namespace)");
+        }
+        cfg.order_.push_back(key);
+        cfg.entries_[key] = Entry{section, std::move(v), name, std::nullopt};
+      }
+    }
+  } catch (const FormatError&) {
+    throw;
+  } catch (const YAML::Exception& e) {
+    throw FormatError(name, std::string("invalid YAML: ") + e.what());
+  }
+  return cfg;
+}
+
+Config Config::load(const std::string& path) {
+  const std::vector<uint8_t> bytes = read_file(path, kMaxBytes + 1);
+  if (bytes.size() > kMaxBytes) throw FormatError(path, "config file larger than " + std::to_string(kMaxBytes) + " bytes");
+  return from_string(std::string(bytes.begin(), bytes.end()), path);
+}
+
+// ------------------------------------------------------------------- access
+
+std::string Config::suggest(const std::string& key) const {
+  std::string best;
+  size_t best_d = std::numeric_limits<size_t>::max();
+  for (const auto& k : order_) {
+    const size_t d = edit_distance(key, k);
+    if (d < best_d) { best_d = d; best = k; }
+  }
+  if (best.empty() || best_d > std::max<size_t>(2, key.size() / 3)) return "";
+  return " (did you mean '" + best + "'?)";
+}
+
+const Config::Entry& Config::entry(const std::string& key) const {
+  auto it = entries_.find(key);
+  if (it == entries_.end()) throw FormatError(source_, "no config key '" + key + "'" + suggest(key));
+  return it->second;
+}
+
+void Config::type_error(const std::string& key, const char* expected) const {
+  const Entry& e = entry(key);
+  throw FormatError(e.origin, "key '" + key + "' must be " + expected + ", got " + shown(e.value));
+}
+
+bool Config::has(const std::string& key) const { return entries_.count(key) != 0; }
+bool Config::is_null(const std::string& key) const { return entry(key).value.type == ConfigType::None; }
+std::vector<std::string> Config::keys() const { return order_; }
+const ConfigValue& Config::get(const std::string& key) const { return entry(key).value; }
+const std::string& Config::section_of(const std::string& key) const { return entry(key).section; }
+
+int64_t Config::get_int(const std::string& key) const {
+  const ConfigValue& v = get(key);
+  if (v.type != ConfigType::Int) type_error(key, "an integer");
+  return v.i;
+}
+double Config::get_double(const std::string& key) const {
+  const ConfigValue& v = get(key);
+  if (v.type == ConfigType::Int) return double(v.i);
+  if (v.type != ConfigType::Float) type_error(key, "a number");
+  return v.f;
+}
+bool Config::get_bool(const std::string& key) const {
+  const ConfigValue& v = get(key);
+  if (v.type != ConfigType::Bool) type_error(key, "a boolean");
+  return v.b;
+}
+std::string Config::get_string(const std::string& key) const {
+  const ConfigValue& v = get(key);
+  if (v.type != ConfigType::String) type_error(key, "a string");
+  return v.s;
+}
+std::vector<std::string> Config::get_string_list(const std::string& key) const {
+  const ConfigValue& v = get(key);
+  std::vector<std::string> out;
+  if (v.type == ConfigType::String) {
+    std::istringstream ss(v.s);
+    std::string w;
+    while (ss >> w) out.push_back(w);
+    return out;
+  }
+  if (!matches(v, ConfigType::StringList)) type_error(key, "a string or a list of strings");
+  for (const auto& e : v.list) out.push_back(e.s);
+  return out;
+}
+std::vector<int64_t> Config::get_int_list(const std::string& key) const {
+  const ConfigValue& v = get(key);
+  if (v.type == ConfigType::Int) return {v.i};
+  if (!matches(v, ConfigType::IntList)) type_error(key, "a list of integers");
+  std::vector<int64_t> out;
+  for (const auto& e : v.list) out.push_back(e.i);
+  return out;
+}
+
+int64_t Config::get_int(const std::string& key, int64_t def) const {
+  return (!has(key) || is_null(key)) ? def : get_int(key);
+}
+double Config::get_double(const std::string& key, double def) const {
+  return (!has(key) || is_null(key)) ? def : get_double(key);
+}
+bool Config::get_bool(const std::string& key, bool def) const {
+  return (!has(key) || is_null(key)) ? def : get_bool(key);
+}
+std::string Config::get_string(const std::string& key, const std::string& def) const {
+  return (!has(key) || is_null(key)) ? def : get_string(key);
+}
+
+// ---------------------------------------------------------------- overrides
+
+void Config::set(const std::string& full_key, const std::string& text) {
+  const std::string origin = "command line";
+  const auto dot = full_key.find_last_of('.');
+  const std::string key = dot == std::string::npos ? full_key : full_key.substr(dot + 1);
+  auto it = entries_.find(key);
+  if (it == entries_.end()) {
+    throw FormatError(origin, "override of non-existent config key '" + full_key + "'" + suggest(key));
+  }
+  ConfigValue v;
+  try {
+    auto lit = parse_python_literal(text);
+    v = lit ? *lit : ConfigValue::of_string(text);
+  } catch (const Error& e) {
+    throw FormatError(origin, "key '" + full_key + "': " + e.what());
+  }
+  Entry& e = it->second;
+  const ConfigValue& orig = e.value;
+  bool ok = v.type == orig.type || orig.type == ConfigType::None;
+  if (ok && orig.type == ConfigType::None && e.declared && v.type != ConfigType::None) {
+    ok = matches(v, *e.declared);
+  }
+  if (!ok && e.declared && orig.type != ConfigType::None && v.type == ConfigType::Int && *e.declared == ConfigType::Float) ok = true;
+  if (!ok) {
+    const std::string want = e.declared ? config_type_name(*e.declared) : config_type_name(orig.type);
+    throw FormatError(origin, "key '" + full_key + "': type mismatch: the config has " + want + " (" + orig.repr() +
+                                  "), the override is " + config_type_name(v.type) + " (" + v.repr() +
+                                  ")" + (orig.type == ConfigType::Bool ? "; booleans are True/False" : ""));
+  }
+  if (e.declared && *e.declared == ConfigType::Float && v.type == ConfigType::Int) v = ConfigValue::of_float(double(v.i));
+  e.value = std::move(v);
+  e.origin = origin;
+}
+
+void Config::merge_overrides(const std::vector<std::string>& tokens) {
+  if (tokens.size() % 2 != 0) {
+    throw FormatError("command line", "config overrides come in KEY VALUE pairs; got " + std::to_string(tokens.size()) +
+                                          " tokens (last: '" + tokens.back() + "')");
+  }
+  for (size_t k = 0; k < tokens.size(); k += 2) set(tokens[k], tokens[k + 1]);
+}
+
+void Config::set_value(const std::string& key, ConfigValue v, const std::string& section) {
+  auto it = entries_.find(key);
+  if (it == entries_.end()) {
+    order_.push_back(key);
+    entries_[key] = Entry{section, std::move(v), "default", std::nullopt};
+  } else {
+    it->second.value = std::move(v);
+  }
+}
+
+void Config::declare(const std::string& key, ConfigType type, ConfigValue def, const std::string& section) {
+  auto it = entries_.find(key);
+  if (it == entries_.end()) {
+    if (def.type != ConfigType::None && !matches(def, type)) {
+      throw Error("declare('" + key + "'): default " + def.repr() + " is not " + describe_expected(type));
+    }
+    order_.push_back(key);
+    entries_[key] = Entry{section, std::move(def), "default", type};
+    return;
+  }
+  require(key, type, /*nullable=*/true);
+  it->second.declared = type;
+}
+
+void Config::require(const std::string& key, ConfigType type, bool nullable) const {
+  auto it = entries_.find(key);
+  if (it == entries_.end()) throw FormatError(source_, "required key '" + key + "' is missing" + suggest(key));
+  const ConfigValue& v = it->second.value;
+  if (v.type == ConfigType::None && (nullable || type == ConfigType::None)) return;
+  if (!matches(v, type)) {
+    throw FormatError(it->second.origin, "key '" + key + "' must be " + describe_expected(type) + ", got " + shown(v));
+  }
+}
+
+// ------------------------------------------------------------------- saving
+
+namespace {
+
+bool plain_ok(const std::string& s, bool flow) {
+  if (s.empty() || s.front() == ' ' || s.back() == ' ' || s.back() == ':' || s.front() == '-' || s.front() == ':') return false;
+  for (size_t k = 0; k < s.size(); ++k) {
+    const char c = s[k];
+    const bool ok = std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '.' || c == '/' || c == '+' ||
+                    c == '-' || c == '@' || c == '=' || c == '(' || c == ')' || (c == ' ' && !flow) || c == ':';
+    if (!ok) return false;
+    if (c == ':' && k + 1 < s.size() && s[k + 1] == ' ') return false;
+    if (c == ' ' && k + 1 < s.size() && s[k + 1] == ' ') return false;
+  }
+  return resolve_yaml_scalar(s).type == ConfigType::String;
+}
+
+std::string yaml_quote(const std::string& s) {
+  std::string out = "\"";
+  for (unsigned char c : s) {
+    if (c == '"' || c == '\\') { out += '\\'; out += char(c); }
+    else if (c == '\n') out += "\\n";
+    else if (c == '\t') out += "\\t";
+    else if (c < 0x20 || c == 0x7f) { char b[8]; std::snprintf(b, sizeof b, "\\x%02x", c); out += b; }
+    else out += char(c);
+  }
+  return out + "\"";
+}
+
+std::string yaml_key(const std::string& k) { return plain_ok(k, true) ? k : yaml_quote(k); }
+
+std::string yaml_value(const ConfigValue& v, bool flow) {
+  switch (v.type) {
+    case ConfigType::None: return "null";
+    case ConfigType::Bool: return v.b ? "True" : "False";
+    case ConfigType::Int: return std::to_string(v.i);
+    case ConfigType::Float:
+      if (std::isnan(v.f)) return ".nan";
+      if (std::isinf(v.f)) return v.f > 0 ? ".inf" : "-.inf";
+      return format_float(v.f);
+    case ConfigType::String: return plain_ok(v.s, flow) ? v.s : yaml_quote(v.s);
+    case ConfigType::List: {
+      std::string out = "[";
+      for (size_t k = 0; k < v.list.size(); ++k) out += (k ? ", " : "") + yaml_value(v.list[k], true);
+      return out + "]";
+    }
+    case ConfigType::Map: {
+      std::string out = "{";
+      for (size_t k = 0; k < v.map.size(); ++k)
+        out += (k ? ", " : "") + yaml_key(v.map[k].first) + ": " + yaml_value(v.map[k].second, true);
+      return out + "}";
+    }
+    default: return "null";
+  }
+}
+
+}  // namespace
+
+std::string Config::to_yaml() const {
+  std::vector<std::string> sections;
+  for (const auto& k : order_) {
+    const std::string& s = entries_.at(k).section;
+    if (std::find(sections.begin(), sections.end(), s) == sections.end()) sections.push_back(s);
+  }
+  std::string out;
+  for (const auto& s : sections) {
+    out += yaml_key(s) + ":\n";
+    for (const auto& k : order_) {
+      const Entry& e = entries_.at(k);
+      if (e.section == s) out += "  " + yaml_key(k) + ": " + yaml_value(e.value, false) + "\n";
+    }
+    out += "\n";
+  }
+  return out;
+}
+
+void Config::save(const std::string& path) const {
+  const std::string text = to_yaml();
+  write_file_atomic(path, text.data(), text.size());
+}
+
+}  // namespace codetalker::io
