@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstring>
 #include <limits>
+#include <set>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
@@ -204,6 +205,7 @@ Mesh read_ply_bytes(const uint8_t* data, size_t size, const std::string& name) {
   const char* p = text;
   // Header: one line at a time up to end_header.
   std::vector<PlyElement> elements;
+  std::set<std::string> element_names, prop_names;  // duplicates are refused
   bool have_format = false, have_end = false;
   PlyFormat fmt = PlyFormat::Ascii;
   int line_no = 0;
@@ -233,8 +235,8 @@ Mesh read_ply_bytes(const uint8_t* data, size_t size, const std::string& name) {
       PlyElement el;
       if (tok.size() != 3 || !parse_u64(tok[2], &el.count)) bad("expected 'element <name> <count>'");
       el.name = tok[1];
-      for (const auto& other : elements)
-        if (other.name == el.name) bad("duplicate element '" + el.name + "'");
+      if (!element_names.insert(el.name).second) bad("duplicate element '" + el.name + "'");
+      prop_names.clear();
       elements.push_back(std::move(el));
     } else if (tok[0] == "property") {
       if (elements.empty()) bad("property before any element");
@@ -251,8 +253,7 @@ Mesh read_ply_bytes(const uint8_t* data, size_t size, const std::string& name) {
       } else {
         bad("expected 'property <type> <name>' or 'property list <type> <type> <name>'");
       }
-      for (const auto& other : elements.back().props)
-        if (other.name == pr.name) bad("duplicate property '" + pr.name + "'");
+      if (!prop_names.insert(pr.name).second) bad("duplicate property '" + pr.name + "'");
       elements.back().props.push_back(std::move(pr));
     } else if (tok[0] == "end_header") {
       if (tok.size() != 1) bad("junk after end_header");

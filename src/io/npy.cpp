@@ -4,6 +4,7 @@
 #include <cctype>
 #include <cstring>
 #include <limits>
+#include <set>
 #include <utility>
 
 #include "codetalker/io/error.h"
@@ -77,13 +78,13 @@ class LiteralParser {
     } else if (c == '{') {
       ++p_;
       v.kind = PyValue::Dict;
+      std::set<std::string> seen;
       while (!accept('}')) {
         PyValue key = value(depth + 1);
         if (key.kind != PyValue::Str) fail("dictionary key is not a string: " + key.text);
         if (!accept(':')) fail("expected ':' after key '" + key.str + "'");
         PyValue val = value(depth + 1);
-        for (const auto& kv : v.dict)
-          if (kv.first == key.str) fail("duplicate key '" + key.str + "'");
+        if (!seen.insert(key.str).second) fail("duplicate key '" + key.str + "'");
         v.dict.emplace_back(key.str, std::move(val));
         if (accept('}')) break;
         if (!accept(',')) fail("expected ',' or '}' in dictionary");
@@ -118,8 +119,8 @@ class LiteralParser {
     } else {
       fail(std::string("unexpected character '") + c + "'");
     }
-    v.text.assign(start, static_cast<size_t>(p_ - start));
-    if (v.text.size() > 80) v.text = v.text.substr(0, 77) + "...";
+    const size_t len = static_cast<size_t>(p_ - start);
+    v.text = len > 80 ? std::string(start, 77) + "..." : std::string(start, len);
     return v;
   }
 

@@ -243,6 +243,8 @@ TEST(Ply, RejectsHostileInput) {
   expect_rejected_file("ply\nformat ascii 1.0\nelement a 0\nelement a 0\nend_header\n", "duplicate element", "dup.ply");
   expect_rejected_file("ply\nformat ascii 1.0\nelement vertex -1\nend_header\n", "element <name> <count>", "negcount.ply");
   expect_rejected_file("ply\nformat ascii 1.0\nwhatever\nend_header\n", "unknown keyword", "kw.ply");
+  expect_rejected_file("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty double x\nend_header\n",
+                       "duplicate property 'x'", "dupprop.ply");
   expect_rejected_file("ply\n", "no end_header", "short.mesh.ply");
   expect_rejected_file("x", "unknown mesh format", "mesh.stl");
 }
