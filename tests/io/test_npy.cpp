@@ -1,7 +1,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -408,4 +410,37 @@ for k in ['f32', 'i64', 'f16', 'u16', 'b', 'e']:
             "u16 <u2 () [65535]\n"
             "b |b1 (3,) [True, False, True]\n"
             "e |i1 (0, 2) []\n");
+}
+
+// Whether `p` lies inside a memory mapping of the file `path` (Linux /proc).
+static bool address_maps_file(const void* p, const std::string& path) {
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  const auto a = reinterpret_cast<uintptr_t>(p);
+  while (std::getline(maps, line)) {
+    if (line.size() < path.size() || line.compare(line.size() - path.size(), path.size(), path) != 0) continue;
+    uintptr_t lo = 0, hi = 0;
+    if (std::sscanf(line.c_str(), "%lx-%lx", &lo, &hi) == 2 && a >= lo && a < hi) return true;
+  }
+  return false;
+}
+
+TEST(Npy, MapIsZeroCopyForLittleEndianCOrder) {
+  if (!std::ifstream("/proc/self/maps")) GTEST_SKIP() << "/proc/self/maps not available";
+  const std::string dir = codetalker::test::temp_dir("npy_map");
+  std::vector<double> v(10000);
+  for (size_t i = 0; i < v.size(); ++i) v[i] = static_cast<double>(i) * 0.5;
+  const std::string p = std::filesystem::canonical(dir).string() + "/big.npy";
+  write_npy(p, Array::from_doubles(v, {100, 100}, DType::F32));
+  Array m = map_npy(p);
+  EXPECT_TRUE(address_maps_file(m.bytes(), p)) << "map_npy copied the data";
+  EXPECT_EQ(m.to_doubles(), v);
+  Array r = read_npy(p);
+  EXPECT_FALSE(address_maps_file(r.bytes(), p)) << "read_npy should own its data";
+  // Big-endian data cannot be used in place.
+  const std::string pb = std::filesystem::canonical(dir).string() + "/be.npy";
+  save(dir, "be.npy", make_npy(1, "{'descr': '>f4', 'fortran_order': False, 'shape': (2,), }", raw<float>({1, 2}, true)));
+  Array b = map_npy(pb);
+  EXPECT_FALSE(address_maps_file(b.bytes(), pb));
+  EXPECT_EQ(b.to_doubles(), (std::vector<double>{1, 2}));
 }
