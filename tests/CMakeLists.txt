@@ -35,6 +35,9 @@ endif()
 # libFuzzer targets (clang only): cmake -DCODETALKER_FUZZ=ON -DCMAKE_CXX_COMPILER=clang++
 option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
 if(CODETALKER_FUZZ)
+  # Instrument the library too, so coverage guides the fuzzer into it.
+  target_compile_options(codetalker_io PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
+  target_link_options(codetalker_io INTERFACE -fsanitize=address,undefined)
   file(GLOB FUZZ_SOURCES CONFIGURE_DEPENDS fuzz/fuzz_*.cpp)
   foreach(src ${FUZZ_SOURCES})
     get_filename_component(name ${src} NAME_WE)
