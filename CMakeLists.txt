@@ -12,7 +12,7 @@ endif()
 option(CODETALKER_BUILD_TESTS "Build the test suite" ON)
 option(CODETALKER_WITH_TORCH "Build the model layers (needs LibTorch)" ON)
 
-set(CODETALKER_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
+set(CODETALKER_WARNINGS -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local> -Wno-unused-parameter)
 
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
