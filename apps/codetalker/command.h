@@ -27,5 +27,8 @@ const std::vector<Command>& commands();
 
 // Subcommand definitions (one per cmd_*.cpp).
 Command selfcheck_command();
+Command train_command();
+Command test_command();
+Command reconstruct_command();
 
 }  // namespace codetalker::cli

@@ -4,6 +4,9 @@ namespace codetalker::cli {
 
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
+      train_command(),
+      test_command(),
+      reconstruct_command(),
       selfcheck_command(),
   };
   return all;

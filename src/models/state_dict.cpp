@@ -6,6 +6,7 @@
 #include <map>
 #include <sstream>
 
+#include "codetalker/io/checkpoint.h"
 #include "codetalker/io/error.h"
 
 namespace codetalker {
@@ -125,6 +126,16 @@ void load_state_dict(torch::nn::Module& m, const NamedArrays& arrays, const std:
     for (const auto& kv : given)
       if (!used.count(kv.first))
         throw FormatError(source, "unexpected key '" + opts.prefix + kv.first + "' (not in the model)");
+}
+
+}  // namespace codetalker
+
+namespace codetalker {
+
+NamedArrays read_state_dict_file(const std::string& path) { return io::read_checkpoint(path); }
+
+void write_state_dict_file(const std::string& path, const NamedArrays& arrays, const std::string& wrap_key) {
+  io::write_checkpoint(path, arrays, wrap_key);
 }
 
 }  // namespace codetalker

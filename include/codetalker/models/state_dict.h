@@ -33,3 +33,14 @@ void load_state_dict(torch::nn::Module& m, const NamedArrays& arrays, const std:
                      const LoadOptions& opts = {});
 
 }  // namespace codetalker
+
+namespace codetalker {
+
+// Tensors of a torch.save checkpoint (`{'state_dict': …}` or a plain dict), in file order.
+NamedArrays read_state_dict_file(const std::string& path);
+// Writes `{'state_dict': arrays}` (or a plain dict when wrap_key is empty) in
+// torch.save's zip format, atomically.
+void write_state_dict_file(const std::string& path, const NamedArrays& arrays,
+                           const std::string& wrap_key = "state_dict");
+
+}  // namespace codetalker

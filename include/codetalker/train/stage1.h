@@ -1,0 +1,70 @@
+// Stage I training, testing and single-sequence reconstruction (the released
+// train_vq.py / test_vq.py recipe, SPEC §2).
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/optim/optimizer.h>
+
+#include <memory>
+#include <string>
+
+#include "codetalker/io/config.h"
+#include "codetalker/models/vq_autoencoder.h"
+
+namespace codetalker {
+
+// NETWORK/VQuantizer keys → model config; `dropout` (registered extra key) overrides p.
+VQConfig vq_config_from(const io::Config& cfg);
+// Registers the keys codetalker adds to the released layout (max_steps, dropout, ...).
+void register_extra_keys(io::Config& cfg);
+
+// Builds the model and loads an official-format checkpoint with strict key and shape checks.
+VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint);
+
+struct Stage1Losses {
+  double loss = 0, rec_loss = 0, quant_loss = 0, perplexity = 0;
+};
+
+// Forward + loss of one sample: L1(recon, M) + quant_loss_weight · quant_loss.
+struct Stage1Objective {
+  double quant_loss_weight = 1.0;
+  torch::Tensor loss(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
+                     Stage1Losses* report) const;
+};
+
+// The released optimiser: AdamW(lr) with PyTorch's default weight decay 0.01,
+// or SGD(lr, momentum, weight_decay) when use_sgd.
+std::unique_ptr<torch::optim::Optimizer> make_optimizer(const io::Config& cfg, torch::nn::Module& m);
+
+struct RunOptions {
+  bool quiet = false;
+};
+
+// `codetalker train` for stage I: epochs, StepLR, validation every eval_freq,
+// <save_path>/model/model.pth.tar every save_freq epochs (atomic), JSON-lines log
+// in <save_path>/train_log.jsonl, resume/weight/max_steps.
+void train_stage1(const io::Config& cfg, const RunOptions& opts);
+
+// `codetalker test` for stage I: <save_folder>/npy/<stem>.npy reconstructions of the
+// test split, returns the mean L1 error and prints the summary.
+struct ReconstructionReport {
+  int64_t sequences = 0, frames = 0;
+  double l1 = 0;          // mean |recon − gt| over all coordinates (the training loss)
+  double mse = 0;         // mean (recon − gt)² over all coordinates
+  double vertex_l2 = 0;   // mean over frames and vertices of ‖recon − gt‖₂
+};
+ReconstructionReport test_stage1(const io::Config& cfg, const RunOptions& opts);
+
+}  // namespace codetalker
+
+namespace codetalker {
+
+// One sequence through the autoencoder in eval mode: vertices (T, V*3), template
+// (V*3) → reconstruction (T, V*3); `codes` (T, H) int64 when asked.
+torch::Tensor reconstruct_sequence(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
+                                   torch::Tensor* codes = nullptr);
+
+// A template from a mesh (.ply/.obj) or an .npy of shape (V,3) or (V*3,), as (V*3) float32.
+torch::Tensor load_template(const std::string& path);
+
+}  // namespace codetalker

@@ -1,0 +1,219 @@
+#include "codetalker/train/stage1.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include "codetalker/data/dataset.h"
+#include "codetalker/io/error.h"
+#include "codetalker/io/mesh.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/models/state_dict.h"
+#include "codetalker/progress.h"
+#include "codetalker/train/common.h"
+
+namespace fs = std::filesystem;
+
+namespace codetalker {
+
+VQConfig vq_config_from(const io::Config& cfg) {
+  VQConfig c;
+  const std::string arch = cfg.get_string("arch", "stage1_vocaset");
+  const std::string dataset = cfg.get_string("dataset", "vocaset");
+  c.variant = (arch.find("BIWI") != std::string::npos || dataset == "BIWI") ? Variant::BIWI : Variant::Vocaset;
+  c.in_dim = cfg.get_int("in_dim");
+  c.hidden_size = cfg.get_int("hidden_size");
+  c.num_hidden_layers = cfg.get_int("num_hidden_layers");
+  c.num_attention_heads = cfg.get_int("num_attention_heads");
+  c.intermediate_size = cfg.get_int("intermediate_size");
+  c.quant_factor = cfg.get_int("quant_factor", 0);
+  c.face_quan_num = cfg.get_int("face_quan_num");
+  c.neg = cfg.get_double("neg", 0.2);
+  c.in_affine = cfg.get_bool("INaffine", false);
+  c.instance_norm = cfg.get_bool("instance_norm", true);
+  c.n_embed = cfg.get_int("n_embed");
+  c.zquant_dim = cfg.get_int("zquant_dim");
+  if (cfg.has("dropout") && !cfg.is_null("dropout")) c.dropout = cfg.get_double("dropout");
+  return c;
+}
+
+VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint) {
+  VQAutoEncoder m(c);
+  load_state_dict(*m, read_state_dict_file(checkpoint), checkpoint);
+  return m;
+}
+
+torch::Tensor Stage1Objective::loss(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
+                                    Stage1Losses* report) const {
+  VQOutput out = m->forward(vertices, tmpl);
+  auto rec = torch::l1_loss(out.recon, vertices);
+  auto loss = rec + out.quant.loss * quant_loss_weight;
+  if (report) {
+    report->loss = loss.item<double>();
+    report->rec_loss = rec.item<double>();
+    report->quant_loss = out.quant.loss.item<double>();
+    report->perplexity = out.quant.perplexity.item<double>();
+  }
+  return loss;
+}
+
+namespace {
+
+// One dataset sample as (1, T, V*3) vertices and (1, V*3) template tensors.
+std::pair<torch::Tensor, torch::Tensor> sample_tensors(const data::Dataset& ds, const data::Sample& s) {
+  auto v = to_tensor(ds.load_vertices(s)).unsqueeze(0);
+  auto t = to_tensor(ds.template_of(s.subject)).unsqueeze(0);
+  return {v, t};
+}
+
+void check_vertex_dim(const data::Dataset& ds, const VQConfig& c, const std::string& source) {
+  if (ds.vertex_dim() != c.in_dim)
+    throw FormatError(source, "in_dim is " + std::to_string(c.in_dim) + " but the dataset templates have " +
+                                  std::to_string(ds.vertex_dim()) + " values (V*3)");
+}
+
+}  // namespace
+
+std::unique_ptr<torch::optim::Optimizer> make_optimizer(const io::Config& cfg, torch::nn::Module& m) {
+  std::vector<torch::Tensor> params;
+  for (auto& p : m.parameters())
+    if (p.requires_grad()) params.push_back(p);
+  const double lr = cfg.get_double("base_lr");
+  if (cfg.get_bool("use_sgd", false))
+    return std::make_unique<torch::optim::SGD>(
+        params, torch::optim::SGDOptions(lr).momentum(cfg.get_double("momentum")).weight_decay(cfg.get_double("weight_decay")));
+  return std::make_unique<torch::optim::AdamW>(params, torch::optim::AdamWOptions(lr).weight_decay(0.01));
+}
+
+void train_stage1(const io::Config& cfg, const RunOptions& opts) {
+  const VQConfig vc = vq_config_from(cfg);
+  data::Dataset ds(dataset_spec_from(cfg));
+  check_vertex_dim(ds, vc, cfg.source());
+  const auto& train = ds.samples(data::Split::Train);
+  if (train.empty()) throw FormatError(ds.spec().data_root, "no training sequences found for train_subjects");
+
+  torch::manual_seed(static_cast<uint64_t>(cfg.get_int("manual_seed", 131)));
+  VQAutoEncoder model(vc);
+  if (cfg.has("weight") && !cfg.is_null("weight") && !cfg.get_string("weight").empty())
+    load_state_dict(*model, read_state_dict_file(cfg.get_string("weight")), cfg.get_string("weight"));
+  auto optimizer = make_optimizer(cfg, *model);
+  Stage1Objective objective{cfg.get_double("quant_loss_weight", 1.0)};
+
+  TrainLoop loop(cfg, opts.quiet);
+  loop.resume_if_asked(*model, *optimizer);
+  loop.run(
+      *model, *optimizer, static_cast<int64_t>(train.size()),
+      [&](int64_t i, StepLog& log) {
+        auto [v, t] = sample_tensors(ds, train[static_cast<size_t>(i)]);
+        Stage1Losses l;
+        auto loss = objective.loss(model, v, t, &l);
+        optimizer->zero_grad();
+        loss.backward();
+        optimizer->step();
+        log = {{"loss", l.loss}, {"rec_loss", l.rec_loss}, {"quant_loss", l.quant_loss}, {"perplexity", l.perplexity}};
+      },
+      [&](StepLog& log) {
+        const auto& val = ds.samples(data::Split::Val);
+        torch::NoGradGuard ng;
+        Stage1Losses sum;
+        for (const auto& s : val) {
+          auto [v, t] = sample_tensors(ds, s);
+          Stage1Losses l;
+          objective.loss(model, v, t, &l);
+          sum.loss += l.loss, sum.rec_loss += l.rec_loss, sum.quant_loss += l.quant_loss;
+        }
+        const double n = std::max<double>(1, static_cast<double>(val.size()));
+        log = {{"loss", sum.loss / n}, {"rec_loss", sum.rec_loss / n}, {"quant_loss", sum.quant_loss / n},
+               {"sequences", static_cast<double>(val.size())}};
+      },
+      [&](const std::string& path) { write_state_dict_file(path, state_dict(*model)); });
+}
+
+ReconstructionReport test_stage1(const io::Config& cfg, const RunOptions& opts) {
+  const VQConfig vc = vq_config_from(cfg);
+  const std::string model_path = cfg.get_string("model_path", "");
+  const std::string out_dir = cfg.get_string("save_folder", "");
+  if (model_path.empty()) throw FormatError(cfg.source(), "test needs model_path (pass: model_path FILE)");
+  if (out_dir.empty()) throw FormatError(cfg.source(), "test needs save_folder (pass: save_folder DIR)");
+  data::Dataset ds(dataset_spec_from(cfg));
+  check_vertex_dim(ds, vc, cfg.source());
+  VQAutoEncoder model = load_vq_autoencoder(vc, model_path);
+  model->eval();
+  torch::NoGradGuard ng;
+  fs::create_directories(fs::path(out_dir) / "npy");
+  const auto& test = ds.samples(data::Split::Test);
+  ReconstructionReport r;
+  double l1 = 0, se = 0, l2 = 0;
+  Progress progress("test", static_cast<int64_t>(test.size()), "seq", opts.quiet);
+  for (size_t i = 0; i < test.size(); ++i) {
+    auto [v, t] = sample_tensors(ds, test[i]);
+    auto recon = model->forward(v, t).recon.squeeze(0);
+    io::write_npy((fs::path(out_dir) / "npy" / (test[i].stem + ".npy")).string(), from_tensor(recon));
+    auto d = recon - v.squeeze(0);
+    l1 += d.abs().sum().item<double>();
+    se += d.pow(2).sum().item<double>();
+    l2 += d.view({d.size(0), -1, 3}).norm(2, -1).sum().item<double>();
+    r.frames += d.size(0);
+    r.sequences += 1;
+    progress.update(static_cast<int64_t>(i + 1));
+  }
+  progress.finish();
+  if (r.frames) {
+    const double coords = static_cast<double>(r.frames) * static_cast<double>(vc.in_dim);
+    r.l1 = l1 / coords;
+    r.mse = se / coords;
+    r.vertex_l2 = l2 / (coords / 3);
+  }
+  return r;
+}
+
+}  // namespace codetalker
+
+namespace codetalker {
+
+torch::Tensor reconstruct_sequence(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
+                                   torch::Tensor* codes) {
+  const auto& c = m->config();
+  if (vertices.dim() != 2 || vertices.size(1) != c.in_dim)
+    throw Error("vertices must be (T, " + std::to_string(c.in_dim) + "), got " + c10::str(vertices.sizes()));
+  if (vertices.size(0) == 0) throw Error("vertices: empty sequence (0 frames)");
+  if (!torch::isfinite(vertices).all().item<bool>()) throw Error("vertices contain NaN or infinite values");
+  if (tmpl.numel() != c.in_dim)
+    throw Error("template has " + std::to_string(tmpl.numel()) + " values, the model expects " + std::to_string(c.in_dim));
+  m->eval();
+  torch::NoGradGuard ng;
+  VQOutput out = m->forward(vertices.unsqueeze(0).to(torch::kFloat), tmpl.reshape({1, -1}).to(torch::kFloat));
+  if (codes) *codes = out.quant.indices.reshape({-1, c.face_quan_num});
+  return out.recon.squeeze(0);
+}
+
+torch::Tensor load_template(const std::string& path) {
+  const std::string ext = fs::path(path).extension().string();
+  if (ext == ".npy") {
+    io::Array a = io::read_npy(path);
+    if (!(a.ndim() == 1 && a.shape[0] % 3 == 0) && !(a.ndim() == 2 && a.shape[1] == 3))
+      throw FormatError(path, "template must have shape (V, 3) or (V*3,), got " + a.shape_str());
+    return to_tensor(a.astype(io::DType::F32)).reshape({-1});
+  }
+  io::Mesh mesh = io::read_mesh(path);
+  return torch::tensor(mesh.vertices, torch::kFloat);
+}
+
+}  // namespace codetalker
+
+namespace codetalker {
+
+void register_extra_keys(io::Config& cfg) {
+  // Keys codetalker adds to the released layout (absent from the original YAMLs).
+  cfg.declare("max_steps", io::ConfigType::Int, io::ConfigValue::of_int(0));             // stop after N optimizer steps
+  cfg.declare("dropout", io::ConfigType::Float, io::ConfigValue::none());                // override every dropout p
+  cfg.declare("instance_norm", io::ConfigType::Bool, io::ConfigValue::of_bool(true));    // false: Table 2 "w/o IN"
+}
+
+}  // namespace codetalker
