@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <numeric>
 #include <random>
 
@@ -11,6 +12,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/safetensors.h"
 #include "codetalker/models/state_dict.h"
 
 namespace codetalker {
@@ -344,6 +346,34 @@ void load_wav2vec2_weights(Wav2Vec2Model& m, const NamedArrays& arrays, const st
   LoadOptions opts;
   opts.ignore_prefixes = {"masked_spec_embed"};  // only used by SpecAugment in training
   load_state_dict(*m, canonical_wav2vec2_keys(picked), source, opts);
+}
+
+}  // namespace codetalker
+
+namespace codetalker {
+
+NamedArrays read_hf_weights(const std::string& folder) {
+  const std::string st = folder + "/model.safetensors", bin = folder + "/pytorch_model.bin";
+  if (std::filesystem::exists(st)) return io::read_safetensors(st).tensors;
+  if (std::filesystem::exists(bin)) return read_state_dict_file(bin);
+  throw FormatError(folder, "no model.safetensors or pytorch_model.bin in the wav2vec2 folder");
+}
+
+Wav2Vec2Model load_wav2vec2(const std::string& folder, const std::string& stage2_checkpoint) {
+  Wav2Vec2Config c;
+  if (!folder.empty()) {
+    const std::string cfg = folder + "/config.json";
+    if (!std::filesystem::exists(cfg)) throw FormatError(folder, "no config.json in the wav2vec2 folder");
+    c = Wav2Vec2Config::from_json_file(cfg);
+  }
+  Wav2Vec2Model m(c);
+  if (!stage2_checkpoint.empty())
+    load_wav2vec2_weights(m, read_state_dict_file(stage2_checkpoint), stage2_checkpoint, "audio_encoder.");
+  else if (!folder.empty())
+    load_wav2vec2_weights(m, read_hf_weights(folder), folder);
+  else
+    throw Error("wav2vec2: give a Hugging Face folder or a stage-II checkpoint for the weights");
+  return m;
 }
 
 }  // namespace codetalker

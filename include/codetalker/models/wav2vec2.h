@@ -116,4 +116,12 @@ NamedArrays canonical_wav2vec2_keys(const NamedArrays& arrays);
 void load_wav2vec2_weights(Wav2Vec2Model& m, const NamedArrays& arrays, const std::string& source,
                            const std::string& prefix = "");
 
+// The speech encoder as CodeTalker uses it: the architecture from
+// `folder/config.json` (built-in base-960h when `folder` is empty); weights from
+// the stage-II checkpoint's `audio_encoder.*` when `stage2_checkpoint` is given,
+// else from the folder's model.safetensors or pytorch_model.bin.
+Wav2Vec2Model load_wav2vec2(const std::string& folder, const std::string& stage2_checkpoint = "");
+// Weights of a Hugging Face folder (model.safetensors preferred over pytorch_model.bin).
+NamedArrays read_hf_weights(const std::string& folder);
+
 }  // namespace codetalker
