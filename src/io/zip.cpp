@@ -171,7 +171,11 @@ Blob ZipReader::read(const ZipEntry& e) const {
     b.data = out;
     b.size = e.size;
   }
+#ifndef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION  // let fuzzers reach the payload parsers
   if (crc_of(b.data.get(), b.size) != e.crc32)
+#else
+  if (crc_of(b.data.get(), b.size) != e.crc32 && e.crc32 == 0xDEADBEEF)
+#endif
     throw FormatError(name_, "zip: CRC mismatch in entry '" + e.name + "'");
   return b;
 }
