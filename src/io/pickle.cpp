@@ -59,59 +59,116 @@ const char* kind_name(Kind k) {
   return "?";
 }
 
-// A canonical string for hashable values (None/bool/int/float/str/bytes/tuple/global).
-static bool hash_key(const Value& v, std::string& out, int depth) {
-  if (depth > 64) return false;
-  switch (v.kind) {
-    case Kind::None: out += "N"; return true;
-    // Python: True == 1 == 1.0 as dict keys.
-    case Kind::Bool: out += "i" + std::to_string(v.b ? 1 : 0) + ";"; return true;
-    case Kind::Int: out += "i" + std::to_string(v.i) + ";"; return true;
-    case Kind::Float: {
-      if (std::isfinite(v.f) && v.f == std::floor(v.f) && std::fabs(v.f) < 9e18) {
-        out += "i" + std::to_string(static_cast<int64_t>(v.f)) + ";";
-      } else {
-        char buf[40];
-        std::snprintf(buf, sizeof buf, "f%.17g;", v.f);
-        out += buf;
-      }
+// Dict keys: hashable values are None/bool/int/float/str/bytes/global and
+// tuples of those. Hashes are cached per Value (keys are immutable), so a
+// long key reused through the memo costs its length once, not per use.
+struct KeyOps {
+  static uint64_t mix(uint64_t h, uint64_t x) {
+    h ^= x + 0x9e3779b97f4a7c15ull + (h << 6) + (h >> 2);
+    return h;
+  }
+  static uint64_t bytes_hash(char tag, const std::string& s) {
+    uint64_t h = 1469598103934665603ull ^ static_cast<uint8_t>(tag);
+    for (unsigned char c : s) h = (h ^ c) * 1099511628211ull;
+    return h;
+  }
+  // Python: True == 1 == 1.0 as dict keys.
+  static bool as_integral(const Value& v, int64_t& out) {
+    if (v.kind == Kind::Int) { out = v.i; return true; }
+    if (v.kind == Kind::Bool) { out = v.b ? 1 : 0; return true; }
+    if (v.kind == Kind::Float && std::isfinite(v.f) && v.f == std::floor(v.f) && std::fabs(v.f) < 9e18) {
+      out = static_cast<int64_t>(v.f);
       return true;
     }
-    case Kind::Str: out += "s" + std::to_string(v.text.size()) + ":" + v.text; return true;
-    case Kind::Bytes: out += "b" + std::to_string(v.text.size()) + ":" + v.text; return true;
-    case Kind::Global: out += "g" + std::to_string(v.text.size()) + ":" + v.text; return true;
-    case Kind::Tuple:
-      out += "(";
-      for (const auto& it : v.items)
-        if (!it || !hash_key(*it, out, depth + 1)) return false;
-      out += ")";
-      return true;
-    default: return false;
+    return false;
   }
-}
+  static bool hash(const Value& v, uint64_t& out, int depth) {
+    if (v.hashed_) { out = v.hash_; return true; }
+    if (depth > 64) return false;
+    uint64_t h;
+    int64_t n;
+    if (as_integral(v, n)) {
+      h = mix(0x11, static_cast<uint64_t>(n));
+    } else {
+      switch (v.kind) {
+        case Kind::None: h = 0x22; break;
+        case Kind::Float: { uint64_t bits; std::memcpy(&bits, &v.f, 8); h = mix(0x33, bits); break; }
+        case Kind::Str: h = bytes_hash('s', v.text); break;
+        case Kind::Bytes: h = bytes_hash('b', v.text); break;
+        case Kind::Global: h = bytes_hash('g', v.text); break;
+        case Kind::Tuple:
+          h = 0x44;
+          for (const auto& it : v.items) {
+            uint64_t c;
+            if (!it || !hash(*it, c, depth + 1)) return false;
+            h = mix(h, c);
+          }
+          break;
+        default: return false;
+      }
+    }
+    v.hash_ = h;
+    v.hashed_ = true;
+    out = h;
+    return true;
+  }
+  static bool equal(const Value& a, const Value& b, int depth) {
+    if (&a == &b) return true;
+    if (depth > 64) return false;
+    int64_t x = 0, y = 0;
+    bool ia = as_integral(a, x), ib = as_integral(b, y);
+    if (ia || ib) return ia && ib && x == y;
+    if (a.kind != b.kind) return false;
+    switch (a.kind) {
+      case Kind::None: return true;
+      case Kind::Float: return a.f == b.f;
+      case Kind::Str: case Kind::Bytes: case Kind::Global: return a.text == b.text;
+      case Kind::Tuple:
+        if (a.items.size() != b.items.size()) return false;
+        for (size_t i = 0; i < a.items.size(); ++i)
+          if (!equal(*a.items[i], *b.items[i], depth + 1)) return false;
+        return true;
+      default: return false;
+    }
+  }
+};
 
 const Value* Value::get(const std::string& key) const {
   if (kind != Kind::Dict) return nullptr;
-  std::string k = "s" + std::to_string(key.size()) + ":" + key;
-  auto it = index_.find(k);
-  if (it != index_.end()) return entries[it->second].second.get();
-  if (index_.empty())  // a hand-built dict whose index was not kept
-    for (const auto& e : entries)
-      if (e.first && e.first->kind == Kind::Str && e.first->text == key) return e.second.get();
+  if (index_.size() == entries.size()) {
+    auto range = index_.equal_range(KeyOps::bytes_hash('s', key));
+    for (auto it = range.first; it != range.second; ++it) {
+      const Value& k = *entries[it->second].first;
+      if (k.kind == Kind::Str && k.text == key) return entries[it->second].second.get();
+    }
+    return nullptr;
+  }
+  for (const auto& e : entries)  // entries were edited by hand: scan
+    if (e.first && e.first->kind == Kind::Str && e.first->text == key) return e.second.get();
   return nullptr;
 }
 
 void Value::set(ValuePtr key, ValuePtr value) {
   if (kind != Kind::Dict) throw Error("pickle: setitem on a " + std::string(kind_name(kind)));
-  std::string k;
-  if (!key || !hash_key(*key, k, 0))
+  uint64_t h;
+  if (!key || !KeyOps::hash(*key, h, 0))
     throw Error("pickle: unhashable dict key (" + (key ? key->describe() : std::string("null")) + ")");
-  auto it = index_.find(k);
-  if (it != index_.end()) {
-    entries[it->second].second = std::move(value);
-    return;
+  if (index_.size() != entries.size()) {  // rebuild after hand edits
+    index_.clear();
+    for (size_t i = 0; i < entries.size(); ++i) {
+      uint64_t eh;
+      if (entries[i].first && KeyOps::hash(*entries[i].first, eh, 0)) index_.emplace(eh, i);
+    }
+    if (index_.size() != entries.size()) throw Error("pickle: dict holds an unhashable key");
   }
-  index_.emplace(std::move(k), entries.size());
+  auto range = index_.equal_range(h);
+  for (auto it = range.first; it != range.second; ++it) {
+    if (KeyOps::equal(*entries[it->second].first, *key, 0)) {
+      entries[it->second].second = std::move(value);
+      return;
+    }
+  }
+  index_.emplace(h, entries.size());
   entries.emplace_back(std::move(key), std::move(value));
 }
 
@@ -665,8 +722,9 @@ class VM {
       return;
     }
     if (target->kind == Kind::Dict) {
-      if (st->kind == Kind::Dict) {
-        for (auto& e : st->entries) dict_set(target, e.first, e.second);
+      // Instance attributes (e.g. a state_dict's _metadata), not items.
+      if (st->kind == Kind::Dict || st->kind == Kind::Tuple) {
+        target->state = st;
         return;
       }
       if (st->kind == Kind::None) return;
@@ -1134,6 +1192,10 @@ class Writer {
             value(*e.second, depth + 1);
           }
           op('u');
+        }
+        if (v.state) {
+          value(*v.state, depth + 1);
+          op('b');
         }
         break;
       case Kind::Array: array(v.array); break;

@@ -156,8 +156,9 @@ TEST(Checkpoint, TorchSavedVariety) {
       "sd['module.s'] = torch.tensor(3.25)\n"
       "sd['module.e'] = torch.zeros(0, 5)\n"
       "sd['module.p'] = torch.nn.Parameter(torch.ones(2, 2))\n"
+      "lin = torch.nn.Linear(2, 3).state_dict()\n"
       "obj = {'model': sd, 'epoch': 7, 'args': argparse.Namespace(lr=0.1, name='x'),\n"
-      "       'nested': {'a': {'b': torch.ones(2)}, 'lst': [torch.zeros(1), 3]}, 'best': 0.5}\n";
+      "       'nested': {'a': {'b': torch.ones(2)}, 'lst': [torch.zeros(1), 3]}, 'best': 0.5, 'lin': lin}\n";
   write_text(dir + "/gen.py", "import torch, collections, argparse\n" + gen + "torch.save(obj, '" + path + "')\n");
   std::string out;
   ASSERT_EQ(test::run_command(std::string(kPy) + " " + dir + "/gen.py", &out), 0) << out;
@@ -194,6 +195,18 @@ TEST(Checkpoint, TorchSavedVariety) {
   ASSERT_TRUE(args->state);
   EXPECT_DOUBLE_EQ(args->state->get("lr")->f, 0.1);
   EXPECT_TRUE(find(full.tensors, "nested.a.b"));
+  // A module state_dict keeps _metadata as an attribute, not as an item.
+  const pk::Value* lin = full.root->get("lin");
+  ASSERT_TRUE(lin);
+  EXPECT_EQ(lin->entries.size(), 2u);
+  ASSERT_TRUE(lin->state);
+  EXPECT_TRUE(lin->state->get("_metadata"));
+  o = {};
+  o.key = "lin";
+  TensorMap lt = read_checkpoint(path, o);
+  ASSERT_EQ(lt.size(), 2u);
+  EXPECT_EQ(lt[0].first, "weight");
+  EXPECT_EQ(lt[0].second.shape, (std::vector<int64_t>{3, 2}));
   EXPECT_TRUE(find(full.tensors, "nested.lst.0"));
   o = {};
   o.key = "nested.a";

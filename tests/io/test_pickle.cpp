@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -207,6 +208,29 @@ TEST(Pickle, HostileStreams) {
                         "(K\x01K\x02\x85" "cnumpy\ndtype\nX\x02\x00\x00\x00" "f4\x89\x88\x87R(K\x03X\x01\x00\x00\x00<NNNJ\xff\xff\xff\xff"
                         "J\xff\xff\xff\xffK\x00tb\x89U\x04" "abcdtb.");
   expect_format_error(bad, "4 data bytes for 2 elements");
+}
+
+TEST(Pickle, DictKeySemanticsAndCost) {
+  // {1: 'a', True: 'b', 1.0: 'c', (1, 'x'): 'd', (1, 'x'): 'e'} -> two keys, as in Python.
+  auto v = loads_str(BIN("\x80\x02}(K\x01X\x01\x00\x00\x00" "a\x88X\x01\x00\x00\x00" "bG?\xf0\x00\x00\x00\x00\x00\x00X\x01\x00\x00\x00"
+                         "cK\x01X\x01\x00\x00\x00x\x86X\x01\x00\x00\x00" "dK\x01X\x01\x00\x00\x00x\x86X\x01\x00\x00\x00" "eu."));
+  ASSERT_EQ(v->entries.size(), 2u);
+  EXPECT_EQ(v->entries[0].second->text, "c");
+  EXPECT_EQ(v->entries[1].second->text, "e");
+  // A 1 MB key reused through the memo in 200000 dicts must stay cheap.
+  std::string p = "\x80\x02X";
+  uint32_t n = 1 << 20;
+  for (int i = 0; i < 4; ++i) p += static_cast<char>((n >> (8 * i)) & 0xFF);
+  p += std::string(n, 'k');
+  p += "q\x01]q\x02(";
+  for (int i = 0; i < 200000; ++i) p += "}h\x01Ns";
+  p += "e.";
+  auto t0 = std::chrono::steady_clock::now();
+  auto w = loads_str(p);
+  double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_EQ(w->kind, pk::Kind::List);
+  ASSERT_EQ(w->items.size(), 200000u);
+  EXPECT_LT(secs, 5.0);
 }
 
 TEST(Pickle, WriterRoundTripOwnReader) {

@@ -43,7 +43,7 @@ struct Value {
   std::string text;                                    // Str (UTF-8), Bytes, Global/Object/Dtype name
   std::vector<ValuePtr> items;                         // List, Tuple, Set, Object args, PersId
   std::vector<std::pair<ValuePtr, ValuePtr>> entries;  // Dict (insertion order), Object dict items
-  ValuePtr state;                                      // Object: BUILD state (may be null)
+  ValuePtr state;                                      // BUILD state: Object state, Dict attributes (may be null)
   io::Array array;                                     // Array
   bool ordered = false;                                // Dict: came from / write as OrderedDict
 
@@ -74,7 +74,10 @@ struct Value {
   std::string describe() const;
 
  private:
-  std::unordered_map<std::string, size_t> index_;  // dict key -> position in entries
+  friend struct KeyOps;
+  std::unordered_multimap<uint64_t, size_t> index_;  // Dict: key hash -> position in entries
+  mutable uint64_t hash_ = 0;                        // cached hash of this value as a key
+  mutable bool hashed_ = false;
 };
 
 const char* kind_name(Kind k);
