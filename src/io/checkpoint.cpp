@@ -325,6 +325,7 @@ void write_checkpoint(const std::string& path, const TensorMap& tensors, const s
     const Array& a0 = kv.second;
     const char* stype = storage_name(a0.dtype);
     if (!stype) throw Error(path + ": tensor '" + kv.first + "' has dtype " + dtype_name(a0.dtype) + ", which torch cannot store");
+    if (!a0.data && a0.numel() > 0) throw Error(path + ": tensor '" + kv.first + "' has no data");
     size_t item = dtype_size(a0.dtype);
     // Keep views of a shared storage as views when the whole storage is valid for this dtype.
     bool view_ok = a0.data && a0.storage_bytes % item == 0 && a0.offset >= 0 && a0.strides.size() == a0.shape.size();
