@@ -1,0 +1,264 @@
+#include "codetalker/models/codetalker.h"
+
+#include <torch/torch.h>
+
+#include <cmath>
+
+#include "codetalker/io/error.h"
+#include "codetalker/nn/transformer.h"
+
+namespace codetalker {
+
+namespace tnn = torch::nn;
+
+// ---------------------------------------------------------------- encodings and masks
+
+torch::Tensor periodic_positional_table(int64_t d, int64_t period, int64_t max_len) {
+  auto pe = nn::sinusoid_table(period, d).unsqueeze(0);  // (1, period, d)
+  return pe.repeat({1, max_len / period + 1, 1});
+}
+
+torch::Tensor biased_causal_mask(int64_t n_head, int64_t T, int64_t period) {
+  // get_slopes_power_of_2: start = 2^(-2^-(log2(n)-3)), slopes start^(i+1). Other n: the
+  // original's interleaving rule for non powers of two.
+  std::function<std::vector<double>(int64_t)> slopes_for = [&](int64_t n) {
+    auto pow2 = [](int64_t m) {
+      const double start = std::pow(2.0, -std::pow(2.0, -(std::log2(static_cast<double>(m)) - 3)));
+      std::vector<double> s;
+      for (int64_t i = 0; i < m; ++i) s.push_back(start * std::pow(start, static_cast<double>(i)));
+      return s;
+    };
+    const double l = std::log2(static_cast<double>(n));
+    if (l == std::floor(l)) return pow2(n);
+    const int64_t closest = int64_t(1) << static_cast<int64_t>(std::floor(l));
+    auto s = pow2(closest);
+    auto extra = slopes_for(2 * closest);
+    for (size_t i = 0; i < extra.size() && static_cast<int64_t>(s.size()) < n; i += 2) s.push_back(extra[i]);
+    return s;
+  };
+  std::vector<float> slopes;
+  for (double s : slopes_for(n_head)) slopes.push_back(static_cast<float>(s));
+  auto i = torch::arange(T, torch::kLong).unsqueeze(1), j = torch::arange(T, torch::kLong).unsqueeze(0);
+  auto diff = i - j;
+  // -floor((i-j)/p) for j <= i, computed in integers then as float32 as the original table.
+  auto alibi = torch::where(diff >= 0, -torch::div(diff, period, "floor"), torch::zeros_like(diff)).to(torch::kFloat);
+  auto bias = torch::tensor(slopes).view({-1, 1, 1}) * alibi.unsqueeze(0);
+  auto causal = torch::zeros({T, T}).masked_fill(diff < 0, -std::numeric_limits<float>::infinity());
+  return causal.unsqueeze(0) + bias;
+}
+
+torch::Tensor alignment_mask(Variant dataset, int64_t T, int64_t S) {
+  auto i = torch::arange(T, torch::kLong).unsqueeze(1), s = torch::arange(S, torch::kLong).unsqueeze(0);
+  if (dataset == Variant::BIWI) return (s < 2 * i) | (s >= 2 * i + 2);
+  return s != i;
+}
+
+// ---------------------------------------------------------------- attention and decoder layer
+
+MultiheadAttentionImpl::MultiheadAttentionImpl(int64_t dim, int64_t heads_, double dropout_)
+    : heads(heads_), dropout(dropout_) {
+  in_proj_weight = register_parameter("in_proj_weight", torch::empty({3 * dim, dim}));
+  in_proj_bias = register_parameter("in_proj_bias", torch::zeros({3 * dim}));
+  out_proj = register_module("out_proj", tnn::Linear(dim, dim));
+  tnn::init::xavier_uniform_(in_proj_weight);
+  torch::NoGradGuard g;
+  out_proj->bias.zero_();
+}
+
+torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const torch::Tensor& kv,
+                                              const torch::Tensor& mask) {
+  const int64_t B = q_in.size(0), T = q_in.size(1), S = kv.size(1), E = q_in.size(2), hd = E / heads;
+  auto w = in_proj_weight.chunk(3, 0);
+  auto b = in_proj_bias.chunk(3, 0);
+  auto q = torch::linear(q_in, w[0], b[0]).view({B, T, heads, hd}).transpose(1, 2);
+  auto k = torch::linear(kv, w[1], b[1]).view({B, S, heads, hd}).transpose(1, 2);
+  auto v = torch::linear(kv, w[2], b[2]).view({B, S, heads, hd}).transpose(1, 2);
+  auto att = torch::matmul(q / std::sqrt(static_cast<double>(hd)), k.transpose(-2, -1));  // (B, h, T, S)
+  if (mask.defined()) {
+    torch::Tensor m = mask;
+    if (m.scalar_type() == torch::kBool)
+      m = torch::zeros(m.sizes(), att.options()).masked_fill(m, -std::numeric_limits<float>::infinity());
+    // A 3-D mask is (B*heads, T, S): with B = 1 one slice per head, as the original uses it.
+    att = att + (m.dim() == 3 ? m.view({-1, heads, T, S}) : m);
+  }
+  att = torch::dropout(torch::softmax(att, -1), dropout, is_training());
+  auto out = torch::matmul(att, v).transpose(1, 2).reshape({B, T, E});
+  return out_proj->forward(out);
+}
+
+DecoderLayerImpl::DecoderLayerImpl(int64_t dim, int64_t heads, int64_t ffn, double dropout_) : dropout(dropout_) {
+  self_attn = register_module("self_attn", MultiheadAttention(dim, heads, dropout_));
+  multihead_attn = register_module("multihead_attn", MultiheadAttention(dim, heads, dropout_));
+  linear1 = register_module("linear1", tnn::Linear(dim, ffn));
+  linear2 = register_module("linear2", tnn::Linear(ffn, dim));
+  auto ln = [&] { return tnn::LayerNorm(tnn::LayerNormOptions({dim}).eps(1e-5)); };
+  norm1 = register_module("norm1", ln());
+  norm2 = register_module("norm2", ln());
+  norm3 = register_module("norm3", ln());
+}
+
+torch::Tensor DecoderLayerImpl::forward(torch::Tensor x, const torch::Tensor& memory, const torch::Tensor& tgt_mask,
+                                        const torch::Tensor& memory_mask) {
+  const bool tr = is_training();
+  x = norm1->forward(x + torch::dropout(self_attn->forward(x, x, tgt_mask), dropout, tr));
+  x = norm2->forward(x + torch::dropout(multihead_attn->forward(x, memory, memory_mask), dropout, tr));
+  auto ff = linear2->forward(torch::dropout(torch::relu(linear1->forward(x)), dropout, tr));
+  return norm3->forward(x + torch::dropout(ff, dropout, tr));
+}
+
+// ---------------------------------------------------------------- CodeTalker
+
+CodeTalkerImpl::CodeTalkerImpl(const CodeTalkerConfig& c) : c_(c) {
+  const int64_t F = c.feature_dim;
+  if (c.n_head <= 0 || F % c.n_head) throw Error("stage II: feature_dim must be divisible by n_head");
+  if (c.period <= 0) throw Error("stage II: period must be positive");
+  if (c.vertice_dim != c.vq.in_dim)
+    throw Error("stage II: vertice_dim (" + std::to_string(c.vertice_dim) + ") differs from the stage-I in_dim (" +
+                std::to_string(c.vq.in_dim) + ")");
+  audio_encoder = register_module("audio_encoder", Wav2Vec2Model(c.wav2vec2));
+  audio_encoder->freeze_feature_extractor();
+  audio_feature_map = register_module("audio_feature_map", tnn::Linear(c.wav2vec2.hidden_size, F));
+  vertice_map = register_module("vertice_map", tnn::Linear(c.vertice_dim, F));
+  auto ppe_mod = std::make_shared<tnn::Module>();
+  ppe = ppe_mod->register_buffer("pe", periodic_positional_table(F, c.period));
+  ppe_dropout = ppe_mod->register_module("dropout", tnn::Dropout(c.dropout));
+  register_module("PPE", ppe_mod);
+  auto dec = std::make_shared<tnn::Module>();
+  auto layers = dec->register_module("layers", tnn::ModuleList());
+  for (int64_t i = 0; i < c.num_layers; ++i) {
+    layers_.push_back(DecoderLayer(F, c.n_head, 2 * F, c.dropout));
+    layers->push_back(layers_.back());
+  }
+  register_module("transformer_decoder", dec);
+  feat_map = register_module("feat_map", tnn::Linear(tnn::LinearOptions(F, c.vq.face_quan_num * c.vq.zquant_dim).bias(false)));
+  {
+    torch::NoGradGuard g;
+    feat_map->weight.zero_();  // the released code zero-initialises it
+  }
+  learnable_style_emb = register_module("learnable_style_emb", tnn::Embedding(c.n_subjects, F));
+  autoencoder = register_module("autoencoder", VQAutoEncoder(c.vq));
+  for (auto& p : autoencoder->parameters()) p.set_requires_grad(false);
+}
+
+void CodeTalkerImpl::train(bool on) {
+  torch::nn::Module::train(on);
+  autoencoder->eval();
+}
+
+torch::Tensor CodeTalkerImpl::add_ppe(const torch::Tensor& x) {
+  // pe[k mod period]: equal to the released buffer's first rows, for any length.
+  const int64_t T = x.size(1);
+  torch::Tensor pe = T <= ppe.size(1) ? ppe.slice(1, 0, T)
+                                      : ppe.index_select(1, torch::arange(T, torch::kLong).remainder(c_.period));
+  return ppe_dropout->forward(x + pe);
+}
+
+torch::Tensor CodeTalkerImpl::style_embedding(const Style& s) {
+  auto check = [&](int64_t i) {
+    if (i < 0 || i >= c_.n_subjects)
+      throw Error("condition index " + std::to_string(i) + " out of range (" + std::to_string(c_.n_subjects) +
+                  " training subjects)");
+  };
+  check(s.condition);
+  auto e = learnable_style_emb->weight[s.condition].view({1, 1, -1});
+  if (s.condition2) {
+    check(*s.condition2);
+    auto e2 = learnable_style_emb->weight[*s.condition2].view({1, 1, -1});
+    e = e * s.weight + e2 * (1 - s.weight);
+  }
+  return e;
+}
+
+torch::Tensor CodeTalkerImpl::decode_step(const torch::Tensor& inputs, const torch::Tensor& memory) {
+  const int64_t T = inputs.size(1);
+  auto tgt_mask = biased_causal_mask(c_.n_head, T, c_.period);
+  auto mem_mask = alignment_mask(c_.dataset, T, memory.size(1));
+  auto h = inputs;
+  for (auto& l : layers_) h = l->forward(h, memory, tgt_mask, mem_mask);
+  return feat_map->forward(h);
+}
+
+int64_t CodeTalkerImpl::frames_for_samples(int64_t samples) const {
+  const int64_t t50 = c_.wav2vec2.conv_frames(samples);
+  return c_.dataset == Variant::BIWI ? t50 / 2 : frames_30fps(t50);
+}
+
+torch::Tensor CodeTalkerImpl::audio_memory(const torch::Tensor& audio, int64_t frame_num, int64_t* frames) {
+  const AudioMode mode = c_.dataset == Variant::BIWI ? AudioMode::BIWI : AudioMode::Vocaset;
+  auto hidden = audio_encoder->forward(audio, mode, frame_num).last_hidden_state;
+  if (frames) *frames = c_.dataset == Variant::BIWI ? hidden.size(1) / 2 : hidden.size(1);
+  return audio_feature_map->forward(hidden);
+}
+
+torch::Tensor CodeTalkerImpl::loss(const torch::Tensor& audio, const torch::Tensor& tmpl, torch::Tensor vertices,
+                                   int64_t condition, double motion_weight, double reg_weight,
+                                   StageIILosses* report) {
+  const int64_t H = c_.vq.face_quan_num;
+  auto t = tmpl.unsqueeze(1);
+  int64_t frame_num = vertices.size(1);
+  auto memory = audio_memory(audio, frame_num, nullptr);
+  if (c_.dataset == Variant::BIWI && memory.size(1) < frame_num * 2) {
+    // Audio shorter than the motion: the motion is cut to the audio, as the original.
+    frame_num = memory.size(1) / 2;
+    vertices = vertices.slice(1, 0, frame_num);
+  }
+  if (frame_num == 0) throw Error("stage II: no frame left after aligning audio and motion");
+  // Targets: the frozen encoder's quantized (straight-through) codes, (1, T*H, C).
+  auto feat_q_gt = autoencoder->encode(vertices - t).z_q.permute({0, 2, 1}).detach();
+  auto style = style_embedding({condition, std::nullopt, 1.0});
+  // Teacher forcing: [template, M[:-1]] - template; the first input is vertice_map(0) incl. bias.
+  auto inputs = torch::cat({t, vertices.slice(1, 0, frame_num - 1)}, 1) - t;
+  inputs = add_ppe(vertice_map->forward(inputs) + style);
+  auto feat = decode_step(inputs, memory);
+  feat = feat.reshape({feat.size(0), feat.size(1) * H, -1});
+  auto q = autoencoder->quantize->forward(feat);
+  auto out = autoencoder->decode(q.z_q) + t;
+  auto loss_motion = torch::mse_loss(out, vertices);
+  auto loss_reg = torch::mse_loss(feat, feat_q_gt);
+  auto loss = motion_weight * loss_motion + reg_weight * loss_reg;
+  if (report) {
+    report->loss = loss.item<double>();
+    report->loss_motion = loss_motion.item<double>();
+    report->loss_reg = loss_reg.item<double>();
+    report->frames_used = frame_num;
+  }
+  return loss;
+}
+
+torch::Tensor CodeTalkerImpl::predict(const torch::Tensor& audio, const torch::Tensor& tmpl, const Style& s,
+                                      PredictTrace* trace) {
+  const int64_t H = c_.vq.face_quan_num;
+  auto t = tmpl.reshape({1, 1, -1});
+  if (t.size(2) != c_.vertice_dim)
+    throw Error("template has " + std::to_string(t.size(2) / 3) + " vertices, the model expects " +
+                std::to_string(c_.vertice_dim / 3));
+  auto style = style_embedding(s);
+  int64_t frames = 0;
+  auto memory = audio_memory(audio, 0, &frames);
+  if (frames <= 0) throw Error("audio too short for one animation frame");
+  if (trace) trace->audio_features = memory;
+  std::vector<torch::Tensor> fed_back;
+  auto seq = style;  // the first input has no vertice_map bias
+  torch::Tensor feat;
+  for (int64_t i = 0; i < frames; ++i) {
+    feat = decode_step(add_ppe(seq), memory);
+    feat = feat.reshape({1, feat.size(1) * H, -1});
+    auto q = autoencoder->quantize->forward(feat).z_q;
+    torch::Tensor v;
+    if (i == 0)
+      v = autoencoder->decode(torch::cat({q, q}, -1)).select(1, 0);  // a 1-frame decode needs 2 frames of codes
+    else
+      v = autoencoder->decode(q).select(1, -1);  // re-decodes the whole prefix, as released
+    if (trace) fed_back.push_back(v);
+    if (i != frames - 1) seq = torch::cat({seq, (vertice_map->forward(v) + style.squeeze(1)).unsqueeze(1)}, 1);
+  }
+  auto q = autoencoder->quantize->forward(feat);
+  if (trace) {
+    trace->feat_out = feat;
+    trace->indices = q.indices;
+    trace->step_frames = torch::cat(fed_back, 0);
+  }
+  return (autoencoder->decode(q.z_q) + t).squeeze(0);
+}
+
+}  // namespace codetalker

@@ -1,0 +1,160 @@
+// Stage II against the original implementation's outputs in ../shared/golden.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "codetalker/io/npy.h"
+#include "codetalker/models/state_dict.h"
+#include "codetalker/train/stage2.h"
+#include "test_support.h"
+
+using namespace codetalker;
+
+namespace {
+
+torch::Tensor npy(const std::string& path) { return to_tensor(io::read_npy(path)); }
+double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
+nlohmann::json read_json(const std::string& path) {
+  std::ifstream f(path);
+  return nlohmann::json::parse(f);
+}
+
+struct Case {
+  const char* golden;
+  const char* ckpt;
+  const char* dataset;
+  const char* stage1;
+  const char* stage2;
+};
+const Case kCases[] = {
+    {"golden-tiny-100/vocaset", "ckpt-tiny-100", "vocaset", "vocaset/vocaset_stage1.pth.tar", "vocaset/vocaset_stage2.pth.tar"},
+    {"golden-tiny-100/BIWI", "ckpt-tiny-100", "BIWI", "BIWI/biwi_stage1.pth.tar", "BIWI/biwi_stage2.pth.tar"},
+    {"golden-tiny-real/vocaset", "ckpt-tiny-real", "vocaset", "vocaset/vocaset_stage1.pth.tar", "vocaset/vocaset_stage2.pth.tar"},
+};
+
+class Stage2Parity : public ::testing::TestWithParam<Case> {
+ protected:
+  void SetUp() override {
+    const Case& c = GetParam();
+    dir_ = test::shared_path(std::string("golden/") + c.golden);
+    ck_ = test::shared_path(std::string("golden/") + c.ckpt);
+    if (dir_.empty() || ck_.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
+    cfg_ = io::Config::load(ck_ + "/config/" + c.dataset + "/stage2.yaml");
+    register_extra_keys(cfg_);
+    paths_ = {ck_ + "/" + c.stage2, ck_ + "/" + c.stage1, ck_ + "/facebook/wav2vec2-base-960h"};
+    manifest_ = read_json(dir_ + "/manifest.json");
+    audio_ = npy(dir_ + "/input/audio_input.npy").reshape({1, -1});
+    template_ = npy(dir_ + "/input/template.npy").reshape({1, -1});
+  }
+  std::string dir_, ck_;
+  io::Config cfg_;
+  StageIIPaths paths_;
+  nlohmann::json manifest_;
+  torch::Tensor audio_, template_;
+};
+
+TEST_P(Stage2Parity, PredictMatchesCodesAndVertices) {
+  CodeTalker m = load_codetalker(cfg_, paths_);
+  m->eval();
+  torch::NoGradGuard ng;
+  Style style{condition_index(cfg_, manifest_["condition"].get<std::string>()), std::nullopt, 1.0};
+  PredictTrace trace;
+  auto out = m->predict(audio_, template_, style, &trace);
+  const std::string p = dir_ + "/stage2_predict/";
+  auto gold = npy(p + "vertices.npy");
+  ASSERT_EQ(out.sizes(), gold.sizes());
+  EXPECT_TRUE(torch::equal(trace.indices, npy(p + "indices.npy").to(torch::kLong))) << "code indices differ";
+  const double scale = max_abs(gold - template_);
+  EXPECT_LE(max_abs(out - gold), 1e-4 * scale) << "max |vertex diff|, scale " << scale;
+  auto steps = npy(p + "step_frames.npy");
+  EXPECT_LE(max_abs(trace.step_frames - steps), 1e-4 * max_abs(steps));
+  auto mem = npy(p + "audio_feature_map_out.npy");
+  EXPECT_LE(max_abs(trace.audio_features - mem), 1e-4 * max_abs(mem));
+}
+
+TEST_P(Stage2Parity, StyleInterpolationMatches) {
+  CodeTalker m = load_codetalker(cfg_, paths_);
+  m->eval();
+  torch::NoGradGuard ng;
+  auto sj = read_json(dir_ + "/stage2_style/style.json");
+  Style style{condition_index(cfg_, sj["condition"].get<std::string>()),
+              condition_index(cfg_, sj["condition2"].get<std::string>()), sj["style_weight"].get<double>()};
+  auto out = m->predict(audio_, template_, style);
+  auto gold = npy(dir_ + "/stage2_style/vertices.npy");
+  ASSERT_EQ(out.sizes(), gold.sizes());
+  EXPECT_LE(max_abs(out - gold), 1e-4 * max_abs(gold - template_));
+}
+
+TEST_P(Stage2Parity, OneTrainingStepMatchesLossesGradientsAndWeights) {
+  cfg_.set("dropout", "0");
+  CodeTalker m = load_codetalker(cfg_, paths_);
+  m->train();
+  std::vector<torch::Tensor> trainable;
+  for (auto& p : m->parameters())
+    if (p.requires_grad()) trainable.push_back(p);
+  torch::optim::Adam opt(trainable, torch::optim::AdamOptions(cfg_.get_double("base_lr")));
+  auto gold = read_json(dir_ + "/stage2_train/losses.json");
+  StageIILosses l;
+  auto loss = m->loss(audio_, template_, npy(dir_ + "/input/s2_vertices.npy").unsqueeze(0),
+                      condition_index(cfg_, manifest_["condition"].get<std::string>()), gold["motion_weight"].get<double>(),
+                      gold["reg_weight"].get<double>(), &l);
+  opt.zero_grad();
+  loss.backward();
+  EXPECT_EQ(l.frames_used, gold["frames_used"].get<int64_t>());
+  for (const char* k : {"loss", "loss_motion", "loss_reg"}) {
+    const double g = gold[k].get<double>(), ours = k == std::string("loss") ? l.loss : k == std::string("loss_motion") ? l.loss_motion : l.loss_reg;
+    EXPECT_NEAR(ours, g, 1e-5 * std::abs(g)) << k;
+  }
+  std::map<std::string, torch::Tensor> params;
+  for (auto& kv : m->named_parameters()) params[kv.key()] = kv.value();
+  auto grads = read_state_dict_file(dir_ + "/stage2_train/grads.pth");
+  ASSERT_GT(grads.size(), 10u);
+  for (auto& kv : grads) {
+    ASSERT_TRUE(params.count(kv.first)) << kv.first;
+    auto g = to_tensor(kv.second);
+    const auto& ours = params[kv.first].grad();
+    ASSERT_TRUE(ours.defined()) << "no gradient for " << kv.first;
+    EXPECT_LE(max_abs(ours - g), 1e-4 * max_abs(g) + 1e-12) << kv.first;
+  }
+  for (auto& kv : params) {
+    if (!kv.second.grad().defined() || kv.second.grad().abs().max().item<double>() == 0) continue;
+    EXPECT_TRUE(std::any_of(grads.begin(), grads.end(), [&](auto& g) { return g.first == kv.first; }))
+        << "unexpected gradient for " << kv.first;
+  }
+  opt.step();
+  const double lr = cfg_.get_double("base_lr");
+  int checked = 0;
+  for (auto& kv : read_state_dict_file(dir_ + "/stage2_train/state_dict.pth.tar")) {
+    if (!params.count(kv.first) || !params[kv.first].requires_grad()) continue;
+    EXPECT_LE(max_abs(params[kv.first].detach() - to_tensor(kv.second)), 3 * lr) << kv.first;
+    ++checked;
+  }
+  EXPECT_GT(checked, 10);
+}
+
+INSTANTIATE_TEST_SUITE_P(Golden, Stage2Parity, ::testing::ValuesIn(kCases),
+                         [](const ::testing::TestParamInfo<Case>& p) {
+                           std::string n = p.param.golden;
+                           for (char& ch : n)
+                             if (!isalnum(static_cast<unsigned char>(ch))) ch = '_';
+                           return n;
+                         });
+
+TEST(Stage2Masks, BiasedMaskEqualsTheReleasedTableFormula) {
+  auto m = biased_causal_mask(4, 65, 30);
+  EXPECT_TRUE(std::isinf(m[0][0][1].item<float>()));
+  EXPECT_EQ(m[0][40][5].item<float>(), -0.25f * 1);   // floor(35/30) = 1
+  EXPECT_EQ(m[1][64][0].item<float>(), -0.0625f * 2);  // floor(64/30) = 2
+  EXPECT_EQ(m[3][10][10].item<float>(), 0.0f);
+  auto long_mask = biased_causal_mask(4, 700, 25);  // beyond the original's 600
+  EXPECT_EQ(long_mask[0][699][0].item<float>(), -0.25f * 27);
+  auto a = alignment_mask(Variant::BIWI, 3, 6);
+  EXPECT_FALSE(a[1][2].item<bool>());
+  EXPECT_FALSE(a[1][3].item<bool>());
+  EXPECT_TRUE(a[1][4].item<bool>());
+}
+
+}  // namespace
