@@ -1,4 +1,5 @@
 #include "codetalker/train/stage1.h"
+#include "codetalker/train/stage2.h"
 #include "codetalker/io/error.h"
 #include "command.h"
 #include "config_args.h"
@@ -17,7 +18,11 @@ Command train_command() {
                 train_stage1(cfg, {g.quiet});
                 return 0;
               }
-              throw Error(args->path + ": arch '" + arch + "' is not trainable yet (stage II training: issue 5)");
+              if (arch == "stage2") {
+                train_stage2(cfg, {g.quiet});
+                return 0;
+              }
+              throw Error(args->path + ": unknown arch '" + arch + "' (expected stage1_vocaset, stage1_BIWI or stage2)");
             };
           }};
 }

@@ -30,5 +30,7 @@ Command selfcheck_command();
 Command train_command();
 Command test_command();
 Command reconstruct_command();
+Command predict_command();
+Command audio_features_command();
 
 }  // namespace codetalker::cli

@@ -6,7 +6,9 @@ const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
       train_command(),
       test_command(),
+      predict_command(),
       reconstruct_command(),
+      audio_features_command(),
       selfcheck_command(),
   };
   return all;

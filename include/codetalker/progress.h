@@ -16,6 +16,7 @@ class Progress {
   // Advance to `done` units; `detail` is appended (e.g. "loss 0.123").
   void update(int64_t done, const std::string& detail = "");
   void finish(const std::string& detail = "");
+  void set_total(int64_t total) { total_ = total; }
   bool enabled() const { return enabled_; }
   double elapsed_seconds() const;
 

@@ -226,7 +226,7 @@ torch::Tensor CodeTalkerImpl::loss(const torch::Tensor& audio, const torch::Tens
 }
 
 torch::Tensor CodeTalkerImpl::predict(const torch::Tensor& audio, const torch::Tensor& tmpl, const Style& s,
-                                      PredictTrace* trace) {
+                                      PredictTrace* trace, const std::function<void(int64_t, int64_t)>& on_frame) {
   const int64_t H = c_.vq.face_quan_num;
   auto t = tmpl.reshape({1, 1, -1});
   if (t.size(2) != c_.vertice_dim)
@@ -251,6 +251,7 @@ torch::Tensor CodeTalkerImpl::predict(const torch::Tensor& audio, const torch::T
       v = autoencoder->decode(q).select(1, -1);  // re-decodes the whole prefix, as released
     if (trace) fed_back.push_back(v);
     if (i != frames - 1) seq = torch::cat({seq, (vertice_map->forward(v) + style.squeeze(1)).unsqueeze(1)}, 1);
+    if (on_frame) on_frame(i + 1, frames);
   }
   auto q = autoencoder->quantize->forward(feat);
   if (trace) {

@@ -12,7 +12,6 @@
 
 #include "codetalker/data/dataset.h"
 #include "codetalker/io/error.h"
-#include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/progress.h"
@@ -191,18 +190,6 @@ torch::Tensor reconstruct_sequence(VQAutoEncoder& m, const torch::Tensor& vertic
   VQOutput out = m->forward(vertices.unsqueeze(0).to(torch::kFloat), tmpl.reshape({1, -1}).to(torch::kFloat));
   if (codes) *codes = out.quant.indices.reshape({-1, c.face_quan_num});
   return out.recon.squeeze(0);
-}
-
-torch::Tensor load_template(const std::string& path) {
-  const std::string ext = fs::path(path).extension().string();
-  if (ext == ".npy") {
-    io::Array a = io::read_npy(path);
-    if (!(a.ndim() == 1 && a.shape[0] % 3 == 0) && !(a.ndim() == 2 && a.shape[1] == 3))
-      throw FormatError(path, "template must have shape (V, 3) or (V*3,), got " + a.shape_str());
-    return to_tensor(a.astype(io::DType::F32)).reshape({-1});
-  }
-  io::Mesh mesh = io::read_mesh(path);
-  return torch::tensor(mesh.vertices, torch::kFloat);
 }
 
 }  // namespace codetalker

@@ -11,6 +11,7 @@
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/modules/normalization.h>
 
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -96,8 +97,10 @@ class CodeTalkerImpl : public torch::nn::Module {
                      double motion_weight, double reg_weight, StageIILosses* report);
 
   // The released predict() exactly: (T, V*3) with the template added.
+  // `on_frame(done, total)` is called after each autoregressive step.
   torch::Tensor predict(const torch::Tensor& audio, const torch::Tensor& tmpl, const Style& style,
-                        PredictTrace* trace = nullptr);
+                        PredictTrace* trace = nullptr,
+                        const std::function<void(int64_t, int64_t)>& on_frame = {});
 
   // Frames predict() will produce for `samples` of 16 kHz audio (0 if too short).
   int64_t frames_for_samples(int64_t samples) const;

@@ -64,7 +64,4 @@ namespace codetalker {
 torch::Tensor reconstruct_sequence(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
                                    torch::Tensor* codes = nullptr);
 
-// A template from a mesh (.ply/.obj) or an .npy of shape (V,3) or (V*3,), as (V*3) float32.
-torch::Tensor load_template(const std::string& path);
-
 }  // namespace codetalker

@@ -1,0 +1,99 @@
+#include <cstdio>
+#include <filesystem>
+
+#include "codetalker/codetalker.h"
+#include "codetalker/io/config.h"
+#include "codetalker/io/error.h"
+#include "codetalker/io/mesh.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/progress.h"
+#include "command.h"
+#include "template_args.h"
+
+namespace fs = std::filesystem;
+
+namespace codetalker::cli {
+
+namespace {
+
+struct PredictArgs {
+  std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh;
+  double style_weight = 1.0;
+  TemplateArgs face;
+  std::vector<std::string> overrides;
+};
+
+// demo.yaml keys (the original demo.py) fill in what the flags leave out.
+void apply_demo_keys(PredictArgs& a, const io::Config& cfg) {
+  auto take = [&](std::string& field, const char* key) {
+    if (field.empty() && cfg.has(key) && !cfg.is_null(key)) field = cfg.get_string(key);
+  };
+  take(a.checkpoint, "model_path");
+  take(a.wav, "demo_wav_path");
+  take(a.condition, "condition");
+  if (!a.face.given() && cfg.has("subject") && !cfg.is_null("subject")) {
+    a.face.templates = (fs::path(cfg.get_string("data_root")) / cfg.get_string("template_file", "templates.pkl")).string();
+    a.face.subject = cfg.get_string("subject");
+  }
+  if (a.out.empty() && cfg.has("demo_npy_save_folder") && !cfg.is_null("demo_npy_save_folder") && !a.wav.empty())
+    a.out = (fs::path(cfg.get_string("demo_npy_save_folder")) / (fs::path(a.wav).stem().string() + ".npy")).string();
+}
+
+}  // namespace
+
+Command predict_command() {
+  return {"predict", "Animate a face from a speech clip with a trained stage-II model",
+          [](CLI::App& sub, const GlobalOptions& g) {
+            auto a = std::make_shared<PredictArgs>();
+            sub.add_option("--config", a->config, "Stage-II or demo config")->required()->check(CLI::ExistingFile);
+            sub.add_option("--checkpoint", a->checkpoint, "Stage-II checkpoint (default: the config's model_path)");
+            sub.add_option("--vqvae", a->vqvae, "Stage-I checkpoint (default: vqvae_pretrained_path)");
+            sub.add_option("--wav2vec2", a->wav2vec2, "Hugging Face wav2vec2 folder (architecture only)");
+            sub.add_option("--wav", a->wav, "Speech clip (any format libsndfile reads)");
+            a->face.add_to(sub);
+            sub.add_option("--condition", a->condition, "Speaking style: a training subject");
+            sub.add_option("--condition2", a->condition2, "Second style for interpolation");
+            sub.add_option("--style-weight", a->style_weight, "W in W*e(condition) + (1-W)*e(condition2)")
+                ->check(CLI::Range(0.0, 1.0));
+            sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
+            sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
+            sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir uses (default: --template)");
+            sub.add_option("overrides", a->overrides, "KEY VALUE config overrides");
+            return [a, &g]() {
+              io::Config cfg = io::Config::load(a->config);
+              apply_demo_keys(*a, cfg);
+              if (a->checkpoint.empty()) throw Error("no stage-II checkpoint: --checkpoint or model_path in the config");
+              if (a->wav.empty()) throw Error("no speech clip: --wav or demo_wav_path in the config");
+              if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
+              if (a->out.empty()) throw Error("no output: --out FILE.npy");
+              Animator anim({a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides});
+              Progress progress("predict", 0, "frames", g.quiet);
+              auto tmpl = a->face.load();
+              Animation res = anim.animate_file(a->wav, tmpl, {a->condition, a->condition2, a->style_weight},
+                                                [&](int64_t done, int64_t total) {
+                                                  progress.set_total(total);
+                                                  progress.update(done);
+                                                });
+              progress.finish();
+              if (!fs::path(a->out).parent_path().empty()) fs::create_directories(fs::path(a->out).parent_path());
+              io::write_npy(a->out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              if (!a->obj_dir.empty()) {
+                auto faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
+                if (faces.empty()) throw Error("--obj-dir needs faces: give --mesh FILE.ply (or a mesh --template)");
+                fs::create_directories(a->obj_dir);
+                for (int64_t t = 0; t < res.frames; ++t) {
+                  char name[32];
+                  std::snprintf(name, sizeof name, "frame_%05lld.obj", static_cast<long long>(t));
+                  io::write_obj_vertices((fs::path(a->obj_dir) / name).string(), res.vertices.data() + t * res.vertex_dim,
+                                         res.vertex_dim / 3, faces);
+                }
+              }
+              if (!g.quiet)
+                std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps (%lld vertices)\n", a->out.c_str(),
+                             static_cast<long long>(res.frames), res.fps, static_cast<long long>(res.vertex_dim / 3));
+              return 0;
+            };
+          }};
+}
+
+}  // namespace codetalker::cli

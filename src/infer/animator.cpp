@@ -1,0 +1,64 @@
+#include "codetalker/codetalker.h"
+
+#include <torch/torch.h>
+
+#include "codetalker/io/audio.h"
+#include "codetalker/io/error.h"
+#include "codetalker/train/stage2.h"
+
+namespace codetalker {
+
+struct Animator::Impl {
+  io::Config cfg;
+  CodeTalker model{nullptr};
+  std::vector<std::string> subjects;
+  std::string dataset;
+};
+
+Animator::Animator(const AnimatorOptions& o) : impl_(std::make_unique<Impl>()) {
+  impl_->cfg = io::Config::load(o.config);
+  register_extra_keys(impl_->cfg);
+  impl_->cfg.merge_overrides(o.overrides);
+  impl_->model = load_codetalker(impl_->cfg, {o.checkpoint, o.vqvae, o.wav2vec2});
+  impl_->model->eval();
+  impl_->subjects = impl_->cfg.get_string_list("train_subjects");
+  impl_->dataset = impl_->cfg.get_string("dataset");
+}
+
+Animator::~Animator() = default;
+Animator::Animator(Animator&&) noexcept = default;
+Animator& Animator::operator=(Animator&&) noexcept = default;
+
+const std::vector<std::string>& Animator::conditions() const { return impl_->subjects; }
+int64_t Animator::vertex_dim() const { return impl_->model->config().vertice_dim; }
+double Animator::fps() const { return impl_->dataset == "BIWI" ? 25.0 : 30.0; }
+const std::string& Animator::dataset() const { return impl_->dataset; }
+
+Animation Animator::animate(const std::vector<float>& speech, const std::vector<float>& tmpl, const StyleChoice& s,
+                            const std::function<void(int64_t, int64_t)>& on_frame) const {
+  if (static_cast<int64_t>(tmpl.size()) != vertex_dim())
+    throw Error("template has " + std::to_string(tmpl.size() / 3) + " vertices, the model expects " +
+                std::to_string(vertex_dim() / 3));
+  const int64_t frames = impl_->model->frames_for_samples(static_cast<int64_t>(speech.size()));
+  if (frames <= 0)
+    throw Error("audio too short: " + std::to_string(speech.size()) + " samples at 16 kHz give no animation frame");
+  Style style{condition_index(impl_->cfg, s.condition), std::nullopt, s.weight};
+  if (!s.condition2.empty()) style.condition2 = condition_index(impl_->cfg, s.condition2);
+  torch::NoGradGuard ng;
+  auto audio = torch::tensor(io::normalize_speech(speech)).unsqueeze(0);
+  auto t = torch::tensor(tmpl).unsqueeze(0);
+  auto out = impl_->model->predict(audio, t, style, nullptr, on_frame).contiguous();
+  Animation a;
+  a.frames = out.size(0);
+  a.vertex_dim = out.size(1);
+  a.fps = fps();
+  a.vertices.assign(out.data_ptr<float>(), out.data_ptr<float>() + out.numel());
+  return a;
+}
+
+Animation Animator::animate_file(const std::string& wav, const std::vector<float>& tmpl, const StyleChoice& s,
+                                 const std::function<void(int64_t, int64_t)>& on_frame) const {
+  return animate(io::load_speech_16k(wav).samples, tmpl, s, on_frame);
+}
+
+}  // namespace codetalker
