@@ -8,6 +8,7 @@ PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libtorch-dev libopenblas-dev          # tensors/autograd; OpenBLAS, not the 30x slower reference BLAS
   libsndfile1-dev libsoxr-dev           # audio decode + resampling
+  libcairo2-dev                         # PNG/SVG plots (eval, lipdist, codebook usage)
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer + sanitizers for tests/fuzz

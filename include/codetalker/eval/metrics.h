@@ -1,0 +1,147 @@
+// Quantitative evaluation as the released CodeTalker script computes it
+// (SPEC §5): LVE, FDD, plus MVE; and the stage-I reconstruction error.
+//
+// All sequences are (T, V*3) or (T, V, 3) float arrays in the dataset's units
+// (BIWI/VOCASET: metres after the released preprocessing). Values are raw
+// (unscaled); the paper multiplies LVE by 1e4 (BIWI) and FDD by 1e5.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace codetalker::eval {
+
+// A loaded vertex sequence: T frames of V vertices, xyz interleaved.
+struct Motion {
+  int64_t frames = 0, vertices = 0;
+  std::vector<float> data;  // frames * vertices * 3
+  const float* frame(int64_t t) const { return data.data() + t * vertices * 3; }
+};
+
+// Reads a .npy of shape (T, V*3), (T, V, 3) (or (V*3,)/(V,3) as one frame),
+// keeping every `stride`-th frame (VOCASET ground truth is 60 fps: stride 2).
+// Non-finite values, a wrong V (when expected_vertices > 0) or a bad shape
+// are FormatErrors naming the file.
+Motion load_motion(const std::string& path, int64_t expected_vertices = 0, int64_t stride = 1);
+// Throws FormatError(name, ...) at the first NaN/Inf (naming frame and vertex).
+void check_finite(const Motion& m, const std::string& name);
+
+// ---- per-sequence building blocks (inputs must have equal T and V) ----
+
+// Per frame: max over `lip` of the squared L2 distance gt-pred (no sqrt).
+std::vector<double> lip_max_sq_error(const Motion& gt, const Motion& pred, const std::vector<int64_t>& lip);
+// s = mean over `upper` of std over time (population) of ||M_t,v - template_v||^2.
+double upper_face_dynamics(const Motion& m, const std::vector<float>& template_v, const std::vector<int64_t>& upper);
+// Per frame: mean over all vertices of ||gt - pred||.
+std::vector<double> mean_vertex_error(const Motion& gt, const Motion& pred);
+
+struct SequenceMetrics {
+  std::string stem;       // ground-truth file stem, e.g. "F2_e37"
+  std::string subject;    // "F2"
+  std::string condition;  // training subject the prediction was conditioned on
+  std::string pred_path;
+  int64_t frames = 0;       // frames evaluated (= ground-truth frames)
+  int64_t pred_frames = 0;  // frames in the prediction file before the cut
+  double lve = 0;           // mean over this sequence's frames of the per-frame lip max
+  double lve_sum = 0;       // sum of the per-frame lip max (for frame-weighted totals)
+  double s_gt = 0, s_pred = 0, fdd = 0;  // fdd = s_gt - s_pred
+  double mve = 0, mve_sum = 0;
+};
+
+// Evaluates one pair: the prediction is cut to the ground-truth length (it
+// must not be shorter: FormatError naming pred_name).
+SequenceMetrics evaluate_sequence(const Motion& gt, const Motion& pred, const std::vector<float>& template_v,
+                                  const std::vector<int64_t>& lip, const std::vector<int64_t>& upper,
+                                  const std::string& pred_name = "prediction");
+
+struct Aggregate {
+  int64_t frames = 0, sequences = 0;
+  double lve = 0;  // frame-weighted: mean over all frames of all sequences
+  double fdd = 0;  // mean over sequences of (s_gt - s_pred)
+  double mve = 0;  // frame-weighted
+};
+Aggregate aggregate(const std::vector<SequenceMetrics>& seqs);
+
+enum class Dataset { Auto, Vocaset, BIWI };
+Dataset parse_dataset(const std::string& s);  // "vocaset" / "BIWI" (any case) / "auto"
+const char* dataset_name(Dataset d);
+// Vocaset for 5023 vertices, BIWI for 23370, else Auto.
+Dataset dataset_from_vertices(int64_t v);
+
+struct EvalOptions {
+  std::string pred_dir, gt_dir;
+  std::string templates;  // templates.pkl, or a folder of <subject>.ply/.obj
+  std::string lip_region, upper_region;  // specs for read_region ("" = dataset default next to gt_dir)
+  bool one_based = false;
+  std::vector<std::string> subjects;  // empty: every subject in gt_dir
+  int sentence_min = 0, sentence_max = 1 << 30;
+  std::string condition = "self";  // "self", "all", or a training subject
+  bool allow_missing = false;
+  Dataset dataset = Dataset::Auto;  // Vocaset: ground truth decimated [::2]
+  std::function<void(int64_t done, int64_t total)> progress;
+};
+
+struct EvalResult {
+  Dataset dataset = Dataset::Auto;
+  std::string lip_region, upper_region;  // what was used
+  int64_t lip_vertices = 0, upper_vertices = 0, gt_stride = 1;
+  std::vector<SequenceMetrics> sequences;
+  Aggregate total;
+  std::map<std::string, Aggregate> per_subject, per_condition;
+  std::vector<std::string> missing;  // expected prediction files not found (only with allow_missing)
+};
+
+// Runs the whole evaluation. Missing predictions are an Error listing every
+// missing file unless allow_missing (then they are listed in the result).
+// No ground truth matching the filters is an Error too.
+EvalResult evaluate(const EvalOptions& opts);
+
+// {"lve","fdd","mve","frames","sequences", "per_subject", "per_condition", "per_sequence", ...}
+std::string eval_result_json(const EvalResult& r);
+// The paper-unit table (LVE x1e-4 BIWI / x1e-5 VOCASET, FDD x1e-5) and raw values.
+std::string format_eval_table(const EvalResult& r);
+
+// ---- stage-I reconstruction error (supplement Table 2) ----
+
+struct ReconSequence {
+  std::string stem, pred_path;
+  int64_t gt_frames = 0, pred_frames = 0, frames = 0;  // frames = min(gt, pred)
+  double l1 = 0;   // mean |pred - gt| over frames * V * 3 coordinates (the stage-I training loss)
+  double mse = 0;  // mean (pred - gt)^2 over frames * V * 3 coordinates
+  double l2 = 0;   // mean over frames * V of ||pred_v - gt_v|| (Euclidean)
+};
+struct ReconResult {
+  Dataset dataset = Dataset::Auto;
+  int64_t gt_stride = 1;
+  std::vector<ReconSequence> sequences;
+  int64_t frames = 0;
+  double l1 = 0, mse = 0, l2 = 0;  // frame-weighted over all sequences
+  std::vector<std::string> missing;
+};
+struct ReconOptions {
+  std::string pred_dir;  // a stage-I `test` save folder (its npy/ subfolder) or a folder of <stem>.npy
+  std::string gt_dir;
+  std::vector<std::string> subjects;
+  int sentence_min = 0, sentence_max = 1 << 30;
+  bool allow_missing = false;
+  Dataset dataset = Dataset::Auto;
+  std::function<void(int64_t done, int64_t total)> progress;
+};
+ReconResult evaluate_recon(const ReconOptions& opts);
+std::string recon_result_json(const ReconResult& r);
+std::string format_recon_table(const ReconResult& r);
+
+// ---- naming helpers (SPEC §1) ----
+// subject = stem without its last '_'-part; sentence = int of the last two characters (-1 if not digits).
+std::string subject_of(const std::string& stem);
+int sentence_of(const std::string& stem);
+// "37-40" or "37" -> [min, max]; FormatError("--sentences", ...) otherwise.
+void parse_sentence_range(const std::string& s, int& lo, int& hi);
+
+// Times the metric kernels on synthetic BIWI-sized data; returns a small table.
+std::string bench_eval(int64_t frames = 100, int64_t vertices = 23370, int repeats = 3);
+
+}  // namespace codetalker::eval
