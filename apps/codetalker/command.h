@@ -27,5 +27,7 @@ const std::vector<Command>& commands();
 
 // Subcommand definitions (one per cmd_*.cpp).
 Command selfcheck_command();
+Command eval_command();
+Command lipdist_command();
 
 }  // namespace codetalker::cli

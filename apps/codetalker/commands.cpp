@@ -5,6 +5,8 @@ namespace codetalker::cli {
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
       selfcheck_command(),
+      eval_command(),
+      lipdist_command(),
   };
   return all;
 }

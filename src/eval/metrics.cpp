@@ -490,7 +490,9 @@ std::string format_eval_table(const EvalResult& r) {
     o << line;
   };
   for (const auto& kv : r.per_subject) row("subject " + kv.first, kv.second);
-  if (r.per_condition.size() > 1)
+  bool cross = std::any_of(r.sequences.begin(), r.sequences.end(),
+                           [](const SequenceMetrics& s) { return s.condition != s.subject; });
+  if (cross)
     for (const auto& kv : r.per_condition) row("condition " + kv.first, kv.second);
   row("all", r.total);
   o << "raw: LVE " << fmt("%.6e", r.total.lve) << "  FDD " << fmt("%.6e", r.total.fdd) << "  MVE "

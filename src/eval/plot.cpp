@@ -77,7 +77,12 @@ void render(const std::string& path, int w, int h, const std::function<void(cair
 
 std::string tick_label(double v, double step) {
   char buf[32];
-  int decimals = step >= 1 ? 0 : std::min(6, static_cast<int>(std::ceil(-std::log10(step) - 1e-9)));
+  int decimals = 0;  // fewest decimals that show the step exactly (0.25 -> 2)
+  while (decimals < 6) {
+    double scaled = step * std::pow(10.0, decimals);
+    if (std::fabs(scaled - std::round(scaled)) < 1e-6 * std::max(1.0, scaled)) break;
+    ++decimals;
+  }
   if (std::fabs(v) >= 1e5 || (v != 0 && std::fabs(v) < 1e-4))
     std::snprintf(buf, sizeof buf, "%.2g", v);
   else

@@ -78,6 +78,8 @@ TEST(EvalPlot, NiceTicksCoverTheRange) {
   EXPECT_GE(u.front(), -0.013);
   EXPECT_LE(u.back(), 0.027 + 1e-12);
   EXPECT_NEAR(u[1] - u[0], 0.01, 1e-12);
+  auto w = nice_ticks(0, 2, 8);
+  EXPECT_NEAR(w[1] - w[0], 0.25, 1e-12);
 }
 
 TEST(EvalPlot, LinePlotFormatsAndBadInput) {

@@ -1,0 +1,90 @@
+// End-to-end checks of `codetalker eval` and `codetalker lipdist`.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "codetalker/io/array.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/io/pickle.h"
+#include "test_support.h"
+
+using namespace codetalker;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string slurp(const std::string& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+// T frames of V vertices; vertex 1 moves by `off` in z.
+void save_seq(const std::string& path, int T, int V, float off) {
+  std::vector<float> v(static_cast<size_t>(T * V * 3), 0.f);
+  for (int t = 0; t < T; ++t) v[static_cast<size_t>((t * V + 1) * 3 + 2)] = off;
+  io::write_npy(path, io::Array::from_floats(v, {T, V * 3}));
+}
+
+std::string cli() { return CODETALKER_CLI; }
+
+}  // namespace
+
+TEST(CliEval, TableJsonAndMissingPredictions) {
+  std::string d = test::temp_dir("cli_eval");
+  const int V = 4;
+  fs::create_directories(d + "/vertices_npy");
+  fs::create_directories(d + "/pred");
+  fs::create_directories(d + "/regions");
+  std::ofstream(d + "/regions/lve.txt") << "1, 2";
+  std::ofstream(d + "/regions/fdd.txt") << "0,3";
+  io::pickle::save_array_dict(d + "/templates.pkl",
+                              {{"F2", io::Array::from_doubles(std::vector<double>(V * 3, 0.0), {V, 3})}});
+  save_seq(d + "/vertices_npy/F2_e37.npy", 3, V, 0.f);
+  save_seq(d + "/vertices_npy/F2_e38.npy", 3, V, 0.f);
+  save_seq(d + "/pred/F2_e37_condition_F2.npy", 4, V, 0.01f);
+  std::string out;
+  std::string cmd = cli() + " eval --pred " + d + "/pred --gt " + d + "/vertices_npy --sentences 37-40 --json " + d +
+                    "/m.json";
+  EXPECT_EQ(test::run_command(cmd, &out), 1) << out;
+  EXPECT_NE(out.find("F2_e38_condition_F2.npy"), std::string::npos) << out;
+  EXPECT_NE(out.find("--allow-missing"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(d + "/m.json"));  // no partial output
+  EXPECT_EQ(test::run_command(cmd + " --allow-missing", &out), 0) << out;
+  std::string json = slurp(d + "/m.json");
+  EXPECT_NE(json.find("\"lve\": 0.0001"), std::string::npos) << json;  // 0.01^2, raw
+  EXPECT_NE(json.find("\"frames\": 3"), std::string::npos) << json;
+  EXPECT_NE(out.find("LVE"), std::string::npos) << out;
+  // NaN in a prediction: a clear error naming the file.
+  std::vector<float> bad(3 * V * 3, 0.f);
+  bad[5] = NAN;
+  io::write_npy(d + "/pred/F2_e38_condition_F2.npy", io::Array::from_floats(bad, {3, V * 3}));
+  EXPECT_EQ(test::run_command(cmd, &out), 1) << out;
+  EXPECT_NE(out.find("F2_e38_condition_F2.npy: NaN at frame 0, vertex 1"), std::string::npos) << out;
+}
+
+TEST(CliLipdist, WritesPngSvgCsv) {
+  std::string d = test::temp_dir("cli_lipdist");
+  const int V = 3;
+  std::vector<float> a(2 * V * 3, 0.f), b(3 * V * 3, 0.f);
+  a[3 * 1 + 1] = 1.f;              // frame 0: vertex 1 at y=1 -> distance 1 to vertex 2
+  a[V * 3 + 3 * 1 + 1] = 2.f;      // frame 1: 2
+  for (int t = 0; t < 3; ++t) b[static_cast<size_t>(t * V * 3 + 3 * 1)] = 0.5f;
+  io::write_npy(d + "/gt.npy", io::Array::from_floats(a, {2, V * 3}));
+  io::write_npy(d + "/p.npy", io::Array::from_floats(b, {3, V, 3}));
+  std::string out;
+  EXPECT_EQ(test::run_command(cli() + " lipdist --seq " + d + "/gt.npy:GT --seq " + d +
+                                  "/p.npy:ours --upper-lip 1 --lower-lip 2 --fps 25 --out " + d + "/fig.png",
+                              &out),
+            0)
+      << out;
+  EXPECT_EQ(slurp(d + "/fig.csv"), "frame,time_s,GT,ours\n0,0.000000,1,0.5\n1,0.040000,2,0.5\n2,0.080000,,0.5\n");
+  EXPECT_EQ(slurp(d + "/fig.png").substr(1, 3), "PNG");
+  EXPECT_NE(slurp(d + "/fig.svg").find("<svg"), std::string::npos);
+  // Unknown topology without vertices: a clear error.
+  EXPECT_EQ(test::run_command(cli() + " lipdist --seq " + d + "/gt.npy --out " + d + "/x.png", &out), 1) << out;
+  EXPECT_NE(out.find("--upper-lip"), std::string::npos) << out;
+}
