@@ -55,7 +55,9 @@ TEST(CliEval, TableJsonAndMissingPredictions) {
   EXPECT_FALSE(fs::exists(d + "/m.json"));  // no partial output
   EXPECT_EQ(test::run_command(cmd + " --allow-missing", &out), 0) << out;
   std::string json = slurp(d + "/m.json");
-  EXPECT_NE(json.find("\"lve\": 0.0001"), std::string::npos) << json;  // 0.01^2, raw
+  size_t at = json.find("\n  \"lve\": ");  // top-level value (raw, unscaled)
+  ASSERT_NE(at, std::string::npos) << json;
+  EXPECT_NEAR(std::stod(json.substr(at + 10)), 1e-4, 1e-10) << json;  // 0.01f^2
   EXPECT_NE(json.find("\"frames\": 3"), std::string::npos) << json;
   EXPECT_NE(out.find("LVE"), std::string::npos) << out;
   // NaN in a prediction: a clear error naming the file.
