@@ -32,5 +32,7 @@ Command test_command();
 Command reconstruct_command();
 Command predict_command();
 Command audio_features_command();
+Command eval_command();
+Command lipdist_command();
 
 }  // namespace codetalker::cli

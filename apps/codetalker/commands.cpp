@@ -10,6 +10,8 @@ const std::vector<Command>& commands() {
       reconstruct_command(),
       audio_features_command(),
       selfcheck_command(),
+      eval_command(),
+      lipdist_command(),
   };
   return all;
 }
