@@ -21,6 +21,8 @@ find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json REQUIRED)
 pkg_check_modules(SNDFILE REQUIRED IMPORTED_TARGET sndfile)
 pkg_check_modules(SOXR REQUIRED IMPORTED_TARGET soxr)
+pkg_check_modules(LIBARCHIVE REQUIRED IMPORTED_TARGET libarchive)
+pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libswresample libavutil)
 
 # ---- codetalker_io: file formats, no LibTorch (fast to build, fuzzable) ----
 file(GLOB CODETALKER_IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp src/data/*.cpp src/eval/*.cpp)
@@ -28,7 +30,8 @@ add_library(codetalker_io STATIC ${CODETALKER_IO_SOURCES})
 target_include_directories(codetalker_io PUBLIC include PRIVATE src)
 target_compile_options(codetalker_io PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_io PUBLIC Threads::Threads
-  PRIVATE ZLIB::ZLIB yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR nlohmann_json::nlohmann_json)
+  PRIVATE ZLIB::ZLIB yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR nlohmann_json::nlohmann_json
+          PkgConfig::LIBARCHIVE PkgConfig::FFMPEG)
 set_target_properties(codetalker_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(codetalker_io PUBLIC CODETALKER_VERSION="${PROJECT_VERSION}")
 

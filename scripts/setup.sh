@@ -8,10 +8,12 @@ PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libtorch-dev libopenblas-dev          # tensors/autograd; OpenBLAS, not the 30x slower reference BLAS
   libsndfile1-dev libsoxr-dev           # audio decode + resampling
+  libarchive-dev libavformat-dev libavcodec-dev libswresample-dev libavutil-dev  # BIWI prepare: .tgz frames, FLV audio
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer + sanitizers for tests/fuzz
   python3-torch python3-numpy           # optional cross-checks of file formats in tests
+  python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
 )
 
 missing=()

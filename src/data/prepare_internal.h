@@ -1,0 +1,48 @@
+// Shared helpers of the dataset preparation (not installed).
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "codetalker/data/prepare.h"
+#include "codetalker/io/array.h"
+
+namespace codetalker::data::detail {
+
+// A one-line progress display on stderr, shown only when stderr is a TTY and
+// !quiet: "label  12/40 sequences  3.1/s  ETA 8s".
+class ProgressLine {
+ public:
+  ProgressLine(std::string label, int64_t total, std::string unit, bool quiet);
+  ~ProgressLine();
+  void step(int64_t n = 1);
+  void finish();
+
+ private:
+  void draw(bool force);
+  std::string label_, unit_;
+  int64_t total_ = 0, done_ = 0;
+  bool enabled_ = false, finished_ = false;
+  std::chrono::steady_clock::time_point start_, last_;
+};
+
+bool is_file(const std::string& path);
+bool is_dir(const std::string& path);
+void make_dirs(const std::string& path);  // mkdir -p; FormatError on failure
+std::vector<std::string> list_dir(const std::string& path);  // sorted names, no . / ..
+// Removes temporaries left by an interrupted write_file_atomic ("<name>.tmp<pid>_<n>").
+void remove_stale_temporaries(const std::string& dir);
+// Whether `path` is a readable .npy whose shape is `shape` (a finished output).
+bool npy_has_shape(const std::string& path, const std::vector<int64_t>& shape);
+// Whether `path` exists with exactly `size` bytes.
+bool file_has_size(const std::string& path, uint64_t size);
+
+void add_issue(PrepareReport& r, PrepareIssue::Severity s, const std::string& seq,
+               const std::string& path, const std::string& what);
+
+// Sorted list of frame numbers -> description of the gaps ("" when none).
+std::string describe_gaps(const std::vector<int64_t>& sorted_frames);
+
+}  // namespace codetalker::data::detail
