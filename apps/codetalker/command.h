@@ -34,5 +34,6 @@ Command predict_command();
 Command audio_features_command();
 Command eval_command();
 Command lipdist_command();
+Command prepare_command();
 
 }  // namespace codetalker::cli

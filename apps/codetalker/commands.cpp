@@ -4,14 +4,15 @@ namespace codetalker::cli {
 
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
-      train_command(),
+      prepare_command(),   // raw VOCASET/BIWI -> dataset layout
+      train_command(),     // stage I / stage II
       test_command(),
-      predict_command(),
+      predict_command(),   // speech -> animation
       reconstruct_command(),
+      eval_command(),      // LVE, FDD, MVE, reconstruction error
+      lipdist_command(),
       audio_features_command(),
       selfcheck_command(),
-      eval_command(),
-      lipdist_command(),
   };
   return all;
 }
