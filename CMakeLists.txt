@@ -32,6 +32,15 @@ target_link_libraries(codetalker_io PUBLIC Threads::Threads
 set_target_properties(codetalker_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(codetalker_io PUBLIC CODETALKER_VERSION="${PROJECT_VERSION}")
 
+# ---- codetalker_render: headless OpenGL (EGL/Mesa) + FFmpeg video, no LibTorch ----
+pkg_check_modules(RENDER_DEPS REQUIRED IMPORTED_TARGET
+  egl glesv2 libpng libavformat libavcodec libswscale libavutil)
+file(GLOB CODETALKER_RENDER_SOURCES CONFIGURE_DEPENDS src/render/*.cpp)
+add_library(codetalker_render STATIC ${CODETALKER_RENDER_SOURCES})
+target_include_directories(codetalker_render PUBLIC include PRIVATE src)
+target_compile_options(codetalker_render PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::RENDER_DEPS)
+
 # ---- codetalker: models, training, inference (LibTorch) ----
 if(CODETALKER_WITH_TORCH)
   find_package(Torch REQUIRED)
@@ -48,7 +57,7 @@ if(CODETALKER_WITH_TORCH)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_cli PRIVATE codetalker nlohmann_json::nlohmann_json)
+  target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render nlohmann_json::nlohmann_json)
   target_precompile_headers(codetalker_cli REUSE_FROM codetalker)
 endif()
 

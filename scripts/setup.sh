@@ -10,6 +10,8 @@ PACKAGES=(
   libsndfile1-dev libsoxr-dev           # audio decode + resampling
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
   libgtest-dev libgmock-dev
+  libegl-dev libgles-dev libegl-mesa0 libgl1-mesa-dri libpng-dev  # headless OpenGL (EGL surfaceless, llvmpipe) + PNG
+  libavformat-dev libavcodec-dev libswscale-dev libavutil-dev      # in-process H.264 (libx264) + AAC video encoding
   clang libclang-rt-14-dev              # libFuzzer + sanitizers for tests/fuzz
   python3-torch python3-numpy           # optional cross-checks of file formats in tests
 )

@@ -19,6 +19,13 @@ target_compile_options(test_io PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(test_io PRIVATE codetalker_io codetalker_test_support GTest::gtest_main)
 gtest_discover_tests(test_io DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
+# Rendering and video tests (EGL + FFmpeg; no LibTorch).
+file(GLOB TEST_RENDER_SOURCES CONFIGURE_DEPENDS render/*.cpp)
+add_executable(test_render ${TEST_RENDER_SOURCES})
+target_compile_options(test_render PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(test_render PRIVATE codetalker_render codetalker_test_support GTest::gtest_main)
+gtest_discover_tests(test_render DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
 if(CODETALKER_WITH_TORCH)
   file(GLOB TEST_MODEL_SOURCES CONFIGURE_DEPENDS models/*.cpp train/*.cpp cli/*.cpp)
   if(TEST_MODEL_SOURCES)

@@ -1,0 +1,88 @@
+// Rendering whole animations to a video (with audio) and/or PNG frames, one
+// or several animations side by side with labels. What `codetalker render`,
+// and `predict`/`demo --render` call.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "codetalker/render/renderer.h"
+
+namespace codetalker::render {
+
+// One animation: num_frames x (num_vertices*3) floats, row-major (a (T, V*3)
+// or (T, V, 3) npy). Not owned.
+struct Clip {
+  const float* frames = nullptr;
+  int64_t num_frames = 0;
+  std::string label;  // drawn above the face when labels are on
+};
+
+struct RenderJob {
+  std::vector<int32_t> faces;  // shared topology of every clip
+  int64_t num_vertices = 0;
+  std::vector<Clip> clips;     // 1 = plain video; several = side by side, left to right
+  RenderSettings settings;     // one tile (rotation_center is set from the first frame)
+  int fps = 30;
+  std::vector<float> audio;    // mono; empty = silent video
+  int audio_sample_rate = 0;
+  std::string video_path;      // "" = no video
+  std::string frames_dir;      // "" = no PNGs; else frame_000000.png ... (created if needed)
+  bool labels = false;         // draw Clip::label on each tile
+  std::string preset = "medium";
+  int crf = 18;
+  bool quiet = false;          // no progress line
+  // Receives notes such as the audio being padded/cut (default: stderr
+  // unless quiet).
+  std::function<void(const std::string&)> log;
+};
+
+struct RenderSummary {
+  int64_t frames = 0;
+  int width = 0, height = 0;
+  int64_t audio_adjustment = 0;  // samples at the input rate: >0 padded, <0 cut
+  double seconds = 0;            // wall time
+  double render_seconds = 0;     // of which rasterisation + readback
+};
+
+// Reads an animation .npy of shape (T, V*3) or (T, V, 3) (any float/int
+// dtype, converted to float32) for a mesh of `num_vertices` vertices.
+// FormatError naming the file when the shape does not fit the mesh.
+struct Animation {
+  std::vector<float> frames;  // T * V * 3
+  int64_t num_frames = 0;
+};
+Animation load_animation(const std::string& path, int64_t num_vertices);
+
+// Renders every frame. Clips of different lengths: the video has the longest
+// length and shorter clips hold their last frame (logged). Audio is padded
+// with silence or cut to frames/fps (logged). Throws codetalker::Error on bad
+// input; no partial video or PNG is left behind (each file is written
+// atomically; the video appears only when complete).
+RenderSummary render_animation(const RenderJob& job);
+
+// Draws `text` (ASCII; lower case shown as upper case) with the built-in 5x7
+// pixel font at (x, y) = top-left, each font pixel a scale x scale block.
+// Returns the text width in pixels. Characters without a glyph draw a box.
+int draw_text(Image& image, const std::string& text, int x, int y, int scale,
+              const uint8_t rgb[3]);
+int text_width(const std::string& text, int scale);
+
+// Benchmark: renders `frames` frames of a synthetic talking motion on `faces`
+// / `template_vertices` at `size` x `size`, first render-only, then
+// render + H.264 encode (+ AAC of a tone) into a temporary file. Frames/s.
+struct BenchRow {
+  std::string name;
+  int64_t faces = 0;
+  int size = 0;
+  double render_fps = 0, render_encode_fps = 0;
+  std::string gl_renderer;
+};
+BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces,
+                      const std::vector<float>& template_vertices, Dataset dataset, int size,
+                      int frames, const std::string& preset = "medium");
+std::string format_bench_table(const std::vector<BenchRow>& rows);
+
+}  // namespace codetalker::render

@@ -1,0 +1,87 @@
+// Headless OpenGL rendering of face meshes as in the released CodeTalker demo
+// (SPEC §6): pyrender-style metallic-roughness shading, IntrinsicsCamera,
+// five directional lights of intensity 2, ambient 0.2, smooth normals
+// recomputed per frame, no back-face culling, MSAA anti-aliasing.
+//
+// The GL context is EGL on Mesa (surfaceless platform, llvmpipe software
+// rasteriser when there is no GPU): no display, no X, no GPU needed.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace codetalker::render {
+
+enum class Dataset { Vocaset, Biwi };
+// "vocaset" / "BIWI" (any case); throws codetalker::Error otherwise.
+Dataset parse_dataset(const std::string& name);
+const char* dataset_name(Dataset d);
+// The dataset frame rate: 30 (VOCASET after [::2]) or 25 (BIWI).
+int dataset_fps(Dataset d);
+
+struct RenderSettings {
+  int width = 800, height = 800;
+  // Pinhole intrinsics in pixels for the image size above (pyrender IntrinsicsCamera).
+  double fx = 4754.97941935 / 2, fy = 4754.97941935 / 2, cx = 400, cy = 400;
+  double znear = 0.01, zfar = 3.0;
+  std::array<double, 3> camera_position{0, 0, 1};  // looking along -z, y up
+  bool white_background = false;
+  // Rodrigues vector (radians) rotating the mesh about `rotation_center`
+  // (render_animation uses the first frame's centroid); zero = no rotation.
+  std::array<double, 3> rotation{0, 0, 0};
+  std::array<double, 3> rotation_center{0, 0, 0};
+  int msaa = 4;  // samples; clamped to what the driver offers, 0/1 = off
+  // Material and lights (the released demo's values).
+  float base_color = 0.3f, metallic = 0.8f, roughness = 0.8f, ambient = 0.2f;
+  float light_intensity = 2.0f;
+};
+
+// The released camera for `d`, scaled to a square image of `size` pixels
+// (800 gives the demo's exact intrinsics: f = 4754.97941935/2 or /8, c = 400).
+RenderSettings settings_for(Dataset d, int size = 800, bool white_background = false);
+
+// An 8-bit RGB image, rows top to bottom, tightly packed (stride = 3*width).
+struct Image {
+  int width = 0, height = 0;
+  std::vector<uint8_t> rgb;
+  uint8_t* pixel(int x, int y) { return rgb.data() + (size_t(y) * width + x) * 3; }
+  const uint8_t* pixel(int x, int y) const { return rgb.data() + (size_t(y) * width + x) * 3; }
+};
+
+// Smooth per-vertex normals: the normalised sum of the unit normals of the
+// faces around each vertex (trimesh's vertex_normals, which pyrender uses).
+// Vertices in no face (or only in degenerate ones) get (0, 0, 1).
+void vertex_normals(const float* vertices, int64_t num_vertices, const std::vector<int32_t>& faces,
+                    float* normals);
+
+// Renders frames of one mesh topology. Owns an EGL context; use an instance
+// from one thread at a time (it makes its context current on each call).
+class Renderer {
+ public:
+  // Throws codetalker::Error when no headless EGL/OpenGL ES 3 context can be
+  // made (naming the Debian packages to install), or when a face index is
+  // outside [0, num_vertices).
+  Renderer(std::vector<int32_t> faces, int64_t num_vertices, const RenderSettings& settings);
+  ~Renderer();
+  Renderer(const Renderer&) = delete;
+  Renderer& operator=(const Renderer&) = delete;
+
+  // Renders one frame: `vertices` holds num_vertices()*3 floats (x y z ...).
+  void render(const float* vertices, Image& out);
+  Image render(const float* vertices);
+
+  int64_t num_vertices() const;
+  int64_t num_faces() const;
+  const RenderSettings& settings() const;
+  int msaa_samples() const;        // samples actually used
+  std::string gl_renderer() const;  // e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace codetalker::render

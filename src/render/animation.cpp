@@ -1,0 +1,336 @@
+// render_animation (render thread + encode/PNG thread) and the benchmark.
+#include "codetalker/render/animation.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <exception>
+#include <filesystem>
+#include <iostream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "codetalker/io/error.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/render/png.h"
+#include "codetalker/render/video.h"
+
+namespace codetalker::render {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// "render: 120/300 frames  41.2 frames/s  ETA 4s" on a TTY, nothing otherwise.
+class ProgressLine {
+ public:
+  ProgressLine(int64_t total, bool quiet) : total_(total), on_(!quiet && isatty(2)) {}
+  void update(int64_t done) {
+    if (!on_) return;
+    const double t = since(start_);
+    if (done < total_ && t - last_ < 0.25) return;
+    last_ = t;
+    const double rate = t > 0 ? done / t : 0;
+    const double eta = rate > 0 ? (total_ - done) / rate : 0;
+    std::fprintf(stderr, "\rrender: %lld/%lld frames  %.1f frames/s  ETA %.0fs   ",
+                 static_cast<long long>(done), static_cast<long long>(total_), rate, eta);
+    if (done >= total_) std::fprintf(stderr, "\n");
+  }
+
+ private:
+  int64_t total_;
+  bool on_;
+  Clock::time_point start_ = Clock::now();
+  double last_ = -1;
+};
+
+// A bounded queue of frames between the render thread and the writer thread.
+class FrameQueue {
+ public:
+  explicit FrameQueue(size_t capacity) : capacity_(capacity) {}
+  bool push(Image&& img) {  // false when the consumer failed
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return q_.size() < capacity_ || failed_; });
+    if (failed_) return false;
+    q_.push_back(std::move(img));
+    cv_.notify_all();
+    return true;
+  }
+  bool pop(Image& out) {  // false at the end
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return !q_.empty() || closed_; });
+    if (q_.empty()) return false;
+    out = std::move(q_.front());
+    q_.pop_front();
+    cv_.notify_all();
+    return true;
+  }
+  void close() {
+    std::lock_guard<std::mutex> lock(mu_);
+    closed_ = true;
+    cv_.notify_all();
+  }
+  void fail() {
+    std::lock_guard<std::mutex> lock(mu_);
+    failed_ = true;
+    cv_.notify_all();
+  }
+
+ private:
+  size_t capacity_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<Image> q_;
+  bool closed_ = false, failed_ = false;
+};
+
+void blit(const Image& tile, Image& dst, int x0, int y0) {
+  for (int y = 0; y < tile.height; ++y)
+    std::copy(tile.rgb.begin() + size_t(y) * tile.width * 3,
+              tile.rgb.begin() + size_t(y + 1) * tile.width * 3,
+              dst.rgb.begin() + (size_t(y + y0) * dst.width + x0) * 3);
+}
+
+}  // namespace
+
+Animation load_animation(const std::string& path, int64_t nv) {
+  const io::Array a = io::read_npy(path);
+  const bool flat = a.ndim() == 2 && a.shape[1] == nv * 3;
+  const bool split = a.ndim() == 3 && a.shape[1] == nv && a.shape[2] == 3;
+  if (!flat && !split) {
+    std::string want = "(T, " + std::to_string(nv * 3) + ") or (T, " + std::to_string(nv) + ", 3)";
+    std::string why = "animation has shape " + a.shape_str() + ", the mesh has " +
+                      std::to_string(nv) + " vertices: expected " + want;
+    if (a.ndim() == 2 && a.shape[1] % 3 == 0)
+      why += " (this looks like an animation of a " + std::to_string(a.shape[1] / 3) +
+             "-vertex mesh)";
+    throw FormatError(path, why);
+  }
+  if (a.shape[0] <= 0) throw FormatError(path, "animation has no frames");
+  if (a.dtype == io::DType::Bool) throw FormatError(path, "animation has a boolean dtype");
+  Animation anim;
+  anim.num_frames = a.shape[0];
+  anim.frames = a.to_floats();
+  for (float v : anim.frames)
+    if (!std::isfinite(v)) throw FormatError(path, "animation contains NaN or infinite values");
+  return anim;
+}
+
+RenderSummary render_animation(const RenderJob& job) {
+  const auto t0 = Clock::now();
+  auto log = job.log ? job.log : [q = job.quiet](const std::string& msg) {
+    if (!q) std::cerr << "render: " << msg << "\n";
+  };
+  if (job.clips.empty()) throw Error("render: nothing to render (no animation)");
+  if (job.video_path.empty() && job.frames_dir.empty())
+    throw Error("render: neither a video path nor a frames directory was given");
+  int64_t frames = 0;
+  for (const Clip& c : job.clips) {
+    if (!c.frames || c.num_frames <= 0)
+      throw Error("render: animation '" + c.label + "' has no frames");
+    frames = std::max(frames, c.num_frames);
+  }
+  for (const Clip& c : job.clips)
+    if (c.num_frames != frames)
+      log("'" + c.label + "' has " + std::to_string(c.num_frames) + " frames, the longest has " +
+          std::to_string(frames) + ": holding its last frame");
+
+  RenderSettings s = job.settings;
+  // Rotation about the first frame's centroid, as the released demo does.
+  {
+    double c[3] = {0, 0, 0};
+    const float* f0 = job.clips[0].frames;
+    for (int64_t i = 0; i < job.num_vertices; ++i)
+      for (int k = 0; k < 3; ++k) c[k] += f0[3 * i + k];
+    for (int k = 0; k < 3; ++k) s.rotation_center[k] = c[k] / double(job.num_vertices);
+  }
+  Renderer renderer(job.faces, job.num_vertices, s);
+  const int n = int(job.clips.size());
+  const int width = s.width * n, height = s.height;
+
+  if (!job.frames_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(job.frames_dir, ec);
+    if (ec || !std::filesystem::is_directory(job.frames_dir))
+      throw FormatError(job.frames_dir, "cannot create the frames directory: " + ec.message());
+  }
+  std::unique_ptr<VideoWriter> writer;
+  if (!job.video_path.empty()) {
+    VideoOptions vo;
+    vo.width = width;
+    vo.height = height;
+    vo.fps = job.fps;
+    vo.preset = job.preset;
+    vo.crf = job.crf;
+    vo.audio = job.audio;
+    vo.audio_sample_rate = job.audio_sample_rate;
+    vo.num_frames = frames;
+    writer = std::make_unique<VideoWriter>(job.video_path, vo);
+    const int64_t adj = writer->audio_adjustment();
+    if (!job.audio.empty() && adj != 0) {
+      std::ostringstream msg;
+      msg.precision(3);
+      msg << std::fixed << "audio is " << double(job.audio.size()) / job.audio_sample_rate
+          << " s, the animation " << double(frames) / job.fps << " s (" << frames << " frames at "
+          << job.fps << " fps): " << (adj > 0 ? "padding it with " : "cutting ")
+          << double(std::llabs(adj)) / job.audio_sample_rate << " s" << (adj > 0 ? " of silence" : "");
+      log(msg.str());
+    }
+  }
+
+  RenderSummary sum;
+  sum.frames = frames;
+  sum.width = width;
+  sum.height = height;
+  sum.audio_adjustment = writer ? writer->audio_adjustment() : 0;
+
+  // Writer thread: encodes and/or writes PNGs while the next frame renders.
+  FrameQueue queue(3);
+  std::exception_ptr writer_error;
+  int64_t written = 0;
+  std::thread consumer([&] {
+    try {
+      Image img;
+      while (queue.pop(img)) {
+        if (writer) writer->write_frame(img);
+        if (!job.frames_dir.empty()) {
+          char name[32];
+          std::snprintf(name, sizeof name, "frame_%06lld.png", static_cast<long long>(written));
+          write_png((std::filesystem::path(job.frames_dir) / name).string(), img);
+        }
+        ++written;
+      }
+    } catch (...) {
+      writer_error = std::current_exception();
+      queue.fail();
+    }
+  });
+
+  ProgressLine progress(frames, job.quiet);
+  std::exception_ptr render_error;
+  try {
+    Image tile;
+    const uint8_t ink[3] = {uint8_t(s.white_background ? 0 : 255),
+                            uint8_t(s.white_background ? 0 : 255),
+                            uint8_t(s.white_background ? 0 : 255)};
+    const int scale = std::max(1, s.height / 200);
+    for (int64_t t = 0; t < frames; ++t) {
+      const auto r0 = Clock::now();
+      Image frame;
+      if (n == 1) {
+        renderer.render(job.clips[0].frames + std::min(t, job.clips[0].num_frames - 1) *
+                                                  job.num_vertices * 3,
+                        frame);
+      } else {
+        frame.width = width;
+        frame.height = height;
+        frame.rgb.resize(size_t(width) * height * 3);
+        for (int i = 0; i < n; ++i) {
+          const Clip& c = job.clips[size_t(i)];
+          renderer.render(c.frames + std::min(t, c.num_frames - 1) * job.num_vertices * 3, tile);
+          blit(tile, frame, i * s.width, 0);
+        }
+      }
+      sum.render_seconds += since(r0);
+      if (job.labels) {
+        for (int i = 0; i < n; ++i) {
+          const std::string& label = job.clips[size_t(i)].label;
+          const int w = text_width(label, scale);
+          draw_text(frame, label, i * s.width + (s.width - w) / 2, 4 * scale, scale, ink);
+        }
+      }
+      if (!queue.push(std::move(frame))) break;
+      progress.update(t + 1);
+    }
+  } catch (...) {
+    render_error = std::current_exception();
+  }
+  queue.close();
+  consumer.join();
+  if (render_error) std::rethrow_exception(render_error);
+  if (writer_error) std::rethrow_exception(writer_error);
+  if (writer) writer->finish();
+  sum.seconds = since(t0);
+  return sum;
+}
+
+// ---------------------------------------------------------------- benchmark
+
+BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces,
+                      const std::vector<float>& tmpl, Dataset dataset, int size, int frames,
+                      const std::string& preset) {
+  const int64_t nv = int64_t(tmpl.size() / 3);
+  // Synthetic "talking" motion: the lower half of the face opens and closes.
+  float ymin = 1e30f, ymax = -1e30f;
+  for (int64_t i = 0; i < nv; ++i) ymin = std::min(ymin, tmpl[3 * i + 1]), ymax = std::max(ymax, tmpl[3 * i + 1]);
+  const float ymid = 0.5f * (ymin + ymax), amp = 0.03f * (ymax - ymin);
+  std::vector<float> anim(size_t(frames) * tmpl.size());
+  for (int t = 0; t < frames; ++t) {
+    const float open = 0.5f + 0.5f * std::sin(6.2831853f * t / 12.0f);
+    float* f = anim.data() + size_t(t) * tmpl.size();
+    for (int64_t i = 0; i < nv; ++i) {
+      const float y = tmpl[3 * i + 1];
+      const float w = y < ymid ? (ymid - y) / (ymid - ymin) : 0.0f;
+      f[3 * i] = tmpl[3 * i];
+      f[3 * i + 1] = y - amp * open * w;
+      f[3 * i + 2] = tmpl[3 * i + 2];
+    }
+  }
+  BenchRow row;
+  row.name = name;
+  row.faces = int64_t(faces.size() / 3);
+  row.size = size;
+  RenderSettings s = settings_for(dataset, size);
+  {
+    Renderer r(faces, nv, s);
+    row.gl_renderer = r.gl_renderer();
+    Image img;
+    r.render(anim.data(), img);  // warm-up (shader JIT)
+    const auto t0 = Clock::now();
+    for (int t = 0; t < frames; ++t) r.render(anim.data() + size_t(t) * tmpl.size(), img);
+    row.render_fps = frames / since(t0);
+  }
+  const std::string tmp =
+      (std::filesystem::temp_directory_path() / ("codetalker_bench_" + std::to_string(getpid()) + ".mp4"))
+          .string();
+  RenderJob job;
+  job.faces = faces;
+  job.num_vertices = nv;
+  job.clips = {Clip{anim.data(), frames, name}};
+  job.settings = s;
+  job.fps = dataset_fps(dataset);
+  job.audio_sample_rate = 16000;
+  job.audio.resize(size_t(frames) * 16000 / size_t(job.fps));
+  for (size_t i = 0; i < job.audio.size(); ++i) job.audio[i] = 0.2f * std::sin(0.1f * float(i));
+  job.video_path = tmp;
+  job.preset = preset;
+  job.quiet = true;
+  const auto t0 = Clock::now();
+  render_animation(job);
+  row.render_encode_fps = frames / since(t0);
+  std::remove(tmp.c_str());
+  return row;
+}
+
+std::string format_bench_table(const std::vector<BenchRow>& rows) {
+  std::ostringstream o;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-10s %7s %9s %12s %16s  %s\n", "mesh", "faces", "size",
+                "render fps", "render+enc fps", "GL renderer");
+  o << line;
+  for (const BenchRow& r : rows) {
+    std::snprintf(line, sizeof line, "%-10s %7lld %4dx%-4d %12.1f %16.1f  %s\n", r.name.c_str(),
+                  static_cast<long long>(r.faces), r.size, r.size, r.render_fps,
+                  r.render_encode_fps, r.gl_renderer.c_str());
+    o << line;
+  }
+  return o.str();
+}
+
+}  // namespace codetalker::render
