@@ -27,5 +27,6 @@ const std::vector<Command>& commands();
 
 // Subcommand definitions (one per cmd_*.cpp).
 Command selfcheck_command();
+Command render_command();
 
 }  // namespace codetalker::cli

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <condition_variable>
 #include <cstdio>
@@ -26,6 +27,11 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+double process_cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
 
 // "render: 120/300 frames  41.2 frames/s  ETA 4s" on a TTY, nothing otherwise.
 class ProgressLine {
@@ -264,7 +270,7 @@ RenderSummary render_animation(const RenderJob& job) {
 
 BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces,
                       const std::vector<float>& tmpl, Dataset dataset, int size, int frames,
-                      const std::string& preset) {
+                      const std::string& preset, int msaa) {
   const int64_t nv = int64_t(tmpl.size() / 3);
   // Synthetic "talking" motion: the lower half of the face opens and closes.
   float ymin = 1e30f, ymax = -1e30f;
@@ -287,14 +293,17 @@ BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces
   row.faces = int64_t(faces.size() / 3);
   row.size = size;
   RenderSettings s = settings_for(dataset, size);
+  s.msaa = msaa;
   {
     Renderer r(faces, nv, s);
     row.gl_renderer = r.gl_renderer();
     Image img;
     r.render(anim.data(), img);  // warm-up (shader JIT)
     const auto t0 = Clock::now();
+    const double c0 = process_cpu_seconds();
     for (int t = 0; t < frames; ++t) r.render(anim.data() + size_t(t) * tmpl.size(), img);
     row.render_fps = frames / since(t0);
+    row.render_cpu_ms = 1000.0 * (process_cpu_seconds() - c0) / frames;
   }
   const std::string tmp =
       (std::filesystem::temp_directory_path() / ("codetalker_bench_" + std::to_string(getpid()) + ".mp4"))
@@ -312,8 +321,10 @@ BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces
   job.preset = preset;
   job.quiet = true;
   const auto t0 = Clock::now();
+  const double c0 = process_cpu_seconds();
   render_animation(job);
   row.render_encode_fps = frames / since(t0);
+  row.render_encode_cpu_ms = 1000.0 * (process_cpu_seconds() - c0) / frames;
   std::remove(tmp.c_str());
   return row;
 }
@@ -321,13 +332,15 @@ BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces
 std::string format_bench_table(const std::vector<BenchRow>& rows) {
   std::ostringstream o;
   char line[256];
-  std::snprintf(line, sizeof line, "%-10s %7s %9s %12s %16s  %s\n", "mesh", "faces", "size",
-                "render fps", "render+enc fps", "GL renderer");
+  std::snprintf(line, sizeof line, "%-7s %6s %9s %11s %11s %15s %15s  %s\n", "mesh", "faces",
+                "size", "render fps", "render ms", "render+enc fps", "render+enc ms",
+                "GL renderer (ms = CPU time per frame, all threads)");
   o << line;
   for (const BenchRow& r : rows) {
-    std::snprintf(line, sizeof line, "%-10s %7lld %4dx%-4d %12.1f %16.1f  %s\n", r.name.c_str(),
-                  static_cast<long long>(r.faces), r.size, r.size, r.render_fps,
-                  r.render_encode_fps, r.gl_renderer.c_str());
+    std::snprintf(line, sizeof line, "%-7s %6lld %4dx%-4d %11.1f %11.1f %15.1f %15.1f  %s\n",
+                  r.name.c_str(), static_cast<long long>(r.faces), r.size, r.size, r.render_fps,
+                  r.render_cpu_ms, r.render_encode_fps, r.render_encode_cpu_ms,
+                  r.gl_renderer.c_str());
     o << line;
   }
   return o.str();

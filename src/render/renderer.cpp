@@ -97,7 +97,8 @@ in vec3 v_position;
 in vec3 v_normal;
 uniform vec3 u_camera_position;
 uniform vec3 u_light_directions[5];  // direction the light travels
-uniform float u_light_intensity;
+uniform float u_light_intensities[5];
+uniform int u_light_count;
 uniform vec3 u_base_color;
 uniform float u_metallic;
 uniform float u_roughness;
@@ -114,7 +115,7 @@ void main() {
   float r = u_roughness;
   float alpha = r * r;
   vec3 color = vec3(0.0);
-  for (int i = 0; i < 5; ++i) {
+  for (int i = 0; i < u_light_count; ++i) {
     vec3 l = -u_light_directions[i];
     vec3 h = normalize(l + v);
     float nl = clamp(dot(n, l), 0.001, 1.0);
@@ -129,7 +130,7 @@ void main() {
     float D = a2 / (PI * f * f);
     vec3 diffuse = (1.0 - F) * c_diff / PI;
     vec3 specular = F * gl * gv * D / (4.0 * nl * nv);
-    color += nl * u_light_intensity * (diffuse + specular);
+    color += nl * u_light_intensities[i] * (diffuse + specular);
   }
   color += u_base_color * u_ambient;
   frag_color = vec4(clamp(pow(color, vec3(1.0 / 2.2)), 0.0, 1.0), 1.0);
@@ -323,11 +324,23 @@ struct Renderer::Impl {
     // The demo adds five DirectionalLights whose poses differ only in
     // translation (camera position, and it rotated by +-30 deg about x and y);
     // a directional light shines along its pose's -z, so all five travel
-    // along -z. Kept as five lights so the sum matches pyrender exactly.
-    float dirs[15];
-    for (int i = 0; i < 5; ++i) dirs[3 * i] = 0, dirs[3 * i + 1] = 0, dirs[3 * i + 2] = -1;
+    // along -z. Lights with the same direction are merged (their intensities
+    // add), which is what makes the shading cost one light instead of five.
+    const float five[5][3] = {{0, 0, -1}, {0, 0, -1}, {0, 0, -1}, {0, 0, -1}, {0, 0, -1}};
+    float dirs[15] = {}, intensities[5] = {};
+    int count = 0;
+    for (const auto& d : five) {
+      int j = 0;
+      while (j < count && !(dirs[3 * j] == d[0] && dirs[3 * j + 1] == d[1] && dirs[3 * j + 2] == d[2])) ++j;
+      if (j == count) {
+        std::memcpy(dirs + 3 * j, d, sizeof d);
+        ++count;
+      }
+      intensities[j] += s.light_intensity;
+    }
     glUniform3fv(glGetUniformLocation(program, "u_light_directions"), 5, dirs);
-    glUniform1f(glGetUniformLocation(program, "u_light_intensity"), s.light_intensity);
+    glUniform1fv(glGetUniformLocation(program, "u_light_intensities"), 5, intensities);
+    glUniform1i(glGetUniformLocation(program, "u_light_count"), count);
     glUniform3f(glGetUniformLocation(program, "u_base_color"), s.base_color, s.base_color,
                 s.base_color);
     glUniform1f(glGetUniformLocation(program, "u_metallic"), s.metallic);

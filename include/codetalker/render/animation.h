@@ -31,7 +31,7 @@ struct RenderJob {
   std::string video_path;      // "" = no video
   std::string frames_dir;      // "" = no PNGs; else frame_000000.png ... (created if needed)
   bool labels = false;         // draw Clip::label on each tile
-  std::string preset = "medium";
+  std::string preset = "veryfast";  // x264 preset
   int crf = 18;
   bool quiet = false;          // no progress line
   // Receives notes such as the audio being padded/cut (default: stderr
@@ -77,12 +77,15 @@ struct BenchRow {
   std::string name;
   int64_t faces = 0;
   int size = 0;
-  double render_fps = 0, render_encode_fps = 0;
+  double render_fps = 0, render_encode_fps = 0;  // wall clock
+  // Process CPU time per frame (all threads): robust to a busy machine; on
+  // N idle cores the frame rate can reach at most N * 1000 / cpu_ms.
+  double render_cpu_ms = 0, render_encode_cpu_ms = 0;
   std::string gl_renderer;
 };
 BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces,
                       const std::vector<float>& template_vertices, Dataset dataset, int size,
-                      int frames, const std::string& preset = "medium");
+                      int frames, const std::string& preset = "veryfast", int msaa = 4);
 std::string format_bench_table(const std::vector<BenchRow>& rows);
 
 }  // namespace codetalker::render

@@ -15,7 +15,7 @@ namespace codetalker::render {
 struct VideoOptions {
   int width = 800, height = 800;  // both even (yuv420p)
   int fps = 30;
-  std::string preset = "medium";  // x264 preset
+  std::string preset = "veryfast";  // x264 preset; "medium" gives smaller files for more CPU
   int crf = 18;                   // x264 constant rate factor (0..51, lower = better)
   // Mono audio to mux (empty = video only). It is resampled to the AAC
   // encoder's rate when needed and padded with silence or cut to exactly the

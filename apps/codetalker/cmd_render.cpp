@@ -1,0 +1,142 @@
+// codetalker render: headless video (H.264 + AAC) or PNG frames of animations.
+#include <filesystem>
+#include <iostream>
+#include <sstream>
+
+#include "codetalker/io/audio.h"
+#include "codetalker/io/error.h"
+#include "codetalker/io/mesh.h"
+#include "codetalker/render/animation.h"
+#include "command.h"
+
+namespace codetalker::cli {
+
+namespace {
+
+struct RenderArgs {
+  std::string vertices, wav, out, frames_dir, dataset, background = "black", labels;
+  std::vector<std::string> meshes, side_by_side;
+  int fps = 0, size = 800, msaa = 4, crf = 18, bench_frames = 60;
+  std::string preset = "veryfast";
+  bool bench = false;
+};
+
+render::Dataset dataset_for(const std::string& flag, const io::Mesh& mesh, const std::string& path) {
+  if (!flag.empty()) return render::parse_dataset(flag);
+  if (mesh.num_vertices() == 5023) return render::Dataset::Vocaset;
+  if (mesh.num_vertices() == 23370) return render::Dataset::Biwi;
+  throw FormatError(path, "mesh has " + std::to_string(mesh.num_vertices()) +
+                              " vertices (neither FLAME's 5023 nor BIWI's 23370): pass --dataset");
+}
+
+std::vector<std::string> split_labels(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream in(s);
+  std::string item;
+  while (std::getline(in, item, ',')) out.push_back(item);
+  return out;
+}
+
+int run_bench(const RenderArgs& a) {
+  if (a.meshes.empty()) throw Error("render --bench needs --mesh (FLAME_sample.ply and/or BIWI.ply)");
+  std::vector<render::BenchRow> rows;
+  for (const std::string& path : a.meshes) {
+    io::Mesh mesh = io::read_mesh(path);
+    const render::Dataset d = dataset_for(a.dataset, mesh, path);
+    const std::string name = d == render::Dataset::Vocaset ? "FLAME" : "BIWI";
+    rows.push_back(render::bench_render(name, mesh.faces, mesh.vertices, d, a.size, a.bench_frames,
+                                        a.preset, a.msaa));
+  }
+  std::cout << render::format_bench_table(rows);
+  return 0;
+}
+
+int run_render(const RenderArgs& a, bool quiet) {
+  if (a.meshes.size() != 1) throw Error("render needs exactly one --mesh");
+  if (a.vertices.empty()) throw Error("render needs --vertices anim.npy");
+  if (a.out.empty() && a.frames_dir.empty()) throw Error("render needs --out video.mp4 and/or --frames-dir DIR");
+  if (a.background != "black" && a.background != "white")
+    throw Error("--background must be black or white, not '" + a.background + "'");
+  const std::string& mesh_path = a.meshes[0];
+  io::Mesh mesh = io::read_mesh(mesh_path);
+  const render::Dataset d = dataset_for(a.dataset, mesh, mesh_path);
+
+  std::vector<std::string> paths = {a.vertices};
+  paths.insert(paths.end(), a.side_by_side.begin(), a.side_by_side.end());
+  std::vector<std::string> labels;
+  if (!a.labels.empty()) {
+    labels = split_labels(a.labels);
+    if (labels.size() != paths.size())
+      throw Error("--labels has " + std::to_string(labels.size()) + " names for " +
+                  std::to_string(paths.size()) + " animations");
+  } else if (paths.size() > 1) {
+    for (const auto& p : paths) labels.push_back(std::filesystem::path(p).stem().string());
+  }
+  std::vector<render::Animation> anims;
+  for (const auto& p : paths) anims.push_back(render::load_animation(p, mesh.num_vertices()));
+
+  render::RenderJob job;
+  job.faces = mesh.faces;
+  job.num_vertices = mesh.num_vertices();
+  for (size_t i = 0; i < anims.size(); ++i)
+    job.clips.push_back({anims[i].frames.data(), anims[i].num_frames, labels.empty() ? "" : labels[i]});
+  job.labels = !labels.empty();
+  job.settings = render::settings_for(d, a.size, a.background == "white");
+  job.settings.msaa = a.msaa;
+  job.fps = a.fps > 0 ? a.fps : render::dataset_fps(d);
+  if (!a.wav.empty()) {
+    io::Audio audio = io::read_audio(a.wav);
+    job.audio = std::move(audio.samples);
+    job.audio_sample_rate = audio.sample_rate;
+  }
+  job.video_path = a.out;
+  job.frames_dir = a.frames_dir;
+  job.preset = a.preset;
+  job.crf = a.crf;
+  job.quiet = quiet;
+  render::RenderSummary s = render::render_animation(job);
+  if (!quiet) {
+    std::cerr << "render: " << s.frames << " frames " << s.width << "x" << s.height << " at "
+              << job.fps << " fps in " << s.seconds << " s (" << s.frames / s.seconds
+              << " frames/s)";
+    if (!a.out.empty()) std::cerr << " -> " << a.out;
+    if (!a.frames_dir.empty()) std::cerr << (a.out.empty() ? " -> " : " + ") << a.frames_dir;
+    std::cerr << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+Command render_command() {
+  return {"render", "Render animations to an H.264/AAC video or PNG frames (headless OpenGL)",
+          [](CLI::App& sub, const GlobalOptions& g) {
+            auto a = std::make_shared<RenderArgs>();
+            sub.add_option("--vertices", a->vertices, "Animation .npy, (T, V*3) or (T, V, 3)");
+            sub.add_option("--mesh", a->meshes, "Template mesh whose faces are drawn (.ply/.obj)")
+                ->check(CLI::ExistingFile);
+            sub.add_option("--wav", a->wav, "Speech to mux as AAC (padded/cut to the animation)")
+                ->check(CLI::ExistingFile);
+            sub.add_option("--out", a->out, "Output video (.mp4)");
+            sub.add_option("--dataset", a->dataset,
+                           "vocaset or BIWI: camera and fps (default: from the vertex count)");
+            sub.add_option("--fps", a->fps, "Frame rate (default: 30 vocaset, 25 BIWI)")
+                ->check(CLI::Range(1, 240));
+            sub.add_option("--background", a->background, "black or white");
+            sub.add_option("--size", a->size, "Image size of one face (square, even)");
+            sub.add_option("--frames-dir", a->frames_dir, "Also (or only) write frame_NNNNNN.png here");
+            sub.add_option("--side-by-side", a->side_by_side,
+                           "More animations shown to the right (same mesh)");
+            sub.add_option("--labels", a->labels, "Comma-separated labels, one per animation");
+            sub.add_option("--msaa", a->msaa, "Anti-aliasing samples (0 = off)")->check(CLI::Range(0, 16));
+            sub.add_option("--preset", a->preset, "x264 preset (ultrafast ... veryslow)");
+            sub.add_option("--crf", a->crf, "x264 quality (0-51, lower is better)")->check(CLI::Range(0, 51));
+            sub.add_flag("--bench", a->bench,
+                         "Print render / render+encode frames/s for each --mesh (synthetic motion)");
+            sub.add_option("--bench-frames", a->bench_frames, "Frames per benchmark row")
+                ->check(CLI::Range(1, 100000));
+            return [a, &g]() { return a->bench ? run_bench(*a) : run_render(*a, g.quiet); };
+          }};
+}
+
+}  // namespace codetalker::cli
