@@ -12,6 +12,8 @@ PACKAGES=(
   libarchive-dev libavformat-dev libavcodec-dev libswresample-dev libavutil-dev  # BIWI prepare: .tgz frames, FLV audio
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
   libgtest-dev libgmock-dev
+  libegl-dev libgles-dev libegl-mesa0 libgl1-mesa-dri libpng-dev  # headless OpenGL (EGL surfaceless, llvmpipe) + PNG
+  libavformat-dev libavcodec-dev libswscale-dev libavutil-dev      # in-process H.264 (libx264) + AAC video encoding
   clang libclang-rt-14-dev              # libFuzzer + sanitizers for tests/fuzz
   python3-torch python3-numpy           # optional cross-checks of file formats in tests
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
