@@ -44,6 +44,8 @@ option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
 if(CODETALKER_FUZZ)
   # Instrument the parsers themselves (coverage feedback + ASan/UBSan), not just the harnesses.
   target_compile_options(codetalker_io PRIVATE -g -fsanitize=fuzzer-no-link,address,undefined)
+  # Lets the checkpoint reader skip zip CRCs so mutations reach data.pkl (never in normal builds).
+  target_compile_definitions(codetalker_io PRIVATE FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION)
   target_link_options(codetalker_io INTERFACE -fsanitize=address,undefined)
   file(GLOB FUZZ_SOURCES CONFIGURE_DEPENDS fuzz/fuzz_*.cpp)
   foreach(src ${FUZZ_SOURCES})

@@ -7,6 +7,7 @@
 #include "codetalker/eval/metrics.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/progress.h"
 #include "command.h"
 
 namespace codetalker::cli {
@@ -14,12 +15,11 @@ namespace codetalker::cli {
 namespace {
 
 std::function<void(int64_t, int64_t)> progress_printer(const char* label, bool quiet) {
-  if (quiet || !::isatty(STDERR_FILENO)) return {};
-  return [label](int64_t done, int64_t total) {
-    std::fprintf(stderr, "\r%s %lld/%lld sequences", label, static_cast<long long>(done),
-                 static_cast<long long>(total));
-    if (done == total) std::fputc('\n', stderr);
-    std::fflush(stderr);
+  auto p = std::make_shared<Progress>(label, 0, "sequences", quiet);
+  return [p](int64_t done, int64_t total) {
+    p->set_total(total);
+    p->update(done);
+    if (done == total) p->finish();
   };
 }
 

@@ -15,6 +15,7 @@ class Progress {
   ~Progress();
   // Advance to `done` units; `detail` is appended (e.g. "loss 0.123").
   void update(int64_t done, const std::string& detail = "");
+  void step(int64_t n = 1) { update(done_ += n); }
   void finish(const std::string& detail = "");
   void set_total(int64_t total) { total_ = total; }
   bool enabled() const { return enabled_; }
@@ -22,7 +23,7 @@ class Progress {
 
  private:
   std::string label_, unit_;
-  int64_t total_;
+  int64_t total_, done_ = 0;
   bool enabled_, finished_ = false;
   std::chrono::steady_clock::time_point start_, last_;
 };

@@ -19,6 +19,7 @@
 #include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/io/pickle.h"
+#include "codetalker/progress.h"
 #include "prepare_internal.h"
 
 namespace codetalker::data {
@@ -270,7 +271,7 @@ PrepareReport prepare_biwi(const std::string& raw_dir, const std::string& out_di
   }
 
   std::set<std::string> done_names, subjects;
-  detail::ProgressLine progress("prepare biwi", int64_t(seqs.size()), "sequences", opts.quiet);
+  Progress progress("prepare biwi", int64_t(seqs.size()), "sequences", opts.quiet);
   for (const BiwiSequence& q : seqs) {
     const std::string name = q.subject + "_" + q.sentence;
     const std::string src = q.dir.empty() ? q.archive : q.dir;

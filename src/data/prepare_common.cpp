@@ -129,46 +129,6 @@ std::vector<uint8_t> scipy_wav_bytes(const io::Array& samples, int sample_rate) 
 
 namespace detail {
 
-ProgressLine::ProgressLine(std::string label, int64_t total, std::string unit, bool quiet)
-    : label_(std::move(label)), unit_(std::move(unit)), total_(total) {
-  enabled_ = !quiet && ::isatty(STDERR_FILENO);
-  start_ = last_ = std::chrono::steady_clock::now();
-  draw(true);
-}
-
-ProgressLine::~ProgressLine() { finish(); }
-
-void ProgressLine::step(int64_t n) {
-  done_ += n;
-  draw(false);
-}
-
-void ProgressLine::draw(bool force) {
-  if (!enabled_ || finished_) return;
-  const auto now = std::chrono::steady_clock::now();
-  if (!force && now - last_ < std::chrono::milliseconds(200) && done_ < total_) return;
-  last_ = now;
-  const double secs = std::chrono::duration<double>(now - start_).count();
-  const double rate = secs > 0 ? double(done_) / secs : 0.0;
-  char buf[256];
-  if (rate > 0 && done_ < total_) {
-    std::snprintf(buf, sizeof buf, "\r%s  %lld/%lld %s  %.1f/s  ETA %.0fs   ", label_.c_str(),
-                  (long long)done_, (long long)total_, unit_.c_str(), rate, double(total_ - done_) / rate);
-  } else {
-    std::snprintf(buf, sizeof buf, "\r%s  %lld/%lld %s   ", label_.c_str(), (long long)done_,
-                  (long long)total_, unit_.c_str());
-  }
-  std::fputs(buf, stderr);
-  std::fflush(stderr);
-}
-
-void ProgressLine::finish() {
-  if (!enabled_ || finished_) return;
-  draw(true);
-  std::fputs("\n", stderr);
-  finished_ = true;
-}
-
 bool is_file(const std::string& path) {
   struct stat st {};
   return ::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);

@@ -11,22 +11,6 @@
 
 namespace codetalker::data::detail {
 
-// A one-line progress display on stderr, shown only when stderr is a TTY and
-// !quiet: "label  12/40 sequences  3.1/s  ETA 8s".
-class ProgressLine {
- public:
-  ProgressLine(std::string label, int64_t total, std::string unit, bool quiet);
-  ~ProgressLine();
-  void step(int64_t n = 1);
-  void finish();
-
- private:
-  void draw(bool force);
-  std::string label_, unit_;
-  int64_t total_ = 0, done_ = 0;
-  bool enabled_ = false, finished_ = false;
-  std::chrono::steady_clock::time_point start_, last_;
-};
 
 bool is_file(const std::string& path);
 bool is_dir(const std::string& path);

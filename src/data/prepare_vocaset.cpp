@@ -16,6 +16,7 @@
 #include "codetalker/io/file.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/io/pickle.h"
+#include "codetalker/progress.h"
 #include "prepare_internal.h"
 
 namespace codetalker::data {
@@ -198,7 +199,7 @@ PrepareReport prepare_vocaset(const std::string& raw_dir, const std::string& out
   }
 
   std::set<std::string> subjects;
-  detail::ProgressLine progress("prepare vocaset", int64_t(seqs.size()), "sequences", opts.quiet);
+  Progress progress("prepare vocaset", int64_t(seqs.size()), "sequences", opts.quiet);
   for (const Sequence& q : seqs) {
     const std::string name = q.subject + "_" + q.sentence;
     // ---- vertices ----

@@ -193,18 +193,6 @@ Aggregate aggregate(const std::vector<SequenceMetrics>& seqs) {
 
 // ------------------------------------------------------------------ naming
 
-std::string subject_of(const std::string& stem) {
-  size_t u = stem.rfind('_');
-  return u == std::string::npos ? stem : stem.substr(0, u);
-}
-
-int sentence_of(const std::string& stem) {
-  if (stem.size() < 2) return -1;
-  char a = stem[stem.size() - 2], b = stem[stem.size() - 1];
-  if (!std::isdigit(static_cast<unsigned char>(a)) || !std::isdigit(static_cast<unsigned char>(b))) return -1;
-  return (a - '0') * 10 + (b - '0');
-}
-
 void parse_sentence_range(const std::string& s, int& lo, int& hi) {
   auto num = [&](const std::string& t) {
     if (t.empty() || t.size() > 6 || !std::all_of(t.begin(), t.end(), [](unsigned char c) { return std::isdigit(c); }))

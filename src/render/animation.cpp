@@ -1,6 +1,8 @@
 // render_animation (render thread + encode/PNG thread) and the benchmark.
 #include "codetalker/render/animation.h"
 
+#include "codetalker/progress.h"
+
 #include <unistd.h>
 
 #include <chrono>
@@ -34,27 +36,6 @@ double process_cpu_seconds() {
 }
 
 // "render: 120/300 frames  41.2 frames/s  ETA 4s" on a TTY, nothing otherwise.
-class ProgressLine {
- public:
-  ProgressLine(int64_t total, bool quiet) : total_(total), on_(!quiet && isatty(2)) {}
-  void update(int64_t done) {
-    if (!on_) return;
-    const double t = since(start_);
-    if (done < total_ && t - last_ < 0.25) return;
-    last_ = t;
-    const double rate = t > 0 ? done / t : 0;
-    const double eta = rate > 0 ? (total_ - done) / rate : 0;
-    std::fprintf(stderr, "\rrender: %lld/%lld frames  %.1f frames/s  ETA %.0fs   ",
-                 static_cast<long long>(done), static_cast<long long>(total_), rate, eta);
-    if (done >= total_) std::fprintf(stderr, "\n");
-  }
-
- private:
-  int64_t total_;
-  bool on_;
-  Clock::time_point start_ = Clock::now();
-  double last_ = -1;
-};
 
 // A bounded queue of frames between the render thread and the writer thread.
 class FrameQueue {
@@ -218,7 +199,7 @@ RenderSummary render_animation(const RenderJob& job) {
     }
   });
 
-  ProgressLine progress(frames, job.quiet);
+  Progress progress("render", frames, "frames", job.quiet);
   std::exception_ptr render_error;
   try {
     Image tile;

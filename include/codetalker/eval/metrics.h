@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include "codetalker/data/dataset.h"
+
 namespace codetalker::eval {
 
 // A loaded vertex sequence: T frames of V vertices, xyz interleaved.
@@ -135,9 +137,9 @@ std::string recon_result_json(const ReconResult& r);
 std::string format_recon_table(const ReconResult& r);
 
 // ---- naming helpers (SPEC §1) ----
-// subject = stem without its last '_'-part; sentence = int of the last two characters (-1 if not digits).
-std::string subject_of(const std::string& stem);
-int sentence_of(const std::string& stem);
+// subject_of / sentence_of: the dataset rules of SPEC §1, shared with the loader.
+using data::sentence_of;
+using data::subject_of;
 // "37-40" or "37" -> [min, max]; FormatError("--sentences", ...) otherwise.
 void parse_sentence_range(const std::string& s, int& lo, int& hi);
 

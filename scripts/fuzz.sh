@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets (clang, ASan + UBSan) and runs each for a bounded
+# time: scripts/fuzz.sh [SECONDS_PER_TARGET=60] [TARGET ...]
+# Corpora grow in build-fuzz/corpus/<target>; crashes land in build-fuzz/artifacts/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SECONDS_PER_TARGET=${1:-60}
+shift || true
+TARGETS=("$@")
+[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(fuzz_npy fuzz_ply fuzz_pickle fuzz_checkpoint fuzz_safetensors fuzz_yaml)
+
+CC=clang CXX=clang++ cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCODETALKER_WITH_TORCH=OFF -DCODETALKER_FUZZ=ON >/dev/null
+cmake --build build-fuzz -j"$(nproc)" --target "${TARGETS[@]}"
+
+mkdir -p build-fuzz/artifacts
+status=0
+for t in "${TARGETS[@]}"; do
+  seeds=tests/fuzz/seeds/${t#fuzz_}
+  corpus=build-fuzz/corpus/$t
+  mkdir -p "$corpus"
+  echo "== $t: ${SECONDS_PER_TARGET}s"
+  if ! UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ASAN_OPTIONS=detect_leaks=1 \
+      "build-fuzz/$t" -max_total_time="$SECONDS_PER_TARGET" -max_len=65536 -rss_limit_mb=2048 -timeout=10 \
+      -artifact_prefix=build-fuzz/artifacts/"$t"- -print_final_stats=1 "$corpus" "$seeds" 2>&1 |
+      tee "build-fuzz/$t.log" | grep -E "^(#[0-9]+ +DONE|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY)"; then
+    :
+  fi
+  grep -q -E "ERROR|SUMMARY: .*Sanitizer|deadly signal|Test unit written" "build-fuzz/$t.log" && { echo "!! $t found a problem (see build-fuzz/$t.log)"; status=1; }
+done
+exit $status
