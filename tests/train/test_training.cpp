@@ -1,0 +1,191 @@
+// Training, resuming and testing both stages end to end on a small dataset
+// generated here in the VOCASET layout of SPEC §1.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "codetalker/io/audio.h"
+#include "codetalker/io/checkpoint.h"
+#include "codetalker/io/config.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/io/pickle.h"
+#include "codetalker/models/state_dict.h"
+#include "codetalker/train/stage1.h"
+#include "codetalker/train/stage2.h"
+#include "test_support.h"
+
+namespace fs = std::filesystem;
+using namespace codetalker;
+
+namespace {
+
+constexpr int64_t kVerts = 30;
+const std::vector<std::string> kTrain = {"SubjA_TA", "SubjB_TA", "SubjC_TA"};
+
+// Templates, 60 fps motion (a jaw-like oscillation whose speed follows the audio
+// envelope) and 1.2 s of 16 kHz audio per sequence.
+std::string make_dataset(const std::string& name) {
+  const std::string root = test::temp_dir(name);
+  fs::create_directories(root + "/wav");
+  fs::create_directories(root + "/vertices_npy");
+  std::map<std::string, io::Array> templates;
+  std::vector<std::string> subjects = kTrain;
+  subjects.push_back("SubjVal_TA");
+  subjects.push_back("SubjTest_TA");
+  torch::manual_seed(3);
+  for (size_t s = 0; s < subjects.size(); ++s) {
+    auto tmpl = torch::randn({kVerts, 3}) * 0.05;
+    templates[subjects[s]] = from_tensor(tmpl);
+    for (int sent : {21, 22}) {
+      const std::string stem = subjects[s] + "_sentence" + std::to_string(sent);
+      const int64_t samples = 19200, frames = 72;  // 1.2 s: 60 fps file -> 36 frames after [::2]
+      std::vector<float> audio(samples);
+      for (int64_t i = 0; i < samples; ++i)
+        audio[i] = 0.3f * std::sin(2 * M_PI * (150 + 40 * s) * i / 16000.0) * std::sin(M_PI * i / samples * (sent - 19));
+      io::write_wav(root + "/wav/" + stem + ".wav", audio, 16000);
+      auto t = torch::arange(frames, torch::kFloat).unsqueeze(1) / 60.0;
+      auto open = 0.01 * torch::sin(2 * M_PI * (1.5 + 0.5 * s) * t);  // (T,1)
+      auto offsets = open * torch::linspace(0, 1, kVerts * 3).unsqueeze(0);
+      auto seq = tmpl.reshape({1, -1}) + offsets;
+      io::write_npy(root + "/vertices_npy/" + stem + ".npy", from_tensor(seq));
+    }
+  }
+  io::pickle::save_array_dict(root + "/templates.pkl", templates);
+  return root;
+}
+
+std::vector<std::string> common_overrides(const std::string& root, const std::string& out) {
+  std::string train;
+  for (const auto& s : kTrain) train += (train.empty() ? "" : " ") + s;
+  return {"data_root", root, "train_subjects", "'" + train + "'", "val_subjects", "SubjVal_TA", "test_subjects",
+          "SubjTest_TA", "hidden_size", "32", "num_hidden_layers", "1", "num_attention_heads", "4",
+          "intermediate_size", "48", "face_quan_num", "4", "zquant_dim", "8", "n_embed", "16", "save_path", out,
+          "eval_freq", "1", "print_freq", "1"};
+}
+
+io::Config stage1_config(const std::string& root, const std::string& out, std::vector<std::string> extra) {
+  io::Config cfg = io::Config::load(test::source_dir() + "/config/vocaset/stage1.yaml");
+  register_extra_keys(cfg);
+  auto o = common_overrides(root, out);
+  o.insert(o.end(), {"in_dim", std::to_string(kVerts * 3), "base_lr", "0.001"});
+  o.insert(o.end(), extra.begin(), extra.end());
+  cfg.merge_overrides(o);
+  return cfg;
+}
+
+std::vector<nlohmann::json> read_log(const std::string& dir) {
+  std::vector<nlohmann::json> out;
+  std::ifstream f(dir + "/train_log.jsonl");
+  std::string line;
+  while (std::getline(f, line)) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
+
+double mean_loss(const std::vector<nlohmann::json>& log, const char* kind, size_t from, size_t to) {
+  double sum = 0;
+  int n = 0;
+  for (size_t i = 0; i < log.size(); ++i)
+    if (log[i]["kind"] == kind && log[i]["step"].get<size_t>() > from && log[i]["step"].get<size_t>() <= to) {
+      sum += log[i]["loss"].get<double>();
+      ++n;
+    }
+  return n ? sum / n : NAN;
+}
+
+TEST(Training, StageOneLearnsResumesAndTests) {
+  const std::string root = make_dataset("train-data-1");
+  const std::string out = test::temp_dir("train-s1");
+  io::Config cfg = stage1_config(root, out, {"epochs", "12", "dropout", "0"});
+  train_stage1(cfg, {true});
+  auto log = read_log(out);
+  const double early = mean_loss(log, "step", 0, 6), late = mean_loss(log, "step", 66, 72);
+  EXPECT_LT(late, 0.7 * early) << "loss did not go down: " << early << " -> " << late;
+  const std::string ckpt = out + "/model/model.pth.tar";
+  ASSERT_TRUE(fs::exists(ckpt));
+  // Official layout: {'state_dict': ...} that loads strictly into a fresh model.
+  auto sd = io::read_checkpoint(ckpt, {"state_dict", false});
+  EXPECT_EQ(sd.front().first, "encoder.vertice_mapping.0.weight");
+  VQAutoEncoder m = load_vq_autoencoder(vq_config_from(cfg), ckpt);
+  if (test::have_python_torch()) {
+    std::string py;
+    ASSERT_EQ(test::run_command("/usr/bin/python3 -c \"import torch; c=torch.load('" + ckpt +
+                                    "'); print(len(c['state_dict']), tuple(c['state_dict']['quantize.embedding.weight'].shape))\"",
+                                &py),
+              0)
+        << py;
+    EXPECT_NE(py.find("(16, 8)"), std::string::npos) << py;
+  }
+
+  // Resume two more epochs: the run continues at epoch 13 with the saved optimizer state.
+  io::Config more = stage1_config(root, out, {"epochs", "14", "dropout", "0", "resume", ckpt});
+  train_stage1(more, {true});
+  auto log2 = read_log(out);
+  EXPECT_EQ(log2.back()["epoch"].get<int>(), 14);
+  EXPECT_GT(log2.back()["step"].get<int>(), log.back()["step"].get<int>());
+
+  io::Config tcfg = stage1_config(root, out, {"model_path", ckpt, "save_folder", out + "/test"});
+  ReconstructionReport r = test_stage1(tcfg, {true});
+  EXPECT_EQ(r.sequences, 2);
+  EXPECT_EQ(r.frames, 72);
+  EXPECT_TRUE(fs::exists(out + "/test/npy/SubjTest_TA_sentence21.npy"));
+  EXPECT_GT(r.l1, 0);
+}
+
+TEST(Training, MaxStepsStopsAndACheckpointIsAlwaysComplete) {
+  const std::string root = make_dataset("train-data-2");
+  const std::string out = test::temp_dir("train-s1-steps");
+  train_stage1(stage1_config(root, out, {"epochs", "100", "max_steps", "5"}), {true});
+  auto log = read_log(out);
+  EXPECT_EQ(log.back()["step"].get<int>(), 5);
+  for (auto& e : fs::directory_iterator(out + "/model"))
+    EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << "temporary left: " << e.path();
+}
+
+TEST(Training, StageTwoTrainsFromAHuggingFaceFolderAndPredictsTheTestSplit) {
+  const std::string root = make_dataset("train-data-3");
+  const std::string out = test::temp_dir("train-s2");
+  // Stage I first (a few steps are enough for a frozen prior).
+  train_stage1(stage1_config(root, out + "/s1", {"epochs", "2"}), {true});
+  // A tiny wav2vec2 folder as Hugging Face writes it: config.json + pytorch_model.bin.
+  const std::string w2v = out + "/wav2vec2";
+  fs::create_directories(w2v);
+  std::ofstream(w2v + "/config.json") << R"({"hidden_size": 16, "num_hidden_layers": 1, "num_attention_heads": 2,
+      "intermediate_size": 32, "conv_dim": [16,16,16,16,16,16,16], "num_conv_pos_embedding_groups": 4,
+      "layerdrop": 0.0, "mask_time_prob": 0.05})";
+  Wav2Vec2Model w(Wav2Vec2Config::from_json_file(w2v + "/config.json"));
+  io::write_checkpoint(w2v + "/pytorch_model.bin", state_dict(*w), "");
+
+  io::Config cfg = io::Config::load(test::source_dir() + "/config/vocaset/stage2.yaml");
+  register_extra_keys(cfg);
+  auto o = common_overrides(root, out + "/s2");
+  o.insert(o.end(), {"in_dim", std::to_string(kVerts * 3), "vertice_dim", std::to_string(kVerts * 3), "feature_dim",
+                     "32", "num_layers", "1", "epochs", "2", "vqvae_pretrained_path", out + "/s1/model/model.pth.tar",
+                     "wav2vec2model_path", w2v});
+  cfg.merge_overrides(o);
+  train_stage2(cfg, {true});
+  const std::string ckpt = out + "/s2/model/model.pth.tar";
+  auto sd = io::read_checkpoint(ckpt);
+  EXPECT_FALSE(sd.empty());
+  for (auto& kv : sd) EXPECT_NE(kv.first.rfind("autoencoder.", 0), 0u) << "saved " << kv.first;
+  auto log = read_log(out + "/s2");
+  bool val = false;
+  for (auto& e : log) val |= e["kind"] == "val" && e["evaluations"].get<int>() == 2 * 3;  // unseen: every condition
+  EXPECT_TRUE(val);
+
+  cfg.merge_overrides({"model_path", ckpt, "save_folder", out + "/pred"});
+  EXPECT_EQ(test_stage2(cfg, {true}), 2 * 3);
+  for (const auto& c : kTrain) {
+    const std::string f = out + "/pred/SubjTest_TA_sentence22_condition_" + c + ".npy";
+    ASSERT_TRUE(fs::exists(f)) << f;
+    io::Array a = io::read_npy(f);
+    // predict takes its length from the audio: 19200 samples -> 59 frames at 50 Hz -> int(59/50*30) = 35.
+    EXPECT_EQ(a.shape, (std::vector<int64_t>{35, kVerts * 3}));
+  }
+}
+
+}  // namespace
