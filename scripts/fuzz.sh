@@ -20,12 +20,11 @@ for t in "${TARGETS[@]}"; do
   corpus=build-fuzz/corpus/$t
   mkdir -p "$corpus"
   echo "== $t: ${SECONDS_PER_TARGET}s"
-  if ! UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ASAN_OPTIONS=detect_leaks=1 \
-      "build-fuzz/$t" -max_total_time="$SECONDS_PER_TARGET" -max_len=65536 -rss_limit_mb=2048 -timeout=10 \
-      -artifact_prefix=build-fuzz/artifacts/"$t"- -print_final_stats=1 "$corpus" "$seeds" 2>&1 |
-      tee "build-fuzz/$t.log" | grep -E "^(#[0-9]+ +DONE|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY)"; then
-    :
-  fi
-  grep -q -E "ERROR|SUMMARY: .*Sanitizer|deadly signal|Test unit written" "build-fuzz/$t.log" && { echo "!! $t found a problem (see build-fuzz/$t.log)"; status=1; }
+  rc=0
+  UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ASAN_OPTIONS=detect_leaks=1 \
+    "build-fuzz/tests/$t" -max_total_time="$SECONDS_PER_TARGET" -max_len=65536 -rss_limit_mb=2048 -timeout=10 \
+    -artifact_prefix=build-fuzz/artifacts/"$t"- -print_final_stats=1 "$corpus" "$seeds" >"build-fuzz/$t.log" 2>&1 || rc=$?
+  grep -E "^(#[0-9]+ +DONE|stat::number_of_executed_units|stat::peak_rss_mb)" "build-fuzz/$t.log" || true
+  if [ $rc -ne 0 ]; then echo "!! $t exited $rc: see build-fuzz/$t.log and build-fuzz/artifacts/"; status=1; fi
 done
 exit $status

@@ -7,6 +7,7 @@
 #include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
+#include "codetalker/render/animation.h"
 #include "command.h"
 #include "template_args.h"
 
@@ -17,7 +18,7 @@ namespace codetalker::cli {
 namespace {
 
 struct PredictArgs {
-  std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh;
+  std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh, render;
   double style_weight = 1.0;
   TemplateArgs face;
   std::vector<std::string> overrides;
@@ -57,7 +58,8 @@ Command predict_command() {
                 ->check(CLI::Range(0.0, 1.0));
             sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
-            sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir uses (default: --template)");
+            sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render use (default: --template)");
+            sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
             sub.add_option("overrides", a->overrides, "KEY VALUE config overrides");
             return [a, &g]() {
               io::Config cfg = io::Config::load(a->config);
@@ -77,9 +79,19 @@ Command predict_command() {
               progress.finish();
               if (!fs::path(a->out).parent_path().empty()) fs::create_directories(fs::path(a->out).parent_path());
               io::write_npy(a->out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              std::vector<int32_t> faces;
+              if (!a->obj_dir.empty() || !a->render.empty()) {
+                faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
+                if (faces.empty())
+                  throw Error("--obj-dir/--render need faces: give --mesh FILE.ply (or a mesh --template)");
+              }
+              if (!a->render.empty()) {
+                auto d = render::parse_dataset(anim.dataset());
+                render::render_video(faces, res.vertex_dim / 3, res.vertices.data(), res.frames, d, a->wav, a->render,
+                                     g.quiet);
+                if (!g.quiet) std::fprintf(stderr, "wrote %s\n", a->render.c_str());
+              }
               if (!a->obj_dir.empty()) {
-                auto faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
-                if (faces.empty()) throw Error("--obj-dir needs faces: give --mesh FILE.ply (or a mesh --template)");
                 fs::create_directories(a->obj_dir);
                 for (int64_t t = 0; t < res.frames; ++t) {
                   char name[32];

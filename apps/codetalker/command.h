@@ -35,6 +35,7 @@ Command audio_features_command();
 Command eval_command();
 Command lipdist_command();
 Command prepare_command();
+Command codebook_command();
 Command render_command();
 
 }  // namespace codetalker::cli

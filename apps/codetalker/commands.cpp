@@ -11,6 +11,7 @@ const std::vector<Command>& commands() {
       reconstruct_command(),
       eval_command(),      // LVE, FDD, MVE, reconstruction error
       lipdist_command(),
+      codebook_command(),  // code usage / collapse check
       render_command(),    // animation -> MP4 with audio
       audio_features_command(),
       selfcheck_command(),

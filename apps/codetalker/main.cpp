@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
   std::function<int()> action;
   for (const Command& c : commands()) {
     CLI::App* sub = app.add_subcommand(c.name, c.summary);
+    sub->add_flag("-q,--quiet", globals.quiet, "No progress output");  // also accepted after the subcommand
     auto run = std::make_shared<std::function<int()>>();
     *run = c.setup(*sub, globals);
     sub->callback([run, &action] { action = *run; });

@@ -1,6 +1,7 @@
 // render_animation (render thread + encode/PNG thread) and the benchmark.
 #include "codetalker/render/animation.h"
 
+#include "codetalker/io/audio.h"
 #include "codetalker/progress.h"
 
 #include <unistd.h>
@@ -325,6 +326,25 @@ std::string format_bench_table(const std::vector<BenchRow>& rows) {
     o << line;
   }
   return o.str();
+}
+
+RenderSummary render_video(const std::vector<int32_t>& faces, int64_t num_vertices, const float* frames,
+                           int64_t num_frames, Dataset dataset, const std::string& wav,
+                           const std::string& video_path, bool quiet) {
+  RenderJob job;
+  job.faces = faces;
+  job.num_vertices = num_vertices;
+  job.clips.push_back({frames, num_frames, ""});
+  job.settings = settings_for(dataset);
+  job.fps = dataset_fps(dataset);
+  if (!wav.empty()) {
+    io::Audio audio = io::read_audio(wav);
+    job.audio = std::move(audio.samples);
+    job.audio_sample_rate = audio.sample_rate;
+  }
+  job.video_path = video_path;
+  job.quiet = quiet;
+  return render_animation(job);
 }
 
 }  // namespace codetalker::render

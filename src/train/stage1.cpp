@@ -203,4 +203,27 @@ void register_extra_keys(io::Config& cfg) {
   cfg.declare("instance_norm", io::ConfigType::Bool, io::ConfigValue::of_bool(true));    // false: Table 2 "w/o IN"
 }
 
+std::vector<int64_t> collect_code_indices(const io::Config& cfg, const std::string& checkpoint, data::Split split,
+                                          bool quiet) {
+  const VQConfig vc = vq_config_from(cfg);
+  data::Dataset ds(dataset_spec_from(cfg));
+  check_vertex_dim(ds, vc, cfg.source());
+  VQAutoEncoder model = load_vq_autoencoder(vc, checkpoint);
+  model->eval();
+  torch::NoGradGuard ng;
+  const auto& samples = ds.samples(split);
+  if (samples.empty())
+    throw FormatError(ds.spec().data_root, std::string("no sequences in the ") + data::split_name(split) + " split");
+  std::vector<int64_t> out;
+  Progress progress("encode", static_cast<int64_t>(samples.size()), "seq", quiet);
+  for (const auto& s : samples) {
+    auto [v, t] = sample_tensors(ds, s);
+    auto idx = model->encode(v - t.unsqueeze(1)).indices.contiguous();
+    out.insert(out.end(), idx.data_ptr<int64_t>(), idx.data_ptr<int64_t>() + idx.numel());
+    progress.step();
+  }
+  progress.finish();
+  return out;
+}
+
 }  // namespace codetalker

@@ -63,6 +63,12 @@ Animation load_animation(const std::string& path, int64_t num_vertices);
 // atomically; the video appears only when complete).
 RenderSummary render_animation(const RenderJob& job);
 
+// The common case (predict/demo --render): one animation with the released
+// camera of `dataset`, the speech of `wav` ("" = silent) muxed in, 800x800.
+RenderSummary render_video(const std::vector<int32_t>& faces, int64_t num_vertices, const float* frames,
+                           int64_t num_frames, Dataset dataset, const std::string& wav,
+                           const std::string& video_path, bool quiet);
+
 // Draws `text` (ASCII; lower case shown as upper case) with the built-in 5x7
 // pixel font at (x, y) = top-left, each font pixel a scale x scale block.
 // Returns the text width in pixels. Characters without a glyph draw a box.

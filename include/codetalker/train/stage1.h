@@ -8,6 +8,7 @@
 #include <memory>
 #include <string>
 
+#include "codetalker/data/dataset.h"
 #include "codetalker/io/config.h"
 #include "codetalker/models/vq_autoencoder.h"
 
@@ -63,5 +64,10 @@ namespace codetalker {
 // (V*3) → reconstruction (T, V*3); `codes` (T, H) int64 when asked.
 torch::Tensor reconstruct_sequence(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
                                    torch::Tensor* codes = nullptr);
+
+// Code indices the model assigns to every frame of a dataset split (for codebook
+// usage statistics): all H codes of all frames, in order.
+std::vector<int64_t> collect_code_indices(const io::Config& cfg, const std::string& checkpoint, data::Split split,
+                                          bool quiet);
 
 }  // namespace codetalker
