@@ -24,6 +24,7 @@ pkg_check_modules(SOXR REQUIRED IMPORTED_TARGET soxr)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 pkg_check_modules(LIBARCHIVE REQUIRED IMPORTED_TARGET libarchive)
 pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libswresample libavutil)
+pkg_check_modules(ESPEAK REQUIRED IMPORTED_TARGET espeak-ng)
 
 # ---- codetalker_io: file formats, no LibTorch (fast to build, fuzzable) ----
 file(GLOB CODETALKER_IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp src/data/*.cpp src/eval/*.cpp)
@@ -32,7 +33,7 @@ target_include_directories(codetalker_io PUBLIC include PRIVATE src)
 target_compile_options(codetalker_io PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_io PUBLIC Threads::Threads
   PRIVATE ZLIB::ZLIB yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR PkgConfig::CAIRO nlohmann_json::nlohmann_json
-          PkgConfig::LIBARCHIVE PkgConfig::FFMPEG)
+          PkgConfig::LIBARCHIVE PkgConfig::FFMPEG PkgConfig::ESPEAK)
 set_target_properties(codetalker_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(codetalker_io PUBLIC CODETALKER_VERSION="${PROJECT_VERSION}")
 

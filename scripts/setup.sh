@@ -16,6 +16,7 @@ PACKAGES=(
   libavformat-dev libavcodec-dev libswscale-dev libavutil-dev      # in-process H.264 (libx264) + AAC video encoding
   clang libclang-rt-14-dev              # libFuzzer + sanitizers for tests/fuzz
   python3-torch python3-numpy           # optional cross-checks of file formats in tests
+  libespeak-ng-dev                      # synth-data: eSpeak NG speech + phoneme events
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
 )
 

@@ -36,5 +36,6 @@ Command eval_command();
 Command lipdist_command();
 Command prepare_command();
 Command render_command();
+Command synth_data_command();
 
 }  // namespace codetalker::cli

@@ -5,6 +5,7 @@ namespace codetalker::cli {
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
       prepare_command(),   // raw VOCASET/BIWI -> dataset layout
+      synth_data_command(),  // synthetic dataset (eSpeak NG + generated face)
       train_command(),     // stage I / stage II
       test_command(),
       predict_command(),   // speech -> animation
