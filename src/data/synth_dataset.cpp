@@ -228,7 +228,8 @@ SynthReport write_synth_dataset(const SynthOptions& o) {
   for (const auto& s : subs) check_voice(s.voice);  // before anything is written
 
   const fs::path root(o.out);
-  for (const char* sub : {"", "wav", "vertices_npy", "phonemes", "regions"}) make_dir(root / sub, o.out);
+  make_dir(root, o.out);
+  for (const char* sub : {"wav", "vertices_npy", "phonemes", "regions"}) make_dir(root / sub, o.out);
 
   SynthReport rep;
   rep.out = o.out;

@@ -18,7 +18,7 @@ constexpr int kUpperRows = 24; // quads from the forehead down to the mouth line
 constexpr int kLowerRows = 12; // quads from the mouth line down to the chin
 constexpr double kMouthT = -0.42;   // mouth line in t
 constexpr double kMouthHalf = 0.30; // mouth half width in u
-constexpr double kJawRadians = 0.12;  // jaw rotation for channel weight 1
+constexpr double kJawRadians = 0.18;  // jaw rotation for channel weight 1
 
 double gauss(double x) { return std::exp(-x * x); }
 double smoothstep(double e0, double e1, double x) {

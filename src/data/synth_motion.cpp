@@ -84,7 +84,7 @@ Style subject_style(uint64_t seed, int index) {
   Rng r(seed, 2000 + static_cast<uint64_t>(index));
   Style s;
   s.amplitude = r.uniform(0.75, 1.25);
-  s.smoothing = r.uniform(0.022, 0.045);
+  s.smoothing = r.uniform(0.018, 0.035);
   s.lead = r.uniform(0.01, 0.04);
   s.blink_interval = r.uniform(2.5, 4.5);
   s.brow = r.uniform(0.2, 0.6);

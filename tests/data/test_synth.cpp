@@ -89,13 +89,13 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
   }
   EXPECT_GT(front, f.mesh.num_faces() * 95 / 100);
 
-  // Jaw weight 1 opens the mouth by about a centimetre at the centre; the upper lip stays.
+  // Jaw weight 1 opens the mouth by about two centimetres at the centre; the upper lip stays.
   std::vector<float> out(v.size());
   synth::deform(f, only(synth::kJaw, 1.0f), out.data());
   const double lower_dy = out[3 * f.lower_lip_mid + 1] - v[3 * f.lower_lip_mid + 1];
   const double upper_dy = out[3 * f.upper_lip_mid + 1] - v[3 * f.upper_lip_mid + 1];
-  EXPECT_LT(lower_dy, -0.008);
-  EXPECT_GT(lower_dy, -0.02);
+  EXPECT_LT(lower_dy, -0.012);
+  EXPECT_GT(lower_dy, -0.03);
   EXPECT_NEAR(upper_dy, 0.0, 1e-7);
   // Deformation is linear in the weight.
   std::vector<float> half(v.size());
