@@ -37,5 +37,6 @@ Command lipdist_command();
 Command prepare_command();
 Command codebook_command();
 Command render_command();
+Command synth_data_command();
 
 }  // namespace codetalker::cli
