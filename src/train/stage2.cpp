@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <iostream>
 
@@ -82,7 +83,11 @@ CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
   } else {
     if (!fs::is_directory(w2v))
       throw FormatError(cfg.source(), "wav2vec2 folder not found: '" + w2v + "' (wav2vec2model_path or --wav2vec2)");
-    load_wav2vec2_weights(m->audio_encoder, read_hf_weights(w2v), w2v);
+    if (fs::exists(fs::path(w2v) / "model.safetensors") || fs::exists(fs::path(w2v) / "pytorch_model.bin"))
+      load_wav2vec2_weights(m->audio_encoder, read_hf_weights(w2v), w2v);
+    else  // an architecture-only folder (e.g. config/synth/wav2vec2): train the speech encoder from scratch
+      std::fprintf(stderr, "note: %s has no weights: the wav2vec2 encoder starts from random initialisation\n",
+                   w2v.c_str());
   }
   return m;
 }
