@@ -19,6 +19,8 @@ namespace {
 struct PredictArgs {
   std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh;
   double style_weight = 1.0;
+  std::string mode = "exact";
+  int64_t window = 32;
   TemplateArgs face;
   std::vector<std::string> overrides;
 };
@@ -55,6 +57,14 @@ Command predict_command() {
             sub.add_option("--condition2", a->condition2, "Second style for interpolation");
             sub.add_option("--style-weight", a->style_weight, "W in W*e(condition) + (1-W)*e(condition2)")
                 ->check(CLI::Range(0.0, 1.0));
+            sub.add_option("--mode", a->mode,
+                           "Engine: exact (released outputs, fast), window (stage-I window, linear time) or "
+                           "reference (the released algorithm as written, slow)")
+                ->check(CLI::IsMember({"exact", "window", "reference"}))
+                ->capture_default_str();
+            sub.add_option("--window", a->window, "Window mode: stage-I frames seen inside the loop")
+                ->check(CLI::PositiveNumber)
+                ->capture_default_str();
             sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
             sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir uses (default: --template)");
@@ -66,7 +76,12 @@ Command predict_command() {
               if (a->wav.empty()) throw Error("no speech clip: --wav or demo_wav_path in the config");
               if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
-              Animator anim({a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides});
+              AnimatorOptions ao{a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides};
+              ao.mode = a->mode == "window" ? EngineMode::Window
+                        : a->mode == "reference" ? EngineMode::Reference
+                                                 : EngineMode::Exact;
+              ao.window = a->window;
+              Animator anim(ao);
               Progress progress("predict", 0, "frames", g.quiet);
               auto tmpl = a->face.load();
               Animation res = anim.animate_file(a->wav, tmpl, {a->condition, a->condition2, a->style_weight},

@@ -36,5 +36,7 @@ Command eval_command();
 Command lipdist_command();
 Command prepare_command();
 Command render_command();
+Command bench_command();
+Command stream_command();
 
 }  // namespace codetalker::cli

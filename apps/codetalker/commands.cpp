@@ -8,11 +8,13 @@ const std::vector<Command>& commands() {
       train_command(),     // stage I / stage II
       test_command(),
       predict_command(),   // speech -> animation
+      stream_command(),    // live speech -> frames
       reconstruct_command(),
       eval_command(),      // LVE, FDD, MVE, reconstruction error
       lipdist_command(),
       render_command(),    // animation -> MP4 with audio
       audio_features_command(),
+      bench_command(),     // inference engine timings
       selfcheck_command(),
   };
   return all;

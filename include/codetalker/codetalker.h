@@ -17,12 +17,20 @@
 
 namespace codetalker {
 
+// How predict runs (see codetalker/infer/engine.h): Exact = the released
+// algorithm's outputs with the redundant work removed (default); Window = the
+// stage-I decoder sees the last `window` frames inside the loop (linear time,
+// approximate); Reference = the released algorithm as written (slow, for checks).
+enum class EngineMode { Exact, Window, Reference };
+
 struct AnimatorOptions {
   std::string config;      // stage-II config (released YAML layout)
   std::string checkpoint;  // stage-II checkpoint (.pth.tar)
   std::string vqvae;       // stage-I checkpoint ("" = the config's vqvae_pretrained_path)
   std::string wav2vec2;    // Hugging Face wav2vec2 folder for the architecture ("" = config / built-in base-960h)
   std::vector<std::string> overrides;  // KEY VALUE pairs applied to the config
+  EngineMode mode = EngineMode::Exact;
+  int64_t window = 32;  // EngineMode::Window only: stage-I frames seen inside the loop
 };
 
 struct Animation {

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "codetalker/infer/engine.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
 #include "codetalker/train/stage2.h"
@@ -13,6 +14,7 @@ struct Animator::Impl {
   CodeTalker model{nullptr};
   std::vector<std::string> subjects;
   std::string dataset;
+  infer::EngineOptions engine;
 };
 
 Animator::Animator(const AnimatorOptions& o) : impl_(std::make_unique<Impl>()) {
@@ -23,6 +25,11 @@ Animator::Animator(const AnimatorOptions& o) : impl_(std::make_unique<Impl>()) {
   impl_->model->eval();
   impl_->subjects = impl_->cfg.get_string_list("train_subjects");
   impl_->dataset = impl_->cfg.get_string("dataset");
+  impl_->engine.mode = o.mode == EngineMode::Window      ? infer::Mode::Window
+                       : o.mode == EngineMode::Reference ? infer::Mode::Reference
+                                                         : infer::Mode::Exact;
+  if (o.mode == EngineMode::Window && o.window < 1) throw Error("window mode: the window must be at least 1 frame");
+  impl_->engine.window = o.window;
 }
 
 Animator::~Animator() = default;
@@ -47,7 +54,7 @@ Animation Animator::animate(const std::vector<float>& speech, const std::vector<
   torch::NoGradGuard ng;
   auto audio = torch::tensor(io::normalize_speech(speech)).unsqueeze(0);
   auto t = torch::tensor(tmpl).unsqueeze(0);
-  auto out = impl_->model->predict(audio, t, style, nullptr, on_frame).contiguous();
+  auto out = infer::predict(impl_->model, audio, t, style, impl_->engine, nullptr, on_frame).contiguous();
   Animation a;
   a.frames = out.size(0);
   a.vertex_dim = out.size(1);

@@ -75,6 +75,12 @@ TransformerImpl::TransformerImpl(int64_t dim, int64_t layers, int64_t heads, int
   }
 }
 
+std::vector<TransformerImpl::LayerParts> TransformerImpl::layer_parts() const {
+  std::vector<LayerParts> out;
+  for (const auto& l : layers_) out.push_back({l.attn->norm(), l.attn->inner(), l.mlp->norm(), l.mlp->inner()});
+  return out;
+}
+
 torch::Tensor TransformerImpl::forward(torch::Tensor x) {
   for (auto& l : layers_) {
     x = l.attn->forward(x);

@@ -107,6 +107,9 @@ class CodeTalkerImpl : public torch::nn::Module {
   torch::Tensor style_embedding(const Style& s);  // (1, 1, F)
   torch::Tensor decode_step(const torch::Tensor& inputs, const torch::Tensor& memory);  // decoder + feat_map
   const CodeTalkerConfig& config() const { return c_; }
+  const std::vector<DecoderLayer>& decoder_layers() const { return layers_; }
+  // Decoder memory (1, S, F) = audio_feature_map(wav2vec2(audio)); *frames = T.
+  torch::Tensor audio_memory(const torch::Tensor& audio, int64_t frame_num, int64_t* frames);
   // Keeps the frozen parts frozen: autoencoder in eval mode, conv extractor without grads.
   void train(bool on = true) override;
 
@@ -119,7 +122,6 @@ class CodeTalkerImpl : public torch::nn::Module {
 
  private:
   torch::Tensor add_ppe(const torch::Tensor& x);
-  torch::Tensor audio_memory(const torch::Tensor& audio, int64_t frame_num, int64_t* frames);
   CodeTalkerConfig c_;
   std::vector<DecoderLayer> layers_;
 };

@@ -70,6 +70,15 @@ class VQDecoderImpl : public torch::nn::Module {
   explicit VQDecoderImpl(const VQConfig& c);
   torch::Tensor forward(const torch::Tensor& x);  // (B, H*C, T') → (B, T, V*3) offsets
 
+  // Parts, for the incremental inference engine (src/infer).
+  const std::vector<torch::nn::Sequential>& expander_blocks() const { return expander_blocks_; }
+  const nn::Transformer& transformer() const { return decoder_transformer; }
+  const nn::PositionalEncoding& pos_embedding() const { return decoder_pos_embedding; }
+  const torch::nn::Linear& embedding() const { return linear_embedding; }
+  const torch::nn::Linear& embedding_pre() const { return linear_embedding_pre; }  // BIWI only
+  const torch::nn::Linear& output() const { return vertice_map_reverse; }
+  const VQConfig& config() const { return c_; }
+
  private:
   VQConfig c_;
   torch::nn::ModuleList expander{nullptr};

@@ -54,6 +54,8 @@ class PreNormResidualImpl : public torch::nn::Module {
  public:
   PreNormResidualImpl(int64_t dim, Inner inner);
   torch::Tensor forward(const torch::Tensor& x) { return inner_->forward(norm_->forward(x)) + x; }
+  const torch::nn::LayerNorm& norm() const { return norm_; }
+  const Inner& inner() const { return inner_; }
 
  private:
   // The extra level reproduces the `fn.` prefix of the Residual wrapper.
@@ -66,6 +68,15 @@ class TransformerImpl : public torch::nn::Module {
  public:
   TransformerImpl(int64_t dim, int64_t layers, int64_t heads, int64_t mlp_dim);
   torch::Tensor forward(torch::Tensor x);
+
+  // The blocks of layer i, for the incremental inference engine (src/infer).
+  struct LayerParts {
+    torch::nn::LayerNorm attn_norm{nullptr};
+    Attention attn{nullptr};
+    torch::nn::LayerNorm mlp_norm{nullptr};
+    MLP mlp{nullptr};
+  };
+  std::vector<LayerParts> layer_parts() const;
 
  private:
   struct Layer {

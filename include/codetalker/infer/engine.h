@@ -1,0 +1,93 @@
+// Fast inference for stage II (issue 6). The released predict() re-runs the
+// whole cross-modal decoder and the whole stage-I decoder over the prefix at
+// every frame; the engine here keeps the same algorithm with the redundant work
+// removed:
+//  * cross-modal decoder: causal, so per-layer key/value caches give every
+//    earlier row for free; the audio-memory keys/values are computed once, and
+//    cross-attention looks only at the 1–2 audio steps the alignment mask allows;
+//  * stage-I decoder (quant_factor 0: conv k5 + LeakyReLU + InstanceNorm over
+//    time + bidirectional transformer): conv outputs are final once their
+//    right neighbours exist (only the last 3 rows are recomputed), the
+//    InstanceNorm statistics are running sums, layers 1..L-1 run over the
+//    prefix, the last layer only for the last row (keys/values of all rows);
+//  * the feedback `vertice_map ∘ vertice_map_reverse` is one folded F×D matrix
+//    (the V*3 frame is formed only when asked for: traces, streaming).
+// Exact mode = the released outputs (within the stage-II parity tolerance).
+// Window mode = inside the loop the stage-I transformer sees only the last W
+// frames (InstanceNorm statistics still of the whole prefix), and the final
+// decode runs over overlapping windows of 2W frames, cross-faded: time and
+// stage-I memory linear in the clip length.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "codetalker/models/codetalker.h"
+
+namespace codetalker::infer {
+
+enum class Mode { Exact, Window, Reference };
+Mode parse_mode(const std::string& name);  // "exact" | "window" | "reference"; else Error
+const char* mode_name(Mode m);
+
+struct EngineOptions {
+  Mode mode = Mode::Exact;
+  int64_t window = 32;  // window mode: stage-I frames seen inside the loop (final windows: 2W)
+};
+
+struct EngineStats {
+  double wav2vec2_s = 0;  // speech encoder + audio_feature_map
+  double loop_s = 0;      // autoregressive loop
+  double decode_s = 0;    // final stage-I decode
+  double loop_flops = 0;  // matrix-product flops of the loop (engine modes; 0 for reference)
+  int64_t frames = 0;
+};
+
+// The autoregressive state of one clip: decoder key/value caches, the decoder
+// memory's keys/values and the stage-I prefix. Memory rows may arrive in pieces
+// (streaming); step() runs the next frame once its audio rows are there.
+class DecoderState {
+ public:
+  // mode Exact or Window (Reference has no state). The model must be in eval mode
+  // and its stage-I config must have quant_factor 0 (else Error).
+  DecoderState(CodeTalker model, const Style& style, const EngineOptions& opts);
+  ~DecoderState();
+  DecoderState(DecoderState&&) noexcept;
+  DecoderState& operator=(DecoderState&&) noexcept;
+
+  // Appends decoder-memory rows (k, F) or (1, k, F) = audio_feature_map outputs.
+  void add_memory(const torch::Tensor& rows);
+  int64_t memory_rows() const;
+  int64_t frames_ready() const;  // frames whose aligned audio rows are present
+  int64_t frames_done() const;
+  // Runs frame frames_done(); returns the frame fed back (V*3 offsets, no
+  // template) when want_frame, else an undefined tensor.
+  torch::Tensor step(bool want_frame = false);
+
+  torch::Tensor codes() const;    // (1, C, T*H) straight-through codes, as the quantizer's z_q
+  torch::Tensor feat() const;     // (1, T*H, C) quantizer input
+  torch::Tensor indices() const;  // (T*H, 1) int64
+  double flops() const;           // matrix-product flops so far
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Whether the engine supports this model (stage-I quant_factor 0).
+bool engine_supports(const CodeTalkerConfig& c);
+
+// Final stage-I decode of codes (1, C, T*H) → offsets (T, V*3): Exact = the
+// model's decode; Window = windows of 2W frames at hop W with tent cross-fades
+// (InstanceNorm statistics of the whole clip).
+torch::Tensor decode_codes(CodeTalker& model, const torch::Tensor& codes, const EngineOptions& opts);
+
+// predict() with the chosen engine: (T, V*3) with the template added. Reference
+// calls CodeTalkerImpl::predict (the released algorithm). Models the engine does
+// not support fall back to the reference path.
+torch::Tensor predict(CodeTalker& model, const torch::Tensor& audio, const torch::Tensor& tmpl, const Style& style,
+                      const EngineOptions& opts, PredictTrace* trace = nullptr,
+                      const std::function<void(int64_t, int64_t)>& on_frame = {}, EngineStats* stats = nullptr);
+
+}  // namespace codetalker::infer

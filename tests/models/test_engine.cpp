@@ -1,0 +1,174 @@
+// The inference engine (issue 6) against the released outputs in ../shared/golden
+// and against the reference path in the same process.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "codetalker/infer/engine.h"
+#include "codetalker/io/error.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/models/state_dict.h"
+#include "codetalker/train/stage2.h"
+#include "test_support.h"
+
+using namespace codetalker;
+
+namespace {
+
+torch::Tensor npy(const std::string& path) { return to_tensor(io::read_npy(path)); }
+double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
+nlohmann::json read_json(const std::string& path) {
+  std::ifstream f(path);
+  return nlohmann::json::parse(f);
+}
+
+struct Case {
+  const char* golden;
+  const char* ckpt;
+  const char* dataset;
+  const char* stage1;
+  const char* stage2;
+};
+const Case kCases[] = {
+    {"golden-tiny-100/vocaset", "ckpt-tiny-100", "vocaset", "vocaset/vocaset_stage1.pth.tar", "vocaset/vocaset_stage2.pth.tar"},
+    {"golden-tiny-100/BIWI", "ckpt-tiny-100", "BIWI", "BIWI/biwi_stage1.pth.tar", "BIWI/biwi_stage2.pth.tar"},
+    {"golden-tiny-real/vocaset", "ckpt-tiny-real", "vocaset", "vocaset/vocaset_stage1.pth.tar", "vocaset/vocaset_stage2.pth.tar"},
+};
+
+class EngineParity : public ::testing::TestWithParam<Case> {
+ protected:
+  void SetUp() override {
+    const Case& c = GetParam();
+    dir_ = test::shared_path(std::string("golden/") + c.golden);
+    ck_ = test::shared_path(std::string("golden/") + c.ckpt);
+    if (dir_.empty() || ck_.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
+    cfg_ = io::Config::load(ck_ + "/config/" + c.dataset + "/stage2.yaml");
+    register_extra_keys(cfg_);
+    model_ = load_codetalker(cfg_, {ck_ + "/" + c.stage2, ck_ + "/" + c.stage1, ck_ + "/facebook/wav2vec2-base-960h"});
+    model_->eval();
+    auto manifest = read_json(dir_ + "/manifest.json");
+    style_ = {condition_index(cfg_, manifest["condition"].get<std::string>()), std::nullopt, 1.0};
+    audio_ = npy(dir_ + "/input/audio_input.npy").reshape({1, -1});
+    template_ = npy(dir_ + "/input/template.npy").reshape({1, -1});
+  }
+  std::string dir_, ck_;
+  io::Config cfg_;
+  CodeTalker model_{nullptr};
+  Style style_;
+  torch::Tensor audio_, template_;
+};
+
+TEST_P(EngineParity, ExactModeMatchesGoldenCodesAndVertices) {
+  torch::NoGradGuard ng;
+  PredictTrace trace;
+  infer::EngineStats st;
+  auto out = infer::predict(model_, audio_, template_, style_, {infer::Mode::Exact, 32}, &trace, {}, &st);
+  const std::string p = dir_ + "/stage2_predict/";
+  auto gold = npy(p + "vertices.npy");
+  ASSERT_EQ(out.sizes(), gold.sizes());
+  EXPECT_EQ(st.frames, gold.size(0));
+  EXPECT_GT(st.loop_flops, 0);
+  EXPECT_TRUE(torch::equal(trace.indices, npy(p + "indices.npy").to(torch::kLong))) << "code indices differ";
+  const double scale = max_abs(gold - template_);
+  EXPECT_LE(max_abs(out - gold), 1e-4 * scale) << "max |vertex diff|, scale " << scale;
+  auto steps = npy(p + "step_frames.npy");
+  EXPECT_LE(max_abs(trace.step_frames - steps), 1e-4 * max_abs(steps));
+  auto feat = npy(p + "feat_out.npy");
+  EXPECT_LE(max_abs(trace.feat_out - feat), 1e-4 * max_abs(feat));
+}
+
+TEST_P(EngineParity, ExactModeMatchesGoldenStyleInterpolation) {
+  torch::NoGradGuard ng;
+  auto sj = read_json(dir_ + "/stage2_style/style.json");
+  Style style{condition_index(cfg_, sj["condition"].get<std::string>()),
+              condition_index(cfg_, sj["condition2"].get<std::string>()), sj["style_weight"].get<double>()};
+  auto out = infer::predict(model_, audio_, template_, style, {infer::Mode::Exact, 32});
+  auto gold = npy(dir_ + "/stage2_style/vertices.npy");
+  ASSERT_EQ(out.sizes(), gold.sizes());
+  EXPECT_LE(max_abs(out - gold), 1e-4 * max_abs(gold - template_));
+}
+
+TEST_P(EngineParity, WindowCoveringTheClipEqualsExactAndSmallWindowsStayClose) {
+  torch::NoGradGuard ng;
+  PredictTrace te, tw;
+  auto exact = infer::predict(model_, audio_, template_, style_, {infer::Mode::Exact, 32}, &te);
+  const int64_t T = exact.size(0);
+  // W ≥ T: the window holds the whole prefix and the final decode is one window.
+  auto wide = infer::predict(model_, audio_, template_, style_, {infer::Mode::Window, T}, &tw);
+  EXPECT_TRUE(torch::equal(tw.indices, te.indices));
+  EXPECT_TRUE(torch::equal(wide, exact));
+  // Small windows: every frame is still produced; motion stays in the range of the exact one.
+  const double scale = max_abs(exact - template_);
+  for (int64_t w : {2, 4, 8}) {
+    auto win = infer::predict(model_, audio_, template_, style_, {infer::Mode::Window, w});
+    ASSERT_EQ(win.sizes(), exact.sizes()) << "W=" << w;
+    EXPECT_TRUE(torch::isfinite(win).all().item<bool>()) << "W=" << w;
+    EXPECT_LE(max_abs(win - template_), 10 * scale) << "W=" << w;
+  }
+}
+
+TEST_P(EngineParity, ReferenceModeIsTheReleasedPredict) {
+  torch::NoGradGuard ng;
+  auto ref = infer::predict(model_, audio_, template_, style_, {infer::Mode::Reference, 32});
+  auto direct = model_->predict(audio_, template_, style_);
+  EXPECT_TRUE(torch::equal(ref, direct));
+}
+
+INSTANTIATE_TEST_SUITE_P(Golden, EngineParity, ::testing::ValuesIn(kCases),
+                         [](const ::testing::TestParamInfo<Case>& p) {
+                           std::string n = p.param.golden;
+                           for (char& ch : n)
+                             if (!isalnum(static_cast<unsigned char>(ch))) ch = '_';
+                           return n;
+                         });
+
+TEST(EngineModes, ParseAndName) {
+  EXPECT_EQ(infer::parse_mode("exact"), infer::Mode::Exact);
+  EXPECT_EQ(infer::parse_mode("window"), infer::Mode::Window);
+  EXPECT_EQ(infer::parse_mode("reference"), infer::Mode::Reference);
+  EXPECT_STREQ(infer::mode_name(infer::Mode::Window), "window");
+  EXPECT_THROW(infer::parse_mode("fast"), Error);
+}
+
+// The window decode cross-fades overlapping windows: with codes whose decode is
+// the same in every window (a constant clip), the result equals the full decode.
+TEST(EngineDecode, WindowedDecodeOfAConstantClipEqualsTheFullDecode) {
+  torch::manual_seed(3);
+  CodeTalkerConfig c;
+  c.feature_dim = 32;
+  c.vertice_dim = 30;
+  c.num_layers = 1;
+  c.n_head = 4;
+  c.n_subjects = 2;
+  c.vq.in_dim = 30;
+  c.vq.hidden_size = 32;
+  c.vq.num_hidden_layers = 1;
+  c.vq.num_attention_heads = 4;
+  c.vq.intermediate_size = 48;
+  c.vq.face_quan_num = 4;
+  c.vq.zquant_dim = 8;
+  c.vq.n_embed = 16;
+  c.wav2vec2.hidden_size = 16;
+  c.wav2vec2.num_hidden_layers = 1;
+  c.wav2vec2.num_attention_heads = 2;
+  c.wav2vec2.intermediate_size = 32;
+  c.wav2vec2.conv_dim = std::vector<int64_t>(7, 16);
+  CodeTalker m(c);
+  m->eval();
+  torch::NoGradGuard ng;
+  auto frame = torch::randn({c.vq.zquant_dim, c.vq.face_quan_num});
+  auto codes = frame.repeat({1, 40}).unsqueeze(0);  // (1, C, 40·H)
+  auto full = m->autoencoder->decode(codes).squeeze(0);
+  auto win = infer::decode_codes(m, codes, {infer::Mode::Window, 4});
+  ASSERT_EQ(win.sizes(), full.sizes());
+  EXPECT_LE(max_abs(win - full), 1e-4 * max_abs(full));
+  // A varying clip: windows differ from the full decode, but only by a bounded amount.
+  auto varied = torch::randn({1, c.vq.zquant_dim, 40 * c.vq.face_quan_num});
+  auto w2 = infer::decode_codes(m, varied, {infer::Mode::Window, 4});
+  EXPECT_FALSE(torch::allclose(w2, m->autoencoder->decode(varied).squeeze(0)));
+}
+
+}  // namespace
