@@ -103,6 +103,11 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
       model->feat_map->weight.uniform_(-b, b);
     }
     model->eval();
+    {
+      const double t0 = now_s();
+      prepare_engine(model);
+      out << label(path) << ": engine preparation (folded feedback matrix, once per model) " << now_s() - t0 << " s\n";
+    }
     const double fps = mc.dataset == Variant::BIWI ? 25.0 : 30.0;
     for (const auto& dev : devices) {
       model->to(dev);

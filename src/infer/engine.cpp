@@ -4,6 +4,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <mutex>
+#include <tuple>
 
 #include "codetalker/io/error.h"
 
@@ -113,7 +115,51 @@ struct S1Layer {
   double scale = 1;
 };
 
+// vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm), folded in double precision
+// over blocks of V*3 (bounded memory), cached per weight tensors (and their versions).
+std::pair<Tensor, Tensor> folded_feedback(CodeTalker& m) {
+  struct Entry {
+    const void *wm, *wr;
+    uint32_t vm, vr;
+    Tensor print;  // sampled weights: an address reused by another model does not match
+    Tensor w, b;
+  };
+  static std::mutex mu;
+  static std::vector<Entry> cache;
+  torch::NoGradGuard ng;
+  const Tensor& wm = m->vertice_map->weight;
+  auto out = m->autoencoder->decoder->output();
+  const Tensor& wr = out->weight;
+  auto sample = [](const Tensor& t) {
+    auto f = t.reshape({-1});
+    return f.slice(0, 0, f.numel(), std::max<int64_t>(1, f.numel() / 97));
+  };
+  auto print = torch::cat({sample(wm), sample(wr)});
+  std::lock_guard<std::mutex> lock(mu);
+  for (auto& e : cache)
+    if (e.wm == wm.data_ptr() && e.wr == wr.data_ptr() && e.vm == wm._version() && e.vr == wr._version() &&
+        e.print.sizes() == print.sizes() && torch::equal(e.print, print))
+      return {e.w, e.b};
+  const int64_t V3 = wm.size(1), blk = 8192;
+  auto acc = torch::zeros({wm.size(0), wr.size(1)}, wm.options().dtype(torch::kDouble));
+  auto b = m->vertice_map->bias.to(torch::kDouble);
+  for (int64_t s = 0; s < V3; s += blk) {
+    const int64_t e = std::min(V3, s + blk);
+    auto wms = wm.slice(1, s, e).to(torch::kDouble);
+    acc.addmm_(wms, wr.slice(0, s, e).to(torch::kDouble));
+    if (out->bias.defined()) b += torch::mv(wms, out->bias.slice(0, s, e).to(torch::kDouble));
+  }
+  if (cache.size() >= 4) cache.erase(cache.begin());
+  cache.push_back({wm.data_ptr(), wr.data_ptr(), static_cast<uint32_t>(wm._version()), static_cast<uint32_t>(wr._version()),
+                   print.clone(), acc.to(wm.dtype()), b.to(wm.dtype())});
+  return {cache.back().w, cache.back().b};
+}
+
 }  // namespace
+
+void prepare_engine(CodeTalker& model) {
+  if (engine_supports(model->config())) folded_feedback(model);
+}
 
 struct DecoderState::Impl {
   CodeTalker model{nullptr};
@@ -237,14 +283,7 @@ struct DecoderState::Impl {
     }
     out_w = dec->output()->weight;
     out_b = dec->output()->bias;
-    {
-      // vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm), folded in double precision.
-      auto wm = m->vertice_map->weight.to(torch::kDouble), bm = m->vertice_map->bias.to(torch::kDouble);
-      fold_w = torch::mm(wm, out_w.to(torch::kDouble)).to(o);
-      auto b = bm;
-      if (out_b.defined()) b = b + torch::mv(wm, out_b.to(torch::kDouble));
-      fold_b = b.to(o);
-    }
+    std::tie(fold_w, fold_b) = folded_feedback(m);
     P.init(D, 256, o);
     A.init(D, 256, o);
     feats.init(C, 256 * H, o);

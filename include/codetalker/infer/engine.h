@@ -75,6 +75,10 @@ class DecoderState {
   std::unique_ptr<Impl> impl_;
 };
 
+// One-time work per model weights (the folded feedback matrix, cached for later
+// clips); predict() does it on first use.
+void prepare_engine(CodeTalker& model);
+
 // Whether the engine supports this model (stage-I quant_factor 0).
 bool engine_supports(const CodeTalkerConfig& c);
 
