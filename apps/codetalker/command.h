@@ -38,5 +38,7 @@ Command prepare_command();
 Command codebook_command();
 Command render_command();
 Command synth_data_command();
+Command bench_command();
+Command stream_command();
 
 }  // namespace codetalker::cli
