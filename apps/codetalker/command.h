@@ -40,5 +40,6 @@ Command render_command();
 Command synth_data_command();
 Command bench_command();
 Command stream_command();
+Command demo_command();
 
 }  // namespace codetalker::cli

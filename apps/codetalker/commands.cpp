@@ -4,6 +4,7 @@ namespace codetalker::cli {
 
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
+      demo_command(),      // the bundled model on the bundled face
       prepare_command(),   // raw VOCASET/BIWI -> dataset layout
       synth_data_command(),  // synthetic dataset (eSpeak NG + generated face)
       train_command(),     // stage I / stage II

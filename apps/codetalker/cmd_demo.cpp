@@ -1,0 +1,96 @@
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "codetalker/codetalker.h"
+#include "codetalker/data/synth.h"
+#include "codetalker/io/audio.h"
+#include "codetalker/io/error.h"
+#include "codetalker/io/mesh.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/progress.h"
+#include "codetalker/render/animation.h"
+#include "command.h"
+
+namespace fs = std::filesystem;
+
+namespace codetalker::cli {
+
+namespace {
+
+// The folder holding models/ and config/: the working directory, or the
+// checkout the executable was built in (build/codetalker → ..).
+fs::path project_root() {
+  if (fs::exists("models/synth_stage2.pth.tar")) return fs::current_path();
+  char buf[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n > 0) {
+    buf[n] = 0;
+    for (fs::path p = fs::path(buf).parent_path(); !p.empty() && p != p.root_path(); p = p.parent_path())
+      if (fs::exists(p / "models/synth_stage2.pth.tar")) return p;
+  }
+  throw Error("bundled model not found (models/synth_stage2.pth.tar): run the demo from the codetalker checkout");
+}
+
+}  // namespace
+
+Command demo_command() {
+  struct Args {
+    std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
+                out = "demo", condition = "SynthFace_01";
+    bool no_video = false;
+  };
+  return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
+          [](CLI::App& sub, const GlobalOptions& g) {
+            auto a = std::make_shared<Args>();
+            sub.add_option("--wav", a->wav, "Your speech clip (any format libsndfile reads) instead of eSpeak")
+                ->check(CLI::ExistingFile);
+            sub.add_option("--text", a->text, "Sentence to synthesise with eSpeak NG when no --wav is given");
+            sub.add_option("--voice", a->voice, "eSpeak NG voice for --text (e.g. en+f3, en-us+m3)");
+            sub.add_option("--condition", a->condition, "Speaking style: one of the bundled model's training subjects");
+            sub.add_option("--out", a->out, "Output folder (out.npy, out.mp4, speech.wav)");
+            sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
+            return [a, &g]() {
+              const fs::path root = project_root();
+              const fs::path out(a->out);
+              fs::create_directories(out);
+              std::vector<float> speech;
+              std::string wav = a->wav;
+              if (wav.empty()) {
+                data::synth::Voice v;
+                v.name = a->voice;
+                data::synth::check_voice(v);
+                speech = data::synth::synthesize(a->text, v).samples;
+                wav = (out / "speech.wav").string();
+                io::write_wav(wav, speech, 16000);
+              } else {
+                speech = io::load_speech_16k(wav).samples;
+              }
+              Animator anim({(root / "config/synth/stage2.yaml").string(), (root / "models/synth_stage2.pth.tar").string(),
+                             (root / "models/synth_stage1.pth.tar").string(), (root / "config/synth/wav2vec2").string()});
+              io::Mesh face = io::read_mesh((root / "models/synth_face.ply").string());
+              Progress progress("animate", 0, "frames", g.quiet);
+              Animation res = anim.animate(speech, face.vertices, {a->condition, "", 1.0}, [&](int64_t d, int64_t t) {
+                progress.set_total(t);
+                progress.update(d);
+              });
+              progress.finish();
+              const std::string npy = (out / "out.npy").string(), mp4 = (out / "out.mp4").string();
+              io::write_npy(npy, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              if (!a->no_video)
+                render::render_video(face.faces, face.num_vertices(), res.vertices.data(), res.frames,
+                                     render::Dataset::Vocaset, wav, mp4, g.quiet);
+              std::printf("animated %.1f s of speech: %lld frames at %.0f fps\n", speech.size() / 16000.0,
+                          static_cast<long long>(res.frames), res.fps);
+              std::printf("  vertices: %s  (T, V*3) float32\n", npy.c_str());
+              if (!a->no_video) std::printf("  video:    %s  (H.264 + AAC)\n", mp4.c_str());
+              std::printf("animate your own speech:  codetalker demo --wav my.wav\n"
+                          "the bundled model is trained on synthetic speech and faces (see models/README.md);\n"
+                          "for VOCASET/BIWI checkpoints use `codetalker predict` (README.md).\n");
+              return 0;
+            };
+          }};
+}
+
+}  // namespace codetalker::cli

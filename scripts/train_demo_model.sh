@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Rebuilds the bundled demo model (models/synth_stage{1,2}.pth.tar) from scratch:
+# synthetic data, stage I, stage II, then the quality gate on held-out sentences.
+# About 10 minutes on 2 cores. See models/README.md.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CT=./build/codetalker
+[ -f data/synth/templates.pkl ] || $CT -q synth-data --out data/synth
+# One BLAS thread: these models are small, and a second thread only adds synchronisation.
+$CT -q --threads 1 train --config config/synth/stage1.yaml epochs 40 step_size 15
+cp runs/synth/stage1/model/model.pth.tar models/synth_stage1.pth.tar
+$CT -q --threads 1 train --config config/synth/stage2.yaml epochs 10
+cp runs/synth/stage2/model/model.pth.tar models/synth_stage2.pth.tar
+./build/tests/test_models --gtest_filter='BundledModel.*'
