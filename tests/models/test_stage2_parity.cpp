@@ -9,31 +9,18 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/train/stage2.h"
+#include "golden_cases.h"
 #include "test_support.h"
 
 using namespace codetalker;
 
 namespace {
 
-torch::Tensor npy(const std::string& path) { return to_tensor(io::read_npy(path)); }
-double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
-nlohmann::json read_json(const std::string& path) {
-  std::ifstream f(path);
-  return nlohmann::json::parse(f);
-}
-
-struct Case {
-  const char* golden;
-  const char* ckpt;
-  const char* dataset;
-  const char* stage1;
-  const char* stage2;
-};
-const Case kCases[] = {
-    {"golden-tiny-100/vocaset", "ckpt-tiny-100", "vocaset", "vocaset/vocaset_stage1.pth.tar", "vocaset/vocaset_stage2.pth.tar"},
-    {"golden-tiny-100/BIWI", "ckpt-tiny-100", "BIWI", "BIWI/biwi_stage1.pth.tar", "BIWI/biwi_stage2.pth.tar"},
-    {"golden-tiny-real/vocaset", "ckpt-tiny-real", "vocaset", "vocaset/vocaset_stage1.pth.tar", "vocaset/vocaset_stage2.pth.tar"},
-};
+using Case = test::GoldenCase;
+const auto& kCases = test::kGoldenCases;
+using test::max_abs;
+using test::npy;
+using test::read_json;
 
 class Stage2Parity : public ::testing::TestWithParam<Case> {
  protected:
@@ -136,12 +123,7 @@ TEST_P(Stage2Parity, OneTrainingStepMatchesLossesGradientsAndWeights) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Golden, Stage2Parity, ::testing::ValuesIn(kCases),
-                         [](const ::testing::TestParamInfo<Case>& p) {
-                           std::string n = p.param.golden;
-                           for (char& ch : n)
-                             if (!isalnum(static_cast<unsigned char>(ch))) ch = '_';
-                           return n;
-                         });
+                         test::golden_case_name);
 
 TEST(Stage2Masks, BiasedMaskEqualsTheReleasedTableFormula) {
   auto m = biased_causal_mask(4, 65, 30);
