@@ -67,10 +67,10 @@ double TrainLoop::lr_for_epoch(int64_t epoch) const {
   return step_lr_ ? base_lr_ * std::pow(gamma_, static_cast<double>(epoch / step_size_)) : base_lr_;
 }
 
-void TrainLoop::resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt) {
+void TrainLoop::resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& lo) {
   const std::string resume = opt_string(cfg_, "resume");
   if (resume.empty()) return;
-  load_state_dict(model, read_state_dict_file(resume), resume);
+  load_state_dict(model, read_state_dict_file(resume), resume, lo);
   const fs::path state = fs::path(resume).parent_path() / "train_state.pt";
   const fs::path meta = fs::path(resume).parent_path() / "train_state.json";
   if (!fs::exists(state) || !fs::exists(meta))

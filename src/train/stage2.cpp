@@ -132,7 +132,9 @@ void train_stage2(const io::Config& cfg, const RunOptions& opts) {
   const double mw = cfg.get_double("motion_weight", 1.0), rw = cfg.get_double("reg_weight", 1.0);
 
   TrainLoop loop(cfg, opts.quiet);
-  loop.resume_if_asked(*model, optimizer);
+  LoadOptions frozen;
+  frozen.ignore_prefixes = {"autoencoder."};  // the frozen stage I comes from vqvae_pretrained_path
+  loop.resume_if_asked(*model, optimizer, frozen);
   loop.run(
       *model, optimizer, static_cast<int64_t>(train.size()),
       [&](int64_t i, StepLog& log) {

@@ -177,6 +177,12 @@ TEST(Training, StageTwoTrainsFromAHuggingFaceFolderAndPredictsTheTestSplit) {
   for (auto& e : log) val |= e["kind"] == "val" && e["evaluations"].get<int>() == 2 * 3;  // unseen: every condition
   EXPECT_TRUE(val);
 
+  // Resume one more epoch (the checkpoint has no autoencoder.* keys).
+  io::Config more = cfg;
+  more.merge_overrides({"epochs", "3", "resume", ckpt});
+  train_stage2(more, {true});
+  EXPECT_EQ(read_log(out + "/s2").back()["epoch"].get<int>(), 3);
+
   cfg.merge_overrides({"model_path", ckpt, "save_folder", out + "/pred"});
   EXPECT_EQ(test_stage2(cfg, {true}), 2 * 3);
   for (const auto& c : kTrain) {

@@ -11,6 +11,7 @@
 
 #include "codetalker/data/dataset.h"
 #include "codetalker/io/config.h"
+#include "codetalker/models/state_dict.h"
 
 namespace codetalker {
 
@@ -25,7 +26,8 @@ class TrainLoop {
 
   // With `resume FILE`: loads the model weights and, from the train_state.pt beside
   // it, the optimizer state and the epoch/step counters.
-  void resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt);
+  // `opts` says which model keys the checkpoint may lack (stage II saves no autoencoder.*).
+  void resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& opts = {});
 
   // Runs epochs [start, epochs): each visits the n samples in a seeded shuffled
   // order calling step(i); lr follows StepLR; validation every eval_freq
