@@ -7,8 +7,10 @@ cd "$(dirname "$0")/.."
 CT=./build/codetalker
 [ -f data/synth/templates.pkl ] || $CT -q synth-data --out data/synth
 # One BLAS thread: these models are small, and a second thread only adds synchronisation.
-$CT -q --threads 1 train --config config/synth/stage1.yaml epochs 40 step_size 15
+$CT -q --threads 1 train --config config/synth/stage1.yaml epochs 20 step_size 15
+$CT -q --threads 1 train --config config/synth/stage1.yaml epochs 45 StepLR False base_lr 0.0005 \
+  resume runs/synth/stage1/model/model.pth.tar
 cp runs/synth/stage1/model/model.pth.tar models/synth_stage1.pth.tar
-$CT -q --threads 1 train --config config/synth/stage2.yaml epochs 10
+$CT -q --threads 1 train --config config/synth/stage2.yaml epochs 8
 cp runs/synth/stage2/model/model.pth.tar models/synth_stage2.pth.tar
 ./build/tests/test_models --gtest_filter='BundledModel.*'
