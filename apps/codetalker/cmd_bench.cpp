@@ -55,7 +55,17 @@ Command bench_command() {
             sub.add_option("--deviation", *dev, "Also report window-vs-exact deviation for these W, e.g. 8,16,32,64");
             sub.add_flag("--no-gpu", [o](int64_t) { o->gpu = false; }, "No CUDA rows even when a GPU is available");
             sub.add_option("--json", *json, "Also write the table as JSON");
-            return [o, clips, modes, dev, json, &g]() {
+            auto components = std::make_shared<bool>(false);
+            sub.add_flag("--components", *components,
+                         "Instead: stage-I autoencoder (config/{vocaset,BIWI}/stage1.yaml, 120 frames) and wav2vec2 "
+                         "(2, 8, 32 s) rows");
+            return [o, clips, modes, dev, json, components, &g]() {
+              if (*components) {
+                std::cout << format_runtime_info(runtime_info());
+                infer::run_component_bench({"config/vocaset/stage1.yaml", "config/BIWI/stage1.yaml"}, {2, 8, 32}, 120,
+                                           std::cout);
+                return 0;
+              }
               o->clips = parse_list<double>(*clips, "--clips");
               o->modes.clear();
               std::stringstream ss(*modes);

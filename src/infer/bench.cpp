@@ -1,4 +1,7 @@
 #include "codetalker/infer/bench.h"
+#include "codetalker/io/config.h"
+#include "codetalker/models/wav2vec2.h"
+#include "codetalker/train/stage1.h"
 
 #include <torch/cuda.h>
 #include <torch/torch.h>
@@ -220,6 +223,62 @@ std::string bench_json(const BenchReport& r) {
   nlohmann::json j = {{"matmul_gflops_1024", r.matmul_gflops}, {"products_gflops", products}, {"rows", rows},
                       {"window_deviation", dev}};
   return j.dump(1) + "\n";
+}
+
+void run_component_bench(const std::vector<std::string>& stage1_configs, const std::vector<double>& w2v_clips,
+                         int64_t frames, std::ostream& out) {
+  char line[256];
+  out << "stage I autoencoder (random weights), clip of " << frames << " frames\n";
+  out << "config                          forward_s  fwd_frames/s  train_step_s  train_frames/s  peak_rss_MB\n";
+  for (const auto& path : stage1_configs) {
+    io::Config cfg = io::Config::load(path);
+    register_extra_keys(cfg);
+    VQConfig c = vq_config_from(cfg);
+    VQAutoEncoder m(c);
+    auto x = torch::randn({1, frames, c.in_dim}) * 0.01, t = torch::randn({1, c.in_dim}) * 0.1;
+    reset_peak_rss();
+    m->eval();
+    double fwd = 1e30;
+    for (int rep = 0; rep < 2; ++rep) {
+      torch::NoGradGuard ng;
+      const double t0 = now_s();
+      m->forward(x + t.unsqueeze(1), t);
+      fwd = std::min(fwd, now_s() - t0);
+    }
+    m->train();
+    auto opt = make_optimizer(cfg, *m);
+    Stage1Objective obj{1.0};
+    double step = 1e30;
+    for (int rep = 0; rep < 2; ++rep) {
+      const double t0 = now_s();
+      auto loss = obj.loss(m, x + t.unsqueeze(1), t, nullptr);
+      opt->zero_grad();
+      loss.backward();
+      opt->step();
+      step = std::min(step, now_s() - t0);
+    }
+    std::snprintf(line, sizeof line, "%-30s  %9.3f  %12.1f  %12.3f  %14.1f  %11.0f\n", path.c_str(), fwd, frames / fwd,
+                  step, frames / step, peak_rss_mb());
+    out << line << std::flush;
+  }
+  out << "\nwav2vec2 base-960h (random weights, eval), ~14 GFLOP per second of audio\n";
+  out << "audio_s  seconds  s_per_audio_s  GFLOP/s  peak_rss_MB\n";
+  Wav2Vec2Model w(Wav2Vec2Config{});
+  w->eval();
+  for (double secs : w2v_clips) {
+    auto audio = torch::randn({1, static_cast<int64_t>(secs * 16000)});
+    reset_peak_rss();
+    double best = 1e30;
+    for (int rep = 0; rep < 2; ++rep) {
+      torch::NoGradGuard ng;
+      const double t0 = now_s();
+      w->forward(audio, AudioMode::Vocaset);
+      best = std::min(best, now_s() - t0);
+    }
+    std::snprintf(line, sizeof line, "%7.1f  %7.3f  %13.3f  %7.1f  %11.0f\n", secs, best, best / secs,
+                  14.0 * secs / best, peak_rss_mb());
+    out << line << std::flush;
+  }
 }
 
 }  // namespace codetalker::infer

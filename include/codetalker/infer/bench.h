@@ -56,6 +56,13 @@ struct BenchReport {
 
 // Runs and prints the table to `out` row by row.
 BenchReport run_bench(const BenchOptions& opts, std::ostream& out);
+// Component rows (random full-size weights): the stage-I autoencoders of the
+// given stage-I configs (eval forward of a `frames`-frame clip, one AdamW
+// training step; frames/s, peak RSS) and wav2vec2 base-960h (seconds per second
+// of audio for each clip length, GFLOP/s against ~14 GFLOP per second of audio).
+void run_component_bench(const std::vector<std::string>& stage1_configs, const std::vector<double>& w2v_clips,
+                         int64_t frames, std::ostream& out);
+
 // One JSON object per row (+ the matrix-product rates).
 std::string bench_json(const BenchReport& r);
 
