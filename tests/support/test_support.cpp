@@ -2,6 +2,7 @@
 
 #include <sys/stat.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <cstdio>
@@ -24,7 +25,9 @@ std::string source_dir() { return CODETALKER_SOURCE_DIR; }
 std::string binary_dir() { return CODETALKER_BINARY_DIR; }
 
 std::string temp_dir(const std::string& name) {
-  std::filesystem::path p = std::filesystem::path(CODETALKER_BINARY_DIR) / "test-tmp" / name;
+  // One folder per process: ctest runs the tests of a suite in parallel processes.
+  std::filesystem::path p = std::filesystem::path(CODETALKER_BINARY_DIR) / "test-tmp" /
+                            (name + "-" + std::to_string(::getpid()));
   std::filesystem::remove_all(p);
   std::filesystem::create_directories(p);
   return p.string();

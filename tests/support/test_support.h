@@ -11,7 +11,8 @@ namespace codetalker::test {
 std::string shared_dir();
 // shared_dir() + "/" + rel, or "" when shared/ or that file is absent.
 std::string shared_path(const std::string& rel);
-// A fresh empty directory under the build tree, removed by no one (inspectable).
+// A fresh empty directory under the build tree for this process (build/test-tmp/<name>-<pid>),
+// left in place for inspection.
 std::string temp_dir(const std::string& name);
 std::string source_dir();
 std::string binary_dir();
