@@ -12,6 +12,8 @@
 
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
+#include "codetalker/train/stage2.h"
+#include "test_support.h"
 
 namespace codetalker::test {
 
@@ -42,5 +44,28 @@ inline std::string golden_case_name(const ::testing::TestParamInfo<GoldenCase>& 
     if (!std::isalnum(static_cast<unsigned char>(ch))) ch = '_';
   return n;
 }
+
+// A stage-II golden case: config, checkpoint paths, manifest and the clip's inputs.
+// Derived fixtures call Stage2Golden::SetUp() and return when IsSkipped().
+class Stage2Golden : public ::testing::TestWithParam<GoldenCase> {
+ protected:
+  void SetUp() override {
+    const GoldenCase& c = GetParam();
+    dir_ = shared_path(std::string("golden/") + c.golden);
+    ck_ = shared_path(std::string("golden/") + c.ckpt);
+    if (dir_.empty() || ck_.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
+    cfg_ = io::Config::load(ck_ + "/config/" + c.dataset + "/stage2.yaml");
+    register_extra_keys(cfg_);
+    paths_ = {ck_ + "/" + c.stage2, ck_ + "/" + c.stage1, ck_ + "/facebook/wav2vec2-base-960h"};
+    manifest_ = read_json(dir_ + "/manifest.json");
+    audio_ = npy(dir_ + "/input/audio_input.npy").reshape({1, -1});
+    template_ = npy(dir_ + "/input/template.npy").reshape({1, -1});
+  }
+  std::string dir_, ck_;
+  io::Config cfg_;
+  StageIIPaths paths_;
+  nlohmann::json manifest_;
+  torch::Tensor audio_, template_;
+};
 
 }  // namespace codetalker::test

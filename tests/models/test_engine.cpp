@@ -25,27 +25,17 @@ using test::max_abs;
 using test::npy;
 using test::read_json;
 
-class EngineParity : public ::testing::TestWithParam<Case> {
+class EngineParity : public test::Stage2Golden {
  protected:
   void SetUp() override {
-    const Case& c = GetParam();
-    dir_ = test::shared_path(std::string("golden/") + c.golden);
-    ck_ = test::shared_path(std::string("golden/") + c.ckpt);
-    if (dir_.empty() || ck_.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
-    cfg_ = io::Config::load(ck_ + "/config/" + c.dataset + "/stage2.yaml");
-    register_extra_keys(cfg_);
-    model_ = load_codetalker(cfg_, {ck_ + "/" + c.stage2, ck_ + "/" + c.stage1, ck_ + "/facebook/wav2vec2-base-960h"});
+    test::Stage2Golden::SetUp();
+    if (IsSkipped()) return;
+    model_ = load_codetalker(cfg_, paths_);
     model_->eval();
-    auto manifest = read_json(dir_ + "/manifest.json");
-    style_ = {condition_index(cfg_, manifest["condition"].get<std::string>()), std::nullopt, 1.0};
-    audio_ = npy(dir_ + "/input/audio_input.npy").reshape({1, -1});
-    template_ = npy(dir_ + "/input/template.npy").reshape({1, -1});
+    style_ = {condition_index(cfg_, manifest_["condition"].get<std::string>()), std::nullopt, 1.0};
   }
-  std::string dir_, ck_;
-  io::Config cfg_;
   CodeTalker model_{nullptr};
   Style style_;
-  torch::Tensor audio_, template_;
 };
 
 TEST_P(EngineParity, ExactModeMatchesGoldenCodesAndVertices) {

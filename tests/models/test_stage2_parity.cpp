@@ -22,26 +22,7 @@ using test::max_abs;
 using test::npy;
 using test::read_json;
 
-class Stage2Parity : public ::testing::TestWithParam<Case> {
- protected:
-  void SetUp() override {
-    const Case& c = GetParam();
-    dir_ = test::shared_path(std::string("golden/") + c.golden);
-    ck_ = test::shared_path(std::string("golden/") + c.ckpt);
-    if (dir_.empty() || ck_.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
-    cfg_ = io::Config::load(ck_ + "/config/" + c.dataset + "/stage2.yaml");
-    register_extra_keys(cfg_);
-    paths_ = {ck_ + "/" + c.stage2, ck_ + "/" + c.stage1, ck_ + "/facebook/wav2vec2-base-960h"};
-    manifest_ = read_json(dir_ + "/manifest.json");
-    audio_ = npy(dir_ + "/input/audio_input.npy").reshape({1, -1});
-    template_ = npy(dir_ + "/input/template.npy").reshape({1, -1});
-  }
-  std::string dir_, ck_;
-  io::Config cfg_;
-  StageIIPaths paths_;
-  nlohmann::json manifest_;
-  torch::Tensor audio_, template_;
-};
+using Stage2Parity = test::Stage2Golden;
 
 TEST_P(Stage2Parity, PredictMatchesCodesAndVertices) {
   CodeTalker m = load_codetalker(cfg_, paths_);
