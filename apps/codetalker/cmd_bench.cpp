@@ -29,11 +29,11 @@ std::vector<T> parse_list(const std::string& s, const char* flag) {
 
 Command bench_command() {
   return {"bench",
-          "Time the inference engine (reference / exact / window) on random full-size models",
+          "Time the inference engine (reference / exact / window / cached) on random full-size models",
           [](CLI::App& sub, const GlobalOptions& g) {
             auto o = std::make_shared<infer::BenchOptions>();
             auto clips = std::make_shared<std::string>("2,4,8,16,60");
-            auto modes = std::make_shared<std::string>("reference,exact,window");
+            auto modes = std::make_shared<std::string>("reference,exact,window,cached");
             auto dev = std::make_shared<std::string>();
             auto json = std::make_shared<std::string>();
             sub.footer(
@@ -45,14 +45,14 @@ Command bench_command() {
             o->configs = {"config/vocaset/stage2.yaml", "config/BIWI/stage2.yaml"};
             sub.add_option("--configs", o->configs, "Stage-II configs (random weights)")->capture_default_str();
             sub.add_option("--clips", *clips, "Clip lengths in seconds, comma-separated")->capture_default_str();
-            sub.add_option("--modes", *modes, "Modes, comma-separated: reference, exact, window")->capture_default_str();
+            sub.add_option("--modes", *modes, "Modes, comma-separated: reference, exact, window, cached")->capture_default_str();
             sub.add_option("--reference-max", o->reference_max_s, "Longest clip for the reference path (s)")
                 ->capture_default_str();
             sub.add_option("--exact-max", o->exact_max_s, "Longest clip for exact mode (s)")->capture_default_str();
-            sub.add_option("--window", o->window, "Window mode: stage-I frames seen inside the loop")
+            sub.add_option("--window", o->window, "Window/cached modes: stage-I frames seen inside the loop")
                 ->check(CLI::PositiveNumber)
                 ->capture_default_str();
-            sub.add_option("--deviation", *dev, "Also report window-vs-exact deviation for these W, e.g. 8,16,32,64");
+            sub.add_option("--deviation", *dev, "Also report window- and cached-vs-exact deviation for these W, e.g. 8,16,32,64");
             sub.add_flag("--no-gpu", [o](int64_t) { o->gpu = false; }, "No CUDA rows even when a GPU is available");
             sub.add_option("--json", *json, "Also write the table as JSON");
             auto components = std::make_shared<bool>(false);

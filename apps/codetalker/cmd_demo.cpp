@@ -67,8 +67,12 @@ Command demo_command() {
               } else {
                 speech = io::load_speech_16k(wav).samples;
               }
-              Animator anim({(root / "config/synth/stage2.yaml").string(), (root / "models/synth_stage2.pth.tar").string(),
-                             (root / "models/synth_stage1.pth.tar").string(), (root / "config/synth/wav2vec2").string()});
+              AnimatorOptions ao;
+              ao.config = (root / "config/synth/stage2.yaml").string();
+              ao.checkpoint = (root / "models/synth_stage2.pth.tar").string();
+              ao.vqvae = (root / "models/synth_stage1.pth.tar").string();
+              ao.wav2vec2 = (root / "config/synth/wav2vec2").string();
+              Animator anim(ao);
               io::Mesh face = io::read_mesh((root / "models/synth_face.ply").string());
               Progress progress("animate", 0, "frames", g.quiet);
               Animation res = anim.animate(speech, face.vertices, {a->condition, "", 1.0}, [&](int64_t d, int64_t t) {

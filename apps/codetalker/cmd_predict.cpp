@@ -59,11 +59,12 @@ Command predict_command() {
             sub.add_option("--style-weight", a->style_weight, "W in W*e(condition) + (1-W)*e(condition2)")
                 ->check(CLI::Range(0.0, 1.0));
             sub.add_option("--mode", a->mode,
-                           "Engine: exact (released outputs, fast), window (stage-I window, linear time) or "
+                           "Engine: exact (released outputs, fast), window (stage-I window, linear time), "
+                           "cached (window with each frame decoded once: constant work per frame, fastest) or "
                            "reference (the released algorithm as written, slow)")
-                ->check(CLI::IsMember({"exact", "window", "reference"}))
+                ->check(CLI::IsMember({"exact", "window", "cached", "reference"}))
                 ->capture_default_str();
-            sub.add_option("--window", a->window, "Window mode: stage-I frames seen inside the loop")
+            sub.add_option("--window", a->window, "Window/cached modes: stage-I frames seen inside the loop")
                 ->check(CLI::PositiveNumber)
                 ->capture_default_str();
             sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
@@ -79,7 +80,8 @@ Command predict_command() {
               if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
               AnimatorOptions ao{a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides};
-              ao.mode = a->mode == "window" ? EngineMode::Window
+              ao.mode = a->mode == "window"      ? EngineMode::Window
+                        : a->mode == "cached"    ? EngineMode::Cached
                         : a->mode == "reference" ? EngineMode::Reference
                                                  : EngineMode::Exact;
               ao.window = a->window;

@@ -18,7 +18,7 @@ namespace {
 
 struct StreamArgs {
   ConfigArgs cfg;
-  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl";
+  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "window";
   bool realtime = false;
   TemplateArgs face;
   infer::StreamOptions opts;
@@ -63,6 +63,9 @@ Command stream_command() {
                            "records (k, V*3) float32, one per emitted batch")
                 ->check(CLI::IsMember({"jsonl", "npy"}))
                 ->capture_default_str();
+            sub.add_option("--mode", a->mode, "Engine inside the loop: window, or cached (constant work per frame)")
+                ->check(CLI::IsMember({"window", "cached"}))
+                ->capture_default_str();
             sub.add_option("--window", a->opts.window, "Stage-I frames seen inside the loop")
                 ->check(CLI::PositiveNumber)
                 ->capture_default_str();
@@ -77,6 +80,7 @@ Command stream_command() {
               CodeTalker model = load_codetalker(cfg, {a->checkpoint, a->vqvae, a->wav2vec2});
               model->eval();
               Style style{condition_index(cfg, a->condition), std::nullopt, 1.0};
+              a->opts.mode = infer::parse_mode(a->mode);
               infer::Streamer st(model, a->face.load(), style, a->opts);
               if (!g.quiet)
                 std::fprintf(stderr, "stream: %.0f fps, algorithmic latency %.0f ms (chunk %.2f s, look-ahead %.2f s)\n",

@@ -20,8 +20,10 @@ namespace codetalker {
 // How predict runs (see codetalker/infer/engine.h): Exact = the released
 // algorithm's outputs with the redundant work removed (default); Window = the
 // stage-I decoder sees the last `window` frames inside the loop (linear time,
+// approximate); Cached = like Window, each frame decoded once against cached
+// keys/values of the last `window` frames (constant work per frame, fastest,
 // approximate); Reference = the released algorithm as written (slow, for checks).
-enum class EngineMode { Exact, Window, Reference };
+enum class EngineMode { Exact, Window, Cached, Reference };
 
 struct AnimatorOptions {
   std::string config;      // stage-II config (released YAML layout)
@@ -30,7 +32,7 @@ struct AnimatorOptions {
   std::string wav2vec2;    // Hugging Face wav2vec2 folder for the architecture ("" = config / built-in base-960h)
   std::vector<std::string> overrides;  // KEY VALUE pairs applied to the config
   EngineMode mode = EngineMode::Exact;
-  int64_t window = 32;  // EngineMode::Window only: stage-I frames seen inside the loop
+  int64_t window = 32;  // EngineMode::Window / Cached: stage-I frames seen inside the loop
 };
 
 struct Animation {

@@ -18,7 +18,8 @@ struct RuntimeInfo {
 // Threads policy (measured on 2 cores, see docs/PERFORMANCE.md): LibTorch keeps
 // one intra-op thread and the pthread OpenBLAS its own pool of one thread per
 // core, so matrix products use every core without the two pools fighting.
-// `threads` > 0 sets the BLAS pool size explicitly.
+// `threads` > 0 sets the BLAS pool size explicitly. Also keeps freed memory in the
+// malloc heap (large tensors are otherwise page-faulted in anew on every pass).
 void configure_runtime(int threads = 0);
 
 RuntimeInfo runtime_info();

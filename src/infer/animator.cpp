@@ -26,9 +26,11 @@ Animator::Animator(const AnimatorOptions& o) : impl_(std::make_unique<Impl>()) {
   impl_->subjects = impl_->cfg.get_string_list("train_subjects");
   impl_->dataset = impl_->cfg.get_string("dataset");
   impl_->engine.mode = o.mode == EngineMode::Window      ? infer::Mode::Window
+                       : o.mode == EngineMode::Cached    ? infer::Mode::Cached
                        : o.mode == EngineMode::Reference ? infer::Mode::Reference
                                                          : infer::Mode::Exact;
-  if (o.mode == EngineMode::Window && o.window < 1) throw Error("window mode: the window must be at least 1 frame");
+  if ((o.mode == EngineMode::Window || o.mode == EngineMode::Cached) && o.window < 1)
+    throw Error(std::string(infer::mode_name(impl_->engine.mode)) + " mode: the window must be at least 1 frame");
   impl_->engine.window = o.window;
 }
 

@@ -42,16 +42,17 @@ void sync(const torch::Device& d) {
   if (d.is_cuda()) torch::cuda::synchronize();
 }
 
-// GFLOP/s of x(m,k)·w(n,k)ᵀ, best of a few repeats.
+// GFLOP/s of x(m,k)·w(n,k)ᵀ, best of a few repeats; one row runs as the engine runs it (gemv).
 double product_rate(int64_t m, int64_t k, int64_t n, const torch::Device& dev) {
   auto x = torch::randn({m, k}, torch::TensorOptions().device(dev)), w = torch::randn({n, k}, x.options());
-  torch::mm(x, w.t());
+  auto product = [&] { return m == 1 ? torch::mv(w, x[0]) : torch::mm(x, w.t()); };
+  product();
   sync(dev);
   double best = 1e30;
   const int reps = std::max<int64_t>(3, std::min<int64_t>(50, 2000000000 / std::max<int64_t>(1, 2 * m * k * n)));
   for (int r = 0; r < reps; ++r) {
     const double t0 = now_s();
-    torch::mm(x, w.t());
+    product();
     sync(dev);
     best = std::min(best, now_s() - t0);
   }
@@ -178,15 +179,18 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
           print_row(out, r);
           rep.rows.push_back(r);
           if (m == Mode::Exact)
-            for (int64_t w : o.deviation_windows) {
-              Deviation d = lip_deviation(res, predict(model, audio, tmpl, style, {Mode::Window, w}), {});
-              d.window = w;
-              rep.deviations.push_back({label(path), secs, d});
-              char buf[200];
-              std::snprintf(buf, sizeof buf, "  deviation window W=%-3lld vs exact: max %.3e  mean %.3e (squared L2, all vertices)\n",
-                            static_cast<long long>(w), d.max_sq, d.mean_sq);
-              out << buf << std::flush;
-            }
+            for (int64_t w : o.deviation_windows)
+              for (Mode am : {Mode::Window, Mode::Cached}) {
+                Deviation d = lip_deviation(res, predict(model, audio, tmpl, style, {am, w}), {});
+                d.mode = mode_name(am);
+                d.window = w;
+                rep.deviations.push_back({label(path), secs, d});
+                char buf[200];
+                std::snprintf(buf, sizeof buf,
+                              "  deviation %-6s W=%-3lld vs exact: max %.3e  mean %.3e (squared L2, all vertices)\n",
+                              d.mode.c_str(), static_cast<long long>(w), d.max_sq, d.mean_sq);
+                out << buf << std::flush;
+              }
         }
       }
     }
@@ -218,7 +222,7 @@ std::string bench_json(const BenchReport& r) {
   for (const auto& p : r.products) products[p.first] = p.second;
   nlohmann::json dev = nlohmann::json::array();
   for (const auto& d : r.deviations)
-    dev.push_back({{"config", d.config}, {"audio_s", d.audio_s}, {"window", d.d.window}, {"max_sq", d.d.max_sq},
+    dev.push_back({{"config", d.config}, {"audio_s", d.audio_s}, {"mode", d.d.mode}, {"window", d.d.window}, {"max_sq", d.d.max_sq},
                    {"mean_sq", d.d.mean_sq}});
   nlohmann::json j = {{"matmul_gflops_1024", r.matmul_gflops}, {"products_gflops", products}, {"rows", rows},
                       {"window_deviation", dev}};

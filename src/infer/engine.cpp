@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <mutex>
 #include <tuple>
 
@@ -16,20 +17,51 @@ using torch::Tensor;
 Mode parse_mode(const std::string& name) {
   if (name == "exact") return Mode::Exact;
   if (name == "window") return Mode::Window;
+  if (name == "cached") return Mode::Cached;
   if (name == "reference") return Mode::Reference;
-  throw Error("unknown engine mode '" + name + "' (exact, window or reference)");
+  throw Error("unknown engine mode '" + name + "' (exact, window, cached or reference)");
 }
 
 const char* mode_name(Mode m) {
   switch (m) {
     case Mode::Exact: return "exact";
     case Mode::Window: return "window";
+    case Mode::Cached: return "cached";
     case Mode::Reference: return "reference";
   }
   return "?";
 }
 
 bool engine_supports(const CodeTalkerConfig& c) { return c.vq.quant_factor == 0; }
+
+AudioUnits::AudioUnits(const CodeTalkerConfig& c) {
+  const bool biwi = c.dataset == Variant::BIWI;
+  samples = biwi ? 640 : 1600;
+  frames = biwi ? 1 : 3;
+  rows_per_frame = biwi ? 2 : 1;
+  const int64_t hop = samples / (biwi ? 2 : 5);  // samples per wav2vec2 row (50 per second)
+  tail = std::max<int64_t>(0, c.wav2vec2.receptive_field() - hop);
+}
+
+AudioUnits::Call AudioUnits::call(int64_t u0, int64_t u1, int64_t ctx, int64_t la, bool last, int64_t received,
+                                  int64_t total_frames) const {
+  ctx = std::min(ctx, u0);
+  Call k;
+  k.a0 = (u0 - ctx) * samples;
+  int64_t keep;
+  if (!last) {
+    k.a1 = (u1 + la) * samples + tail;
+    k.frame_num = (ctx + (u1 - u0) + la) * frames;
+    keep = (u1 - u0) * frames;
+  } else {
+    k.a1 = received;
+    keep = total_frames - u0 * frames;
+    k.frame_num = total_frames - (u0 - ctx) * frames;
+  }
+  k.r0 = ctx * frames * rows_per_frame;
+  k.r1 = k.r0 + std::max<int64_t>(0, keep) * rows_per_frame;
+  return k;
+}
 
 namespace {
 
@@ -61,29 +93,42 @@ struct RowBuffer {
   Tensor all() const { return buf.narrow(0, 0, n); }
 };
 
-// Per-head key/value cache laid out (heads, cap, hd) so a head's keys are contiguous.
-struct HeadCache {
+// Per-head keys/values of the last `w` rows, laid out (heads, cap, hd) so a head's keys are
+// contiguous. The buffer doubles up to 2w rows; once full, the newest w−1 rows move to the
+// front (one copy per w appends), so memory stays bounded for any clip length.
+struct WindowCache {
   Tensor k, v;
-  int64_t n = 0;
-  void init(int64_t heads, int64_t hd, int64_t cap, const torch::TensorOptions& o) {
-    k = torch::empty({heads, std::max<int64_t>(cap, 16), hd}, o);
+  int64_t n = 0, w = 1;
+  void init(int64_t heads, int64_t hd, int64_t window, const torch::TensorOptions& o) {
+    w = window;
+    k = torch::empty({heads, std::min<int64_t>(2 * w, 256), hd}, o);
     v = torch::empty_like(k);
     n = 0;
   }
   void append(const Tensor& krow, const Tensor& vrow) {  // (heads, 1, hd)
     if (n == k.size(1)) {
-      auto grow = [&](Tensor& t) {
-        auto nt = torch::empty({t.size(0), 2 * t.size(1), t.size(2)}, t.options());
-        nt.narrow(1, 0, n).copy_(t.narrow(1, 0, n));
-        t = nt;
-      };
-      grow(k);
-      grow(v);
+      if (k.size(1) < 2 * w) {
+        auto grow = [&](Tensor& t) {
+          auto nt = torch::empty({t.size(0), std::min(2 * t.size(1), 2 * w), t.size(2)}, t.options());
+          nt.narrow(1, 0, n).copy_(t.narrow(1, 0, n));
+          t = nt;
+        };
+        grow(k);
+        grow(v);
+      } else {
+        const int64_t keep = w - 1;
+        k.narrow(1, 0, keep).copy_(k.narrow(1, n - keep, keep));
+        v.narrow(1, 0, keep).copy_(v.narrow(1, n - keep, keep));
+        n = keep;
+      }
     }
     k.narrow(1, n, 1).copy_(krow);
     v.narrow(1, n, 1).copy_(vrow);
     ++n;
   }
+  int64_t size() const { return std::min(n, w); }
+  Tensor keys() const { return k.narrow(1, n - size(), size()); }
+  Tensor values() const { return v.narrow(1, n - size(), size()); }
 };
 
 struct LN {
@@ -99,13 +144,21 @@ struct LN {
   Tensor operator()(const Tensor& x) const { return torch::layer_norm(x, {x.size(-1)}, w, b, eps); }
 };
 
+// Window and cached modes: the cross-modal decoder's self-attention sees at most this many
+// frames, the longest sequence the released decoder handles (its biased mask is built for 600),
+// so time and memory per frame stay bounded on long clips.
+constexpr int64_t kCrossContext = 600;
+
 struct CrossLayer {
   Tensor w_qkv, b_qkv, w_o, b_o;         // self-attention
   Tensor w_cq, b_cq, w_ckv, b_ckv, w_co, b_co;  // cross-attention
   Tensor w1, b1, w2, b2;
   LN n1, n2, n3;
-  HeadCache self;
-  RowBuffer mem_k, mem_v;  // (S, F) memory keys / values
+  WindowCache self;  // exact: every earlier row; window/cached: the last kCrossContext
+  // Cross-attention folded onto a block of memory rows [blk0, blk0 + blk_n), per (row, head):
+  // score = x·U + c (U = W_q,hᵀ k_h / √hd) and the head's output-projected value P = W_o,h v_h.
+  Tensor U, c, P;  // (rows·heads, F), (rows·heads), (rows·heads, F)
+  int64_t blk0 = 0, blk_n = 0;
 };
 
 struct S1Layer {
@@ -113,6 +166,7 @@ struct S1Layer {
   Tensor w_qkv, w_o, b_o, w1, b1, w2, b2;
   int64_t heads = 1;
   double scale = 1;
+  WindowCache cache;  // cached mode: keys/values of the last W frames
 };
 
 // vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm), folded in double precision
@@ -178,7 +232,7 @@ struct DecoderState::Impl {
 
   // stage I
   Tensor pre_w, pre_b;       // BIWI linear_embedding_pre
-  Tensor conv_w, conv_b;     // (D, 5D), (D)
+  Tensor conv_w, conv_b;     // (5·D, D): the k5 conv's taps stacked, (D)
   double neg = 0.2;
   bool inorm = true;
   Tensor in_w, in_b;         // affine InstanceNorm (optional)
@@ -186,7 +240,8 @@ struct DecoderState::Impl {
   std::vector<S1Layer> s1;
   Tensor fold_w, fold_b;     // vertice_map ∘ vertice_map_reverse
   Tensor out_w, out_b;       // vertice_map_reverse
-  RowBuffer P, A;            // stage-I input rows (after pre), activations after conv+LeakyReLU
+  RowBuffer memory;          // audio memory rows (S, F)
+  RowBuffer taps, A;         // per stage-I input row its 5 tap products (5·D); activations after conv+LeakyReLU
   RowBuffer feats, zq;       // (T*H, C)
   std::vector<Tensor> idx;
   torch::Tensor sum1, sum2;  // double running sums of the final activation rows
@@ -194,6 +249,10 @@ struct DecoderState::Impl {
 
   Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}) {
     flops += 2.0 * static_cast<double>(x.numel() / x.size(-1)) * static_cast<double>(w.size(0) * w.size(1));
+    if (x.size(0) == 1) {  // one row: a matrix-vector product (BLAS gemv streams w ~2.5x faster than gemm)
+      auto v = x.reshape({-1});
+      return (b.defined() ? torch::addmv(b, w, v) : torch::mv(w, v)).unsqueeze(0);
+    }
     return b.defined() ? torch::addmm(b, x, w.t()) : torch::mm(x, w.t());
   }
 
@@ -205,7 +264,8 @@ struct DecoderState::Impl {
     if (!engine_supports(c))
       throw Error("inference engine: stage-I quant_factor " + std::to_string(c.vq.quant_factor) +
                   " is not supported (only 0, as in the released configs); use --mode reference");
-    if (eo.mode == Mode::Window && eo.window < 1) throw Error("inference engine: the window must be at least 1 frame");
+    if ((eo.mode == Mode::Window || eo.mode == Mode::Cached) && eo.window < 1)
+      throw Error("inference engine: the window must be at least 1 frame");
     F = c.feature_dim;
     heads = c.n_head;
     hd = F / heads;
@@ -239,9 +299,7 @@ struct DecoderState::Impl {
       x.n1 = LN(l->norm1);
       x.n2 = LN(l->norm2);
       x.n3 = LN(l->norm3);
-      x.self.init(heads, hd, 256, o);
-      x.mem_k.init(F, 256, o);
-      x.mem_v.init(F, 256, o);
+      x.self.init(heads, hd, eo.mode == Mode::Exact ? std::numeric_limits<int64_t>::max() / 4 : kCrossContext, o);
       cross.push_back(std::move(x));
     }
     feat_w = m->feat_map->weight;
@@ -254,7 +312,7 @@ struct DecoderState::Impl {
     auto block = dec->expander_blocks().at(0);
     auto conv = block->ptr(0)->as<torch::nn::Conv1d>();
     if (!conv) throw Error("inference engine: unexpected stage-I expander layout");
-    conv_w = conv->weight.permute({0, 2, 1}).reshape({D, -1}).contiguous();  // (D, 5·D), tap-major
+    conv_w = conv->weight.permute({2, 0, 1}).reshape({-1, D}).contiguous();  // rows k·D.. = tap k
     conv_b = conv->bias;
     neg = c.vq.neg;
     inorm = c.vq.instance_norm;
@@ -279,12 +337,14 @@ struct DecoderState::Impl {
       l.b1 = p.mlp->l1->bias;
       l.w2 = p.mlp->l2->weight;
       l.b2 = p.mlp->l2->bias;
+      if (eo.mode == Mode::Cached) l.cache.init(l.heads, D / l.heads, eo.window, o);
       s1.push_back(l);
     }
     out_w = dec->output()->weight;
     out_b = dec->output()->bias;
     std::tie(fold_w, fold_b) = folded_feedback(m);
-    P.init(D, 256, o);
+    memory.init(F, 256, o);
+    taps.init(5 * D, 256, o);
     A.init(D, 256, o);
     feats.init(C, 256 * H, o);
     zq.init(C, 256 * H, o);
@@ -293,7 +353,7 @@ struct DecoderState::Impl {
     next_input = style;  // the first input has no vertice_map bias
   }
 
-  int64_t memory_rows() const { return cross.empty() ? 0 : cross[0].mem_k.n; }
+  int64_t memory_rows() const { return memory.n; }
 
   int64_t frames_ready() const {
     const int64_t s = memory_rows();
@@ -302,11 +362,28 @@ struct DecoderState::Impl {
 
   void add_memory(Tensor rows) {
     torch::NoGradGuard ng;
-    rows = rows.reshape({-1, F}).to(o);
+    memory.append(rows.reshape({-1, F}).to(o));
+  }
+
+  // Memory keys/values of rows [a0, a0 + rows) folded into each layer's U, c, P (see CrossLayer):
+  // one batched product per block instead of two F×F weight reads per step and layer.
+  void fold_memory_block(int64_t a0) {
+    const int64_t rows = std::min<int64_t>(64, memory.n - a0);
+    auto mem = memory.rows(a0, a0 + rows);
+    const double rs = 1.0 / std::sqrt(static_cast<double>(hd));
     for (auto& l : cross) {
-      auto kv = lin(rows, l.w_ckv, l.b_ckv);
-      l.mem_k.append(kv.slice(1, 0, F));
-      l.mem_v.append(kv.slice(1, F, 2 * F));
+      auto kv = lin(mem, l.w_ckv, l.b_ckv);
+      auto k = kv.slice(1, 0, F).reshape({rows, heads, hd}).transpose(0, 1);  // (h, rows, hd)
+      auto v = kv.slice(1, F, 2 * F).reshape({rows, heads, hd}).transpose(0, 1);
+      auto u = torch::matmul(k, l.w_cq.reshape({heads, hd, F})) * rs;            // (h, rows, F)
+      auto cc = torch::matmul(k, l.b_cq.reshape({heads, hd, 1})).squeeze(2) * rs;  // (h, rows)
+      auto pv = torch::matmul(v, l.w_co.reshape({F, heads, hd}).permute({1, 2, 0}));  // (h, rows, F)
+      l.U = u.transpose(0, 1).reshape({rows * heads, F}).contiguous();
+      l.c = cc.t().reshape({rows * heads}).contiguous();
+      l.P = pv.transpose(0, 1).reshape({rows * heads, F}).contiguous();
+      l.blk0 = a0;
+      l.blk_n = rows;
+      flops += 8.0 * static_cast<double>(rows * F * F);
     }
   }
 
@@ -319,9 +396,9 @@ struct DecoderState::Impl {
 
   // The cross-modal decoder for frame i: input row (1, F) with PPE → feat (1, H*C).
   Tensor cross_step(Tensor x, int64_t i) {
-    const int64_t n = i + 1;
-    // −floor((i−j)/p) for j = 0..i, times each head's slope (the released float32 table).
-    auto dist = torch::arange(n, torch::TensorOptions().dtype(torch::kLong).device(o.device()));
+    const int64_t n = std::min(i + 1, cross.empty() ? 1 : cross[0].self.w);  // rows attended to
+    // −floor((i−j)/p) for j = i+1−n..i, times each head's slope (the released float32 table).
+    auto dist = torch::arange(i + 1 - n, i + 1, torch::TensorOptions().dtype(torch::kLong).device(o.device()));
     auto alibi = (-torch::div(i - dist, c.period, "floor")).to(o.dtype());
     auto bias = slopes * alibi.view({1, 1, n});
     const int64_t a0 = c.dataset == Variant::BIWI ? 2 * i : i, a1 = c.dataset == Variant::BIWI ? 2 * i + 2 : i + 1;
@@ -330,26 +407,29 @@ struct DecoderState::Impl {
       auto qkv = lin(x, l.w_qkv, l.b_qkv);  // (1, 3F)
       auto q = qkv.slice(1, 0, F).view({heads, 1, hd});
       l.self.append(qkv.slice(1, F, 2 * F).view({heads, 1, hd}), qkv.slice(1, 2 * F, 3 * F).view({heads, 1, hd}));
-      auto sa = attend(q / rs, l.self.k.narrow(1, 0, n), l.self.v.narrow(1, 0, n), bias);
+      auto sa = attend(q / rs, l.self.keys(), l.self.values(), bias);
       flops += 4.0 * static_cast<double>(n * F);
       x = l.n1(x + lin(sa.reshape({1, F}), l.w_o, l.b_o));
-      auto cq = lin(x, l.w_cq, l.b_cq).view({heads, 1, hd});
-      auto mk = l.mem_k.rows(a0, a1).view({a1 - a0, heads, hd}).transpose(0, 1);
-      auto mv = l.mem_v.rows(a0, a1).view({a1 - a0, heads, hd}).transpose(0, 1);
-      auto ca = attend(cq / rs, mk, mv, {});
-      x = l.n2(x + lin(ca.reshape({1, F}), l.w_co, l.b_co));
+      if (a0 < l.blk0 || a1 > l.blk0 + l.blk_n) fold_memory_block(a0);
+      const int64_t r0 = (a0 - l.blk0) * heads, nr = (a1 - a0) * heads;
+      auto score = torch::addmm(l.c.narrow(0, r0, nr).view({1, nr}), x, l.U.narrow(0, r0, nr).t());
+      auto a = torch::softmax(score.view({a1 - a0, heads}), 0).view({1, nr});
+      x = l.n2(x + torch::addmm(l.b_co, a, l.P.narrow(0, r0, nr)));
+      flops += 4.0 * static_cast<double>(nr * F);
       x = l.n3(x + lin(torch::relu(lin(x, l.w1, l.b1)), l.w2, l.b2));
     }
     return lin(x, feat_w);
   }
 
-  // Conv (k5, replicate padding over the first `n` rows of P) + LeakyReLU for rows [from, n).
+  // Conv (k5, replicate padding over the first `n` input rows) + LeakyReLU for rows [from, n):
+  // row j sums tap k of input row clamp(j + k − 2), each input's tap products computed once.
   Tensor conv_rows(int64_t from, int64_t n) {
-    auto j = torch::arange(from, n, torch::TensorOptions().dtype(torch::kLong).device(o.device())).unsqueeze(1);
-    auto taps = torch::arange(-2, 3, torch::TensorOptions().dtype(torch::kLong).device(o.device())).unsqueeze(0);
-    auto src = (j + taps).clamp(0, n - 1).reshape({-1});
-    auto x = P.all().index_select(0, src).reshape({n - from, -1});  // (m, 5·D) tap-major
-    return torch::leaky_relu(lin(x, conv_w, conv_b), neg);
+    auto lo = torch::TensorOptions().dtype(torch::kLong).device(o.device());
+    auto j = torch::arange(from, n, lo).unsqueeze(1);
+    auto k = torch::arange(0, 5, lo).unsqueeze(0);
+    auto src = ((j + k - 2).clamp(0, n - 1) * 5 + k).reshape({-1});
+    auto x = taps.all().view({-1, D}).index_select(0, src).view({n - from, 5, D}).sum(1) + conv_b;
+    return torch::leaky_relu(x, neg);
   }
 
   // One stage-I layer over rows x (m, D); last_only: only the last row is returned.
@@ -380,6 +460,20 @@ struct DecoderState::Impl {
     return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1), "tanh"), l.w2, l.b2);
   }
 
+  // Cached mode: one new row x (1, D) through a stage-I layer, attending to the keys/values
+  // cached when each of the last W frames was new.
+  Tensor s1_layer_cached(S1Layer& l, const Tensor& x) {
+    const int64_t hdim = D / l.heads;
+    auto qkv = lin(l.n_attn(x), l.w_qkv);
+    auto q = qkv.slice(1, 0, D).view({l.heads, 1, hdim});
+    l.cache.append(qkv.slice(1, D, 2 * D).view({l.heads, 1, hdim}), qkv.slice(1, 2 * D, 3 * D).view({l.heads, 1, hdim}));
+    auto att = torch::softmax(torch::matmul(q, l.cache.keys().transpose(1, 2)) * l.scale, -1);
+    auto out = torch::matmul(att, l.cache.values()).reshape({1, D});
+    flops += 4.0 * static_cast<double>(l.cache.keys().size(1) * D);
+    auto h = x + lin(out, l.w_o, l.b_o);
+    return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1), "tanh"), l.w2, l.b2);
+  }
+
   // InstanceNorm of activation rows with the running statistics of n rows.
   Tensor normalise(const Tensor& a, const Tensor& mean, const Tensor& rstd) {
     if (!inorm) return a;
@@ -402,7 +496,7 @@ struct DecoderState::Impl {
     // Stage I: append this frame's code vector, refresh the last 3 conv rows.
     auto p = z.reshape({1, H * C});
     if (pre_w.defined()) p = lin(p, pre_w, pre_b);
-    P.append(p);
+    taps.append(lin(p, conv_w));
     const int64_t n = i + 1;
     const int64_t from = std::max<int64_t>(0, n - 3);
     auto fresh = conv_rows(from, n);  // rows from..n-1; row n-3 is now final
@@ -428,9 +522,15 @@ struct DecoderState::Impl {
       mean = mu.to(o.dtype());
       rstd = torch::rsqrt(var + 1e-5).to(o.dtype());
     }
-    const int64_t s0 = opts.mode == Mode::Window ? std::max<int64_t>(0, n - opts.window) : 0;
-    auto x = lin(normalise(A.rows(s0, n), mean, rstd), emb_w, emb_b) + pe0;
-    for (size_t l = 0; l < s1.size(); ++l) x = s1_layer(s1[l], x, l + 1 == s1.size());
+    Tensor x;
+    if (opts.mode == Mode::Cached) {  // the newest frame only, once
+      x = lin(normalise(A.rows(n - 1, n), mean, rstd), emb_w, emb_b) + pe0;
+      for (auto& l : s1) x = s1_layer_cached(l, x);
+    } else {
+      const int64_t s0 = opts.mode == Mode::Window ? std::max<int64_t>(0, n - opts.window) : 0;
+      x = lin(normalise(A.rows(s0, n), mean, rstd), emb_w, emb_b) + pe0;
+      for (size_t l = 0; l < s1.size(); ++l) x = s1_layer(s1[l], x, l + 1 == s1.size());
+    }
     // x: (1, D), the last row after the stage-I transformer.
     next_input = lin(x, fold_w, fold_b) + style;
     ++done;
@@ -467,7 +567,7 @@ torch::Tensor decode_codes(CodeTalker& model, const torch::Tensor& codes, const 
   const int64_t HC = vq.face_quan_num * vq.zquant_dim;
   const int64_t T = codes.size(2) / vq.face_quan_num;
   const int64_t L = 2 * std::max<int64_t>(opts.window, 1);
-  if (opts.mode != Mode::Window || T <= L || !engine_supports(model->config()))
+  if ((opts.mode != Mode::Window && opts.mode != Mode::Cached) || T <= L || !engine_supports(model->config()))
     return ae->decode(codes).squeeze(0);
   auto& dec = ae->decoder;
   // Holders copied: the accessors are const, forward() is not.
@@ -484,22 +584,53 @@ torch::Tensor decode_codes(CodeTalker& model, const torch::Tensor& codes, const 
   auto h = block->forward(z.permute({0, 2, 1}).contiguous());  // (1, D, T)
   h = emb->forward(h.permute({0, 2, 1}));                       // (1, T, D)
   h = pos->forward(h);
+  // The output projection is linear: cross-fading the transformer outputs and projecting once
+  // equals cross-fading the projected windows.
   const int64_t hop = L / 2;
-  auto out = torch::zeros({T, vq.in_dim}, codes.options());
+  auto out = torch::zeros({T, h.size(2)}, codes.options());
   auto wsum = torch::zeros({T, 1}, codes.options());
   for (int64_t s = 0;; s += hop) {
     const int64_t e = std::min(T, s + L), s0 = e - s < L ? std::max<int64_t>(0, e - L) : s;
-    auto y = output->forward(transformer->forward(h.slice(1, s0, e))).squeeze(0);  // (e−s0, V*3)
+    auto y = transformer->forward(h.slice(1, s0, e)).squeeze(0);  // (e−s0, D)
     auto t = torch::arange(s0, e, codes.options()).unsqueeze(1);
     auto w = torch::minimum(t - s0 + 1, static_cast<double>(e) - t);  // tent
     out.slice(0, s0, e).add_(y * w);
     wsum.slice(0, s0, e).add_(w);
     if (e == T) break;
   }
-  return out / wsum;
+  return output->forward(out / wsum);
 }
 
 // ---------------------------------------------------------------- predict
+
+namespace {
+
+// Window and cached modes: clips longer than 2·kBlockS + kContextS are encoded in blocks of
+// kBlockS seconds with kContextS of audio on either side, so the speech encoder's time and
+// memory grow linearly with the clip (its attention is otherwise quadratic in it).
+constexpr double kBlockS = 10.0, kContextS = 2.0;
+
+Tensor blocked_audio_memory(CodeTalker& model, const Tensor& audio, int64_t* frames) {
+  const int64_t samples = audio.size(-1);
+  if (samples < static_cast<int64_t>((2 * kBlockS + kContextS) * 16000)) return model->audio_memory(audio, 0, frames);
+  const AudioUnits units(model->config());
+  const int64_t total = model->frames_for_samples(samples);
+  const double unit_s = static_cast<double>(units.samples) / 16000.0;
+  const int64_t block = std::lround(kBlockS / unit_s), ctx = std::lround(kContextS / unit_s);
+  auto flat = audio.reshape({1, samples});
+  std::vector<Tensor> parts;
+  for (int64_t u0 = 0;; u0 += block) {
+    const bool last = (u0 + block + ctx) * units.samples + units.tail >= samples;
+    const auto k = units.call(u0, u0 + block, ctx, ctx, last, samples, total);
+    auto mem = model->audio_memory(flat.slice(1, k.a0, k.a1), k.frame_num, nullptr);
+    parts.push_back(mem.slice(1, k.r0, std::min(mem.size(1), k.r1)));
+    if (last) break;
+  }
+  if (frames) *frames = total;
+  return torch::cat(parts, 1);
+}
+
+}  // namespace
 
 torch::Tensor predict(CodeTalker& model, const torch::Tensor& audio, const torch::Tensor& tmpl, const Style& style,
                       const EngineOptions& opts, PredictTrace* trace,
@@ -521,7 +652,7 @@ torch::Tensor predict(CodeTalker& model, const torch::Tensor& audio, const torch
     throw Error("template has " + std::to_string(t.size(1) / 3) + " vertices, the model expects " +
                 std::to_string(c.vertice_dim / 3));
   int64_t frames = 0;
-  auto memory = model->audio_memory(audio, 0, &frames);
+  auto memory = opts.mode == Mode::Exact ? model->audio_memory(audio, 0, &frames) : blocked_audio_memory(model, audio, &frames);
   if (frames <= 0) throw Error("audio too short for one animation frame");
   if (trace) trace->audio_features = memory;
   const double t1 = now_s();

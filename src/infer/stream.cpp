@@ -13,9 +13,8 @@ struct Streamer::Impl {
   CodeTalker model{nullptr};
   StreamOptions o;
   bool biwi = false;
-  int64_t unit_frames = 3, unit_samples = 1600;  // block granularity: VOCASET 3 frames / 0.1 s, BIWI 1 / 0.04 s
+  AudioUnits units;  // block granularity: VOCASET 3 frames / 0.1 s, BIWI 1 / 0.04 s
   int64_t chunk_u = 1, la_u = 2, ctx_u = 10;
-  int64_t tail = 80;  // receptive field beyond the hop (400 − 320 samples for base)
   torch::Tensor tmpl;
   std::unique_ptr<DecoderState> state;
   std::vector<float> audio;  // samples from `base` on
@@ -24,8 +23,6 @@ struct Streamer::Impl {
   int64_t encoded_u = 0;  // units whose memory rows are in the decoder
   int64_t emitted = 0;
   bool finished = false;
-
-  int64_t frames_of_units(int64_t u) const { return u * unit_frames; }
 
   // Normalised copy of samples [a0, a1) with the statistics of everything received.
   torch::Tensor chunk(int64_t a0, int64_t a1) const {
@@ -41,28 +38,16 @@ struct Streamer::Impl {
   // Encodes units [u0, u1) (final: up to the end of the audio) and runs the decoder.
   std::vector<float> encode(int64_t u0, int64_t u1, bool last) {
     torch::NoGradGuard ng;
-    const int64_t ctx = std::min(ctx_u, u0);
-    const int64_t a0 = (u0 - ctx) * unit_samples;
-    int64_t a1, frame_num, keep;
-    if (!last) {
-      a1 = (u1 + la_u) * unit_samples + tail;
-      frame_num = frames_of_units(ctx + (u1 - u0) + la_u);
-      keep = frames_of_units(u1 - u0);
-    } else {
-      a1 = received;
-      const int64_t total = model->frames_for_samples(received);
-      keep = total - frames_of_units(u0);
-      frame_num = total - frames_of_units(u0 - ctx);
-    }
+    const int64_t total = last ? model->frames_for_samples(received) : 0;
+    const auto k = units.call(u0, u1, ctx_u, la_u, last, received, total);
     std::vector<float> out;
-    if (keep <= 0) return out;
-    auto mem = model->audio_memory(chunk(a0, a1), frame_num, nullptr).squeeze(0);
-    const int64_t per = biwi ? 2 : 1, r0 = frames_of_units(ctx) * per;
-    const int64_t r1 = std::min(mem.size(0), r0 + keep * per);
-    if (r1 > r0) state->add_memory(mem.slice(0, r0, r1));
+    if (k.r1 <= k.r0) return out;
+    auto mem = model->audio_memory(chunk(k.a0, k.a1), k.frame_num, nullptr).squeeze(0);
+    const int64_t r1 = std::min(mem.size(0), k.r1);
+    if (r1 > k.r0) state->add_memory(mem.slice(0, k.r0, r1));
     encoded_u = u1;
     // Drop audio no later call needs (the context of the next block).
-    const int64_t need_from = std::max<int64_t>(0, (encoded_u - ctx_u) * unit_samples);
+    const int64_t need_from = std::max<int64_t>(0, (encoded_u - ctx_u) * units.samples);
     if (need_from > base) {
       audio.erase(audio.begin(), audio.begin() + (need_from - base));
       base = need_from;
@@ -76,11 +61,12 @@ struct Streamer::Impl {
     return out;
   }
 
-  bool block_ready() const { return received >= (encoded_u + chunk_u + la_u) * unit_samples + tail; }
+  explicit Impl(const CodeTalkerConfig& c) : units(c) {}
+  bool block_ready() const { return received >= (encoded_u + chunk_u + la_u) * units.samples + units.tail; }
 };
 
 Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style& style, const StreamOptions& o)
-    : impl_(std::make_unique<Impl>()) {
+    : impl_(std::make_unique<Impl>(model->config())) {
   auto& s = *impl_;
   s.model = model;
   s.o = o;
@@ -91,16 +77,14 @@ Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style
   if (o.chunk_s <= 0 || o.lookahead_s < 0 || o.context_s < 0)
     throw Error("stream: chunk must be positive, look-ahead and context not negative");
   s.biwi = c.dataset == Variant::BIWI;
-  s.unit_frames = s.biwi ? 1 : 3;
-  s.unit_samples = s.biwi ? 640 : 1600;
-  const double unit_s = static_cast<double>(s.unit_samples) / 16000.0;
-  auto units = [&](double sec) { return static_cast<int64_t>(std::floor(sec / unit_s + 1e-9)); };  // never above the asked latency
-  s.chunk_u = std::max<int64_t>(1, units(o.chunk_s));
-  s.la_u = units(o.lookahead_s);
-  s.ctx_u = units(o.context_s);
-  s.tail = std::max<int64_t>(0, c.wav2vec2.receptive_field() - s.unit_samples / (s.biwi ? 2 : 5));
+  const double unit_s = static_cast<double>(s.units.samples) / 16000.0;
+  auto to_units = [&](double sec) { return static_cast<int64_t>(std::floor(sec / unit_s + 1e-9)); };  // never above the asked latency
+  s.chunk_u = std::max<int64_t>(1, to_units(o.chunk_s));
+  s.la_u = to_units(o.lookahead_s);
+  s.ctx_u = to_units(o.context_s);
+  if (o.mode != Mode::Window && o.mode != Mode::Cached) throw Error("stream: the engine mode must be window or cached");
   s.tmpl = torch::tensor(tmpl);
-  s.state = std::make_unique<DecoderState>(model, style, EngineOptions{Mode::Window, o.window});
+  s.state = std::make_unique<DecoderState>(model, style, EngineOptions{o.mode, o.window});
 }
 
 Streamer::~Streamer() = default;
@@ -130,7 +114,7 @@ std::vector<float> Streamer::finish() {
   const int64_t total = s.model->frames_for_samples(s.received);
   // Whole blocks still inside the audio, then the rest in one last call.
   std::vector<float> out;
-  const int64_t total_u = (total + s.unit_frames - 1) / s.unit_frames;
+  const int64_t total_u = (total + s.units.frames - 1) / s.units.frames;
   if (s.encoded_u < total_u) {
     auto f = s.encode(s.encoded_u, total_u, true);
     out.insert(out.end(), f.begin(), f.end());
@@ -144,12 +128,12 @@ int64_t Streamer::vertex_dim() const { return impl_->tmpl.numel(); }
 double Streamer::fps() const { return impl_->biwi ? 25.0 : 30.0; }
 double Streamer::latency_s() const {
   const auto& s = *impl_;
-  return static_cast<double>((s.chunk_u + s.la_u) * s.unit_samples + s.tail) / 16000.0;
+  return static_cast<double>((s.chunk_u + s.la_u) * s.units.samples + s.units.tail) / 16000.0;
 }
 int64_t Streamer::samples_needed_for(int64_t frame) const {
   const auto& s = *impl_;
-  const int64_t block = frame / s.unit_frames / s.chunk_u;  // the block holding the frame
-  return ((block + 1) * s.chunk_u + s.la_u) * s.unit_samples + s.tail;
+  const int64_t block = frame / s.units.frames / s.chunk_u;  // the block holding the frame
+  return ((block + 1) * s.chunk_u + s.la_u) * s.units.samples + s.units.tail;
 }
 
 }  // namespace codetalker::infer

@@ -87,6 +87,23 @@ TEST_P(EngineParity, WindowCoveringTheClipEqualsExactAndSmallWindowsStayClose) {
   }
 }
 
+// Cached mode with a one-frame window runs each new frame alone through the stage-I
+// transformer, as window mode with W = 1 does by recomputing: the two must agree.
+TEST_P(EngineParity, CachedModeWithAOneFrameWindowEqualsWindowModeWithOne) {
+  torch::NoGradGuard ng;
+  PredictTrace tw, tc;
+  auto win = infer::predict(model_, audio_, template_, style_, {infer::Mode::Window, 1}, &tw);
+  auto cached = infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 1}, &tc);
+  ASSERT_EQ(cached.sizes(), win.sizes());
+  EXPECT_TRUE(torch::equal(tc.indices, tw.indices));
+  EXPECT_LE(max_abs(tc.step_frames - tw.step_frames), 1e-4 * max_abs(tw.step_frames));
+  EXPECT_LE(max_abs(cached - win), 1e-4 * max_abs(win - template_));
+  // A wider cached window sees more frames than the newest: its loop differs from W = 1.
+  PredictTrace t8;
+  infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 8}, &t8);
+  EXPECT_GT(max_abs(t8.step_frames - tw.step_frames), 1e-3 * max_abs(tw.step_frames));
+}
+
 TEST_P(EngineParity, ReferenceModeIsTheReleasedPredict) {
   torch::NoGradGuard ng;
   auto ref = infer::predict(model_, audio_, template_, style_, {infer::Mode::Reference, 32});
@@ -101,15 +118,15 @@ TEST(EngineModes, ParseAndName) {
   EXPECT_EQ(infer::parse_mode("exact"), infer::Mode::Exact);
   EXPECT_EQ(infer::parse_mode("window"), infer::Mode::Window);
   EXPECT_EQ(infer::parse_mode("reference"), infer::Mode::Reference);
+  EXPECT_EQ(infer::parse_mode("cached"), infer::Mode::Cached);
   EXPECT_STREQ(infer::mode_name(infer::Mode::Window), "window");
+  EXPECT_STREQ(infer::mode_name(infer::Mode::Cached), "cached");
   EXPECT_THROW(infer::parse_mode("fast"), Error);
 }
 
-// The window decode cross-fades overlapping windows: with codes whose decode is
-// the same in every window (a constant clip), the result equals the full decode.
-TEST(EngineDecode, WindowedDecodeOfAConstantClipEqualsTheFullDecode) {
-  torch::manual_seed(3);
+CodeTalkerConfig small_config(Variant dataset = Variant::Vocaset) {
   CodeTalkerConfig c;
+  c.dataset = dataset;
   c.feature_dim = 32;
   c.vertice_dim = 30;
   c.num_layers = 1;
@@ -128,6 +145,14 @@ TEST(EngineDecode, WindowedDecodeOfAConstantClipEqualsTheFullDecode) {
   c.wav2vec2.num_attention_heads = 2;
   c.wav2vec2.intermediate_size = 32;
   c.wav2vec2.conv_dim = std::vector<int64_t>(7, 16);
+  return c;
+}
+
+// The window decode cross-fades overlapping windows: with codes whose decode is
+// the same in every window (a constant clip), the result equals the full decode.
+TEST(EngineDecode, WindowedDecodeOfAConstantClipEqualsTheFullDecode) {
+  torch::manual_seed(3);
+  const CodeTalkerConfig c = small_config();
   CodeTalker m(c);
   m->eval();
   torch::NoGradGuard ng;
@@ -141,6 +166,41 @@ TEST(EngineDecode, WindowedDecodeOfAConstantClipEqualsTheFullDecode) {
   auto varied = torch::randn({1, c.vq.zquant_dim, 40 * c.vq.face_quan_num});
   auto w2 = infer::decode_codes(m, varied, {infer::Mode::Window, 4});
   EXPECT_FALSE(torch::allclose(w2, m->autoencoder->decode(varied).squeeze(0)));
+}
+
+// A clip longer than the released decoder's 600 frames and than the speech encoder's
+// whole-clip limit: window and cached modes encode the audio in blocks and bound the
+// cross-modal context, and still produce every frame with one memory row set per frame.
+TEST(EngineLongClips, WindowAndCachedModesAnimateEveryFrameOfA25SecondClip) {
+  for (Variant v : {Variant::Vocaset, Variant::BIWI}) {
+    torch::manual_seed(5);
+    CodeTalkerConfig c = small_config(v);
+    CodeTalker m(c);
+    m->eval();
+    torch::NoGradGuard ng;
+    {
+      const double b = 1.0 / std::sqrt(static_cast<double>(c.feature_dim));
+      m->feat_map->weight.uniform_(-b, b);  // released zero init: every code would be equal
+    }
+    auto audio = torch::randn({1, 25 * 16000});
+    auto tmpl = torch::zeros({1, c.vertice_dim});
+    const int64_t frames = m->frames_for_samples(audio.size(1));
+    ASSERT_GT(frames, 600);
+    PredictTrace te;
+    auto exact = infer::predict(m, audio, tmpl, {0, std::nullopt, 1.0}, {infer::Mode::Exact, 8}, &te);
+    ASSERT_EQ(exact.size(0), frames);
+    for (infer::Mode mode : {infer::Mode::Window, infer::Mode::Cached}) {
+      SCOPED_TRACE(infer::mode_name(mode));
+      PredictTrace t;
+      auto out = infer::predict(m, audio, tmpl, {0, std::nullopt, 1.0}, {mode, 8}, &t);
+      ASSERT_EQ(out.sizes(), exact.sizes());
+      EXPECT_EQ(t.audio_features.sizes(), te.audio_features.sizes());
+      EXPECT_TRUE(torch::isfinite(out).all().item<bool>());
+      // Blocks of audio and a bounded context change the result, but not its scale.
+      EXPECT_FALSE(torch::equal(out, exact));
+      EXPECT_LE(max_abs(out), 10 * max_abs(exact));
+    }
+  }
 }
 
 }  // namespace

@@ -27,6 +27,7 @@ struct BenchOptions {
 // Deviation of window mode from exact mode in the units of SPEC §5 (squared L2
 // distance per vertex, max over the lip vertices — all vertices when `lip` is empty).
 struct Deviation {
+  std::string mode;  // window or cached
   int64_t window = 0;
   double max_sq = 0;   // max over frames
   double mean_sq = 0;  // mean over frames (the LVE of window against exact)

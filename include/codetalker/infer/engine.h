@@ -15,8 +15,14 @@
 // Exact mode = the released outputs (within the stage-II parity tolerance).
 // Window mode = inside the loop the stage-I transformer sees only the last W
 // frames (InstanceNorm statistics still of the whole prefix), and the final
-// decode runs over overlapping windows of 2W frames, cross-faded: time and
-// stage-I memory linear in the clip length.
+// decode runs over overlapping windows of 2W frames, cross-faded; the
+// cross-modal decoder attends to at most the last 600 frames (the released
+// mask's length) and clips over 22 s are encoded in 10 s blocks with 2 s of
+// context either side: time linear, memory flat in the clip length.
+// Cached mode = window mode with each frame run through the stage-I transformer
+// once, when it is new (normalised with the running statistics of that moment),
+// attending to the keys/values cached for the last W frames: the loop's cost per
+// frame is constant (one row per layer); the final decode is window mode's.
 #pragma once
 
 #include <functional>
@@ -27,13 +33,13 @@
 
 namespace codetalker::infer {
 
-enum class Mode { Exact, Window, Reference };
-Mode parse_mode(const std::string& name);  // "exact" | "window" | "reference"; else Error
+enum class Mode { Exact, Window, Cached, Reference };
+Mode parse_mode(const std::string& name);  // "exact" | "window" | "cached" | "reference"; else Error
 const char* mode_name(Mode m);
 
 struct EngineOptions {
   Mode mode = Mode::Exact;
-  int64_t window = 32;  // window mode: stage-I frames seen inside the loop (final windows: 2W)
+  int64_t window = 32;  // window/cached modes: stage-I frames seen inside the loop (final windows: 2W)
 };
 
 struct EngineStats {
@@ -49,7 +55,7 @@ struct EngineStats {
 // (streaming); step() runs the next frame once its audio rows are there.
 class DecoderState {
  public:
-  // mode Exact or Window (Reference has no state). The model must be in eval mode
+  // mode Exact, Window or Cached (Reference has no state). The model must be in eval mode
   // and its stage-I config must have quant_factor 0 (else Error).
   DecoderState(CodeTalker model, const Style& style, const EngineOptions& opts);
   ~DecoderState();
@@ -75,6 +81,22 @@ class DecoderState {
   std::unique_ptr<Impl> impl_;
 };
 
+// Speech-encoder calls over blocks of audio (streaming; window and cached modes on
+// long clips). Audio is cut in units: VOCASET 0.1 s = 3 frames, BIWI 0.04 s = 1
+// frame = 2 memory rows.
+struct AudioUnits {
+  int64_t samples = 1600, frames = 3, rows_per_frame = 1;
+  int64_t tail = 80;  // the encoder's receptive field beyond one hop (samples)
+  explicit AudioUnits(const CodeTalkerConfig& c);
+  // Encoding the frames of units [u0, u1) with `ctx` units of past and `la` of future audio
+  // (last: up to the end of the `received` samples, `total_frames` frames): samples [a0, a1),
+  // audio_memory(…, frame_num), then memory rows [r0, r1) belong to those frames.
+  struct Call {
+    int64_t a0 = 0, a1 = 0, frame_num = 0, r0 = 0, r1 = 0;
+  };
+  Call call(int64_t u0, int64_t u1, int64_t ctx, int64_t la, bool last, int64_t received, int64_t total_frames) const;
+};
+
 // One-time work per model weights (the folded feedback matrix, cached for later
 // clips); predict() does it on first use.
 void prepare_engine(CodeTalker& model);
@@ -83,7 +105,7 @@ void prepare_engine(CodeTalker& model);
 bool engine_supports(const CodeTalkerConfig& c);
 
 // Final stage-I decode of codes (1, C, T*H) → offsets (T, V*3): Exact = the
-// model's decode; Window = windows of 2W frames at hop W with tent cross-fades
+// model's decode; Window and Cached = windows of 2W frames at hop W with tent cross-fades
 // (InstanceNorm statistics of the whole clip).
 torch::Tensor decode_codes(CodeTalker& model, const torch::Tensor& codes, const EngineOptions& opts);
 

@@ -23,6 +23,7 @@
 #include <memory>
 #include <vector>
 
+#include "codetalker/infer/engine.h"
 #include "codetalker/models/codetalker.h"
 
 namespace codetalker::infer {
@@ -32,6 +33,7 @@ struct StreamOptions {
   double chunk_s = 0.1;      // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI units)
   double lookahead_s = 0.2;  // future audio each call sees
   double context_s = 1.0;    // past audio each call sees
+  Mode mode = Mode::Window;  // engine inside the loop: Window or Cached
 };
 
 class Streamer {
