@@ -1,4 +1,5 @@
 // codetalker render: headless video (H.264 + AAC) or PNG frames of animations.
+#include <array>
 #include <filesystem>
 #include <iostream>
 #include <sstream>
@@ -14,7 +15,7 @@ namespace codetalker::cli {
 namespace {
 
 struct RenderArgs {
-  std::string vertices, wav, out, frames_dir, dataset, background = "black", labels;
+  std::string vertices, wav, out, frames_dir, dataset, background = "black", labels, aa, rotation;
   std::vector<std::string> meshes, side_by_side;
   int fps = 0, size = 800, msaa = 4, crf = 18, bench_frames = 60;
   std::string preset = "veryfast";
@@ -27,6 +28,27 @@ render::Dataset dataset_for(const std::string& flag, const io::Mesh& mesh, const
   if (mesh.num_vertices() == 23370) return render::Dataset::Biwi;
   throw FormatError(path, "mesh has " + std::to_string(mesh.num_vertices()) +
                               " vertices (neither FLAME's 5023 nor BIWI's 23370): pass --dataset");
+}
+
+// "X,Y,Z" in degrees → a Rodrigues vector in radians.
+std::array<double, 3> parse_rotation(const std::string& text) {
+  std::array<double, 3> r{};
+  std::stringstream in(text);
+  std::string item;
+  int n = 0;
+  while (std::getline(in, item, ',')) {
+    if (n == 3) throw Error("--rotation takes three angles X,Y,Z in degrees, got '" + text + "'");
+    try {
+      size_t used = 0;
+      r[size_t(n)] = std::stod(item, &used) * 3.14159265358979323846 / 180.0;
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw Error("--rotation: '" + item + "' is not a number (X,Y,Z in degrees)");
+    }
+    ++n;
+  }
+  if (n != 3) throw Error("--rotation takes three angles X,Y,Z in degrees, got '" + text + "'");
+  return r;
 }
 
 std::vector<std::string> split_labels(const std::string& s) {
@@ -44,8 +66,12 @@ int run_bench(const RenderArgs& a) {
     io::Mesh mesh = io::read_mesh(path);
     const render::Dataset d = dataset_for(a.dataset, mesh, path);
     const std::string name = d == render::Dataset::Vocaset ? "FLAME" : "BIWI";
-    rows.push_back(render::bench_render(name, mesh.faces, mesh.vertices, d, a.size, a.bench_frames,
-                                        a.preset, a.msaa));
+    std::vector<render::AntiAliasing> modes = {render::AntiAliasing::Fxaa, render::AntiAliasing::Msaa,
+                                               render::AntiAliasing::None};
+    if (!a.aa.empty()) modes = {render::parse_antialiasing(a.aa)};
+    for (render::AntiAliasing aa : modes)
+      rows.push_back(render::bench_render(name, mesh.faces, mesh.vertices, d, a.size, a.bench_frames,
+                                          a.preset, aa, a.msaa));
   }
   std::cout << render::format_bench_table(rows);
   return 0;
@@ -82,7 +108,9 @@ int run_render(const RenderArgs& a, bool quiet) {
     job.clips.push_back({anims[i].frames.data(), anims[i].num_frames, labels.empty() ? "" : labels[i]});
   job.labels = !labels.empty();
   job.settings = render::settings_for(d, a.size, a.background == "white");
+  job.settings.aa = a.aa.empty() ? render::AntiAliasing::Fxaa : render::parse_antialiasing(a.aa);
   job.settings.msaa = a.msaa;
+  if (!a.rotation.empty()) job.settings.rotation = parse_rotation(a.rotation);
   job.fps = a.fps > 0 ? a.fps : render::dataset_fps(d);
   if (!a.wav.empty()) {
     io::Audio audio = io::read_audio(a.wav);
@@ -128,7 +156,14 @@ Command render_command() {
             sub.add_option("--side-by-side", a->side_by_side,
                            "More animations shown to the right (same mesh)");
             sub.add_option("--labels", a->labels, "Comma-separated labels, one per animation");
-            sub.add_option("--msaa", a->msaa, "Anti-aliasing samples (0 = off)")->check(CLI::Range(0, 16));
+            sub.add_option("--aa", a->aa,
+                           "Anti-aliasing: fxaa (default; a post-pass, fast), msaa (multisampling, sharpest, "
+                           "~2x the CPU time) or none; --bench without --aa times all three")
+                ->check(CLI::IsMember({"fxaa", "msaa", "none"}));
+            sub.add_option("--msaa", a->msaa, "Samples for --aa msaa")->check(CLI::Range(2, 16))->capture_default_str();
+            sub.add_option("--rotation", a->rotation,
+                           "Rotate the face about its first frame's centroid: X,Y,Z in degrees (axis-angle "
+                           "vector, e.g. 0,30,0 turns it to one side)");
             sub.add_option("--preset", a->preset, "x264 preset (ultrafast ... veryslow)");
             sub.add_option("--crf", a->crf, "x264 quality (0-51, lower is better)")->check(CLI::Range(0, 51));
             sub.add_flag("--bench", a->bench,

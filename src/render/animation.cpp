@@ -252,7 +252,7 @@ RenderSummary render_animation(const RenderJob& job) {
 
 BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces,
                       const std::vector<float>& tmpl, Dataset dataset, int size, int frames,
-                      const std::string& preset, int msaa) {
+                      const std::string& preset, AntiAliasing aa, int msaa) {
   const int64_t nv = int64_t(tmpl.size() / 3);
   // Synthetic "talking" motion: the lower half of the face opens and closes.
   float ymin = 1e30f, ymax = -1e30f;
@@ -275,7 +275,9 @@ BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces
   row.faces = int64_t(faces.size() / 3);
   row.size = size;
   RenderSettings s = settings_for(dataset, size);
+  s.aa = aa;
   s.msaa = msaa;
+  row.aa = aa == AntiAliasing::Msaa ? "msaa" + std::to_string(msaa) : antialiasing_name(aa);
   {
     Renderer r(faces, nv, s);
     row.gl_renderer = r.gl_renderer();
@@ -314,13 +316,13 @@ BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces
 std::string format_bench_table(const std::vector<BenchRow>& rows) {
   std::ostringstream o;
   char line[256];
-  std::snprintf(line, sizeof line, "%-7s %6s %9s %11s %11s %15s %15s  %s\n", "mesh", "faces",
-                "size", "render fps", "render ms", "render+enc fps", "render+enc ms",
+  std::snprintf(line, sizeof line, "%-7s %6s %9s %-6s %11s %11s %15s %15s  %s\n", "mesh", "faces",
+                "size", "aa", "render fps", "render ms", "render+enc fps", "render+enc ms",
                 "GL renderer (ms = CPU time per frame, all threads)");
   o << line;
   for (const BenchRow& r : rows) {
-    std::snprintf(line, sizeof line, "%-7s %6lld %4dx%-4d %11.1f %11.1f %15.1f %15.1f  %s\n",
-                  r.name.c_str(), static_cast<long long>(r.faces), r.size, r.size, r.render_fps,
+    std::snprintf(line, sizeof line, "%-7s %6lld %4dx%-4d %-6s %11.1f %11.1f %15.1f %15.1f  %s\n",
+                  r.name.c_str(), static_cast<long long>(r.faces), r.size, r.size, r.aa.c_str(), r.render_fps,
                   r.render_cpu_ms, r.render_encode_fps, r.render_encode_cpu_ms,
                   r.gl_renderer.c_str());
     o << line;

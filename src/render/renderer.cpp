@@ -24,6 +24,22 @@ Dataset parse_dataset(const std::string& name) {
   throw Error("unknown dataset '" + name + "' (expected vocaset or BIWI)");
 }
 
+AntiAliasing parse_antialiasing(const std::string& name) {
+  if (name == "none") return AntiAliasing::None;
+  if (name == "fxaa") return AntiAliasing::Fxaa;
+  if (name == "msaa") return AntiAliasing::Msaa;
+  throw Error("unknown anti-aliasing '" + name + "' (none, fxaa or msaa)");
+}
+
+const char* antialiasing_name(AntiAliasing a) {
+  switch (a) {
+    case AntiAliasing::None: return "none";
+    case AntiAliasing::Fxaa: return "fxaa";
+    case AntiAliasing::Msaa: return "msaa";
+  }
+  return "?";
+}
+
 const char* dataset_name(Dataset d) { return d == Dataset::Vocaset ? "vocaset" : "BIWI"; }
 int dataset_fps(Dataset d) { return d == Dataset::Vocaset ? 30 : 25; }
 
@@ -147,6 +163,23 @@ std::string egl_error_string(EGLint e) {
   return buf;
 }
 
+GLuint compile(GLenum type, const char* src);
+
+GLuint link(const char* vertex_src, const char* fragment_src) {
+  GLuint vs = compile(GL_VERTEX_SHADER, vertex_src);
+  GLuint fs = compile(GL_FRAGMENT_SHADER, fragment_src);
+  GLuint program = glCreateProgram();
+  glAttachShader(program, vs);
+  glAttachShader(program, fs);
+  glLinkProgram(program);
+  glDeleteShader(vs);
+  glDeleteShader(fs);
+  GLint ok = 0;
+  glGetProgramiv(program, GL_LINK_STATUS, &ok);
+  if (!ok) throw Error("renderer: shader program failed to link");
+  return program;
+}
+
 GLuint compile(GLenum type, const char* src) {
   GLuint s = glCreateShader(type);
   glShaderSource(s, 1, &src, nullptr);
@@ -188,6 +221,7 @@ struct Renderer::Impl {
   int samples = 0;
   std::vector<float> interleaved, normals, rotated;
   std::vector<uint8_t> rgba;
+  Image aliased;  // FXAA input
   bool rotate = false;
   std::array<double, 9> rot{};
 
@@ -243,17 +277,7 @@ struct Renderer::Impl {
   }
 
   void init_gl() {
-    GLuint vs = compile(GL_VERTEX_SHADER, kVertexShader);
-    GLuint fs = compile(GL_FRAGMENT_SHADER, kFragmentShader);
-    program = glCreateProgram();
-    glAttachShader(program, vs);
-    glAttachShader(program, fs);
-    glLinkProgram(program);
-    glDeleteShader(vs);
-    glDeleteShader(fs);
-    GLint ok = 0;
-    glGetProgramiv(program, GL_LINK_STATUS, &ok);
-    if (!ok) throw Error("renderer: shader program failed to link");
+    program = link(kVertexShader, kFragmentShader);
 
     glGenVertexArrays(1, &vao);
     glBindVertexArray(vao);
@@ -272,7 +296,7 @@ struct Renderer::Impl {
 
     GLint max_samples = 0;
     glGetIntegerv(GL_MAX_SAMPLES, &max_samples);
-    samples = s.msaa <= 1 ? 0 : std::min(s.msaa, int(max_samples));
+    samples = s.aa != AntiAliasing::Msaa || s.msaa <= 1 ? 0 : std::min(s.msaa, int(max_samples));
     glGenFramebuffers(1, &fbo_ms);
     glBindFramebuffer(GL_FRAMEBUFFER, fbo_ms);
     glGenRenderbuffers(1, &color_ms);
@@ -285,7 +309,7 @@ struct Renderer::Impl {
                                      s.height);
     glFramebufferRenderbuffer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, depth_ms);
     if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
-      throw Error("renderer: multisampled framebuffer incomplete");
+      throw Error("renderer: scene framebuffer incomplete");
     glGenFramebuffers(1, &fbo_resolve);
     glBindFramebuffer(GL_FRAMEBUFFER, fbo_resolve);
     glGenRenderbuffers(1, &color_resolve);
@@ -449,15 +473,20 @@ void Renderer::render(const float* vertices, Image& out) {
   out.width = w;
   out.height = h;
   out.rgb.resize(size_t(w) * h * 3);
+  Image& rgb = m.s.aa == AntiAliasing::Fxaa ? m.aliased : out;
+  rgb.width = w;
+  rgb.height = h;
+  rgb.rgb.resize(size_t(w) * h * 3);
   for (int y = 0; y < h; ++y) {
     const uint8_t* src = m.rgba.data() + size_t(h - 1 - y) * w * 4;
-    uint8_t* row = out.rgb.data() + size_t(y) * w * 3;
+    uint8_t* row = rgb.rgb.data() + size_t(y) * w * 3;
     for (int x = 0; x < w; ++x) {
       row[3 * x] = src[4 * x];
       row[3 * x + 1] = src[4 * x + 1];
       row[3 * x + 2] = src[4 * x + 2];
     }
   }
+  if (m.s.aa == AntiAliasing::Fxaa) fxaa(m.aliased, out);
 }
 
 Image Renderer::render(const float* vertices) {

@@ -182,7 +182,7 @@ TEST(RenderImage, TriangleCoversItsProjection) {
   // A triangle at z=0 facing the camera; check pixels inside/outside its
   // projected footprint (closed-form pinhole projection).
   RenderSettings s = settings_for(Dataset::Vocaset, 200);
-  s.msaa = 0;
+  s.aa = AntiAliasing::None;
   const float v[] = {-0.01f, -0.01f, 0, 0.01f, -0.01f, 0, 0.0f, 0.01f, 0};
   Renderer r({0, 1, 2}, 3, s);
   Image img = r.render(v);
@@ -308,6 +308,66 @@ TEST(RenderImage, RotationTurnsTheHead) {
 }
 
 // ---------------------------------------------------------------- text, PNG
+
+// FXAA on a hard edge: a half-plane below a line of slope 0.3, drawn aliased (pixel centres
+// in or out). Against the exact area coverage of each pixel, the filtered image is closer
+// than the aliased one, and pixels away from the edge are untouched.
+TEST(RenderFxaa, SmoothsAStairEdgeTowardsItsTrueCoverage) {
+  const int w = 96, h = 64;
+  auto line_y = [](double x) { return 0.3 * x + 17.3; };
+  Image aliased{w, h, std::vector<uint8_t>(size_t(w) * h * 3)};
+  std::vector<double> coverage(size_t(w) * h);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const bool in = y + 0.5 > line_y(x + 0.5);
+      std::memset(aliased.pixel(x, y), in ? 200 : 0, 3);
+      double c = 0;  // 16x16 supersampled coverage of the pixel square
+      for (int i = 0; i < 16; ++i)
+        for (int j = 0; j < 16; ++j) c += (y + (j + 0.5) / 16 > line_y(x + (i + 0.5) / 16)) ? 1 : 0;
+      coverage[size_t(y) * w + x] = 200.0 * c / 256.0;
+    }
+  Image smooth;
+  fxaa(aliased, smooth);
+  ASSERT_EQ(smooth.width, w);
+  ASSERT_EQ(smooth.height, h);
+  double err_aliased = 0, err_smooth = 0;
+  int edge = 0, intermediate = 0;
+  for (int y = 2; y < h - 2; ++y)
+    for (int x = 2; x < w - 2; ++x) {
+      const double truth = coverage[size_t(y) * w + x];
+      const int a = aliased.pixel(x, y)[0], f = smooth.pixel(x, y)[0];
+      EXPECT_EQ(smooth.pixel(x, y)[0], smooth.pixel(x, y)[2]);  // grey stays grey
+      if (std::fabs(y + 0.5 - line_y(x + 0.5)) > 3) {
+        EXPECT_EQ(f, a) << "away from the edge at " << x << "," << y;
+        continue;
+      }
+      ++edge;
+      if (f > 0 && f < 200) ++intermediate;
+      err_aliased += std::fabs(a - truth);
+      err_smooth += std::fabs(f - truth);
+    }
+  EXPECT_GT(intermediate, w / 2);
+  EXPECT_LT(err_smooth, 0.7 * err_aliased) << "over " << edge << " edge pixels";
+}
+
+TEST(RenderFxaa, FlameRenderDiffersFromTheAliasedOneOnlyAlongEdges) {
+  CT_REQUIRE_SHARED(path, kFlame);
+  io::Mesh mesh = io::read_mesh(path);
+  RenderSettings s = settings_for(Dataset::Vocaset, 400);
+  EXPECT_EQ(s.aa, AntiAliasing::Fxaa);  // the default
+  Image smooth = Renderer(mesh.faces, mesh.num_vertices(), s).render(mesh.vertices.data());
+  s.aa = AntiAliasing::None;
+  Image aliased = Renderer(mesh.faces, mesh.num_vertices(), s).render(mesh.vertices.data());
+  int64_t changed = 0, face = 0;
+  for (int y = 0; y < 400; ++y)
+    for (int x = 0; x < 400; ++x) {
+      if (!is_background(aliased.pixel(x, y), 0)) ++face;
+      if (std::memcmp(aliased.pixel(x, y), smooth.pixel(x, y), 3) != 0) ++changed;
+    }
+  EXPECT_GT(changed, 200);          // the silhouette at least
+  EXPECT_LT(changed, face / 10);    // smooth shading inside the face is left alone
+  EXPECT_TRUE(is_background(smooth.pixel(0, 0), 0));
+}
 
 TEST(RenderText, WidthAndInk) {
   EXPECT_EQ(text_width("", 4), 0);

@@ -83,6 +83,7 @@ struct BenchRow {
   std::string name;
   int64_t faces = 0;
   int size = 0;
+  std::string aa;  // anti-aliasing (and MSAA samples)
   double render_fps = 0, render_encode_fps = 0;  // wall clock
   // Process CPU time per frame (all threads): robust to a busy machine; on
   // N idle cores the frame rate can reach at most N * 1000 / cpu_ms.
@@ -91,7 +92,8 @@ struct BenchRow {
 };
 BenchRow bench_render(const std::string& name, const std::vector<int32_t>& faces,
                       const std::vector<float>& template_vertices, Dataset dataset, int size,
-                      int frames, const std::string& preset = "veryfast", int msaa = 4);
+                      int frames, const std::string& preset = "veryfast",
+                      AntiAliasing aa = AntiAliasing::Fxaa, int msaa = 4);
 std::string format_bench_table(const std::vector<BenchRow>& rows);
 
 }  // namespace codetalker::render

@@ -22,6 +22,15 @@ const char* dataset_name(Dataset d);
 // The dataset frame rate: 30 (VOCASET after [::2]) or 25 (BIWI).
 int dataset_fps(Dataset d);
 
+// Anti-aliasing. FXAA: one full-screen pass over the rendered image that
+// blends pixels across luminance edges (the head's silhouette and occlusion
+// boundaries; smooth shading inside triangles needs none). MSAA: `msaa`
+// samples per pixel: the sharpest edges, about twice the CPU time on
+// llvmpipe (measured: BIWI 46k faces at 800², 82 vs 37 ms per frame).
+enum class AntiAliasing { None, Fxaa, Msaa };
+AntiAliasing parse_antialiasing(const std::string& name);  // none | fxaa | msaa
+const char* antialiasing_name(AntiAliasing a);
+
 struct RenderSettings {
   int width = 800, height = 800;
   // Pinhole intrinsics in pixels for the image size above (pyrender IntrinsicsCamera).
@@ -33,7 +42,8 @@ struct RenderSettings {
   // (render_animation uses the first frame's centroid); zero = no rotation.
   std::array<double, 3> rotation{0, 0, 0};
   std::array<double, 3> rotation_center{0, 0, 0};
-  int msaa = 4;  // samples; clamped to what the driver offers, 0/1 = off
+  AntiAliasing aa = AntiAliasing::Fxaa;
+  int msaa = 4;  // AntiAliasing::Msaa samples; clamped to what the driver offers
   // Material and lights (the released demo's values).
   float base_color = 0.3f, metallic = 0.8f, roughness = 0.8f, ambient = 0.2f;
   float light_intensity = 2.0f;
@@ -50,6 +60,13 @@ struct Image {
   uint8_t* pixel(int x, int y) { return rgb.data() + (size_t(y) * width + x) * 3; }
   const uint8_t* pixel(int x, int y) const { return rgb.data() + (size_t(y) * width + x) * 3; }
 };
+
+// Edge-directed anti-aliasing of an RGB image (the FXAA approach): pixels whose
+// 4-neighbourhood has enough luminance contrast find the edge orientation, walk
+// along the edge to its ends and blend with the neighbour across it, by how far
+// they are from the nearer end (long edges) or by the local sub-pixel contrast
+// (thin features). Flat regions, the background included, are copied unchanged.
+void fxaa(const Image& in, Image& out);
 
 // Smooth per-vertex normals: the normalised sum of the unit normals of the
 // faces around each vertex (trimesh's vertex_normals, which pyrender uses).
@@ -76,7 +93,7 @@ class Renderer {
   int64_t num_vertices() const;
   int64_t num_faces() const;
   const RenderSettings& settings() const;
-  int msaa_samples() const;        // samples actually used
+  int msaa_samples() const;        // samples actually used (0 unless AntiAliasing::Msaa)
   std::string gl_renderer() const;  // e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
 
  private:
