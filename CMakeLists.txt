@@ -57,6 +57,12 @@ if(CODETALKER_WITH_TORCH)
   target_link_libraries(codetalker PUBLIC codetalker_io ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS}
     PRIVATE nlohmann_json::nlohmann_json)
   target_precompile_headers(codetalker PRIVATE src/torch_pch.h)
+  # The half-precision matrix-vector kernel of the cached engine mode: two OpenMP threads,
+  # no LibTorch headers (so no precompiled header, and -fopenmp for this file only).
+  find_package(OpenMP REQUIRED COMPONENTS CXX)
+  set_source_files_properties(src/infer/half_gemv.cpp PROPERTIES
+    COMPILE_OPTIONS "${OpenMP_CXX_FLAGS}" SKIP_PRECOMPILE_HEADERS ON)
+  target_link_libraries(codetalker PRIVATE ${OpenMP_CXX_LIBRARIES})
 
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})

@@ -41,5 +41,6 @@ Command synth_data_command();
 Command bench_command();
 Command stream_command();
 Command demo_command();
+Command pretrain_audio_command();
 
 }  // namespace codetalker::cli

@@ -7,6 +7,7 @@ const std::vector<Command>& commands() {
       demo_command(),      // the bundled model on the bundled face
       prepare_command(),   // raw VOCASET/BIWI -> dataset layout
       synth_data_command(),  // synthetic dataset (eSpeak NG + generated face)
+      pretrain_audio_command(),  // small wav2vec2 on synthetic speech (demo model)
       train_command(),     // stage I / stage II
       test_command(),
       predict_command(),   // speech -> animation

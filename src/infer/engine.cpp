@@ -9,6 +9,7 @@
 #include <tuple>
 
 #include "codetalker/io/error.h"
+#include "half_gemv.h"
 
 namespace codetalker::infer {
 
@@ -151,6 +152,7 @@ constexpr int64_t kCrossContext = 600;
 
 struct CrossLayer {
   Tensor w_qkv, b_qkv, w_o, b_o;         // self-attention
+  Tensor h_qkv, h_o, h1, h2;             // cached mode: half-precision copies (else undefined)
   Tensor w_cq, b_cq, w_ckv, b_ckv, w_co, b_co;  // cross-attention
   Tensor w1, b1, w2, b2;
   LN n1, n2, n3;
@@ -164,6 +166,7 @@ struct CrossLayer {
 struct S1Layer {
   LN n_attn, n_mlp;
   Tensor w_qkv, w_o, b_o, w1, b1, w2, b2;
+  Tensor h_qkv, h_o, h1, h2;  // cached mode: half-precision copies (else undefined)
   int64_t heads = 1;
   double scale = 1;
   WindowCache cache;  // cached mode: keys/values of the last W frames
@@ -209,6 +212,30 @@ std::pair<Tensor, Tensor> folded_feedback(CodeTalker& m) {
   return {cache.back().w, cache.back().b};
 }
 
+// A half-precision copy of w for the cached mode's matrix-vector products, kept per weight
+// tensor (and its version) so later clips of the same model reuse it.
+Tensor half_copy(const Tensor& w) {
+  struct Entry {
+    const void* ptr;
+    uint32_t version;
+    std::vector<int64_t> sizes;
+    Tensor print, half;
+  };
+  static std::mutex mu;
+  static std::vector<Entry> cache;
+  torch::NoGradGuard ng;
+  auto f = w.reshape({-1});
+  auto print = f.slice(0, 0, f.numel(), std::max<int64_t>(1, f.numel() / 61)).clone();
+  std::lock_guard<std::mutex> lock(mu);
+  for (auto& e : cache)
+    if (e.ptr == w.data_ptr() && e.version == static_cast<uint32_t>(w._version()) && e.sizes == w.sizes().vec() &&
+        torch::equal(e.print, print))
+      return e.half;
+  if (cache.size() >= 256) cache.clear();
+  cache.push_back({w.data_ptr(), static_cast<uint32_t>(w._version()), w.sizes().vec(), print, w.to(torch::kHalf).contiguous()});
+  return cache.back().half;
+}
+
 }  // namespace
 
 void prepare_engine(CodeTalker& model) {
@@ -239,6 +266,7 @@ struct DecoderState::Impl {
   Tensor emb_w, emb_b, pe0;  // linear_embedding, positional row 0
   std::vector<S1Layer> s1;
   Tensor fold_w, fold_b;     // vertice_map ∘ vertice_map_reverse
+  Tensor feat_h, conv_h, emb_h, fold_h;  // cached mode: half-precision copies
   Tensor out_w, out_b;       // vertice_map_reverse
   RowBuffer memory;          // audio memory rows (S, F)
   RowBuffer taps, A;         // per stage-I input row its 5 tap products (5·D); activations after conv+LeakyReLU
@@ -247,8 +275,17 @@ struct DecoderState::Impl {
   torch::Tensor sum1, sum2;  // double running sums of the final activation rows
   int64_t final_rows = 0;
 
-  Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}) {
+  // x·wᵀ (+ b); wh: w in half precision (cached mode on CPU), used for a single row.
+  Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}, const Tensor& wh = {}) {
     flops += 2.0 * static_cast<double>(x.numel() / x.size(-1)) * static_cast<double>(w.size(0) * w.size(1));
+    if (wh.defined() && x.size(0) == 1) {
+      auto xc = x.contiguous();
+      auto bc = b.defined() ? b.contiguous() : Tensor();
+      auto y = torch::empty({1, w.size(0)}, x.options());
+      half_gemv(reinterpret_cast<const uint16_t*>(wh.data_ptr<at::Half>()), xc.data_ptr<float>(),
+                bc.defined() ? bc.data_ptr<float>() : nullptr, y.data_ptr<float>(), w.size(0), w.size(1));
+      return y;
+    }
     if (x.size(0) == 1) {  // one row: a matrix-vector product (BLAS gemv streams w ~2.5x faster than gemm)
       auto v = x.reshape({-1});
       return (b.defined() ? torch::addmv(b, w, v) : torch::mv(w, v)).unsqueeze(0);
@@ -343,6 +380,25 @@ struct DecoderState::Impl {
     out_w = dec->output()->weight;
     out_b = dec->output()->bias;
     std::tie(fold_w, fold_b) = folded_feedback(m);
+    if (eo.mode == Mode::Cached && eo.half_weights && o.device().is_cpu() && o.dtype() == torch::kFloat &&
+        half_gemv_available()) {
+      for (auto& l : cross) {
+        l.h_qkv = half_copy(l.w_qkv);
+        l.h_o = half_copy(l.w_o);
+        l.h1 = half_copy(l.w1);
+        l.h2 = half_copy(l.w2);
+      }
+      for (auto& l : s1) {
+        l.h_qkv = half_copy(l.w_qkv);
+        l.h_o = half_copy(l.w_o);
+        l.h1 = half_copy(l.w1);
+        l.h2 = half_copy(l.w2);
+      }
+      feat_h = half_copy(feat_w);
+      conv_h = half_copy(conv_w);
+      emb_h = half_copy(emb_w);
+      fold_h = half_copy(fold_w);
+    }
     memory.init(F, 256, o);
     taps.init(5 * D, 256, o);
     A.init(D, 256, o);
@@ -404,21 +460,21 @@ struct DecoderState::Impl {
     const int64_t a0 = c.dataset == Variant::BIWI ? 2 * i : i, a1 = c.dataset == Variant::BIWI ? 2 * i + 2 : i + 1;
     const double rs = std::sqrt(static_cast<double>(hd));
     for (auto& l : cross) {
-      auto qkv = lin(x, l.w_qkv, l.b_qkv);  // (1, 3F)
+      auto qkv = lin(x, l.w_qkv, l.b_qkv, l.h_qkv);  // (1, 3F)
       auto q = qkv.slice(1, 0, F).view({heads, 1, hd});
       l.self.append(qkv.slice(1, F, 2 * F).view({heads, 1, hd}), qkv.slice(1, 2 * F, 3 * F).view({heads, 1, hd}));
       auto sa = attend(q / rs, l.self.keys(), l.self.values(), bias);
       flops += 4.0 * static_cast<double>(n * F);
-      x = l.n1(x + lin(sa.reshape({1, F}), l.w_o, l.b_o));
+      x = l.n1(x + lin(sa.reshape({1, F}), l.w_o, l.b_o, l.h_o));
       if (a0 < l.blk0 || a1 > l.blk0 + l.blk_n) fold_memory_block(a0);
       const int64_t r0 = (a0 - l.blk0) * heads, nr = (a1 - a0) * heads;
       auto score = torch::addmm(l.c.narrow(0, r0, nr).view({1, nr}), x, l.U.narrow(0, r0, nr).t());
       auto a = torch::softmax(score.view({a1 - a0, heads}), 0).view({1, nr});
       x = l.n2(x + torch::addmm(l.b_co, a, l.P.narrow(0, r0, nr)));
       flops += 4.0 * static_cast<double>(nr * F);
-      x = l.n3(x + lin(torch::relu(lin(x, l.w1, l.b1)), l.w2, l.b2));
+      x = l.n3(x + lin(torch::relu(lin(x, l.w1, l.b1, l.h1)), l.w2, l.b2, l.h2));
     }
-    return lin(x, feat_w);
+    return lin(x, feat_w, {}, feat_h);
   }
 
   // Conv (k5, replicate padding over the first `n` input rows) + LeakyReLU for rows [from, n):
@@ -464,14 +520,14 @@ struct DecoderState::Impl {
   // cached when each of the last W frames was new.
   Tensor s1_layer_cached(S1Layer& l, const Tensor& x) {
     const int64_t hdim = D / l.heads;
-    auto qkv = lin(l.n_attn(x), l.w_qkv);
+    auto qkv = lin(l.n_attn(x), l.w_qkv, {}, l.h_qkv);
     auto q = qkv.slice(1, 0, D).view({l.heads, 1, hdim});
     l.cache.append(qkv.slice(1, D, 2 * D).view({l.heads, 1, hdim}), qkv.slice(1, 2 * D, 3 * D).view({l.heads, 1, hdim}));
     auto att = torch::softmax(torch::matmul(q, l.cache.keys().transpose(1, 2)) * l.scale, -1);
     auto out = torch::matmul(att, l.cache.values()).reshape({1, D});
     flops += 4.0 * static_cast<double>(l.cache.keys().size(1) * D);
-    auto h = x + lin(out, l.w_o, l.b_o);
-    return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1), "tanh"), l.w2, l.b2);
+    auto h = x + lin(out, l.w_o, l.b_o, l.h_o);
+    return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1, l.h1), "tanh"), l.w2, l.b2, l.h2);
   }
 
   // InstanceNorm of activation rows with the running statistics of n rows.
@@ -496,7 +552,7 @@ struct DecoderState::Impl {
     // Stage I: append this frame's code vector, refresh the last 3 conv rows.
     auto p = z.reshape({1, H * C});
     if (pre_w.defined()) p = lin(p, pre_w, pre_b);
-    taps.append(lin(p, conv_w));
+    taps.append(lin(p, conv_w, {}, conv_h));
     const int64_t n = i + 1;
     const int64_t from = std::max<int64_t>(0, n - 3);
     auto fresh = conv_rows(from, n);  // rows from..n-1; row n-3 is now final
@@ -524,7 +580,7 @@ struct DecoderState::Impl {
     }
     Tensor x;
     if (opts.mode == Mode::Cached) {  // the newest frame only, once
-      x = lin(normalise(A.rows(n - 1, n), mean, rstd), emb_w, emb_b) + pe0;
+      x = lin(normalise(A.rows(n - 1, n), mean, rstd), emb_w, emb_b, emb_h) + pe0;
       for (auto& l : s1) x = s1_layer_cached(l, x);
     } else {
       const int64_t s0 = opts.mode == Mode::Window ? std::max<int64_t>(0, n - opts.window) : 0;
@@ -532,7 +588,7 @@ struct DecoderState::Impl {
       for (size_t l = 0; l < s1.size(); ++l) x = s1_layer(s1[l], x, l + 1 == s1.size());
     }
     // x: (1, D), the last row after the stage-I transformer.
-    next_input = lin(x, fold_w, fold_b) + style;
+    next_input = lin(x, fold_w, fold_b, fold_h) + style;
     ++done;
     if (!want_frame) return {};
     return lin(x, out_w, out_b.defined() ? out_b : Tensor()).reshape({-1});

@@ -93,15 +93,21 @@ TEST_P(EngineParity, CachedModeWithAOneFrameWindowEqualsWindowModeWithOne) {
   torch::NoGradGuard ng;
   PredictTrace tw, tc;
   auto win = infer::predict(model_, audio_, template_, style_, {infer::Mode::Window, 1}, &tw);
-  auto cached = infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 1}, &tc);
+  infer::EngineOptions full{infer::Mode::Cached, 1};
+  full.half_weights = false;  // the algorithm alone; half-precision weights are checked below
+  auto cached = infer::predict(model_, audio_, template_, style_, full, &tc);
   ASSERT_EQ(cached.sizes(), win.sizes());
   EXPECT_TRUE(torch::equal(tc.indices, tw.indices));
   EXPECT_LE(max_abs(tc.step_frames - tw.step_frames), 1e-4 * max_abs(tw.step_frames));
   EXPECT_LE(max_abs(cached - win), 1e-4 * max_abs(win - template_));
   // A wider cached window sees more frames than the newest: its loop differs from W = 1.
   PredictTrace t8;
-  infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 8}, &t8);
+  full.window = 8;
+  auto c8 = infer::predict(model_, audio_, template_, style_, full, &t8);
   EXPECT_GT(max_abs(t8.step_frames - tw.step_frames), 1e-3 * max_abs(tw.step_frames));
+  // Half-precision weights (the default where the CPU has the kernel): close to float32.
+  auto c8h = infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 8});
+  EXPECT_LE(max_abs(c8h - c8), 2e-2 * max_abs(c8 - template_));
 }
 
 TEST_P(EngineParity, ReferenceModeIsTheReleasedPredict) {

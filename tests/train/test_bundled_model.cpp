@@ -1,9 +1,9 @@
 // The bundled demo model (models/synth_stage{1,2}.pth.tar) against two baselines
 // on held-out synthetic sentences of seen subjects (sentences 41-44, never used
-// for training). Asserted: it moves the face closer to the truth than the static
-// template does (lower LVE and MVE). Printed: the issue's target gate (LVE 3x
-// below the static template and below the sequence's own mean frame), which
-// the current bundled model does not reach yet (models/README.md).
+// for training): the quality gate of issue 9 — LVE at least 3x below the static
+// template's and below that of the sequence's own mean frame (an oracle constant
+// face), and MVE below the static template's. The data generator and the model
+// are deterministic, so the numbers are those of models/README.md.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -20,7 +20,7 @@
 namespace fs = std::filesystem;
 using namespace codetalker;
 
-TEST(BundledModel, MovesCloserToTheTruthThanTheStaticTemplateOnHeldOutSentences) {
+TEST(BundledModel, MeetsTheQualityGateOnHeldOutSentences) {
   const std::string root = test::source_dir();
   if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
   const std::string data = test::temp_dir("bundled-gate");
@@ -31,8 +31,12 @@ TEST(BundledModel, MovesCloserToTheTruthThanTheStaticTemplateOnHeldOutSentences)
   o.quiet = true;
   data::synth::write_synth_dataset(o);
 
-  Animator anim({root + "/config/synth/stage2.yaml", root + "/models/synth_stage2.pth.tar",
-                 root + "/models/synth_stage1.pth.tar", root + "/config/synth/wav2vec2", {}});
+  AnimatorOptions ao;
+  ao.config = root + "/config/synth/stage2.yaml";
+  ao.checkpoint = root + "/models/synth_stage2.pth.tar";
+  ao.vqvae = root + "/models/synth_stage1.pth.tar";
+  ao.wav2vec2 = root + "/config/synth/wav2vec2";
+  Animator anim(ao);
   auto templates = io::pickle::load_array_dict(data + "/templates.pkl");
   const auto lips = eval::read_region(data + "/regions/lve.txt", false, anim.vertex_dim() / 3);
   const auto upper = eval::read_region(data + "/regions/fdd.txt", false, anim.vertex_dim() / 3);
@@ -65,6 +69,69 @@ TEST(BundledModel, MovesCloserToTheTruthThanTheStaticTemplateOnHeldOutSentences)
               static_cast<long long>(am.frames), am.lve, as.lve, amean.lve, am.fdd, am.mve, as.mve);
   std::printf("target gate (3x below static, below mean frame): %s\n",
               am.lve * 3 < as.lve && am.lve < amean.lve ? "met" : "NOT met");
-  EXPECT_LT(am.lve, as.lve);
+  EXPECT_LT(3 * am.lve, as.lve);
+  EXPECT_LT(am.lve, amean.lve);
   EXPECT_LT(am.mve, as.mve);
+}
+
+// The approximate engine modes on the same held-out clips: their lip error against the
+// truth stays next to exact mode's (the deviation between them is small beside the
+// model's own error), which is what the default window W = 32 is chosen by.
+TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
+  const std::string root = test::source_dir();
+  if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
+  const std::string data = test::temp_dir("bundled-modes");
+  data::synth::SynthOptions o;
+  o.out = data;
+  o.sentences = 1;
+  o.heldout = 4;
+  o.quiet = true;
+  data::synth::write_synth_dataset(o);
+  auto templates = io::pickle::load_array_dict(data + "/templates.pkl");
+  struct Variant {
+    EngineMode mode;
+    int64_t window;
+    const char* name;
+  };
+  const Variant variants[] = {{EngineMode::Exact, 32, "exact"},        {EngineMode::Window, 8, "window W=8"},
+                              {EngineMode::Window, 16, "window W=16"}, {EngineMode::Window, 32, "window W=32"},
+                              {EngineMode::Cached, 8, "cached W=8"},   {EngineMode::Cached, 16, "cached W=16"},
+                              {EngineMode::Cached, 32, "cached W=32"}};
+  std::vector<std::vector<float>> exact_out;
+  double exact_lve = 0;
+  for (const Variant& v : variants) {
+    AnimatorOptions ao;
+    ao.config = root + "/config/synth/stage2.yaml";
+    ao.checkpoint = root + "/models/synth_stage2.pth.tar";
+    ao.vqvae = root + "/models/synth_stage1.pth.tar";
+    ao.wav2vec2 = root + "/config/synth/wav2vec2";
+    ao.mode = v.mode;
+    ao.window = v.window;
+    Animator anim(ao);
+    const auto lips = eval::read_region(data + "/regions/lve.txt", false, anim.vertex_dim() / 3);
+    std::vector<eval::SequenceMetrics> vs_truth, vs_exact;
+    size_t k = 0;
+    for (int s = 1; s <= 6; ++s)
+      for (int n = 41; n <= 44; ++n, ++k) {
+        char stem[64];
+        std::snprintf(stem, sizeof stem, "SynthFace_%02d_sentence%02d", s, n);
+        const std::string subject = data::subject_of(stem);
+        eval::Motion gt = eval::load_motion(data + "/vertices_npy/" + stem + ".npy", 0, 2);
+        auto tmpl = templates.at(subject).to_floats();
+        Animation a = anim.animate_file(data + "/wav/" + stem + ".wav", tmpl, {subject, "", 1.0});
+        if (v.mode == EngineMode::Exact) exact_out.push_back(a.vertices);
+        eval::Motion pred{a.frames, a.vertex_dim / 3, a.vertices};
+        eval::Motion ref{a.frames, a.vertex_dim / 3, exact_out[k]};
+        if (pred.frames < gt.frames) gt.frames = pred.frames, gt.data.resize(gt.frames * gt.vertices * 3);
+        vs_truth.push_back(eval::evaluate_sequence(gt, pred, tmpl, lips, lips));
+        vs_exact.push_back(eval::evaluate_sequence(ref, pred, tmpl, lips, lips));
+      }
+    const double lve = eval::aggregate(vs_truth).lve, dev = eval::aggregate(vs_exact).lve;
+    if (v.mode == EngineMode::Exact) exact_lve = lve;
+    std::printf("%-12s LVE vs truth %.4e   vs exact %.4e\n", v.name, lve, dev);
+    if (v.window == 32) {
+      EXPECT_LT(dev, 0.25 * exact_lve) << v.name;
+      EXPECT_LT(lve, 1.25 * exact_lve) << v.name;
+    }
+  }
 }

@@ -40,6 +40,9 @@ const char* mode_name(Mode m);
 struct EngineOptions {
   Mode mode = Mode::Exact;
   int64_t window = 32;  // window/cached modes: stage-I frames seen inside the loop (final windows: 2W)
+  // Cached mode on CPUs with AVX-512F or AVX2+F16C: the per-frame matrix-vector products read
+  // half-precision copies of the weights (float32 accumulation): half the bytes per frame.
+  bool half_weights = true;
 };
 
 struct EngineStats {
