@@ -31,7 +31,7 @@ namespace codetalker::infer {
 struct StreamOptions {
   int64_t window = 32;       // stage-I frames seen inside the loop
   double chunk_s = 0.1;      // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI units)
-  double lookahead_s = 0.2;  // future audio each call sees
+  double lookahead_s = 0.19;  // future audio each call sees (rounded down to units: 0.1 s VOCASET, 0.16 s BIWI)
   double context_s = 1.0;    // past audio each call sees
   Mode mode = Mode::Window;  // engine inside the loop: Window or Cached
 };
