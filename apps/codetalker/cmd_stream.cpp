@@ -18,7 +18,7 @@ namespace {
 
 struct StreamArgs {
   ConfigArgs cfg;
-  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "window";
+  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "cached";
   bool realtime = false;
   TemplateArgs face;
   infer::StreamOptions opts;
@@ -63,7 +63,7 @@ Command stream_command() {
                            "records (k, V*3) float32, one per emitted batch")
                 ->check(CLI::IsMember({"jsonl", "npy"}))
                 ->capture_default_str();
-            sub.add_option("--mode", a->mode, "Engine inside the loop: window, or cached (constant work per frame)")
+            sub.add_option("--mode", a->mode, "Engine inside the loop: cached (constant work per frame: real time on 2 cores) or window")
                 ->check(CLI::IsMember({"window", "cached"}))
                 ->capture_default_str();
             sub.add_option("--window", a->opts.window, "Stage-I frames seen inside the loop")

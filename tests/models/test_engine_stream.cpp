@@ -51,30 +51,33 @@ class EngineStream : public ::testing::TestWithParam<StreamCase> {
   torch::Tensor input_;
 };
 
-TEST_P(EngineStream, UnboundedContextReproducesTheOfflineWindowEngine) {
+TEST_P(EngineStream, UnboundedContextReproducesTheOfflineEngine) {
   torch::NoGradGuard ng;
   const int64_t W = 8;
-  PredictTrace trace;
-  infer::predict(model_, input_, torch::tensor(tmpl_).unsqueeze(0), style_, {infer::Mode::Window, W}, &trace);
-  infer::Streamer st(model_, tmpl_, style_, {W, 0.1, 1000.0, 1000.0});
-  std::vector<float> frames;
-  for (size_t i = 0; i < raw_.size(); i += 1000) {
-    auto f = st.push(raw_.data() + i, std::min<size_t>(1000, raw_.size() - i));
-    EXPECT_TRUE(f.empty()) << "a look-ahead beyond the clip emits nothing before finish()";
+  for (infer::Mode mode : {infer::Mode::Window, infer::Mode::Cached}) {
+    SCOPED_TRACE(infer::mode_name(mode));
+    PredictTrace trace;
+    infer::predict(model_, input_, torch::tensor(tmpl_).unsqueeze(0), style_, {mode, W}, &trace);
+    infer::Streamer st(model_, tmpl_, style_, {W, 0.1, 1000.0, 1000.0, mode});
+    std::vector<float> frames;
+    for (size_t i = 0; i < raw_.size(); i += 1000) {
+      auto f = st.push(raw_.data() + i, std::min<size_t>(1000, raw_.size() - i));
+      EXPECT_TRUE(f.empty()) << "a look-ahead beyond the clip emits nothing before finish()";
+    }
+    frames = st.finish();
+    const int64_t V = static_cast<int64_t>(tmpl_.size());
+    const int64_t T = trace.step_frames.size(0);
+    ASSERT_EQ(static_cast<int64_t>(frames.size()), T * V);
+    auto got = torch::from_blob(frames.data(), {T, V}).clone() - torch::tensor(tmpl_).unsqueeze(0);
+    const double scale = trace.step_frames.abs().max().item<double>();
+    EXPECT_LE((got - trace.step_frames).abs().max().item<double>(), 1e-4 * scale);
   }
-  frames = st.finish();
-  const int64_t V = static_cast<int64_t>(tmpl_.size());
-  const int64_t T = trace.step_frames.size(0);
-  ASSERT_EQ(static_cast<int64_t>(frames.size()), T * V);
-  auto got = torch::from_blob(frames.data(), {T, V}).clone() - torch::tensor(tmpl_).unsqueeze(0);
-  const double scale = trace.step_frames.abs().max().item<double>();
-  EXPECT_LE((got - trace.step_frames).abs().max().item<double>(), 1e-4 * scale);
 }
 
 TEST_P(EngineStream, EmitsFramesWithinTheStatedLatency) {
   torch::NoGradGuard ng;
-  infer::Streamer st(model_, tmpl_, style_, {8, 0.1, 0.2, 1.0});
-  EXPECT_LE(st.latency_s(), 0.3 + 0.006);
+  infer::Streamer st(model_, tmpl_, style_, {8, 0.1, 0.19, 1.0});  // the default chunk and look-ahead
+  EXPECT_LE(st.latency_s(), 0.3);
   const int64_t V = static_cast<int64_t>(tmpl_.size());
   int64_t total = 0, before_finish = 0;
   const size_t piece = 320;

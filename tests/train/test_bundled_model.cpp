@@ -20,23 +20,40 @@
 namespace fs = std::filesystem;
 using namespace codetalker;
 
-TEST(BundledModel, MeetsTheQualityGateOnHeldOutSentences) {
-  const std::string root = test::source_dir();
-  if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
-  const std::string data = test::temp_dir("bundled-gate");
+namespace {
+
+// The held-out sentences 41-44 of every subject (the generator is deterministic per
+// subject, so only those are written).
+std::string held_out_dataset(const std::string& name) {
+  const std::string data = test::temp_dir(name);
   data::synth::SynthOptions o;
   o.out = data;
-  o.sentences = 1;  // only the held-out sentences matter here; the generator is deterministic per subject
+  o.sentences = 1;
   o.heldout = 4;
   o.quiet = true;
   data::synth::write_synth_dataset(o);
+  return data;
+}
 
+AnimatorOptions bundled_model(EngineMode mode = EngineMode::Exact, int64_t window = 32) {
+  const std::string root = test::source_dir();
   AnimatorOptions ao;
   ao.config = root + "/config/synth/stage2.yaml";
   ao.checkpoint = root + "/models/synth_stage2.pth.tar";
   ao.vqvae = root + "/models/synth_stage1.pth.tar";
   ao.wav2vec2 = root + "/config/synth/wav2vec2";
-  Animator anim(ao);
+  ao.mode = mode;
+  ao.window = window;
+  return ao;
+}
+
+}  // namespace
+
+TEST(BundledModel, MeetsTheQualityGateOnHeldOutSentences) {
+  const std::string root = test::source_dir();
+  if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
+  const std::string data = held_out_dataset("bundled-gate");
+  Animator anim(bundled_model());
   auto templates = io::pickle::load_array_dict(data + "/templates.pkl");
   const auto lips = eval::read_region(data + "/regions/lve.txt", false, anim.vertex_dim() / 3);
   const auto upper = eval::read_region(data + "/regions/fdd.txt", false, anim.vertex_dim() / 3);
@@ -80,13 +97,7 @@ TEST(BundledModel, MeetsTheQualityGateOnHeldOutSentences) {
 TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
   const std::string root = test::source_dir();
   if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
-  const std::string data = test::temp_dir("bundled-modes");
-  data::synth::SynthOptions o;
-  o.out = data;
-  o.sentences = 1;
-  o.heldout = 4;
-  o.quiet = true;
-  data::synth::write_synth_dataset(o);
+  const std::string data = held_out_dataset("bundled-modes");
   auto templates = io::pickle::load_array_dict(data + "/templates.pkl");
   struct Variant {
     EngineMode mode;
@@ -100,14 +111,7 @@ TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
   std::vector<std::vector<float>> exact_out;
   double exact_lve = 0;
   for (const Variant& v : variants) {
-    AnimatorOptions ao;
-    ao.config = root + "/config/synth/stage2.yaml";
-    ao.checkpoint = root + "/models/synth_stage2.pth.tar";
-    ao.vqvae = root + "/models/synth_stage1.pth.tar";
-    ao.wav2vec2 = root + "/config/synth/wav2vec2";
-    ao.mode = v.mode;
-    ao.window = v.window;
-    Animator anim(ao);
+    Animator anim(bundled_model(v.mode, v.window));
     const auto lips = eval::read_region(data + "/regions/lve.txt", false, anim.vertex_dim() / 3);
     std::vector<eval::SequenceMetrics> vs_truth, vs_exact;
     size_t k = 0;

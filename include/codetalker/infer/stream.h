@@ -33,7 +33,7 @@ struct StreamOptions {
   double chunk_s = 0.1;      // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI units)
   double lookahead_s = 0.19;  // future audio each call sees (rounded down to units: 0.1 s VOCASET, 0.16 s BIWI)
   double context_s = 1.0;    // past audio each call sees
-  Mode mode = Mode::Window;  // engine inside the loop: Window or Cached
+  Mode mode = Mode::Cached;  // engine inside the loop: Cached (constant work per frame) or Window
 };
 
 class Streamer {
