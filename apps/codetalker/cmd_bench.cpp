@@ -40,7 +40,7 @@ Command bench_command() {
                 "Same process, same random weights (full-size VOCASET/BIWI configs, wav2vec2 base-960h, feat_map\n"
                 "re-initialised randomly). The reference path (the released algorithm) grows with the cube of the\n"
                 "clip length, so it runs only up to --reference-max seconds (default 4) and exact mode up to\n"
-                "--exact-max (default 16). The default run takes about 30 minutes on 2 shared cores; quick look:\n"
+                "--exact-max (default 16). The default run takes about 10 minutes on 2 idle cores; quick look:\n"
                 "  codetalker bench --clips 2,4 --configs config/vocaset/stage2.yaml");
             o->configs = {"config/vocaset/stage2.yaml", "config/BIWI/stage2.yaml"};
             sub.add_option("--configs", o->configs, "Stage-II configs (random weights)")->capture_default_str();
