@@ -106,8 +106,9 @@ TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
   };
   const Variant variants[] = {{EngineMode::Exact, 32, "exact"},        {EngineMode::Window, 8, "window W=8"},
                               {EngineMode::Window, 16, "window W=16"}, {EngineMode::Window, 32, "window W=32"},
-                              {EngineMode::Cached, 8, "cached W=8"},   {EngineMode::Cached, 16, "cached W=16"},
-                              {EngineMode::Cached, 32, "cached W=32"}};
+                              {EngineMode::Window, 64, "window W=64"}, {EngineMode::Cached, 8, "cached W=8"},
+                              {EngineMode::Cached, 16, "cached W=16"}, {EngineMode::Cached, 32, "cached W=32"},
+                              {EngineMode::Cached, 64, "cached W=64"}};
   std::vector<std::vector<float>> exact_out;
   double exact_lve = 0;
   for (const Variant& v : variants) {
