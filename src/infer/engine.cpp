@@ -172,68 +172,78 @@ struct S1Layer {
   WindowCache cache;  // cached mode: keys/values of the last W frames
 };
 
+// Identifies weight tensors across calls: addresses, versions (in-place updates), shapes, and
+// a sample of the values (an address reused by another model does not match).
+struct WeightKey {
+  std::vector<const void*> ptrs;
+  std::vector<uint32_t> versions;
+  std::vector<std::vector<int64_t>> sizes;
+  Tensor print;
+  explicit WeightKey(std::initializer_list<Tensor> ws) {
+    std::vector<Tensor> samples;
+    for (const Tensor& w : ws) {
+      ptrs.push_back(w.data_ptr());
+      versions.push_back(static_cast<uint32_t>(w._version()));
+      sizes.push_back(w.sizes().vec());
+      auto f = w.reshape({-1});
+      samples.push_back(f.slice(0, 0, f.numel(), std::max<int64_t>(1, f.numel() / 97)));
+    }
+    print = torch::cat(samples).clone();
+  }
+  bool operator==(const WeightKey& o) const {
+    return ptrs == o.ptrs && versions == o.versions && sizes == o.sizes && torch::equal(print, o.print);
+  }
+};
+
+// Values derived once from weight tensors and kept for later clips of the same model
+// (at most `capacity` entries, oldest dropped).
+template <class Value>
+class DerivedCache {
+ public:
+  explicit DerivedCache(size_t capacity) : capacity_(capacity) {}
+  template <class Make>
+  Value get(const WeightKey& key, Make make) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto& e : entries_)
+      if (e.first == key) return e.second;
+    if (entries_.size() >= capacity_) entries_.erase(entries_.begin());
+    entries_.emplace_back(key, make());
+    return entries_.back().second;
+  }
+
+ private:
+  size_t capacity_;
+  std::mutex mu_;
+  std::vector<std::pair<WeightKey, Value>> entries_;
+};
+
 // vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm), folded in double precision
-// over blocks of V*3 (bounded memory), cached per weight tensors (and their versions).
+// over blocks of V*3 (bounded memory).
 std::pair<Tensor, Tensor> folded_feedback(CodeTalker& m) {
-  struct Entry {
-    const void *wm, *wr;
-    uint32_t vm, vr;
-    Tensor print;  // sampled weights: an address reused by another model does not match
-    Tensor w, b;
-  };
-  static std::mutex mu;
-  static std::vector<Entry> cache;
+  static DerivedCache<std::pair<Tensor, Tensor>> cache(4);
   torch::NoGradGuard ng;
   const Tensor& wm = m->vertice_map->weight;
   auto out = m->autoencoder->decoder->output();
   const Tensor& wr = out->weight;
-  auto sample = [](const Tensor& t) {
-    auto f = t.reshape({-1});
-    return f.slice(0, 0, f.numel(), std::max<int64_t>(1, f.numel() / 97));
-  };
-  auto print = torch::cat({sample(wm), sample(wr)});
-  std::lock_guard<std::mutex> lock(mu);
-  for (auto& e : cache)
-    if (e.wm == wm.data_ptr() && e.wr == wr.data_ptr() && e.vm == wm._version() && e.vr == wr._version() &&
-        e.print.sizes() == print.sizes() && torch::equal(e.print, print))
-      return {e.w, e.b};
-  const int64_t V3 = wm.size(1), blk = 8192;
-  auto acc = torch::zeros({wm.size(0), wr.size(1)}, wm.options().dtype(torch::kDouble));
-  auto b = m->vertice_map->bias.to(torch::kDouble);
-  for (int64_t s = 0; s < V3; s += blk) {
-    const int64_t e = std::min(V3, s + blk);
-    auto wms = wm.slice(1, s, e).to(torch::kDouble);
-    acc.addmm_(wms, wr.slice(0, s, e).to(torch::kDouble));
-    if (out->bias.defined()) b += torch::mv(wms, out->bias.slice(0, s, e).to(torch::kDouble));
-  }
-  if (cache.size() >= 4) cache.erase(cache.begin());
-  cache.push_back({wm.data_ptr(), wr.data_ptr(), static_cast<uint32_t>(wm._version()), static_cast<uint32_t>(wr._version()),
-                   print.clone(), acc.to(wm.dtype()), b.to(wm.dtype())});
-  return {cache.back().w, cache.back().b};
+  return cache.get(WeightKey{wm, wr}, [&] {
+    const int64_t V3 = wm.size(1), blk = 8192;
+    auto acc = torch::zeros({wm.size(0), wr.size(1)}, wm.options().dtype(torch::kDouble));
+    auto b = m->vertice_map->bias.to(torch::kDouble);
+    for (int64_t s = 0; s < V3; s += blk) {
+      const int64_t e = std::min(V3, s + blk);
+      auto wms = wm.slice(1, s, e).to(torch::kDouble);
+      acc.addmm_(wms, wr.slice(0, s, e).to(torch::kDouble));
+      if (out->bias.defined()) b += torch::mv(wms, out->bias.slice(0, s, e).to(torch::kDouble));
+    }
+    return std::make_pair(acc.to(wm.dtype()), b.to(wm.dtype()));
+  });
 }
 
-// A half-precision copy of w for the cached mode's matrix-vector products, kept per weight
-// tensor (and its version) so later clips of the same model reuse it.
+// A half-precision copy of w for the cached mode's matrix-vector products.
 Tensor half_copy(const Tensor& w) {
-  struct Entry {
-    const void* ptr;
-    uint32_t version;
-    std::vector<int64_t> sizes;
-    Tensor print, half;
-  };
-  static std::mutex mu;
-  static std::vector<Entry> cache;
+  static DerivedCache<Tensor> cache(256);
   torch::NoGradGuard ng;
-  auto f = w.reshape({-1});
-  auto print = f.slice(0, 0, f.numel(), std::max<int64_t>(1, f.numel() / 61)).clone();
-  std::lock_guard<std::mutex> lock(mu);
-  for (auto& e : cache)
-    if (e.ptr == w.data_ptr() && e.version == static_cast<uint32_t>(w._version()) && e.sizes == w.sizes().vec() &&
-        torch::equal(e.print, print))
-      return e.half;
-  if (cache.size() >= 256) cache.clear();
-  cache.push_back({w.data_ptr(), static_cast<uint32_t>(w._version()), w.sizes().vec(), print, w.to(torch::kHalf).contiguous()});
-  return cache.back().half;
+  return cache.get(WeightKey{w}, [&] { return w.to(torch::kHalf).contiguous(); });
 }
 
 }  // namespace

@@ -163,7 +163,20 @@ std::string egl_error_string(EGLint e) {
   return buf;
 }
 
-GLuint compile(GLenum type, const char* src);
+GLuint compile(GLenum type, const char* src) {
+  GLuint s = glCreateShader(type);
+  glShaderSource(s, 1, &src, nullptr);
+  glCompileShader(s);
+  GLint ok = 0;
+  glGetShaderiv(s, GL_COMPILE_STATUS, &ok);
+  if (!ok) {
+    char log[2048] = {};
+    glGetShaderInfoLog(s, sizeof log, nullptr, log);
+    glDeleteShader(s);
+    throw Error(std::string("renderer: shader compilation failed: ") + log);
+  }
+  return s;
+}
 
 GLuint link(const char* vertex_src, const char* fragment_src) {
   GLuint vs = compile(GL_VERTEX_SHADER, vertex_src);
@@ -178,21 +191,6 @@ GLuint link(const char* vertex_src, const char* fragment_src) {
   glGetProgramiv(program, GL_LINK_STATUS, &ok);
   if (!ok) throw Error("renderer: shader program failed to link");
   return program;
-}
-
-GLuint compile(GLenum type, const char* src) {
-  GLuint s = glCreateShader(type);
-  glShaderSource(s, 1, &src, nullptr);
-  glCompileShader(s);
-  GLint ok = 0;
-  glGetShaderiv(s, GL_COMPILE_STATUS, &ok);
-  if (!ok) {
-    char log[2048] = {};
-    glGetShaderInfoLog(s, sizeof log, nullptr, log);
-    glDeleteShader(s);
-    throw Error(std::string("renderer: shader compilation failed: ") + log);
-  }
-  return s;
 }
 
 // Rodrigues vector -> row-major 3x3 rotation.

@@ -61,6 +61,18 @@ class Stage2Golden : public ::testing::TestWithParam<GoldenCase> {
     audio_ = npy(dir_ + "/input/audio_input.npy").reshape({1, -1});
     template_ = npy(dir_ + "/input/template.npy").reshape({1, -1});
   }
+  // The released predict's outputs (stage2_predict/): vertices, code indices and the
+  // frames fed back at each step, within the stated tolerances.
+  void expect_golden_predict(const torch::Tensor& out, const PredictTrace& trace) const {
+    const std::string p = dir_ + "/stage2_predict/";
+    auto gold = npy(p + "vertices.npy");
+    ASSERT_EQ(out.sizes(), gold.sizes());
+    EXPECT_TRUE(torch::equal(trace.indices, npy(p + "indices.npy").to(torch::kLong))) << "code indices differ";
+    const double scale = max_abs(gold - template_);
+    EXPECT_LE(max_abs(out - gold), 1e-4 * scale) << "max |vertex diff|, scale " << scale;
+    auto steps = npy(p + "step_frames.npy");
+    EXPECT_LE(max_abs(trace.step_frames - steps), 1e-4 * max_abs(steps));
+  }
   std::string dir_, ck_;
   io::Config cfg_;
   StageIIPaths paths_;

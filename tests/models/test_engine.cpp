@@ -43,16 +43,10 @@ TEST_P(EngineParity, ExactModeMatchesGoldenCodesAndVertices) {
   PredictTrace trace;
   infer::EngineStats st;
   auto out = infer::predict(model_, audio_, template_, style_, {infer::Mode::Exact, 32}, &trace, {}, &st);
+  expect_golden_predict(out, trace);
   const std::string p = dir_ + "/stage2_predict/";
-  auto gold = npy(p + "vertices.npy");
-  ASSERT_EQ(out.sizes(), gold.sizes());
-  EXPECT_EQ(st.frames, gold.size(0));
+  EXPECT_EQ(st.frames, out.size(0));
   EXPECT_GT(st.loop_flops, 0);
-  EXPECT_TRUE(torch::equal(trace.indices, npy(p + "indices.npy").to(torch::kLong))) << "code indices differ";
-  const double scale = max_abs(gold - template_);
-  EXPECT_LE(max_abs(out - gold), 1e-4 * scale) << "max |vertex diff|, scale " << scale;
-  auto steps = npy(p + "step_frames.npy");
-  EXPECT_LE(max_abs(trace.step_frames - steps), 1e-4 * max_abs(steps));
   auto feat = npy(p + "feat_out.npy");
   EXPECT_LE(max_abs(trace.feat_out - feat), 1e-4 * max_abs(feat));
 }

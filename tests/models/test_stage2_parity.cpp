@@ -31,14 +31,8 @@ TEST_P(Stage2Parity, PredictMatchesCodesAndVertices) {
   Style style{condition_index(cfg_, manifest_["condition"].get<std::string>()), std::nullopt, 1.0};
   PredictTrace trace;
   auto out = m->predict(audio_, template_, style, &trace);
+  expect_golden_predict(out, trace);
   const std::string p = dir_ + "/stage2_predict/";
-  auto gold = npy(p + "vertices.npy");
-  ASSERT_EQ(out.sizes(), gold.sizes());
-  EXPECT_TRUE(torch::equal(trace.indices, npy(p + "indices.npy").to(torch::kLong))) << "code indices differ";
-  const double scale = max_abs(gold - template_);
-  EXPECT_LE(max_abs(out - gold), 1e-4 * scale) << "max |vertex diff|, scale " << scale;
-  auto steps = npy(p + "step_frames.npy");
-  EXPECT_LE(max_abs(trace.step_frames - steps), 1e-4 * max_abs(steps));
   auto mem = npy(p + "audio_feature_map_out.npy");
   EXPECT_LE(max_abs(trace.audio_features - mem), 1e-4 * max_abs(mem));
 }
