@@ -44,7 +44,7 @@ Command demo_command() {
   return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
           [](CLI::App& sub, const GlobalOptions& g) {
             auto a = std::make_shared<Args>();
-            sub.add_option("--wav", a->wav, "Your speech clip (any format libsndfile reads) instead of eSpeak")
+            sub.add_option("--wav", a->wav, "Your speech clip (WAV, FLAC, MP3, OGG, M4A, Opus, or a video's audio track) instead of eSpeak")
                 ->check(CLI::ExistingFile);
             sub.add_option("--text", a->text, "Sentence to synthesise with eSpeak NG when no --wav is given");
             sub.add_option("--voice", a->voice, "eSpeak NG voice for --text (e.g. en+f3, en-us+m3)");

@@ -52,7 +52,7 @@ Command predict_command() {
             sub.add_option("--checkpoint", a->checkpoint, "Stage-II checkpoint (default: the config's model_path)");
             sub.add_option("--vqvae", a->vqvae, "Stage-I checkpoint (default: vqvae_pretrained_path)");
             sub.add_option("--wav2vec2", a->wav2vec2, "Hugging Face wav2vec2 folder (architecture only)");
-            sub.add_option("--wav", a->wav, "Speech clip (any format libsndfile reads)");
+            sub.add_option("--wav", a->wav, "Speech clip (WAV, FLAC, MP3, OGG, M4A, Opus, or a video's audio track)");
             a->face.add_to(sub);
             sub.add_option("--condition", a->condition, "Speaking style: a training subject");
             sub.add_option("--condition2", a->condition2, "Second style for interpolation");

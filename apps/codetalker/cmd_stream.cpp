@@ -54,7 +54,7 @@ Command stream_command() {
             sub.add_option("--condition", a->condition, "Speaking style: a training subject")->required();
             sub.add_option("--input", a->input, "Raw signed 16-bit little-endian mono 16 kHz PCM ('-' = stdin)")
                 ->capture_default_str();
-            sub.add_option("--wav", a->wav, "Read a clip instead of raw PCM (any format libsndfile reads)");
+            sub.add_option("--wav", a->wav, "Read a clip instead of raw PCM (WAV, FLAC, MP3, OGG, M4A, Opus, or a video's audio track)");
             sub.add_flag("--realtime", a->realtime, "Feed --input/--wav at the speed of speech (for latency tests)");
             sub.add_option("--out", a->out, "Output ('-' = stdout; a file is written to a temporary and renamed)")
                 ->capture_default_str();

@@ -275,6 +275,12 @@ PrepareReport prepare_biwi(const std::string& raw_dir, const std::string& out_di
   for (const BiwiSequence& q : seqs) {
     const std::string name = q.subject + "_" + q.sentence;
     const std::string src = q.dir.empty() ? q.archive : q.dir;
+    if (const std::string why = detail::unsafe_name_reason(q.subject) + detail::unsafe_name_reason(q.sentence);
+        !why.empty()) {
+      add_issue(rep, Sev::Error, name, src, why + ": not a safe file name; sequence skipped");
+      progress.step();
+      continue;
+    }
     auto tit = templates.find(q.subject);
     bool have_vertices = false;
     if (tit == templates.end()) {
@@ -364,7 +370,7 @@ PrepareReport prepare_biwi(const std::string& raw_dir, const std::string& out_di
           }
         }
         if (!finished) {
-          const DecodedAudio a = decode_audio(video, opts.biwi_sample_rate);
+          const DecodedAudio a = decode_audio(video, opts.biwi_sample_rate, "flv");
           if (a.samples.empty()) throw FormatError(video, "audio stream decodes to no samples");
           io::Array s = io::Array::zeros(io::DType::I16, {int64_t(a.samples.size())});
           std::memcpy(s.mutable_bytes(), a.samples.data(), a.samples.size() * 2);

@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -163,16 +164,25 @@ std::vector<std::string> list_dir(const std::string& path) {
 void remove_stale_temporaries(const std::string& dir) {
   if (!is_dir(dir)) return;
   for (const auto& n : list_dir(dir)) {
-    const size_t p = n.rfind(".tmp");
-    if (p == std::string::npos) continue;
-    const std::string tail = n.substr(p + 4);
-    const size_t us = tail.find('_');
-    auto digits = [](const std::string& s) {
-      return !s.empty() && std::all_of(s.begin(), s.end(), [](char c) { return c >= '0' && c <= '9'; });
-    };
-    if (us == std::string::npos || !digits(tail.substr(0, us)) || !digits(tail.substr(us + 1))) continue;
-    std::remove((dir + "/" + n).c_str());
+    // io::create_temporary_beside's "<name>.tmp.XXXXXX" (mkostemp: six letters or digits).
+    const size_t p = n.rfind(".tmp.");
+    if (p == std::string::npos || p == 0 || n.size() != p + 11) continue;
+    if (std::all_of(n.begin() + long(p) + 5, n.end(), [](char c) { return std::isalnum(static_cast<unsigned char>(c)); }))
+      std::remove((dir + "/" + n).c_str());
   }
+}
+
+std::string unsafe_name_reason(const std::string& name) {
+  if (name.empty()) return "an empty name";
+  if (name.size() > 200) return "a name longer than 200 characters";
+  if (name[0] == '.') return "'" + name + "' starts with a dot";
+  for (char c : name)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '.' || c == '-')) {
+      std::string shown;
+      for (char d : name) shown += std::isprint(static_cast<unsigned char>(d)) ? std::string(1, d) : std::string("?");
+      return "'" + shown + "' has characters outside [A-Za-z0-9_.-]";
+    }
+  return "";
 }
 
 bool npy_has_shape(const std::string& path, const std::vector<int64_t>& shape) {

@@ -202,6 +202,18 @@ PrepareReport prepare_vocaset(const std::string& raw_dir, const std::string& out
   Progress progress("prepare vocaset", int64_t(seqs.size()), "sequences", opts.quiet);
   for (const Sequence& q : seqs) {
     const std::string name = q.subject + "_" + q.sentence;
+    // Names come from the pickles: they must not steer output paths (e.g. "../x").
+    const std::string bad_name = !detail::unsafe_name_reason(q.subject).empty()
+                                     ? "subject " + detail::unsafe_name_reason(q.subject)
+                                 : !detail::unsafe_name_reason(q.sentence).empty()
+                                     ? "sentence " + detail::unsafe_name_reason(q.sentence)
+                                     : "";
+    if (!bad_name.empty()) {
+      add_issue(rep, Sev::Error, name, q.has_frames ? index_path : audio_path,
+                bad_name + ": not a safe file name; sequence skipped");
+      progress.step();
+      continue;
+    }
     // ---- vertices ----
     if (!q.has_frames) {
       rep.missing_frames.push_back(name);
@@ -211,17 +223,21 @@ PrepareReport prepare_vocaset(const std::string& raw_dir, const std::string& out
       add_issue(rep, Sev::Error, name, index_path, "sequence has no frames");
     } else {
       std::vector<int64_t> fnums;
-      int64_t bad_row = -1;
+      std::string bad_rows;  // the first offenders: negative or past the end of data_verts.npy
+      int64_t n_bad = 0;
       for (const auto& [f, r] : q.frames) {
         fnums.push_back(f);
-        if (r < 0 || r >= num_rows) bad_row = r;
+        if ((r < 0 || r >= num_rows) && n_bad++ < 5)
+          bad_rows += (bad_rows.empty() ? "" : ", ") + std::string("frame ") + std::to_string(f) + " -> row " +
+                      std::to_string(r);
       }
       const std::string gaps = detail::describe_gaps(fnums);
       const int64_t T = int64_t(q.frames.size());
       const std::string out = vdir + "/" + name + ".npy";
-      if (bad_row >= 0) {
+      if (n_bad > 0) {
         add_issue(rep, Sev::Error, name, index_path,
-                  "row index " + std::to_string(bad_row) + " outside data_verts.npy (" + std::to_string(num_rows) + " rows)");
+                  std::to_string(n_bad) + " row indices outside data_verts.npy's 0.." + std::to_string(num_rows - 1) +
+                      " (" + bad_rows + (n_bad > 5 ? ", ..." : "") + "); not written");
       } else if (!gaps.empty() && !opts.allow_gaps) {
         add_issue(rep, Sev::Error, name, index_path, gaps + "; not written (--allow-gaps writes it)");
       } else {

@@ -11,6 +11,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/media.h"
 
 namespace codetalker::io {
 namespace {
@@ -63,8 +64,22 @@ AudioInfo audio_info(const std::string& path) {
 }
 
 Audio read_audio(const std::string& path) {
-  SF_INFO info;
-  SndPtr f = open_for_read(path, &info);
+  if (::access(path.c_str(), F_OK) != 0) throw FormatError(path, "audio file does not exist");
+  SF_INFO info{};
+  SndPtr f(sf_open(path.c_str(), SFM_READ, &info));
+  if (!f) {
+    // Not a libsndfile format (M4A/AAC, Opus in WebM, a video's audio track, ...): FFmpeg's libraries.
+    std::string sndfile_error = sf_strerror(nullptr);
+    if (!sndfile_error.empty() && sndfile_error.back() == '.') sndfile_error.pop_back();
+    try {
+      MediaAudio m = read_media_audio(path);
+      return Audio{std::move(m.samples), m.sample_rate};
+    } catch (const FormatError& e) {
+      std::string why = e.what();  // "<path>: <reason>"
+      if (why.rfind(path + ": ", 0) == 0) why = why.substr(path.size() + 2);
+      throw FormatError(path, "cannot decode audio (libsndfile: " + sndfile_error + "; FFmpeg: " + why + ")");
+    }
+  }
   check_info(path, info);
   const int ch = info.channels;
   Audio out;

@@ -7,7 +7,6 @@
 
 #include <cerrno>
 #include <cstring>
-#include <random>
 
 #include "codetalker/io/error.h"
 
@@ -71,29 +70,72 @@ MappedFile map_file(const std::string& path) {
   return m;
 }
 
+namespace {
+
+// Makes a finished rename durable: the new directory entry is only on disk once the
+// directory itself is fsync'ed.
+void fsync_parent_dir(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  const std::string dir = slash == std::string::npos ? "." : slash == 0 ? "/" : path.substr(0, slash);
+  int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return;  // e.g. no read permission on the folder: the rename itself still happened
+  ::fsync(fd);
+  ::close(fd);
+}
+
+mode_t creation_mode() {  // what fopen(path, "w") would give: 0666 less the umask
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  return 0666 & ~mask;
+}
+
+}  // namespace
+
+int create_temporary_beside(const std::string& path, std::string* tmp) {
+  if (path.find('\0') != std::string::npos) throw FormatError(path, "output path contains a NUL byte");
+  // mkostemp opens with O_EXCL: never another process's file, never a symlink planted
+  // under a predictable name.
+  *tmp = path + ".tmp.XXXXXX";
+  int fd = ::mkostemp(tmp->data(), O_CLOEXEC);
+  if (fd < 0) throw FormatError(path, "cannot create a temporary file beside it: " + errno_text());
+  ::fchmod(fd, creation_mode());
+  return fd;
+}
+
+void commit_temporary(const std::string& tmp, const std::string& path) {
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = errno_text();
+    ::unlink(tmp.c_str());
+    throw FormatError(path, "cannot rename temporary file into place: " + why);
+  }
+  fsync_parent_dir(path);
+}
+
 void write_file_atomic(const std::string& path, const std::function<void(std::FILE*)>& write) {
-  std::random_device rd;
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid()) + "_" + std::to_string(rd() % 1000000);
-  std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw FormatError(path, "cannot create " + tmp + ": " + errno_text());
+  std::string tmp;
+  const int fd = create_temporary_beside(path, &tmp);
+  std::FILE* f = ::fdopen(fd, "wb");
+  if (!f) {
+    const std::string why = errno_text();
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    throw FormatError(path, "cannot open " + tmp + ": " + why);
+  }
   try {
     write(f);
     if (std::fflush(f) != 0 || std::ferror(f)) throw FormatError(path, "write failed: " + errno_text());
-    ::fsync(fileno(f));
+    if (::fsync(fileno(f)) != 0) throw FormatError(path, "fsync failed: " + errno_text());
   } catch (...) {
     std::fclose(f);
-    std::remove(tmp.c_str());
+    ::unlink(tmp.c_str());
     throw;
   }
   if (std::fclose(f) != 0) {
-    std::remove(tmp.c_str());
-    throw FormatError(path, "write failed: " + errno_text());
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
     const std::string why = errno_text();
-    std::remove(tmp.c_str());
-    throw FormatError(path, "cannot rename temporary file into place: " + why);
+    ::unlink(tmp.c_str());
+    throw FormatError(path, "write failed: " + why);
   }
+  commit_temporary(tmp, path);
 }
 
 void write_file_atomic(const std::string& path, const void* data, size_t size) {

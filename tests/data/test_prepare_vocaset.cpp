@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <filesystem>
 #include <map>
 
 #include "codetalker/data/prepare.h"
@@ -249,14 +250,16 @@ TEST(PrepareVocaset, ResumesAndSkipsFinishedSequences) {
   std::remove((out + "/vertices_npy/A_s02.npy").c_str());
   const auto full = bytes_of(out + "/vertices_npy/B_s01.npy");
   io::write_file_atomic(out + "/vertices_npy/B_s01.npy", full.data(), 100);
-  std::ofstream(out + "/vertices_npy/A_s01.npy.tmp123_456") << "partial";
+  std::ofstream(out + "/vertices_npy/A_s02.npy.tmp.a1B2c3") << "partial";
+  std::ofstream(out + "/vertices_npy/notes.tmp.txt") << "a user's file";  // not our pattern: kept
   std::ofstream(out + "/wav/A_s01.wav", std::ios::app) << "x";  // wrong size -> rewritten
   const PrepareReport r = ct::data::prepare_vocaset(raw.dir, out, quiet());
   EXPECT_EQ(count_errors(r), 0) << r.summary();
   EXPECT_EQ(r.written, 2);
   EXPECT_EQ(r.skipped_finished, 1);
   EXPECT_EQ(bytes_of(out + "/vertices_npy/B_s01.npy"), full);
-  EXPECT_FALSE(exists(out + "/vertices_npy/A_s01.npy.tmp123_456"));
+  EXPECT_FALSE(exists(out + "/vertices_npy/A_s02.npy.tmp.a1B2c3"));
+  EXPECT_TRUE(exists(out + "/vertices_npy/notes.tmp.txt"));
   EXPECT_EQ(bytes_of(out + "/wav/A_s01.wav"), ct::data::scipy_wav_bytes(raw.a1, 22000));
   const PrepareReport again = ct::data::prepare_vocaset(raw.dir, out, quiet());
   EXPECT_EQ(again.written, 0);
@@ -328,4 +331,37 @@ TEST(PrepareVocaset, NormalisedTemplatesAreProtocol2Arrays) {
   EXPECT_EQ(t.at("A").shape, (std::vector<int64_t>{kV, 3}));
   EXPECT_EQ(t.at("A").at(5), 0.5);
   EXPECT_NE(r.summary().find("no template for subject B"), std::string::npos) << r.summary();
+}
+
+// Hostile but well-formed raw files: names that would steer output paths, negative rows.
+TEST(PrepareVocaset, HostileNamesAndRowsAreRefusedNotFollowed) {
+  RawSet raw = make_raw("prepare_voca_hostile");
+  auto idx = pk::Value::dict();
+  auto a = pk::Value::dict();
+  a->set("s01", frames({{0, 1}, {1, 2}}));
+  a->set("s05", frames({{0, -3}, {1, 2}, {2, -1}}));  // negative rows (read before the mapping)
+  a->set("../../escape", frames({{0, 1}}));
+  a->set(".hidden", frames({{0, 1}}));
+  idx->set("A", a);
+  auto evil = pk::Value::dict();
+  evil->set("s01", frames({{0, 1}}));
+  idx->set("../outside", evil);
+  save_pickle(raw.dir + "/subj_seq_to_idx.pkl", *idx);
+  const std::string parent = ct::test::temp_dir("prepare_voca_hostile_parent");
+  const std::string out = parent + "/out";
+  const PrepareReport r = ct::data::prepare_vocaset(raw.dir, out, quiet());
+  const std::string s = r.summary();
+  EXPECT_EQ(r.sequences, 1) << s;  // A_s01 only
+  EXPECT_NE(s.find("2 row indices outside data_verts.npy's 0.." + std::to_string(kRows - 1)), std::string::npos) << s;
+  EXPECT_NE(s.find("frame 0 -> row -3, frame 2 -> row -1"), std::string::npos) << s;
+  EXPECT_NE(s.find("'../../escape' starts with a dot"), std::string::npos) << s;
+  EXPECT_NE(s.find("'.hidden' starts with a dot"), std::string::npos) << s;
+  EXPECT_NE(s.find("'../outside' starts with a dot"), std::string::npos) << s;
+  // Nothing was written outside --out, and nothing under the refused names.
+  int outside = 0;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(parent))
+    if (e.path().string().rfind(out, 0) != 0) ++outside;
+  EXPECT_EQ(outside, 0);
+  EXPECT_FALSE(exists(out + "/vertices_npy/A_s05.npy"));
+  EXPECT_TRUE(exists(out + "/vertices_npy/A_s01.npy"));
 }

@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <cmath>
 #include <cstring>
@@ -56,4 +57,38 @@ TEST(AtomicWrite, FailedWriteLeavesOldFileAndNoTemporary) {
   int files = 0;
   for (auto& e : std::filesystem::directory_iterator(dir)) { (void)e; ++files; }
   EXPECT_EQ(files, 1);
+}
+
+TEST(AtomicWrite, TemporaryIsUniqueAndFinalFileHasNormalPermissions) {
+  namespace fs = std::filesystem;
+  std::string dir = codetalker::test::temp_dir("atomic_perm");
+  std::string path = dir + "/out.bin";
+  // A file planted under an old-style predictable temporary name is never touched.
+  const std::string planted = path + ".tmp";
+  write_file_atomic(planted, "planted", 7);
+  std::string seen_tmp;
+  write_file_atomic(path, [&](std::FILE*) {
+    for (auto& e : fs::directory_iterator(dir))
+      if (e.path().string() != planted && e.path().filename().string().rfind("out.bin.tmp.", 0) == 0)
+        seen_tmp = e.path().string();
+  });
+  EXPECT_FALSE(seen_tmp.empty()) << "the temporary lives beside the target while it is written";
+  EXPECT_FALSE(fs::exists(seen_tmp));
+  auto bytes = read_file(planted);
+  EXPECT_EQ(std::string(bytes.begin(), bytes.end()), "planted");
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  const auto perms = static_cast<unsigned>(fs::status(path).permissions());
+  EXPECT_EQ(perms & 0777u, 0666u & ~static_cast<unsigned>(mask)) << "not mkstemp's 0600";
+}
+
+TEST(AtomicWrite, RefusesPathsWithNulBytesAndMissingFolders) {
+  std::string dir = codetalker::test::temp_dir("atomic_bad");
+  EXPECT_THROW(write_file_atomic(dir + std::string("/a\0b", 4), "x", 1), codetalker::Error);
+  try {
+    write_file_atomic(dir + "/no/such/folder/out.bin", "x", 1);
+    FAIL() << "expected an error";
+  } catch (const codetalker::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no/such/folder/out.bin"), std::string::npos) << e.what();
+  }
 }

@@ -11,6 +11,7 @@
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/media.h"
 #include "test_support.h"
 
 using namespace codetalker;
@@ -249,4 +250,120 @@ TEST(Audio, BadFilesNameThePath) {
   } catch (const FormatError& e) {
     EXPECT_NE(std::string(e.what()).find("sample rate 100"), std::string::npos) << e.what();
   }
+}
+
+namespace {
+
+// A speech-like test signal: a few harmonics with a slow vibrato, stereo with different channels.
+std::vector<int16_t> voiced_stereo(int rate, double seconds) {
+  std::vector<int16_t> s(size_t(seconds * rate) * 2);
+  for (size_t i = 0; i < s.size() / 2; ++i) {
+    const double t = double(i) / rate;
+    const double f0 = 140 + 20 * std::sin(2 * M_PI * 3 * t);
+    double v = 0;
+    for (int h = 1; h <= 5; ++h) v += std::sin(2 * M_PI * f0 * h * t) / h;
+    s[2 * i] = int16_t(std::lround(6000 * v));
+    s[2 * i + 1] = int16_t(std::lround(3000 * v + 2000 * std::sin(2 * M_PI * 523 * t)));
+  }
+  return s;
+}
+
+// Signal-to-error ratio (dB) of `got` against `want` at the best lag in [-max_lag, max_lag]
+// (lossy codecs may shift the signal by their priming samples).
+double best_snr_db(const std::vector<float>& want, const std::vector<float>& got, int max_lag) {
+  double best = -1e9;
+  for (int lag = -max_lag; lag <= max_lag; ++lag) {
+    double sig = 0, err = 0;
+    for (size_t i = 2000; i + 2000 < want.size(); ++i) {
+      const long j = long(i) + lag;
+      if (j < 0 || size_t(j) >= got.size()) continue;
+      sig += double(want[i]) * want[i];
+      err += (double(got[size_t(j)]) - want[i]) * (double(got[size_t(j)]) - want[i]);
+    }
+    if (sig > 0 && err > 0) best = std::max(best, 10 * std::log10(sig / err));
+    if (err == 0 && sig > 0) return 200;
+  }
+  return best;
+}
+
+}  // namespace
+
+// What people record: each container is made here with FFmpeg's encoders from the same
+// samples as a WAV, decoded by read_audio, and compared with the WAV's decoding.
+TEST(Audio, ReadsTheContainersUsersHave) {
+  const std::string dir = test::temp_dir("audio_media");
+  const int rate = 44100;
+  const auto pcm = voiced_stereo(rate, 1.5);
+  write_media_audio(dir + "/ref.wav", pcm, 2, rate, "pcm_s16le");
+  const Audio ref = read_audio(dir + "/ref.wav");  // libsndfile
+  ASSERT_EQ(ref.samples.size(), pcm.size() / 2);
+  struct Case {
+    const char* file;
+    const char* codec;
+    int rate;
+    bool lossless;
+  };
+  const Case cases[] = {
+      {"speech.m4a", "aac", rate, false},       {"speech.aac.mp4", "aac", rate, false},
+      {"speech.webm", "libopus", 48000, false}, {"speech.opus.mkv", "libopus", 48000, false},
+      {"speech.mp3", "libmp3lame", rate, false}, {"speech.flac.mkv", "flac", rate, true},
+      {"speech.pcm.mov", "pcm_s16le", rate, true},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.file);
+    std::vector<int16_t> in = pcm;
+    std::vector<float> want = ref.samples;
+    if (c.rate != rate) {  // opus takes 48 kHz: feed it the WAV resampled, compare at 48 kHz
+      std::vector<float> l(pcm.size() / 2), r(pcm.size() / 2);
+      for (size_t i = 0; i < l.size(); ++i) l[i] = pcm[2 * i] / 32768.f, r[i] = pcm[2 * i + 1] / 32768.f;
+      l = resample(l, rate, c.rate);
+      r = resample(r, rate, c.rate);
+      in.assign(l.size() * 2, 0);
+      for (size_t i = 0; i < l.size(); ++i)
+        in[2 * i] = int16_t(std::lround(l[i] * 32767)), in[2 * i + 1] = int16_t(std::lround(r[i] * 32767));
+      want = resample(ref.samples, rate, c.rate);
+    }
+    write_media_audio(dir + "/" + c.file, in, 2, c.rate, c.codec);
+    const Audio a = read_audio(dir + "/" + c.file);
+    EXPECT_EQ(a.sample_rate, c.rate);
+    if (c.lossless) {
+      EXPECT_EQ(a.samples, want);  // channels averaged exactly as for the WAV
+    } else {
+      EXPECT_NEAR(double(a.samples.size()), double(want.size()), 0.05 * c.rate);
+      EXPECT_GT(best_snr_db(want, a.samples, 3000), 12.0);
+    }
+  }
+}
+
+TEST(Audio, MediaReaderRefusesWhatItMustNotOpen) {
+  const std::string dir = test::temp_dir("audio_media_bad");
+  const auto pcm = voiced_stereo(16000, 0.5);
+  write_media_audio(dir + "/a.mkv", pcm, 2, 16000, "flac");
+  // Restricted to one demuxer: a Matroska file is not FLV.
+  MediaReadOptions flv_only;
+  flv_only.demuxer = "flv";
+  EXPECT_THROW(read_media_audio(dir + "/a.mkv", flv_only), FormatError);
+  // A playlist/concat list naming other files is not a container we open.
+  std::ofstream(dir + "/list.m3u8") << "#EXTM3U\n#EXTINF:1,\nfile:" << dir << "/a.mkv\n";
+  std::ofstream(dir + "/list.ffconcat") << "ffconcat version 1.0\nfile 'a.mkv'\n";
+  for (const char* f : {"list.m3u8", "list.ffconcat"}) {
+    try {
+      read_audio(dir + "/" + f);
+      ADD_FAILURE() << f << " was read";
+    } catch (const FormatError& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find(f), std::string::npos) << what;
+      EXPECT_NE(what.find("libsndfile"), std::string::npos) << what;
+      EXPECT_NE(what.find("FFmpeg"), std::string::npos) << what;
+    }
+  }
+  // A name that looks like a URL is a file name.
+  EXPECT_THROW(read_media_audio("http://127.0.0.1:1/x.mp3"), FormatError);
+  // Longer than allowed.
+  MediaReadOptions short_only;
+  short_only.max_seconds = 0.25;
+  EXPECT_THROW(read_media_audio(dir + "/a.mkv", short_only), FormatError);
+  // A video container with no audio stream.
+  write_text(dir, "junk.mp4", std::string("\0\0\0\x18" "ftypisom\0\0\0\0isom", 20));
+  EXPECT_THROW(read_audio(dir + "/junk.mp4"), FormatError);
 }

@@ -54,14 +54,11 @@ bool python_yaml_available() {
 }  // namespace
 
 TEST(Config, ShippedConfigsMatchReference) {
+  for (const auto& pair : kShipped) EXPECT_GT(shipped(pair[0]).keys().size(), 30u) << pair[0];
   for (const auto& pair : kShipped) {
     const Config ours = shipped(pair[0]);
-    EXPECT_GT(ours.keys().size(), 30u) << pair[0];
     const std::string ref_path = test::shared_path(pair[1]);
-    if (ref_path.empty()) {
-      std::cout << "[ SKIPPED  ] comparison with " << pair[1] << ": shared/ absent\n";
-      continue;
-    }
+    if (ref_path.empty()) CT_SHARED_ABSENT << "comparison with " << pair[1] << ": shared/ absent";
     const Config ref = Config::load(ref_path);
     EXPECT_EQ(ours.keys(), ref.keys()) << pair[0];
     for (const auto& k : ref.keys()) {
@@ -110,7 +107,7 @@ TEST(Config, DemoConfigsHaveDemoSection) {
 
 TEST(Config, GoldenConfigsParse) {
   const std::string root = test::shared_path("golden");
-  if (root.empty()) GTEST_SKIP() << "shared/golden absent";
+  if (root.empty()) CT_SHARED_ABSENT << "shared/golden absent";
   int n = 0;
   for (const char* ck : {"ckpt-tiny-100", "ckpt-tiny-real"}) {
     for (const char* ds : {"vocaset", "BIWI"}) {

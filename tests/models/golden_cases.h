@@ -53,7 +53,7 @@ class Stage2Golden : public ::testing::TestWithParam<GoldenCase> {
     const GoldenCase& c = GetParam();
     dir_ = shared_path(std::string("golden/") + c.golden);
     ck_ = shared_path(std::string("golden/") + c.ckpt);
-    if (dir_.empty() || ck_.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
+    if (dir_.empty() || ck_.empty()) CT_SHARED_ABSENT << "shared/golden absent: " << c.golden;
     cfg_ = io::Config::load(ck_ + "/config/" + c.dataset + "/stage2.yaml");
     register_extra_keys(cfg_);
     paths_ = {ck_ + "/" + c.stage2, ck_ + "/" + c.stage1, ck_ + "/facebook/wav2vec2-base-960h"};

@@ -30,7 +30,7 @@ class EngineStream : public ::testing::TestWithParam<StreamCase> {
     const auto& c = GetParam();
     const std::string dir = test::shared_path(std::string("golden/golden-tiny-100/") + c.dataset);
     const std::string ck = test::shared_path("golden/ckpt-tiny-100");
-    if (dir.empty() || ck.empty()) GTEST_SKIP() << "shared/golden absent";
+    if (dir.empty() || ck.empty()) CT_SHARED_ABSENT << "shared/golden absent";
     cfg_ = io::Config::load(ck + "/config/" + c.dataset + "/stage2.yaml");
     register_extra_keys(cfg_);
     model_ = load_codetalker(cfg_, {ck + "/" + c.stage2, ck + "/" + c.stage1, ck + "/facebook/wav2vec2-base-960h"});

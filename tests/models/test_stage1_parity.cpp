@@ -39,7 +39,7 @@ class Stage1Parity : public ::testing::TestWithParam<Case> {
     const Case& c = GetParam();
     dir_ = test::shared_path(std::string("golden/") + c.golden);
     const std::string ck = test::shared_path(std::string("golden/") + c.ckpt);
-    if (dir_.empty() || ck.empty()) GTEST_SKIP() << "shared/golden absent: " << c.golden;
+    if (dir_.empty() || ck.empty()) CT_SHARED_ABSENT << "shared/golden absent: " << c.golden;
     cfg_ = io::Config::load(ck + "/config/" + c.dataset + "/stage1.yaml");
     register_extra_keys(cfg_);
     checkpoint_ = ck + "/" + c.stage1;

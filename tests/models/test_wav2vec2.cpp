@@ -32,7 +32,7 @@ TEST_P(Wav2Vec2Parity, IntermediateOutputsMatchTheOriginal) {
   const Case& c = GetParam();
   const std::string g = test::shared_path(std::string("golden/") + c.golden);
   const std::string ck = test::shared_path(std::string("golden/") + c.ckpt);
-  if (g.empty() || ck.empty()) GTEST_SKIP() << "shared/golden absent";
+  if (g.empty() || ck.empty()) CT_SHARED_ABSENT << "shared/golden absent";
   Wav2Vec2Model m = load_wav2vec2(ck + "/facebook/wav2vec2-base-960h", ck + "/" + c.stage2);
   m->eval();
   torch::NoGradGuard ng;
@@ -78,7 +78,7 @@ TEST(Wav2Vec2, BuiltInArchitectureIsBase960h) {
 
 TEST(Wav2Vec2, HuggingFaceFolderLoadsAndNewerWeightNormSpellingIsAccepted) {
   const std::string ck = test::shared_path("golden/ckpt-tiny-100/facebook/wav2vec2-base-960h");
-  if (ck.empty()) GTEST_SKIP() << "shared/golden absent";
+  if (ck.empty()) CT_SHARED_ABSENT << "shared/golden absent";
   Wav2Vec2Model a = load_wav2vec2(ck);
   NamedArrays renamed;
   for (auto& kv : read_hf_weights(ck)) {

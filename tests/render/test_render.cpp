@@ -594,3 +594,43 @@ TEST(RenderVideo, UnwritableOutputLeavesNothing) {
   EXPECT_THROW(render_animation(job), Error);
   EXPECT_TRUE(fs::is_empty(dir));
 }
+
+// A video as users send it (H.264 + AAC in MP4): the speech path reads its audio track.
+TEST(RenderVideo, SpeechIsReadFromAVideosAudioTrack) {
+  const std::string dir = test::temp_dir("video_audio_track");
+  std::vector<float> speech(16000);  // 1 s of a voiced tone at 16 kHz
+  for (size_t i = 0; i < speech.size(); ++i) {
+    const double t = double(i) / 16000;
+    speech[i] = float(0.3 * std::sin(2 * M_PI * 150 * t) + 0.15 * std::sin(2 * M_PI * 450 * t));
+  }
+  VideoOptions o;
+  o.width = o.height = 64;
+  o.fps = 25;
+  o.preset = "ultrafast";
+  o.audio = speech;
+  o.audio_sample_rate = 16000;
+  o.num_frames = 25;
+  const std::string path = dir + "/clip.mp4";
+  {
+    VideoWriter w(path, o);
+    std::vector<uint8_t> rgb(64 * 64 * 3, 90);
+    for (int f = 0; f < 25; ++f) w.write_frame(rgb.data(), 64 * 3);
+    w.finish();
+  }
+  const io::Audio a = io::load_speech_16k(path);
+  EXPECT_EQ(a.sample_rate, 16000);
+  EXPECT_NEAR(double(a.samples.size()), 16000.0, 1100.0);  // AAC frames of 1024
+  // Best-lag signal-to-error ratio (AAC priming may shift by up to a frame).
+  double best = -1e9;
+  for (int lag = -2048; lag <= 2048; lag += 1) {
+    double sig = 0, err = 0;
+    for (size_t i = 2000; i < 14000; ++i) {
+      const long j = long(i) + lag;
+      if (j < 0 || size_t(j) >= a.samples.size()) continue;
+      sig += double(speech[i]) * speech[i];
+      err += (double(a.samples[size_t(j)]) - speech[i]) * (double(a.samples[size_t(j)]) - speech[i]);
+    }
+    if (err > 0) best = std::max(best, 10 * std::log10(sig / err));
+  }
+  EXPECT_GT(best, 15.0);
+}

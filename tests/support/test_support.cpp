@@ -16,6 +16,15 @@ std::string shared_dir() {
   return CODETALKER_SHARED_DIR;
 }
 
+bool shared_required() {
+  const char* e = std::getenv("CODETALKER_REQUIRE_GOLDEN");
+  return e && std::string(e) != "" && std::string(e) != "0";
+}
+
+const char* shared_absent_prefix() {
+  return shared_required() ? "CODETALKER_REQUIRE_GOLDEN=1 and shared/ material is missing: " : "";
+}
+
 std::string shared_path(const std::string& rel) {
   std::string p = shared_dir() + "/" + rel;
   return std::filesystem::exists(p) ? p : std::string();

@@ -106,9 +106,10 @@ int64_t vl_frame_number(const std::string& filename);
 // numpy array of dtype u8/i16/i32/i64/f32/f64, 1-D (mono) or (n, channels).
 std::vector<uint8_t> scipy_wav_bytes(const io::Array& samples, int sample_rate);
 
-// Audio decoded with FFmpeg's libraries from any container/codec they know
-// (FLV, MP4, WAV, ...): the first audio stream, channels averaged to mono,
-// resampled to `sample_rate` (0 = keep the stream's rate), as 16-bit PCM.
+// Audio decoded with FFmpeg's libraries (io::read_media_audio): the best audio
+// stream, channels averaged to mono, resampled to `sample_rate` (0 = keep the
+// stream's rate), as 16-bit PCM. `demuxer` restricts the container ("flv" for
+// BIWI's videos; "" = any of io::kMediaDemuxers).
 struct DecodedAudio {
   std::vector<int16_t> samples;
   int sample_rate = 0;
@@ -116,7 +117,7 @@ struct DecodedAudio {
   int source_channels = 0;
   std::string codec;
 };
-DecodedAudio decode_audio(const std::string& path, int sample_rate = 0);
+DecodedAudio decode_audio(const std::string& path, int sample_rate = 0, const std::string& demuxer = "");
 
 // Writes an FLV holding one audio stream (for fixtures and tests), encoded with
 // FFmpeg: codec "pcm_s16le" (lossless) or any audio encoder FFmpeg has that FLV

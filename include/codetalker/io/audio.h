@@ -19,8 +19,10 @@ constexpr int kMinSampleRate = 1000;
 constexpr int kMaxSampleRate = 768000;
 constexpr double kMaxAudioSeconds = 2 * 3600.0;
 
-// Reads any format libsndfile decodes (WAV PCM16/24/32/float, FLAC, OGG, ...).
-// Several channels are averaged to mono in float32, as librosa.load does.
+// Reads any format libsndfile decodes (WAV PCM16/24/32/float, FLAC, OGG/Vorbis/Opus,
+// MP3, ...) and, through FFmpeg's libraries (media.h), M4A/AAC, Opus/WebM and the
+// audio track of MP4/MOV/MKV videos. Several channels are averaged to mono in
+// float32, as librosa.load does.
 // Throws FormatError naming `path` for missing/unreadable/empty files, sample
 // rates outside [kMinSampleRate, kMaxSampleRate], clips longer than
 // kMaxAudioSeconds, and non-finite samples.

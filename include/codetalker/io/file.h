@@ -26,4 +26,11 @@ MappedFile map_file(const std::string& path);
 void write_file_atomic(const std::string& path, const std::function<void(std::FILE*)>& write);
 void write_file_atomic(const std::string& path, const void* data, size_t size);
 
+// The two halves of write_file_atomic, for writers that need a file name rather than a
+// FILE* (e.g. libavformat): creates "<path>.tmp.XXXXXX" (unique, O_EXCL, mode 0666 less the
+// umask) and returns its descriptor; commit_temporary renames it over `path` and fsyncs the
+// folder (on failure the temporary is removed). Both throw FormatError naming `path`.
+int create_temporary_beside(const std::string& path, std::string* tmp);
+void commit_temporary(const std::string& tmp, const std::string& path);
+
 }  // namespace codetalker::io
