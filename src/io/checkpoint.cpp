@@ -105,7 +105,9 @@ class Loader {
     if (!e) fail("missing storage record '" + entry + "'");
     uint64_t numel = static_cast<uint64_t>(it[4]->i);
     size_t item = dtype_size(dt);
-    if (numel > e->size / item)
+    // torch.save writes exactly numel * itemsize bytes: anything else is refused before reading
+    // (or inflating) the entry.
+    if (numel > e->size / item || e->size != numel * item)
       fail("storage '" + entry + "' holds " + std::to_string(e->size) + " bytes, " + std::to_string(numel) +
            " elements of " + dtype_name(dt) + " expected");
     Blob b = zip_.read(*e);
@@ -222,13 +224,32 @@ Checkpoint open_checkpoint(std::shared_ptr<const uint8_t> data, uint64_t size, c
   return finish(ZipReader::from_memory(std::move(data), size, name));
 }
 
-void flatten(const pk::Value& v, const std::string& prefix, TensorMap& out, bool strip, int depth) {
+// A bound on the nodes a walk of the unpickled tree visits: the tree may share sub-trees
+// (a DAG), so a walk can be exponentially longer than the pickle; past the bound it is an error.
+struct WalkBudget {
+  static constexpr uint64_t kNodes = uint64_t(1) << 20, kKeyBytes = uint64_t(1) << 28;
+  const std::string& name;
+  uint64_t nodes = 0, key_bytes = 0;
+  void visit() {
+    if (++nodes > kNodes)
+      throw FormatError(name, "checkpoint structure too large to walk (more than " + std::to_string(kNodes) +
+                                  " nodes, e.g. through shared sub-trees)");
+  }
+  void key(const std::string& k) {
+    if ((key_bytes += k.size()) > kKeyBytes)
+      throw FormatError(name, "checkpoint tensor names exceed " + std::to_string(kKeyBytes >> 20) + " MiB");
+  }
+};
+
+void flatten(const pk::Value& v, const std::string& prefix, TensorMap& out, bool strip, int depth, WalkBudget& w) {
   if (depth > 300) return;
+  w.visit();
   auto join = [&](const std::string& k) { return prefix.empty() ? k : prefix + "." + k; };
   if (v.kind == pk::Kind::Array) {
     if (v.text == kStorageTag) return;
     std::string k = prefix;
     if (strip && k.compare(0, 7, "module.") == 0) k = k.substr(7);
+    w.key(k);
     out.emplace_back(std::move(k), v.array);
   } else if (v.kind == pk::Kind::Dict) {
     for (const auto& e : v.entries) {
@@ -236,17 +257,18 @@ void flatten(const pk::Value& v, const std::string& prefix, TensorMap& out, bool
       if (e.first->kind == pk::Kind::Str) k = e.first->text;
       else if (e.first->kind == pk::Kind::Int) k = std::to_string(e.first->i);
       else continue;
-      flatten(*e.second, join(k), out, strip, depth + 1);
+      flatten(*e.second, join(k), out, strip, depth + 1, w);
     }
   } else if (v.kind == pk::Kind::List || v.kind == pk::Kind::Tuple) {
-    for (size_t i = 0; i < v.items.size(); ++i) flatten(*v.items[i], join(std::to_string(i)), out, strip, depth + 1);
+    for (size_t i = 0; i < v.items.size(); ++i) flatten(*v.items[i], join(std::to_string(i)), out, strip, depth + 1, w);
   }
 }
 
-bool holds_tensor(const pk::Value* v) {
+bool holds_tensor(const pk::Value* v, WalkBudget& w) {
   if (!v || v->kind != pk::Kind::Dict) return false;
+  w.visit();
   for (const auto& e : v->entries)
-    if (e.second->kind == pk::Kind::Array || (e.second->kind == pk::Kind::Dict && holds_tensor(e.second.get())))
+    if (e.second->kind == pk::Kind::Array || (e.second->kind == pk::Kind::Dict && holds_tensor(e.second.get(), w)))
       return true;
   return false;
 }
@@ -275,13 +297,15 @@ TensorMap select_tensors(const pk::Value& root, const std::string& name, const C
     }
   } else {
     if (root.kind != pk::Kind::Dict) throw FormatError(name, "checkpoint holds a " + root.describe() + ", not a dict");
-    if (holds_tensor(root.get("state_dict"))) at = root.get("state_dict");
-    else if (holds_tensor(root.get("model"))) at = root.get("model");
+    WalkBudget probe{name};
+    if (holds_tensor(root.get("state_dict"), probe)) at = root.get("state_dict");
+    else if (holds_tensor(root.get("model"), probe)) at = root.get("model");
   }
   if (at->kind != pk::Kind::Dict && opts.key != "\x01")
     throw FormatError(name, "checkpoint entry '" + opts.key + "' is a " + at->describe() + ", not a dict");
   TensorMap out;
-  flatten(*at, "", out, opts.strip_module_prefix, 0);
+  WalkBudget walk{name};
+  flatten(*at, "", out, opts.strip_module_prefix, 0, walk);
   return out;
 }
 

@@ -318,7 +318,8 @@ const std::set<std::string>& builtin_globals() {
 class VM {
  public:
   VM(const uint8_t* d, size_t n, const std::string& name, const LoadOptions& o)
-      : d_(d), n_(n), name_(name), o_(o) {}
+      : d_(d), n_(n), name_(name), o_(o),
+        budget_(o.max_bytes ? o.max_bytes : (uint64_t(64) << 20) + 32 * uint64_t(n)) {}
 
   ~VM() {
     // Break any reference cycles a hostile pickle made (a list holding itself)
@@ -339,9 +340,25 @@ class VM {
     throw FormatError(name_, "pickle: " + what + " (at byte " + std::to_string(op_pos_) + ")");
   }
 
+  // Every value the VM makes passes here: its own size and payload are charged.
   ValuePtr track(ValuePtr v) {
+    charge(sizeof(Value) + v->text.size() + v->items.size() * sizeof(ValuePtr) +
+           v->entries.size() * sizeof(v->entries[0]) + v->array.storage_bytes);
     all_.push_back(v);
     return v;
+  }
+  // A value made by a caller's callback (persistent_load, on_call): its payload (e.g. a
+  // checkpoint storage, a view of one) is the caller's memory, not the VM's; only the node counts.
+  ValuePtr adopt(ValuePtr v) {
+    charge(sizeof(Value));
+    all_.push_back(v);
+    return v;
+  }
+  void charge(uint64_t bytes) {
+    charged_ += bytes;
+    if (charged_ > budget_)
+      fail("allocation budget exceeded: the pickle builds more than " + std::to_string(budget_ >> 20) +
+           " MiB from " + std::to_string(n_) + " input bytes");
   }
   ValuePtr mk(Kind k) { return track(make(k)); }
 
@@ -360,6 +377,7 @@ class VM {
   std::string take(uint64_t len) {
     if (len > n_ - p_) fail("length " + std::to_string(len) + " exceeds the " +
                             std::to_string(n_ - p_) + " bytes left");
+    charge(len);
     std::string s(reinterpret_cast<const char*>(d_ + p_), static_cast<size_t>(len));
     p_ += static_cast<size_t>(len);
     return s;
@@ -598,6 +616,7 @@ class VM {
       if (!a.empty()) {
         if (a[0]->kind != Kind::List && a[0]->kind != Kind::Tuple && a[0]->kind != Kind::Set)
           fail(q + ": unsupported argument " + a[0]->describe());
+        charge(a[0]->items.size() * sizeof(ValuePtr));
         s->items = a[0]->items;
       }
       return s;
@@ -662,7 +681,7 @@ class VM {
     if (q == "numpy.ndarray" || q == "builtins.object") fail("call of " + q + " is not supported");
     if (o_.on_call) {
       ValuePtr r = o_.on_call(q, a);
-      if (r) return track(r);
+      if (r) return adopt(r);
     }
     return track(Value::object(q, a));
   }
@@ -686,11 +705,13 @@ class VM {
     } else {
       fail("SETITEM on a " + target->describe());
     }
+    charge(kv.size() / 2 * sizeof(target->entries[0]));
   }
 
   void appends(const ValuePtr& target, std::vector<ValuePtr>& xs) {
     if (target->kind != Kind::List && target->kind != Kind::Object) fail("APPEND on a " + target->describe());
     if (target->items.size() + xs.size() > o_.max_stack * 8) fail("list too long");
+    charge(xs.size() * sizeof(ValuePtr));
     for (auto& x : xs) target->items.push_back(x);
   }
 
@@ -749,6 +770,7 @@ class VM {
   std::vector<size_t> marks_;
   std::unordered_map<uint64_t, ValuePtr> memo_;
   std::vector<ValuePtr> all_;
+  uint64_t budget_ = 0, charged_ = 0;
   std::unordered_map<const Value*, int> reachable_;
 };
 
@@ -915,6 +937,7 @@ ValuePtr VM::run() {
         auto x = pop_mark();
         ValuePtr& s = top();
         if (s->kind != Kind::Set) fail("ADDITEMS on a " + s->describe());
+        charge(x.size() * sizeof(ValuePtr));
         for (auto& e : x) s->items.push_back(e);
         break;
       }
@@ -991,7 +1014,7 @@ ValuePtr VM::run() {
         if (!o_.persistent_load) fail("persistent id without a persistent_load handler");
         ValuePtr v = o_.persistent_load(pid);
         if (!v) fail("persistent id was not resolved");
-        push(track(v));
+        push(adopt(v));
         break;
       }
       case 0x82: case 0x83: case 0x84: fail("extension registry opcodes (EXT1/2/4) are not supported");

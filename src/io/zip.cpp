@@ -2,6 +2,7 @@
 
 #include <zlib.h>
 
+#include <algorithm>
 #include <cstring>
 #include <unordered_map>
 
@@ -142,6 +143,12 @@ Blob ZipReader::read(const ZipEntry& e) const {
     // Deflate: refuse absurd expansion claims before allocating.
     if (e.size > e.compressed_size * 1032 + 1024)
       throw FormatError(name_, "zip: entry '" + e.name + "' claims an impossible size");
+    const uint64_t budget = inflate_budget_ ? inflate_budget_ : (uint64_t(256) << 20) + 16 * size_;
+    if (e.size > budget - std::min(budget, inflated_))
+      throw FormatError(name_, "zip: entry '" + e.name + "' would inflate to " + std::to_string(e.size) +
+                                   " bytes, past the archive's inflate budget of " + std::to_string(budget) +
+                                   " bytes (a compression bomb?)");
+    inflated_ += e.size;
     std::shared_ptr<uint8_t> out(new uint8_t[e.size ? e.size : 1], std::default_delete<uint8_t[]>());
     z_stream zs;
     std::memset(&zs, 0, sizeof zs);

@@ -18,6 +18,7 @@
 using namespace codetalker;
 using namespace codetalker::io;
 namespace pk = codetalker::io::pickle;
+using namespace std::string_literals;
 
 namespace {
 
@@ -377,4 +378,109 @@ TEST(Zip, WriterReaderAndPythonDeflate) {
   ZipReader z64 = ZipReader::open(dir + "/z64.zip");
   ASSERT_TRUE(z64.find("big"));
   EXPECT_EQ(z64.read(*z64.find("big")).size, 10u);
+}
+
+namespace {
+
+void put_le(std::string& s, uint64_t v, int width) {
+  for (int i = 0; i < width; ++i) s += static_cast<char>((v >> (8 * i)) & 0xFF);
+}
+
+// A one-entry zip whose entry is deflate (method 8) with the stated inflated size and CRC
+// given, whatever `payload` holds: the shape of a compression bomb.
+std::string deflated_zip(const std::string& name, const std::string& payload, uint64_t stated_size) {
+  std::string z;
+  put_le(z, 0x04034b50, 4); put_le(z, 20, 2); put_le(z, 0, 2); put_le(z, 8, 2);
+  put_le(z, 0, 4); put_le(z, 0, 4);  // time/date, crc
+  put_le(z, payload.size(), 4); put_le(z, stated_size, 4);
+  put_le(z, name.size(), 2); put_le(z, 0, 2);
+  z += name + payload;
+  const uint64_t cd = z.size();
+  put_le(z, 0x02014b50, 4); put_le(z, 20, 2); put_le(z, 20, 2); put_le(z, 0, 2); put_le(z, 8, 2);
+  put_le(z, 0, 4); put_le(z, 0, 4);
+  put_le(z, payload.size(), 4); put_le(z, stated_size, 4);
+  put_le(z, name.size(), 2); put_le(z, 0, 2); put_le(z, 0, 2); put_le(z, 0, 2); put_le(z, 0, 2);
+  put_le(z, 0, 4); put_le(z, 0, 4);
+  z += name;
+  const uint64_t cd_size = z.size() - cd;
+  put_le(z, 0x06054b50, 4); put_le(z, 0, 2); put_le(z, 0, 2); put_le(z, 1, 2); put_le(z, 1, 2);
+  put_le(z, cd_size, 4); put_le(z, cd, 4); put_le(z, 0, 2);
+  return z;
+}
+
+std::string zip_with_pickle(const std::string& pkl) {
+  std::string out;
+  std::string dir = test::temp_dir("ckpt_zip_with_pickle");
+  write_file_atomic(dir + "/z.pth", [&](std::FILE* f) {
+    ZipWriter w(f);
+    w.add("archive/data.pkl", pkl.data(), pkl.size());
+    w.add("archive/version", "3\n", 2);
+    w.finish();
+  });
+  auto b = read_file(dir + "/z.pth");
+  return std::string(b.begin(), b.end());
+}
+
+}  // namespace
+
+// Zip bombs: a deflated entry that states 1 GiB is refused before anything is allocated.
+TEST(Zip, CompressionBombIsRefusedBeforeInflating) {
+  std::string payload(1100000, '\0');  // enough compressed bytes for the 1032:1 sanity bound
+  const std::string z = deflated_zip("archive/data/0", payload, uint64_t(1) << 30);
+  ZipReader r = ZipReader::from_memory(
+      std::shared_ptr<const uint8_t>(reinterpret_cast<const uint8_t*>(z.data()), [](const uint8_t*) {}), z.size(),
+      "bomb.zip");
+  try {
+    r.read(*r.find("archive/data/0"));
+    FAIL() << "inflated";
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("inflate budget"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("bomb.zip"), std::string::npos) << e.what();
+  }
+}
+
+// A data.pkl that is a DAG of shared dicts (40 levels, 2 references each: 2^40 paths) is
+// refused quickly instead of walked for ever.
+TEST(Checkpoint, SharedDictDagIsBoundedNotWalked) {
+  std::string p = "\x80\x02}q\x00"s;  // EMPTY_DICT, BINPUT 0: the bottom
+  p += "X\x01\x00\x00\x00"s + "aK\x01s";  // bottom['a'] = 1
+  for (int level = 1; level <= 40; ++level) {
+    p += "}";  // a new dict holding the previous one twice
+    p += "X\x01\x00\x00\x00"s + "ah" + std::string(1, char(level - 1)) + "s";
+    p += "X\x01\x00\x00\x00"s + "bh" + std::string(1, char(level - 1)) + "s";
+    p += "q" + std::string(1, char(level));
+  }
+  p += "}q\x7fX\x0a\x00\x00\x00"s + "state_dicth" + std::string(1, char(40)) + "s.";
+  const std::string z = zip_with_pickle(p);
+  try {
+    read_checkpoint_bytes(reinterpret_cast<const uint8_t*>(z.data()), z.size(), "dag.pth");
+    FAIL() << "walked";
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("too large to walk"), std::string::npos) << e.what();
+  }
+}
+
+// bytes() of one memoised 1 MiB blob, called 200 times: refused once the VM's allocation
+// budget (64 MiB + 32 x the input) is spent, instead of growing memory without bound.
+TEST(Pickle, RepeatedCopiesOfAMemoisedBlobHitTheBudget) {
+  std::string p = "\x80\x03"s + "cbuiltins\nbytes\nq\x00"s + "B";
+  put_le(p, 1 << 20, 4);
+  p += std::string(1 << 20, 'z') + "q\x01](";
+  for (int i = 0; i < 200; ++i) p += "h\x00h\x01\x85R"s;
+  p += "e.";
+  try {
+    pk::loads(reinterpret_cast<const uint8_t*>(p.data()), p.size(), "blob.pkl");
+    FAIL() << "loaded";
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("allocation budget exceeded"), std::string::npos) << e.what();
+  }
+  // The same pickle with a few calls is fine.
+  std::string q = "\x80\x03"s + "cbuiltins\nbytes\nq\x00"s + "B";
+  put_le(q, 1 << 20, 4);
+  q += std::string(1 << 20, 'z') + "q\x01](";
+  for (int i = 0; i < 3; ++i) q += "h\x00h\x01\x85R"s;
+  q += "e.";
+  auto v = pk::loads(reinterpret_cast<const uint8_t*>(q.data()), q.size(), "blob.pkl");
+  ASSERT_EQ(v->items.size(), 3u);
+  EXPECT_EQ(v->items[2]->text.size(), size_t(1) << 20);
 }

@@ -89,6 +89,10 @@ struct LoadOptions {
   std::function<ValuePtr(const std::string& qualname, const std::vector<ValuePtr>& args)> on_call;
   // PERSID / BINPERSID: maps the persistent id to a value. Unset: FormatError.
   std::function<ValuePtr(const ValuePtr& pid)> persistent_load;
+  // Allocation budget for everything the VM builds (values, strings, arrays, container
+  // slots), charged at each copy: 0 = 64 MiB + 32 x the pickle's size. A pickle that asks for
+  // more (e.g. bytes() of one memoised blob called over and over) is a FormatError.
+  uint64_t max_bytes = 0;
   size_t max_stack = size_t(1) << 20;
   size_t max_memo = size_t(1) << 22;
   int max_depth = 256;  // nesting depth of the resulting tree

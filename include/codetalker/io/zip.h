@@ -35,8 +35,11 @@ class ZipReader {
 
   const std::vector<ZipEntry>& entries() const { return entries_; }
   const ZipEntry* find(const std::string& name) const;
-  // The entry's bytes (CRC-checked). Stored entries share the archive buffer.
+  // The entry's bytes (CRC-checked). Stored entries share the archive buffer. Deflated
+  // entries are inflated only while the reader's total stays within the inflate budget
+  // (default 256 MiB + 16 x the archive's size), checked against the stated size first.
   Blob read(const ZipEntry& e) const;
+  void set_inflate_budget(uint64_t bytes) { inflate_budget_ = bytes; }
   const std::string& name() const { return name_; }
 
  private:
@@ -46,6 +49,8 @@ class ZipReader {
   std::string name_;
   std::vector<ZipEntry> entries_;
   std::unordered_map<std::string, size_t> index_;
+  uint64_t inflate_budget_ = 0;  // 0: the default above
+  mutable uint64_t inflated_ = 0;
 };
 
 // Writes stored entries with data aligned to 64 bytes (as torch.save does).
