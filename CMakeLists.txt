@@ -46,6 +46,24 @@ target_include_directories(codetalker_render PUBLIC include PRIVATE src)
 target_compile_options(codetalker_render PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::RENDER_DEPS)
 
+# ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+file(GLOB CODETALKER_WEB_STUDY CONFIGURE_DEPENDS web/study/*)
+set(CODETALKER_WEB_STUDY_CPP ${PROJECT_BINARY_DIR}/generated/study_assets.cpp)
+string(REPLACE ";" "|" CODETALKER_WEB_STUDY_ARG "${CODETALKER_WEB_STUDY}")
+add_custom_command(OUTPUT ${CODETALKER_WEB_STUDY_CPP}
+  COMMAND ${CMAKE_COMMAND} -DOUT=${CODETALKER_WEB_STUDY_CPP} "-DFILES=${CODETALKER_WEB_STUDY_ARG}"
+          -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+  DEPENDS ${CODETALKER_WEB_STUDY} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+  COMMENT "Embedding the study page (web/study)" VERBATIM)
+file(GLOB CODETALKER_SERVE_SOURCES CONFIGURE_DEPENDS src/serve/*.cpp)
+add_library(codetalker_serve STATIC ${CODETALKER_SERVE_SOURCES} ${CODETALKER_WEB_STUDY_CPP})
+target_include_directories(codetalker_serve PUBLIC include PRIVATE src src/serve)
+target_compile_options(codetalker_serve PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(codetalker_serve PUBLIC codetalker_io codetalker_render
+  PRIVATE PkgConfig::HTTPLIB PkgConfig::SQLITE3 yaml-cpp nlohmann_json::nlohmann_json)
+
 # ---- codetalker: models, training, inference (LibTorch) ----
 if(CODETALKER_WITH_TORCH)
   find_package(Torch REQUIRED)
@@ -68,7 +86,7 @@ if(CODETALKER_WITH_TORCH)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render nlohmann_json::nlohmann_json)
+  target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve nlohmann_json::nlohmann_json)
   target_precompile_headers(codetalker_cli REUSE_FROM codetalker)
 endif()
 

@@ -18,6 +18,8 @@ PACKAGES=(
   python3-torch python3-numpy           # optional cross-checks of file formats in tests
   libespeak-ng-dev                      # synth-data: eSpeak NG speech + phoneme events
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
+  libcpp-httplib-dev libsqlite3-dev     # study serve: HTTP server + SQLite (WAL) study database
+  chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core)
 )
 
 missing=()
@@ -29,6 +31,16 @@ if [ ${#missing[@]} -gt 0 ]; then
   export DEBIAN_FRONTEND=noninteractive
   $SUDO apt-get update -qq
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# The browser test's one npm module (playwright-core, pinned by package-lock.json;
+# it drives Debian's /usr/bin/chromium and downloads no browser).
+if [ ! -d tests/browser/node_modules/playwright-core ]; then
+  if command -v npm >/dev/null; then
+    (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error)
+  else
+    echo "setup.sh: npm not found: the study_browser test will fail (CODETALKER_SKIP_BROWSER_TEST=1 skips it)" >&2
+  fi
 fi
 
 # One thread pool: LibTorch's intra-op pool does the parallel work, so OpenBLAS

@@ -26,6 +26,26 @@ target_compile_options(test_render PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(test_render PRIVATE codetalker_render codetalker_test_support GTest::gtest_main)
 gtest_discover_tests(test_render DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
+# User study: statistics, store, HTTP server over loopback (no LibTorch), and
+# the end-to-end browser test (headless Chromium + playwright-core).
+file(GLOB TEST_SERVE_SOURCES CONFIGURE_DEPENDS serve/*.cpp)
+add_executable(test_serve ${TEST_SERVE_SOURCES})
+target_compile_options(test_serve PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(test_serve PRIVATE codetalker_serve codetalker_test_support GTest::gtest_main
+  PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+if(CODETALKER_WITH_TORCH)
+  target_compile_definitions(test_serve PRIVATE CODETALKER_CLI="$<TARGET_FILE:codetalker_cli>")
+  add_dependencies(test_serve codetalker_cli)
+  # Fails loudly when chromium or tests/browser/node_modules are missing,
+  # unless CODETALKER_SKIP_BROWSER_TEST=1 (then it skips with a message).
+  add_test(NAME study_browser
+    COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/study_e2e.mjs
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/study_browser
+            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply)
+  set_tests_properties(study_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+endif()
+gtest_discover_tests(test_serve DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
 if(CODETALKER_WITH_TORCH)
   file(GLOB TEST_MODEL_SOURCES CONFIGURE_DEPENDS models/*.cpp train/*.cpp cli/*.cpp)
   if(TEST_MODEL_SOURCES)

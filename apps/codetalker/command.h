@@ -42,5 +42,6 @@ Command bench_command();
 Command stream_command();
 Command demo_command();
 Command pretrain_audio_command();
+Command study_command();
 
 }  // namespace codetalker::cli

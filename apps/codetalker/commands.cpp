@@ -17,6 +17,7 @@ const std::vector<Command>& commands() {
       lipdist_command(),
       codebook_command(),  // code usage / collapse check
       render_command(),    // animation -> MP4 with audio
+      study_command(),     // user study: A/B videos, web server, report
       audio_features_command(),
       bench_command(),     // inference engine timings
       selfcheck_command(),

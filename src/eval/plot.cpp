@@ -249,3 +249,82 @@ void write_bar_plot(const std::string& path, const BarPlot& p) {
 }
 
 }  // namespace codetalker::eval
+
+namespace codetalker::eval {
+
+void write_preference_plot(const std::string& path, const PreferencePlot& p) {
+  if (p.bars.empty()) throw Error(path + ": nothing to plot (no comparisons)");
+  for (size_t i = 0; i < p.bars.size(); ++i) {
+    const PreferenceBar& b = p.bars[i];
+    for (double v : {b.pct_a, b.ci_lo, b.ci_hi})
+      if (!std::isfinite(v) || v < 0 || v > 100)
+        throw Error(path + ": bar " + std::to_string(i) + " has a percentage outside 0..100");
+  }
+  const double row = 74, top = 56, left = 40, right = 40;
+  const int h = static_cast<int>(top + row * static_cast<double>(p.bars.size()) + 44);
+  render(path, p.width, std::max(h, 120), [&](cairo_t* cr) {
+    cairo_set_source_rgb(cr, 1, 1, 1);
+    cairo_paint(cr);
+    cairo_select_font_face(cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
+    cairo_set_font_size(cr, 16);
+    cairo_set_source_rgb(cr, 0, 0, 0);
+    text_at(cr, p.title, p.width / 2.0, 14, 0.5, 0.0);
+    const double x0 = left, x1 = p.width - right;
+    auto px = [&](double pct) { return x0 + pct / 100.0 * (x1 - x0); };
+    const double* ca = kColors[2];
+    const double* cb = kColors[4];
+    for (size_t i = 0; i < p.bars.size(); ++i) {
+      const PreferenceBar& b = p.bars[i];
+      const double y = top + row * static_cast<double>(i), by = y + 20, bh = 30;
+      cairo_set_font_size(cr, 13);
+      cairo_set_source_rgb(cr, 0.15, 0.15, 0.15);
+      std::string label = b.label;
+      if (label.size() > 110) label = label.substr(0, 107) + "...";
+      text_at(cr, label, x0, y + 2, 0.0, 0.0);
+      cairo_set_source_rgb(cr, ca[0], ca[1], ca[2]);
+      cairo_rectangle(cr, px(0), by, px(b.pct_a) - px(0), bh);
+      cairo_fill(cr);
+      cairo_set_source_rgb(cr, cb[0], cb[1], cb[2]);
+      cairo_rectangle(cr, px(b.pct_a), by, px(100) - px(b.pct_a), bh);
+      cairo_fill(cr);
+      char buf[160];
+      cairo_set_font_size(cr, 13);
+      cairo_set_source_rgb(cr, 1, 1, 1);
+      std::snprintf(buf, sizeof buf, "%s %.1f%%", b.name_a.c_str(), b.pct_a);
+      text_at(cr, buf, px(0) + 6, by + bh / 2, 0.0, 0.5);
+      std::snprintf(buf, sizeof buf, "%s %.1f%%", b.name_b.c_str(), 100 - b.pct_a);
+      text_at(cr, buf, px(100) - 6, by + bh / 2, 1.0, 0.5);
+      // A's interval at the split
+      cairo_set_source_rgb(cr, 0, 0, 0);
+      cairo_set_line_width(cr, 1.5);
+      const double ym = by + bh / 2;
+      cairo_move_to(cr, px(b.ci_lo), ym);
+      cairo_line_to(cr, px(b.ci_hi), ym);
+      for (double v : {b.ci_lo, b.ci_hi}) {
+        cairo_move_to(cr, px(v), ym - 6);
+        cairo_line_to(cr, px(v), ym + 6);
+      }
+      cairo_stroke(cr);
+    }
+    // 50 % line and the axis
+    const double yend = top + row * static_cast<double>(p.bars.size());
+    cairo_set_source_rgb(cr, 0.3, 0.3, 0.3);
+    cairo_set_line_width(cr, 1);
+    const double dash[] = {5, 4};
+    cairo_set_dash(cr, dash, 2, 0);
+    cairo_move_to(cr, px(50), top + 16);
+    cairo_line_to(cr, px(50), yend);
+    cairo_stroke(cr);
+    cairo_set_dash(cr, nullptr, 0, 0);
+    cairo_set_font_size(cr, 12);
+    cairo_set_source_rgb(cr, 0, 0, 0);
+    for (int t = 0; t <= 100; t += 25) {
+      cairo_move_to(cr, px(t), yend);
+      cairo_line_to(cr, px(t), yend + 5);
+      cairo_stroke(cr);
+      text_at(cr, std::to_string(t) + "%", px(t), yend + 8, 0.5, 0.0);
+    }
+  });
+}
+
+}  // namespace codetalker::eval
