@@ -260,7 +260,7 @@ void write_preference_plot(const std::string& path, const PreferencePlot& p) {
       if (!std::isfinite(v) || v < 0 || v > 100)
         throw Error(path + ": bar " + std::to_string(i) + " has a percentage outside 0..100");
   }
-  const double row = 74, top = 56, left = 40, right = 40;
+  const double row = 86, top = 56, left = 40, right = 40;
   const int h = static_cast<int>(top + row * static_cast<double>(p.bars.size()) + 44);
   render(path, p.width, std::max(h, 120), [&](cairo_t* cr) {
     cairo_set_source_rgb(cr, 1, 1, 1);
@@ -294,17 +294,19 @@ void write_preference_plot(const std::string& path, const PreferencePlot& p) {
       text_at(cr, buf, px(0) + 6, by + bh / 2, 0.0, 0.5);
       std::snprintf(buf, sizeof buf, "%s %.1f%%", b.name_b.c_str(), 100 - b.pct_a);
       text_at(cr, buf, px(100) - 6, by + bh / 2, 1.0, 0.5);
-      // A's interval at the split
+      // A's interval below the bar, with a tick at the estimate
       cairo_set_source_rgb(cr, 0, 0, 0);
       cairo_set_line_width(cr, 1.5);
-      const double ym = by + bh / 2;
+      const double ym = by + bh + 9;
       cairo_move_to(cr, px(b.ci_lo), ym);
       cairo_line_to(cr, px(b.ci_hi), ym);
       for (double v : {b.ci_lo, b.ci_hi}) {
-        cairo_move_to(cr, px(v), ym - 6);
-        cairo_line_to(cr, px(v), ym + 6);
+        cairo_move_to(cr, px(v), ym - 4);
+        cairo_line_to(cr, px(v), ym + 4);
       }
       cairo_stroke(cr);
+      cairo_arc(cr, px(b.pct_a), ym, 3, 0, 2 * M_PI);
+      cairo_fill(cr);
     }
     // 50 % line and the axis
     const double yend = top + row * static_cast<double>(p.bars.size());

@@ -31,6 +31,14 @@ double binomial_test_two_sided(int64_t k, int64_t n) {
   if (n == 0) return 1.0;
   const int64_t m = std::min(k, n - k);
   if (2 * m == n) return 1.0;
+  if (n <= 50) {  // exact: integer binomial coefficients (< 2^53), one power-of-two scaling
+    double c = 1, sum = 1;
+    for (int64_t i = 1; i <= m; ++i) {
+      c = c * static_cast<double>(n - i + 1) / static_cast<double>(i);
+      sum += c;
+    }
+    return std::min(1.0, std::ldexp(2 * sum, -static_cast<int>(n)));
+  }
   // P(X <= m) = sum_i C(n, i) / 2^n, summed in log space from the largest
   // term (i = m) down so that large n neither overflows nor underflows early.
   const double nn = static_cast<double>(n);

@@ -190,7 +190,8 @@ void write_study_report(const std::string& out_dir, const StudyReport& r) {
 
   eval::PreferencePlot plot;
   plot.title = "User study: preference per judgement (" + std::to_string(r.participants_kept) +
-               " participants, Wilson 95% CI)";
+               (r.participants_kept == 1 ? " participant" : " participants") +
+               "; whiskers: Wilson 95% CI of the left-hand method)";
   for (const auto& row : r.rows)
     plot.bars.push_back({row.method_a + " vs " + row.method_b + ": " + row.question_text, row.method_a,
                          row.method_b, row.judgements ? row.pct_a : 50.0, 100 * row.ci_a.lo, 100 * row.ci_a.hi});

@@ -25,7 +25,7 @@ const args = {};
 for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, '')] = process.argv[i + 1];
 for (const k of ['cli', 'work', 'mesh']) if (!args[k]) { console.error('study_e2e: --' + k + ' is required'); process.exit(1); }
 const CHROMIUM = process.env.CODETALKER_CHROMIUM || '/usr/bin/chromium';
-const MIN_DURATION = 6;       // seconds: participant 1 takes longer, participant 2 less
+const MIN_DURATION = 10;      // seconds: participant 1 takes longer, participant 2 less
 const CLIPS = 3, FRAMES = 30;  // 1 s videos at 30 fps
 
 function unavailable(what) {
