@@ -86,17 +86,6 @@ const char* mime_of(const std::string& name) {
   return "application/octet-stream";
 }
 
-std::string hash_hex(const std::string& s) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
-}
-
 void send_json(httplib::Response& res, int status, const json& body) {
   res.status = status;
   res.set_header("Cache-Control", "no-store");
@@ -212,7 +201,7 @@ struct StudyServer::Impl {
     for (const auto& p : study.pairs) {
       pairs[p.id] = &p;
       for (const StudyVideo* v : {&p.a, &p.b}) {
-        const std::string url = "/media/" + hash_hex(study.fingerprint() + '\n' + v->video) +
+        const std::string url = "/media/" + fnv1a_hex(study.fingerprint() + '\n' + v->video) +
                                 fs::path(v->video).extension().string();
         urls[v->video] = url;
         media[url] = {study.video_path(*v), mime_of(v->video)};

@@ -31,6 +31,17 @@ std::string default_instructions() {
          "the questions by choosing the left or the right face. There are no right or wrong answers.";
 }
 
+std::string fnv1a_hex(const std::string& s) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
 std::string Study::video_path(const StudyVideo& v) const { return (fs::path(dir) / v.video).string(); }
 
 std::string Study::fingerprint() const {
@@ -48,14 +59,7 @@ std::string Study::fingerprint() const {
     add(p.b.method);
     add(p.b.video);
   }
-  uint64_t h = 1469598103934665603ull;  // FNV-1a 64
-  for (unsigned char c : canon) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
+  return fnv1a_hex(canon);
 }
 
 namespace {

@@ -34,6 +34,9 @@ struct Study {
   std::string fingerprint() const;
 };
 
+// 64-bit FNV-1a of `s` as 16 lower-case hex digits (identifiers, not security).
+std::string fnv1a_hex(const std::string& s);
+
 // The paper's two questions and instructions (the defaults of make_study).
 std::vector<std::string> default_questions();
 std::string default_instructions();
