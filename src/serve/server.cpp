@@ -323,6 +323,12 @@ struct StudyServer::Impl {
     }
     const int threads = std::max(1, options.threads), queued = std::max(1, options.max_queued);
     http.new_task_queue = [threads, queued] { return new BoundedPool(threads, queued); };
+    // httplib's default also sets SO_REUSEPORT, which would let a second server (with another
+    // database) share the port and silently take half the participants: SO_REUSEADDR only.
+    http.set_socket_options([](socket_t sock) {
+      int yes = 1;
+      ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+    });
     http.set_payload_max_length(options.max_body);
     http.set_read_timeout(options.read_timeout_s, 0);
     http.set_write_timeout(options.write_timeout_s, 0);

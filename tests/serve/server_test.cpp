@@ -359,6 +359,14 @@ TEST(StudyServer, ParticipantLimit) {
   EXPECT_EQ(api.post("/api/participants", json::object()).status, 503);
 }
 
+TEST(StudyServer, SecondServerOnTheSamePortIsRefused) {
+  Fixture f("serve_port", 1);
+  serve::ServerOptions o;
+  o.port = f.port;
+  serve::StudyServer second(f.study, f.dir + "/other.sqlite", o);
+  EXPECT_THROW(second.bind(), Error);
+}
+
 TEST(StudyServer, DefaultHostIsLoopback) { EXPECT_EQ(serve::ServerOptions{}.host, "127.0.0.1"); }
 
 #ifdef CODETALKER_CLI
