@@ -91,6 +91,7 @@ Command study_command() {
             auto a = std::make_shared<StudyArgs>();
             auto action = std::make_shared<std::function<int()>>();
             sub.require_subcommand(1);
+            sub.fallthrough();  // -q after make/serve/report reaches the study command
             CLI::App* make = sub.add_subcommand("make", "Render video pairs of two methods and write study.yaml");
             make->add_option("--a", a->make.a_dir, "Predictions of method A (<clip>.npy)")->required();
             make->add_option("--b", a->make.b_dir, "Predictions of method B (same file names)")->required();
@@ -116,7 +117,7 @@ Command study_command() {
             srv->add_option("--port", a->server.port, "Port (0 = any free one, printed)")->capture_default_str()
                 ->check(CLI::Range(0, 65535));
             srv->add_option("--db", a->db, "SQLite database (created if missing)")->capture_default_str();
-            srv->add_option("--threads", a->server.threads, "Request workers")->capture_default_str()->check(CLI::Range(1, 256));
+            srv->add_option("--workers", a->server.threads, "Request worker threads")->capture_default_str()->check(CLI::Range(1, 256));
             srv->add_option("--max-participants", a->server.max_participants, "Refuse new participants beyond this")
                 ->capture_default_str()->check(CLI::Range(int64_t(1), int64_t(100000000)));
             srv->add_flag("--log", a->access_log, "Print one line per request on stderr (tokens are not logged)");

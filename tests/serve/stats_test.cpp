@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "codetalker/eval/plot.h"
 #include "codetalker/eval/stats.h"
 #include "codetalker/io/error.h"
 #include "codetalker/serve/report.h"
@@ -136,6 +137,21 @@ TEST(StudyReport, AnalysisUndoesPlacementAndFilters) {
   const std::string text((std::istreambuf_iterator<char>(md)), std::istreambuf_iterator<char>());
   EXPECT_NE(text.find("| Alpha | Beta | Comparing the lips"), std::string::npos) << text;
   EXPECT_NE(text.find("80.0%"), std::string::npos) << text;
+}
+
+TEST(StudyReport, PreferencePlotRefusesBadInput) {
+  const std::string dir = test::temp_dir("study_plot");
+  eval::PreferencePlot p;
+  EXPECT_THROW(eval::write_preference_plot(dir + "/empty.png", p), Error);
+  p.bars.push_back({"q", "A", "B", 120.0, 0.0, 100.0});
+  EXPECT_THROW(eval::write_preference_plot(dir + "/bad.png", p), Error);
+  EXPECT_FALSE(std::filesystem::exists(dir + "/bad.png"));
+  p.bars[0].pct_a = 70;
+  EXPECT_THROW(eval::write_preference_plot(dir + "/chart.pdf", p), Error);
+  eval::write_preference_plot(dir + "/chart.svg", p);
+  std::ifstream svg(dir + "/chart.svg");
+  const std::string text((std::istreambuf_iterator<char>(svg)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("<svg"), std::string::npos);
 }
 
 TEST(StudyFile, RoundTripAndValidation) {
