@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 SECONDS_PER_TARGET=${1:-60}
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(fuzz_npy fuzz_ply fuzz_pickle fuzz_checkpoint fuzz_safetensors fuzz_yaml)
+[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(fuzz_npy fuzz_ply fuzz_pickle fuzz_checkpoint fuzz_safetensors fuzz_yaml fuzz_audio fuzz_overrides
+                                   fuzz_prepare_vocaset)
 
 CC=clang CXX=clang++ cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCODETALKER_WITH_TORCH=OFF -DCODETALKER_FUZZ=ON >/dev/null
@@ -17,13 +18,15 @@ mkdir -p build-fuzz/artifacts
 status=0
 for t in "${TARGETS[@]}"; do
   seeds=tests/fuzz/seeds/${t#fuzz_}
+  regressions=tests/fuzz/regressions/${t#fuzz_}
+  [ -d "$regressions" ] || regressions=
   corpus=build-fuzz/corpus/$t
   mkdir -p "$corpus"
   echo "== $t: ${SECONDS_PER_TARGET}s"
   rc=0
   UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ASAN_OPTIONS=detect_leaks=1 \
     "build-fuzz/tests/$t" -max_total_time="$SECONDS_PER_TARGET" -max_len=65536 -rss_limit_mb=2048 -timeout=10 \
-    -artifact_prefix=build-fuzz/artifacts/"$t"- -print_final_stats=1 "$corpus" "$seeds" >"build-fuzz/$t.log" 2>&1 || rc=$?
+    -artifact_prefix=build-fuzz/artifacts/"$t"- -print_final_stats=1 "$corpus" "$seeds" ${regressions:+"$regressions"} >"build-fuzz/$t.log" 2>&1 || rc=$?
   grep -E "^(#[0-9]+ +DONE|stat::number_of_executed_units|stat::peak_rss_mb)" "build-fuzz/$t.log" || true
   if [ $rc -ne 0 ]; then echo "!! $t exited $rc: see build-fuzz/$t.log and build-fuzz/artifacts/"; status=1; fi
 done

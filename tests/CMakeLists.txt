@@ -60,15 +60,40 @@ if(CODETALKER_WITH_TORCH)
   endif()
 endif()
 
-# libFuzzer targets (clang only): cmake -DCODETALKER_FUZZ=ON -DCMAKE_CXX_COMPILER=clang++
 option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
+# The fuzz targets' entry points replay their seed corpus and every past finding
+# (fuzz/regressions/<target>/) in the normal build: one ctest per target.
+file(GLOB FUZZ_SOURCES CONFIGURE_DEPENDS fuzz/fuzz_*.cpp)
+foreach(src ${FUZZ_SOURCES})
+  if(CODETALKER_FUZZ)
+    break()  # the instrumented build runs them under libFuzzer instead (scripts/fuzz.sh)
+  endif()
+  get_filename_component(name ${src} NAME_WE)
+  string(REPLACE "fuzz_" "" corpus ${name})
+  add_executable(${name}_replay ${src} fuzz/replay_main.cpp)
+  target_compile_options(${name}_replay PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(${name}_replay PRIVATE codetalker_io)
+  set(inputs "")
+  foreach(dir seeds regressions)
+    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/${dir}/${corpus})
+      list(APPEND inputs ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/${dir}/${corpus})
+    endif()
+  endforeach()
+  if(inputs)
+    # Bounded like an attacker's file must be: 4 GiB of address space, 120 s.
+    add_test(NAME fuzz_replay.${corpus}
+             COMMAND sh -c "ulimit -v 4194304 && exec \"$0\" \"$@\"" $<TARGET_FILE:${name}_replay> ${inputs})
+    set_tests_properties(fuzz_replay.${corpus} PROPERTIES TIMEOUT 120)
+  endif()
+endforeach()
+
+# libFuzzer targets (clang only): cmake -DCODETALKER_FUZZ=ON -DCMAKE_CXX_COMPILER=clang++
 if(CODETALKER_FUZZ)
   # Instrument the parsers themselves (coverage feedback + ASan/UBSan), not just the harnesses.
   target_compile_options(codetalker_io PRIVATE -g -fsanitize=fuzzer-no-link,address,undefined)
   # Lets the checkpoint reader skip zip CRCs so mutations reach data.pkl (never in normal builds).
   target_compile_definitions(codetalker_io PRIVATE FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION)
   target_link_options(codetalker_io INTERFACE -fsanitize=address,undefined)
-  file(GLOB FUZZ_SOURCES CONFIGURE_DEPENDS fuzz/fuzz_*.cpp)
   foreach(src ${FUZZ_SOURCES})
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
