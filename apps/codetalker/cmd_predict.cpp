@@ -22,6 +22,8 @@ struct PredictArgs {
   double style_weight = 1.0;
   std::string mode = "exact";
   int64_t window = 32;
+  double temperature = 0, top_p = 1;
+  uint64_t seed = 0;
   TemplateArgs face;
   std::vector<std::string> overrides;
 };
@@ -67,6 +69,14 @@ Command predict_command() {
             sub.add_option("--window", a->window, "Window/cached modes: stage-I frames seen inside the loop")
                 ->check(CLI::PositiveNumber)
                 ->capture_default_str();
+            sub.add_option("--temperature", a->temperature,
+                           "Decoder ce: sample codes from softmax(logits/T) (0 = greedy)")
+                ->check(CLI::NonNegativeNumber)
+                ->capture_default_str();
+            sub.add_option("--top-p", a->top_p, "Decoder ce sampling: keep the smallest set of codes with mass >= P")
+                ->check(CLI::Range(0.0, 1.0))
+                ->capture_default_str();
+            sub.add_option("--seed", a->seed, "Decoder ce sampling: random seed")->capture_default_str();
             sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
             sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render use (default: --template)");
@@ -85,6 +95,9 @@ Command predict_command() {
                         : a->mode == "reference" ? EngineMode::Reference
                                                  : EngineMode::Exact;
               ao.window = a->window;
+              ao.temperature = a->temperature;
+              ao.top_p = a->top_p;
+              ao.seed = a->seed;
               Animator anim(ao);
               Progress progress("predict", 0, "frames", g.quiet);
               auto tmpl = a->face.load();

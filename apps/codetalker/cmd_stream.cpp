@@ -77,6 +77,9 @@ Command stream_command() {
               if (a->checkpoint.empty() && cfg.has("model_path") && !cfg.is_null("model_path"))
                 a->checkpoint = cfg.get_string("model_path");
               if (a->checkpoint.empty()) throw Error("no stage-II checkpoint: --checkpoint or model_path in the config");
+              if (stage2_decoder(cfg) != StageIIDecoder::Regression)
+                throw Error("stream does not support decoder ce (" + a->cfg.path +
+                            "): its frames come from the non-causal stage-I decode of all codes; use predict");
               CodeTalker model = load_codetalker(cfg, {a->checkpoint, a->vqvae, a->wav2vec2});
               model->eval();
               Style style{condition_index(cfg, a->condition), std::nullopt, 1.0};

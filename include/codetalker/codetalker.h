@@ -33,6 +33,13 @@ struct AnimatorOptions {
   std::vector<std::string> overrides;  // KEY VALUE pairs applied to the config
   EngineMode mode = EngineMode::Exact;
   int64_t window = 32;  // EngineMode::Window / Cached: stage-I frames seen inside the loop
+  // Configs with `decoder ce` (Table 3's classifier, docs/CE_DECODER.md): Exact and Reference both
+  // run its KV-cached decoding (Window/Cached → Error). temperature 0 = greedy; > 0 samples
+  // from the tempered top-p nucleus with a generator seeded by `seed`. Regression models: Error
+  // unless temperature 0 and top_p 1.
+  double temperature = 0.0;
+  double top_p = 1.0;
+  uint64_t seed = 0;
 };
 
 struct Animation {

@@ -201,6 +201,9 @@ void register_extra_keys(io::Config& cfg) {
   cfg.declare("max_steps", io::ConfigType::Int, io::ConfigValue::of_int(0));             // stop after N optimizer steps
   cfg.declare("dropout", io::ConfigType::Float, io::ConfigValue::none());                // override every dropout p
   cfg.declare("instance_norm", io::ConfigType::Bool, io::ConfigValue::of_bool(true));    // false: Table 2 "w/o IN"
+  // Stage-II decoder: regression (CodeTalker) or ce (Table 3's cross-entropy variant), and its CE weight.
+  cfg.declare("decoder", io::ConfigType::String, io::ConfigValue::of_string("regression"), "PREDICTOR");
+  cfg.declare("ce_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
 }
 
 std::vector<int64_t> collect_code_indices(const io::Config& cfg, const std::string& checkpoint, data::Split split,

@@ -4,6 +4,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 
 #include "codetalker/data/dataset.h"
@@ -58,15 +59,46 @@ int64_t condition_index(const io::Config& cfg, const std::string& subject) {
   throw Error("unknown condition subject '" + subject + "': the model was trained on " + list);
 }
 
-CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
-  const std::string w2v = resolve_config_path(
-      cfg, !paths.wav2vec2.empty() ? paths.wav2vec2 : cfg.get_string("wav2vec2model_path", ""));
-  const std::string vq = resolve_config_path(
-      cfg, !paths.vqvae.empty() ? paths.vqvae : cfg.get_string("vqvae_pretrained_path", ""));
-  if (vq.empty() || !fs::exists(vq))
-    throw FormatError(cfg.source(), "stage-I checkpoint not found: '" + vq + "' (vqvae_pretrained_path or --vqvae)");
-  CodeTalker m(codetalker_config_from(cfg, fs::is_directory(w2v) ? w2v : std::string()));
-  load_state_dict(*m->autoencoder, read_state_dict_file(vq), vq);
+StageIIDecoder stage2_decoder(const io::Config& cfg) {
+  const std::string d = cfg.get_string("decoder", "regression");
+  if (d == "regression") return StageIIDecoder::Regression;
+  if (d == "ce") return StageIIDecoder::CE;
+  throw FormatError(cfg.source(), "unknown decoder '" + d + "' (valid: regression, ce)");
+}
+
+const char* decoder_name(StageIIDecoder d) { return d == StageIIDecoder::CE ? "ce" : "regression"; }
+
+CEWeights ce_weights_from(const io::Config& cfg) {
+  CEWeights w;
+  w.ce = cfg.get_double("ce_weight", 1.0);
+  w.reg = cfg.get_double("reg_weight", 1.0);
+  w.motion = cfg.get_double("motion_weight", 1.0);
+  if (w.ce == 0 && w.reg == 0 && w.motion == 0)
+    throw FormatError(cfg.source(), "decoder ce: ce_weight, reg_weight and motion_weight are all 0");
+  return w;
+}
+
+namespace {
+
+struct ResolvedPaths {
+  std::string w2v, vq;
+};
+
+ResolvedPaths resolve_stage2_paths(const io::Config& cfg, const StageIIPaths& paths) {
+  ResolvedPaths r;
+  r.w2v = resolve_config_path(cfg, !paths.wav2vec2.empty() ? paths.wav2vec2 : cfg.get_string("wav2vec2model_path", ""));
+  r.vq = resolve_config_path(cfg, !paths.vqvae.empty() ? paths.vqvae : cfg.get_string("vqvae_pretrained_path", ""));
+  if (r.vq.empty() || !fs::exists(r.vq))
+    throw FormatError(cfg.source(), "stage-I checkpoint not found: '" + r.vq + "' (vqvae_pretrained_path or --vqvae)");
+  return r;
+}
+
+// Either decoder: the stage-I weights into `autoencoder.*`, then the stage-II checkpoint
+// (without autoencoder.*) or the wav2vec2 folder's weights.
+void load_stage2_weights(torch::nn::Module& model, VQAutoEncoder& autoencoder, Wav2Vec2Model& audio_encoder,
+                         const io::Config& cfg, const ResolvedPaths& r, const StageIIPaths& paths) {
+  const std::string& w2v = r.w2v;
+  load_state_dict(*autoencoder, read_state_dict_file(r.vq), r.vq);
   if (!paths.stage2.empty()) {
     // The released save omits autoencoder.*: every other key must be there.
     NamedArrays arrays;
@@ -79,16 +111,44 @@ CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
     for (auto& kv : canonical_wav2vec2_keys(audio)) arrays.emplace_back("audio_encoder." + kv.first, kv.second);
     LoadOptions opts;
     opts.ignore_prefixes = {"autoencoder."};
-    load_state_dict(*m, arrays, paths.stage2, opts);
+    try {
+      load_state_dict(model, arrays, paths.stage2, opts);
+    } catch (const FormatError& e) {
+      const std::string what = e.what();
+      if (what.find("missing key") == std::string::npos && what.find("unexpected key") == std::string::npos) throw;
+      throw FormatError("", what + "; the config selects decoder " + decoder_name(stage2_decoder(cfg)) +
+                                ": was the checkpoint trained with the other decoder (key `decoder` in " +
+                                cfg.source() + ")?");
+    }
   } else {
     if (!fs::is_directory(w2v))
       throw FormatError(cfg.source(), "wav2vec2 folder not found: '" + w2v + "' (wav2vec2model_path or --wav2vec2)");
     if (fs::exists(fs::path(w2v) / "model.safetensors") || fs::exists(fs::path(w2v) / "pytorch_model.bin"))
-      load_wav2vec2_weights(m->audio_encoder, read_hf_weights(w2v), w2v);
+      load_wav2vec2_weights(audio_encoder, read_hf_weights(w2v), w2v);
     else  // an architecture-only folder (e.g. config/synth/wav2vec2): train the speech encoder from scratch
       std::fprintf(stderr, "note: %s has no weights: the wav2vec2 encoder starts from random initialisation\n",
                    w2v.c_str());
   }
+}
+
+}  // namespace
+
+CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
+  if (stage2_decoder(cfg) != StageIIDecoder::Regression)
+    throw FormatError(cfg.source(), "decoder ce is not supported here, only decoder regression (train, test and "
+                                    "predict support decoder ce; library: load_codetalker_ce)");
+  const ResolvedPaths r = resolve_stage2_paths(cfg, paths);
+  CodeTalker m(codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string()));
+  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
+  return m;
+}
+
+CodeTalkerCE load_codetalker_ce(const io::Config& cfg, const StageIIPaths& paths) {
+  if (stage2_decoder(cfg) != StageIIDecoder::CE)
+    throw FormatError(cfg.source(), "this config selects decoder regression: use load_codetalker");
+  const ResolvedPaths r = resolve_stage2_paths(cfg, paths);
+  CodeTalkerCE m(codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string()));
+  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
   return m;
 }
 
@@ -104,77 +164,66 @@ StageIISample load_sample(const data::Dataset& ds, const data::Sample& s) {
   return {audio, to_tensor(ds.template_of(s.subject)).unsqueeze(0), to_tensor(ds.load_vertices(s)).unsqueeze(0)};
 }
 
-NamedArrays stage2_state(CodeTalker& m) {
+NamedArrays stage2_state(torch::nn::Module& m) {
   NamedArrays out;
-  for (auto& kv : state_dict(*m))
+  for (auto& kv : state_dict(m))
     if (kv.first.rfind("autoencoder.", 0) != 0) out.push_back(std::move(kv));  // as save_checkpoint(stage=2)
   return out;
 }
 
-}  // namespace
+// The loss of one sample for one condition; fills the values to log ("loss" first among them).
+using Stage2Loss = std::function<torch::Tensor(const StageIISample&, int64_t condition, StepLog&)>;
 
-void train_stage2(const io::Config& cfg, const RunOptions& opts) {
-  data::Dataset ds(dataset_spec_from(cfg));
+// The released train_pred.py loop for either decoder: Adam on the trainable parameters,
+// validation = the mean logged values over the val split (unseen subjects: every condition).
+void run_stage2_training(const io::Config& cfg, const RunOptions& opts, const data::Dataset& ds,
+                         torch::nn::Module& model, int64_t vertice_dim, const Stage2Loss& loss_of) {
   const auto& train = ds.samples(data::Split::Train);
-  if (train.empty()) throw FormatError(ds.spec().data_root, "no training sequences found for train_subjects");
-  torch::manual_seed(static_cast<uint64_t>(cfg.get_int("manual_seed", 131)));
-  StageIIPaths paths;
-  const std::string weight = cfg.has("weight") && !cfg.is_null("weight") ? cfg.get_string("weight") : "";
-  paths.stage2 = weight;
-  CodeTalker model = load_codetalker(cfg, paths);
-  if (ds.vertex_dim() != model->config().vertice_dim)
-    throw FormatError(cfg.source(), "vertice_dim is " + std::to_string(model->config().vertice_dim) +
+  if (ds.vertex_dim() != vertice_dim)
+    throw FormatError(cfg.source(), "vertice_dim is " + std::to_string(vertice_dim) +
                                         " but the dataset templates have " + std::to_string(ds.vertex_dim()));
   std::vector<torch::Tensor> trainable;
-  for (auto& p : model->parameters())
+  for (auto& p : model.parameters())
     if (p.requires_grad()) trainable.push_back(p);
   torch::optim::Adam optimizer(trainable, torch::optim::AdamOptions(cfg.get_double("base_lr")));
-  const double mw = cfg.get_double("motion_weight", 1.0), rw = cfg.get_double("reg_weight", 1.0);
 
   TrainLoop loop(cfg, opts.quiet);
   LoadOptions frozen;
   frozen.ignore_prefixes = {"autoencoder."};  // the frozen stage I comes from vqvae_pretrained_path
-  loop.resume_if_asked(*model, optimizer, frozen);
+  loop.resume_if_asked(model, optimizer, frozen);
   loop.run(
-      *model, optimizer, static_cast<int64_t>(train.size()),
+      model, optimizer, static_cast<int64_t>(train.size()),
       [&](int64_t i, StepLog& log) {
         const auto& s = train[static_cast<size_t>(i)];
-        auto x = load_sample(ds, s);
-        StageIILosses l;
-        auto loss = model->loss(x.audio, x.tmpl, x.vertices, ds.train_index(s.subject), mw, rw, &l);
+        auto loss = loss_of(load_sample(ds, s), ds.train_index(s.subject), log);
         optimizer.zero_grad();
         loss.backward();
         optimizer.step();
-        log = {{"loss", l.loss}, {"loss_motion", l.loss_motion}, {"loss_reg", l.loss_reg}};
       },
       [&](StepLog& log) {
         torch::NoGradGuard ng;
-        double sum = 0;
+        StepLog sum;
         int64_t n = 0;
         for (const auto& s : ds.samples(data::Split::Val)) {
           auto x = load_sample(ds, s);
           for (int c : ds.conditions_for(s.subject)) {  // seen subject: itself; unseen: every condition
-            StageIILosses l;
-            model->loss(x.audio, x.tmpl, x.vertices, c, mw, rw, &l);
-            sum += l.loss;
+            StepLog l;
+            loss_of(x, c, l);
+            for (const auto& kv : l) sum[kv.first] += kv.second;
             ++n;
           }
         }
-        log = {{"loss", n ? sum / static_cast<double>(n) : 0.0}, {"evaluations", static_cast<double>(n)}};
+        log = {{"loss", 0.0}};
+        for (const auto& kv : sum) log[kv.first] = kv.second / static_cast<double>(n);
+        log["evaluations"] = static_cast<double>(n);
       },
       [&](const std::string& path) { write_state_dict_file(path, stage2_state(model)); });
 }
 
-int64_t test_stage2(const io::Config& cfg, const RunOptions& opts) {
-  const std::string model_path = resolve_config_path(cfg, cfg.get_string("model_path", ""));
+// `test` for either decoder: <save_folder>/<stem>_condition_<subject>.npy for the test split.
+int64_t run_stage2_test(const io::Config& cfg, const RunOptions& opts, const data::Dataset& ds,
+                        const std::function<torch::Tensor(const StageIISample&, int64_t condition)>& predict) {
   const std::string out_dir = cfg.get_string("save_folder", "");
-  if (model_path.empty()) throw FormatError(cfg.source(), "test needs model_path (pass: model_path FILE)");
-  if (out_dir.empty()) throw FormatError(cfg.source(), "test needs save_folder (pass: save_folder DIR)");
-  data::Dataset ds(dataset_spec_from(cfg));
-  StageIIPaths paths;
-  paths.stage2 = model_path;
-  CodeTalker model = load_codetalker(cfg, paths);
-  model->eval();
   torch::NoGradGuard ng;
   fs::create_directories(out_dir);
   const auto& test = ds.samples(data::Split::Test);
@@ -185,7 +234,7 @@ int64_t test_stage2(const io::Config& cfg, const RunOptions& opts) {
   for (const auto& s : test) {
     auto x = load_sample(ds, s);
     for (int c : ds.conditions_for(s.subject)) {
-      auto pred = model->predict(x.audio, x.tmpl, {c, std::nullopt, 1.0});
+      auto pred = predict(x, c);
       const std::string name = s.stem + "_condition_" + subjects[static_cast<size_t>(c)] + ".npy";
       io::write_npy((fs::path(out_dir) / name).string(), from_tensor(pred));
       progress.update(++written);
@@ -193,6 +242,65 @@ int64_t test_stage2(const io::Config& cfg, const RunOptions& opts) {
   }
   progress.finish();
   return written;
+}
+
+}  // namespace
+
+void train_stage2(const io::Config& cfg, const RunOptions& opts) {
+  const StageIIDecoder decoder = stage2_decoder(cfg);  // an unknown decoder fails before anything runs
+  const CEWeights cw = decoder == StageIIDecoder::CE ? ce_weights_from(cfg) : CEWeights{};
+  data::Dataset ds(dataset_spec_from(cfg));
+  if (ds.samples(data::Split::Train).empty())
+    throw FormatError(ds.spec().data_root, "no training sequences found for train_subjects");
+  torch::manual_seed(static_cast<uint64_t>(cfg.get_int("manual_seed", 131)));
+  StageIIPaths paths;
+  const std::string weight = cfg.has("weight") && !cfg.is_null("weight") ? cfg.get_string("weight") : "";
+  paths.stage2 = weight;
+  if (decoder == StageIIDecoder::CE) {
+    CodeTalkerCE model = load_codetalker_ce(cfg, paths);
+    run_stage2_training(cfg, opts, ds, *model, model->config().vertice_dim,
+                        [&](const StageIISample& x, int64_t c, StepLog& log) {
+                          CELosses l;
+                          auto loss = model->loss(x.audio, x.tmpl, x.vertices, c, cw, &l);
+                          log = {{"loss", l.loss},           {"ce", l.ce},
+                                 {"accuracy", l.accuracy},   {"loss_reg", l.loss_reg},
+                                 {"loss_motion", l.loss_motion}};
+                          return loss;
+                        });
+    return;
+  }
+  CodeTalker model = load_codetalker(cfg, paths);
+  const double mw = cfg.get_double("motion_weight", 1.0), rw = cfg.get_double("reg_weight", 1.0);
+  run_stage2_training(cfg, opts, ds, *model, model->config().vertice_dim,
+                      [&](const StageIISample& x, int64_t c, StepLog& log) {
+                        StageIILosses l;
+                        auto loss = model->loss(x.audio, x.tmpl, x.vertices, c, mw, rw, &l);
+                        log = {{"loss", l.loss}, {"loss_motion", l.loss_motion}, {"loss_reg", l.loss_reg}};
+                        return loss;
+                      });
+}
+
+int64_t test_stage2(const io::Config& cfg, const RunOptions& opts) {
+  const StageIIDecoder decoder = stage2_decoder(cfg);
+  const std::string model_path = resolve_config_path(cfg, cfg.get_string("model_path", ""));
+  const std::string out_dir = cfg.get_string("save_folder", "");
+  if (model_path.empty()) throw FormatError(cfg.source(), "test needs model_path (pass: model_path FILE)");
+  if (out_dir.empty()) throw FormatError(cfg.source(), "test needs save_folder (pass: save_folder DIR)");
+  data::Dataset ds(dataset_spec_from(cfg));
+  StageIIPaths paths;
+  paths.stage2 = model_path;
+  if (decoder == StageIIDecoder::CE) {  // greedy decoding
+    CodeTalkerCE model = load_codetalker_ce(cfg, paths);
+    model->eval();
+    return run_stage2_test(cfg, opts, ds, [&](const StageIISample& x, int64_t c) {
+      return model->predict(x.audio, x.tmpl, {c, std::nullopt, 1.0});
+    });
+  }
+  CodeTalker model = load_codetalker(cfg, paths);
+  model->eval();
+  return run_stage2_test(cfg, opts, ds, [&](const StageIISample& x, int64_t c) {
+    return model->predict(x.audio, x.tmpl, {c, std::nullopt, 1.0});
+  });
 }
 
 }  // namespace codetalker

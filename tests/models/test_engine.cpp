@@ -14,6 +14,7 @@
 #include "codetalker/train/stage2.h"
 #include "golden_cases.h"
 #include "test_support.h"
+#include "tiny_dataset.h"
 
 using namespace codetalker;
 
@@ -124,29 +125,7 @@ TEST(EngineModes, ParseAndName) {
   EXPECT_THROW(infer::parse_mode("fast"), Error);
 }
 
-CodeTalkerConfig small_config(Variant dataset = Variant::Vocaset) {
-  CodeTalkerConfig c;
-  c.dataset = dataset;
-  c.feature_dim = 32;
-  c.vertice_dim = 30;
-  c.num_layers = 1;
-  c.n_head = 4;
-  c.n_subjects = 2;
-  c.vq.in_dim = 30;
-  c.vq.hidden_size = 32;
-  c.vq.num_hidden_layers = 1;
-  c.vq.num_attention_heads = 4;
-  c.vq.intermediate_size = 48;
-  c.vq.face_quan_num = 4;
-  c.vq.zquant_dim = 8;
-  c.vq.n_embed = 16;
-  c.wav2vec2.hidden_size = 16;
-  c.wav2vec2.num_hidden_layers = 1;
-  c.wav2vec2.num_attention_heads = 2;
-  c.wav2vec2.intermediate_size = 32;
-  c.wav2vec2.conv_dim = std::vector<int64_t>(7, 16);
-  return c;
-}
+CodeTalkerConfig small_config(Variant dataset = Variant::Vocaset) { return test::small_stage2_config(dataset); }
 
 // The window decode cross-fades overlapping windows: with codes whose decode is
 // the same in every window (a constant clip), the result equals the full decode.

@@ -38,9 +38,16 @@ torch::Tensor periodic_positional_table(int64_t d, int64_t period, int64_t max_l
 
 // Self-attention bias (n_head, T, T): 0 / −inf causal mask plus slope_h·(−floor((i−j)/period))
 // for j ≤ i, slopes 2^(−8(h+1)/n) for a power-of-two n (0.25, 0.0625, … for 4 heads). Any T.
-torch::Tensor biased_causal_mask(int64_t n_head, int64_t T, int64_t period);
+// row0 > 0: only rows row0..T−1 (n_head, T−row0, T), as the full mask holds them (incremental decoding).
+torch::Tensor biased_causal_mask(int64_t n_head, int64_t T, int64_t period, int64_t row0 = 0);
 // Cross-attention mask (T, S), true = blocked: VOCASET frame i sees audio step i, BIWI 2i and 2i+1.
-torch::Tensor alignment_mask(Variant dataset, int64_t T, int64_t S);
+// row0 > 0: only rows row0..T−1.
+torch::Tensor alignment_mask(Variant dataset, int64_t T, int64_t S, int64_t row0 = 0);
+
+// Projected keys and values (B, heads, S, hd) of an attention's key/value rows.
+struct AttentionKV {
+  torch::Tensor k, v;
+};
 
 // PyTorch nn.MultiheadAttention (batch_first, packed in_proj, float/bool masks).
 class MultiheadAttentionImpl : public torch::nn::Module {
@@ -48,6 +55,9 @@ class MultiheadAttentionImpl : public torch::nn::Module {
   MultiheadAttentionImpl(int64_t dim, int64_t heads, double dropout);
   // mask: (T,S) or (heads,T,S) float (added) or bool (true = blocked).
   torch::Tensor forward(const torch::Tensor& q, const torch::Tensor& kv, const torch::Tensor& mask);
+  // forward() in two parts, for key/value caches: project_kv(kv), then attend(q, keys/values, mask).
+  AttentionKV project_kv(const torch::Tensor& kv);
+  torch::Tensor attend(const torch::Tensor& q, const AttentionKV& kv, const torch::Tensor& mask);
   torch::Tensor in_proj_weight, in_proj_bias;
   torch::nn::Linear out_proj{nullptr};
   int64_t heads;
@@ -55,18 +65,60 @@ class MultiheadAttentionImpl : public torch::nn::Module {
 };
 TORCH_MODULE(MultiheadAttention);
 
+// Incremental decoding state of one decoder layer: the self-attention keys/values of the rows
+// decoded so far and the memory's keys/values (projected once).
+struct DecoderLayerCache {
+  AttentionKV self, memory;  // self: buffers with room to grow, rows [0, rows) in use
+  int64_t rows = 0;
+};
+
 // nn.TransformerDecoderLayer(batch_first=True): post-norm, ReLU FFN.
 class DecoderLayerImpl : public torch::nn::Module {
  public:
   DecoderLayerImpl(int64_t dim, int64_t heads, int64_t ffn, double dropout);
+  // With a cache, x holds the new rows only: they attend to the cached rows and themselves
+  // (tgt_mask: the mask rows of the new rows over all rows), and their keys/values are appended.
   torch::Tensor forward(torch::Tensor x, const torch::Tensor& memory, const torch::Tensor& tgt_mask,
-                        const torch::Tensor& memory_mask);
+                        const torch::Tensor& memory_mask, DecoderLayerCache* cache = nullptr);
   MultiheadAttention self_attn{nullptr}, multihead_attn{nullptr};
   torch::nn::Linear linear1{nullptr}, linear2{nullptr};
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr}, norm3{nullptr};
   double dropout;
 };
 TORCH_MODULE(DecoderLayer);
+
+// ---- parts every stage-II decoder shares (CodeTalker here, the CE variant in codetalker_ce.h)
+
+// Throws Error when F is not divisible by n_head, period ≤ 0 or vertice_dim ≠ the stage-I in_dim.
+void check_stage2_config(const CodeTalkerConfig& c);
+// Registers "PPE" (buffer pe (1, p·(600//p+1), F) + dropout) and "transformer_decoder" (layers.N)
+// on `owner`, in that order, as the released stage2.py.
+void register_cross_modal_parts(torch::nn::Module& owner, const CodeTalkerConfig& c, torch::Tensor* ppe,
+                                torch::nn::Dropout* ppe_dropout, std::vector<DecoderLayer>* layers);
+// Registers "learnable_style_emb" (n_subjects, F) and the frozen "autoencoder" (no gradients).
+void register_style_and_frozen_stage1(torch::nn::Module& owner, const CodeTalkerConfig& c,
+                                      torch::nn::Embedding* style, VQAutoEncoder* autoencoder);
+// x (1, T, F) + pe[(row0 + k) mod period] for row k (no dropout): the PPE for any length.
+torch::Tensor add_periodic_positions(const torch::Tensor& x, const torch::Tensor& ppe, int64_t period,
+                                     int64_t row0 = 0);
+// The decoder layers over a whole sequence (1, T, F) with the biased causal and alignment masks.
+torch::Tensor run_cross_modal_decoder(const std::vector<DecoderLayer>& layers, const CodeTalkerConfig& c,
+                                      const torch::Tensor& inputs, const torch::Tensor& memory);
+// Decoder memory (1, S, F) = map(encoder(audio)); *frames = the motion frames it covers.
+torch::Tensor speech_memory(Wav2Vec2Model& encoder, torch::nn::Linear& map, Variant dataset,
+                            const torch::Tensor& audio, int64_t frame_num, int64_t* frames);
+// Frames predict() produces for `samples` of 16 kHz audio (0 if too short).
+int64_t stage2_frames_for_samples(const CodeTalkerConfig& c, int64_t samples);
+// Training: BIWI audio shorter than the motion cuts the motion (*vertices) to it, as the original;
+// returns the frame count (Error when none is left).
+int64_t align_motion_to_memory(Variant dataset, const torch::Tensor& memory, torch::Tensor* vertices);
+
+// The template (any shape with V*3 values) as (1, 1, V*3); Error naming both vertex counts otherwise.
+torch::Tensor checked_template(const CodeTalkerConfig& c, const torch::Tensor& tmpl);
+
+struct Style;
+// weight·e(a) + (1−weight)·e(b) from the style table, (1, 1, F); indices checked.
+torch::Tensor style_from_table(const torch::nn::Embedding& table, const Style& s);
 
 struct StageIILosses {
   double loss = 0, loss_motion = 0, loss_reg = 0;
