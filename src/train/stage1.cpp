@@ -204,6 +204,9 @@ void register_extra_keys(io::Config& cfg) {
   // Stage-II decoder: regression (CodeTalker) or ce (Table 3's cross-entropy variant), and its CE weight.
   cfg.declare("decoder", io::ConfigType::String, io::ConfigValue::of_string("regression"), "PREDICTOR");
   cfg.declare("ce_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
+  // Declared so that integer overrides (`reg_weight 0`, Table 3's variants) are accepted as floats.
+  cfg.declare("reg_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
+  cfg.declare("motion_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
 }
 
 std::vector<int64_t> collect_code_indices(const io::Config& cfg, const std::string& checkpoint, data::Split split,

@@ -108,8 +108,17 @@ TEST(CliCEDecoder, TrainTestEvalPredictAndClearErrors) {
   io::Array a = io::read_npy(out + "/pred/SubjTest_TA_sentence22_condition_SubjB_TA.npy");
   EXPECT_EQ(a.shape, (std::vector<int64_t>{35, test::kTinyVerts * 3}));
 
-  // eval reads the predictions as for any model.
-  ASSERT_EQ(test::run_command(cli() + " -q eval --pred " + out + "/pred --gt " + root + "/vertices_npy --subjects " +
+  // eval reads the predictions as for any model (ground truth cut to the 35 predicted frames:
+  // 70 frames at 60 fps).
+  fs::create_directories(root + "/gt35");
+  for (const char* stem : {"SubjTest_TA_sentence21", "SubjTest_TA_sentence22"}) {
+    io::Array g = io::read_npy(root + "/vertices_npy/" + stem + ".npy");
+    std::vector<float> v = g.to_floats();
+    v.resize(static_cast<size_t>(70 * g.shape[1]));
+    io::write_npy(root + "/gt35/" + stem + ".npy", io::Array::from_floats(v, {70, g.shape[1]}));
+  }
+  ASSERT_EQ(test::run_command(cli() + " -q eval --pred " + out + "/pred --gt " + root + "/gt35 --templates " + root +
+                                  "/templates.pkl --subjects " +
                                   "SubjTest_TA --condition SubjA_TA --dataset vocaset --lip-region " + root +
                                   "/regions_lve.txt --upper-region " + root + "/regions_fdd.txt",
                               &log),

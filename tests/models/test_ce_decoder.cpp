@@ -23,6 +23,7 @@ CodeTalkerConfig tiny_config() {
   CodeTalkerConfig c = test::small_stage2_config();
   c.feature_dim = kF;
   c.vertice_dim = c.vq.in_dim = kV3;
+  c.vq.hidden_size = kH * kC;  // stage I (VOCASET layout): H·C = D
   c.period = 4;
   c.num_layers = 2;
   c.dropout = c.vq.dropout = 0;
@@ -175,8 +176,9 @@ TEST(CEDecoder, EachLossVariantSendsGradientsOnlyWhereItShould) {
     EXPECT_TRUE(std::isfinite(l.loss));
     std::map<std::string, torch::Tensor> g;
     for (auto& kv : m->named_parameters()) {
-      if (kv.key().rfind("autoencoder.", 0) == 0)
+      if (kv.key().rfind("autoencoder.", 0) == 0) {
         EXPECT_FALSE(kv.value().grad().defined()) << "frozen stage I got a gradient: " << kv.key();
+      }
       g[kv.key()] = kv.value().grad().defined() ? kv.value().grad().clone() : torch::Tensor();
     }
     return std::make_pair(g, l);
@@ -206,8 +208,11 @@ TEST(CEDecoder, EachLossVariantSendsGradientsOnlyWhereItShould) {
   // Only the style of the sample's subject (1) is trained.
   EXPECT_EQ(max_abs(ce.at("learnable_style_emb.weight")[0]), 0.0);
   // The speech encoder's conv feature extractor stays frozen as in CodeTalker.
-  for (auto& kv : ce)
-    if (kv.first.rfind("audio_encoder.feature_extractor.", 0) == 0) EXPECT_FALSE(kv.second.defined()) << kv.first;
+  for (auto& kv : ce) {
+    if (kv.first.rfind("audio_encoder.feature_extractor.", 0) == 0) {
+      EXPECT_FALSE(kv.second.defined()) << kv.first;
+    }
+  }
 }
 
 TEST(CEDecoder, TinyTrainingRunLearnsTheCodesFarBelowLogN) {
