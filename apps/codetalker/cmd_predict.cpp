@@ -63,7 +63,8 @@ Command predict_command() {
             sub.add_option("--mode", a->mode,
                            "Engine: exact (released outputs, fast), window (stage-I window, linear time), "
                            "cached (window with each frame decoded once: constant work per frame, fastest) or "
-                           "reference (the released algorithm as written, slow)")
+                           "reference (the released algorithm as written, slow). Decoder ce: exact and reference both run its "
+                           "KV-cached decoding; window and cached are errors")
                 ->check(CLI::IsMember({"exact", "window", "cached", "reference"}))
                 ->capture_default_str();
             sub.add_option("--window", a->window, "Window/cached modes: stage-I frames seen inside the loop")
