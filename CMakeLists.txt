@@ -50,7 +50,7 @@ target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::
 if(CODETALKER_WITH_TORCH)
   find_package(Torch REQUIRED)
   file(GLOB CODETALKER_SOURCES CONFIGURE_DEPENDS
-    src/nn/*.cpp src/models/*.cpp src/train/*.cpp src/infer/*.cpp src/runtime/*.cpp)
+    src/nn/*.cpp src/models/*.cpp src/train/*.cpp src/infer/*.cpp src/runtime/*.cpp src/experiments/*.cpp)
   add_library(codetalker STATIC ${CODETALKER_SOURCES})
   target_include_directories(codetalker PUBLIC include PRIVATE src)
   target_compile_options(codetalker PRIVATE ${CODETALKER_WARNINGS})

@@ -1,5 +1,3 @@
-#include <unistd.h>
-
 #include <cstdio>
 #include <filesystem>
 
@@ -11,6 +9,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
+#include "checkout.h"
 #include "command.h"
 
 namespace fs = std::filesystem;
@@ -22,15 +21,10 @@ namespace {
 // The folder holding models/ and config/: the working directory, or the
 // checkout the executable was built in (build/codetalker → ..).
 fs::path project_root() {
-  if (fs::exists("models/synth_stage2.pth.tar")) return fs::current_path();
-  char buf[4096];
-  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
-  if (n > 0) {
-    buf[n] = 0;
-    for (fs::path p = fs::path(buf).parent_path(); !p.empty() && p != p.root_path(); p = p.parent_path())
-      if (fs::exists(p / "models/synth_stage2.pth.tar")) return p;
-  }
-  throw Error("bundled model not found (models/synth_stage2.pth.tar): run the demo from the codetalker checkout");
+  fs::path root = checkout_root_with("models/synth_stage2.pth.tar");
+  if (root.empty())
+    throw Error("bundled model not found (models/synth_stage2.pth.tar): run the demo from the codetalker checkout");
+  return root;
 }
 
 }  // namespace

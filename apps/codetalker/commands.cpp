@@ -2,6 +2,8 @@
 
 namespace codetalker::cli {
 
+Command ablate_command();  // cmd_ablate.cpp (declared here, not in command.h, to keep the other commands' objects)
+
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
       demo_command(),      // the bundled model on the bundled face
@@ -16,6 +18,7 @@ const std::vector<Command>& commands() {
       eval_command(),      // LVE, FDD, MVE, reconstruction error
       lipdist_command(),
       codebook_command(),  // code usage / collapse check
+      ablate_command(),    // the supplement's tables (InstanceNorm, CE decoder, codebook sweep)
       render_command(),    // animation -> MP4 with audio
       audio_features_command(),
       bench_command(),     // inference engine timings

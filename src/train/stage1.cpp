@@ -64,9 +64,19 @@ torch::Tensor Stage1Objective::loss(VQAutoEncoder& m, const torch::Tensor& verti
 
 namespace {
 
-// One dataset sample as (1, T, V*3) vertices and (1, V*3) template tensors.
-std::pair<torch::Tensor, torch::Tensor> sample_tensors(const data::Dataset& ds, const data::Sample& s) {
+// One dataset sample as (1, T, V*3) vertices and (1, V*3) template tensors. With
+// quant_factor P the autoencoder codes windows of 2^P frames and its decoder
+// restores a multiple of 2^P frames, so the sequence is cut to one (P = 0: as is);
+// a sequence shorter than one window is an error naming the file.
+std::pair<torch::Tensor, torch::Tensor> sample_tensors(const data::Dataset& ds, const data::Sample& s,
+                                                       const VQConfig& c) {
   auto v = to_tensor(ds.load_vertices(s)).unsqueeze(0);
+  const int64_t window = int64_t(1) << c.quant_factor, frames = v.size(1);
+  if (frames < window)
+    throw FormatError(s.vertices_file, std::to_string(frames) + " frames, shorter than the temporal window of " +
+                                           std::to_string(window) + " frames that quant_factor " +
+                                           std::to_string(c.quant_factor) + " needs");
+  if (frames % window) v = v.slice(1, 0, frames - frames % window);
   auto t = to_tensor(ds.template_of(s.subject)).unsqueeze(0);
   return {v, t};
 }
@@ -109,7 +119,7 @@ void train_stage1(const io::Config& cfg, const RunOptions& opts) {
   loop.run(
       *model, *optimizer, static_cast<int64_t>(train.size()),
       [&](int64_t i, StepLog& log) {
-        auto [v, t] = sample_tensors(ds, train[static_cast<size_t>(i)]);
+        auto [v, t] = sample_tensors(ds, train[static_cast<size_t>(i)], vc);
         Stage1Losses l;
         auto loss = objective.loss(model, v, t, &l);
         optimizer->zero_grad();
@@ -122,7 +132,7 @@ void train_stage1(const io::Config& cfg, const RunOptions& opts) {
         torch::NoGradGuard ng;
         Stage1Losses sum;
         for (const auto& s : val) {
-          auto [v, t] = sample_tensors(ds, s);
+          auto [v, t] = sample_tensors(ds, s, vc);
           Stage1Losses l;
           objective.loss(model, v, t, &l);
           sum.loss += l.loss, sum.rec_loss += l.rec_loss, sum.quant_loss += l.quant_loss;
@@ -151,7 +161,7 @@ ReconstructionReport test_stage1(const io::Config& cfg, const RunOptions& opts) 
   double l1 = 0, se = 0, l2 = 0;
   Progress progress("test", static_cast<int64_t>(test.size()), "seq", opts.quiet);
   for (size_t i = 0; i < test.size(); ++i) {
-    auto [v, t] = sample_tensors(ds, test[i]);
+    auto [v, t] = sample_tensors(ds, test[i], vc);
     auto recon = model->forward(v, t).recon.squeeze(0);
     io::write_npy((fs::path(out_dir) / "npy" / (test[i].stem + ".npy")).string(), from_tensor(recon));
     auto d = recon - v.squeeze(0);
@@ -217,7 +227,7 @@ std::vector<int64_t> collect_code_indices(const io::Config& cfg, const std::stri
   std::vector<int64_t> out;
   Progress progress("encode", static_cast<int64_t>(samples.size()), "seq", quiet);
   for (const auto& s : samples) {
-    auto [v, t] = sample_tensors(ds, s);
+    auto [v, t] = sample_tensors(ds, s, vc);
     auto idx = model->encode(v - t.unsqueeze(1)).indices.contiguous();
     out.insert(out.end(), idx.data_ptr<int64_t>(), idx.data_ptr<int64_t>() + idx.numel());
     progress.step();

@@ -18,54 +18,22 @@
 #include "codetalker/train/stage1.h"
 #include "codetalker/train/stage2.h"
 #include "test_support.h"
+#include "tiny_dataset.h"
 
 namespace fs = std::filesystem;
 using namespace codetalker;
 
 namespace {
 
-constexpr int64_t kVerts = 30;
-const std::vector<std::string> kTrain = {"SubjA_TA", "SubjB_TA", "SubjC_TA"};
+constexpr int64_t kVerts = test::kTinyVerts;
+const std::vector<std::string>& kTrain = test::kTinyTrain;
 
-// Templates, 60 fps motion (a jaw-like oscillation whose speed follows the audio
-// envelope) and 1.2 s of 16 kHz audio per sequence.
-std::string make_dataset(const std::string& name) {
-  const std::string root = test::temp_dir(name);
-  fs::create_directories(root + "/wav");
-  fs::create_directories(root + "/vertices_npy");
-  std::map<std::string, io::Array> templates;
-  std::vector<std::string> subjects = kTrain;
-  subjects.push_back("SubjVal_TA");
-  subjects.push_back("SubjTest_TA");
-  torch::manual_seed(3);
-  for (size_t s = 0; s < subjects.size(); ++s) {
-    auto tmpl = torch::randn({kVerts, 3}) * 0.05;
-    templates[subjects[s]] = from_tensor(tmpl);
-    for (int sent : {21, 22}) {
-      const std::string stem = subjects[s] + "_sentence" + std::to_string(sent);
-      const int64_t samples = 19200, frames = 72;  // 1.2 s: 60 fps file -> 36 frames after [::2]
-      std::vector<float> audio(samples);
-      for (int64_t i = 0; i < samples; ++i)
-        audio[i] = 0.3f * std::sin(2 * M_PI * (150 + 40 * s) * i / 16000.0) * std::sin(M_PI * i / samples * (sent - 19));
-      io::write_wav(root + "/wav/" + stem + ".wav", audio, 16000);
-      auto t = torch::arange(frames, torch::kFloat).unsqueeze(1) / 60.0;
-      auto open = 0.01 * torch::sin(2 * M_PI * (1.5 + 0.5 * s) * t);  // (T,1)
-      auto offsets = open * torch::linspace(0, 1, kVerts * 3).unsqueeze(0);
-      auto seq = tmpl.reshape({1, -1}) + offsets;
-      io::write_npy(root + "/vertices_npy/" + stem + ".npy", from_tensor(seq));
-    }
-  }
-  io::pickle::save_array_dict(root + "/templates.pkl", templates);
-  return root;
-}
+std::string make_dataset(const std::string& name) { return test::make_tiny_dataset(name); }
 
 std::vector<std::string> common_overrides(const std::string& root, const std::string& out) {
-  std::string train;
-  for (const auto& s : kTrain) train += (train.empty() ? "" : " ") + s;
-  return {"data_root", root, "train_subjects", "'" + train + "'", "val_subjects", "SubjVal_TA", "test_subjects",
-          "SubjTest_TA", "hidden_size", "32", "num_hidden_layers", "1", "num_attention_heads", "4",
-          "intermediate_size", "48", "face_quan_num", "4", "zquant_dim", "8", "n_embed", "16", "save_path", out,
-          "eval_freq", "1", "print_freq", "1"};
+  auto o = test::tiny_model_overrides(root);
+  o.insert(o.end(), {"save_path", out});
+  return o;
 }
 
 io::Config stage1_config(const std::string& root, const std::string& out, std::vector<std::string> extra) {
@@ -152,11 +120,7 @@ TEST(Training, StageTwoTrainsFromAHuggingFaceFolderAndPredictsTheTestSplit) {
   // Stage I first (a few steps are enough for a frozen prior).
   train_stage1(stage1_config(root, out + "/s1", {"epochs", "2"}), {true});
   // A tiny wav2vec2 folder as Hugging Face writes it: config.json + pytorch_model.bin.
-  const std::string w2v = out + "/wav2vec2";
-  fs::create_directories(w2v);
-  std::ofstream(w2v + "/config.json") << R"({"hidden_size": 16, "num_hidden_layers": 1, "num_attention_heads": 2,
-      "intermediate_size": 32, "conv_dim": [16,16,16,16,16,16,16], "num_conv_pos_embedding_groups": 4,
-      "layerdrop": 0.0, "mask_time_prob": 0.05})";
+  const std::string w2v = test::write_tiny_wav2vec2_config(out + "/wav2vec2");
   Wav2Vec2Model w(Wav2Vec2Config::from_json_file(w2v + "/config.json"));
   io::write_checkpoint(w2v + "/pytorch_model.bin", state_dict(*w), "");
 

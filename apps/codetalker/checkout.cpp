@@ -1,0 +1,21 @@
+#include "checkout.h"
+
+#include <unistd.h>
+
+namespace fs = std::filesystem;
+
+namespace codetalker::cli {
+
+fs::path checkout_root_with(const std::string& relative) {
+  if (fs::exists(relative)) return fs::current_path();
+  char buf[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n > 0) {
+    buf[n] = 0;
+    for (fs::path p = fs::path(buf).parent_path(); !p.empty() && p != p.root_path(); p = p.parent_path())
+      if (fs::exists(p / relative)) return p;
+  }
+  return {};
+}
+
+}  // namespace codetalker::cli
