@@ -18,6 +18,7 @@
 #include "codetalker/eval/codebook.h"
 #include "codetalker/eval/metrics.h"
 #include "codetalker/eval/plot.h"
+#include "codetalker/eval/region.h"
 #include "codetalker/io/config.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
@@ -618,27 +619,35 @@ StageOutcome& Runner::stage2(const std::string& name) {
     set_string(t, "model_path", ckpt);
     set_string(t, "save_folder", pred);
     test_stage2(t, {true});
+    // `eval` over the test split's predictions (SPEC §5). The prediction's length comes
+    // from the audio (T = int(T50 / 50 * 30) for VOCASET-style data), which can be a
+    // frame short of the motion: each pair is cut to the shorter (as the bundled-model gate does).
     const data::DatasetSpec spec = dataset_spec_from(t);
     data::Dataset ds(spec);
-    eval::EvalOptions e;
-    e.pred_dir = pred;
-    e.gt_dir = (fs::path(spec.data_root) / spec.vertices_path).string();
-    e.templates = (fs::path(spec.data_root) / spec.template_file).string();
-    e.lip_region = (fs::path(spec.data_root) / "regions" / "lve.txt").string();
-    e.upper_region = (fs::path(spec.data_root) / "regions" / "fdd.txt").string();
-    e.subjects = spec.test_subjects;
-    int lo = 1 << 30, hi = 0;
-    for (const auto& s : ds.samples(data::Split::Test)) lo = std::min(lo, s.sentence), hi = std::max(hi, s.sentence);
-    e.sentence_min = lo;
-    e.sentence_max = hi;
-    e.condition = "all";  // unseen test subjects are predicted once per training subject
-    e.dataset = spec.is_vocaset() ? eval::Dataset::Vocaset : eval::Dataset::BIWI;
-    const eval::EvalResult r = eval::evaluate(e);
-    return std::map<std::string, double>{{"lve", r.total.lve},
-                                         {"fdd", r.total.fdd},
-                                         {"mve", r.total.mve},
-                                         {"test_predictions", double(r.total.sequences)},
-                                         {"test_frames", double(r.total.frames)}};
+    const int64_t verts = ds.vertex_dim() / 3, stride = spec.is_vocaset() ? 2 : 1;
+    const fs::path regions = fs::path(spec.data_root) / "regions";
+    const auto lip = eval::read_region((regions / "lve.txt").string(), false, verts);
+    const auto upper = eval::read_region((regions / "fdd.txt").string(), false, verts);
+    const auto subjects = t.get_string_list("train_subjects");
+    std::vector<eval::SequenceMetrics> seqs;
+    for (const auto& s : ds.samples(data::Split::Test)) {
+      const eval::Motion gt_full = eval::load_motion(s.vertices_file, verts, stride);
+      const std::vector<float> tmpl = ds.template_of(s.subject).to_floats();
+      for (int c : ds.conditions_for(s.subject)) {  // unseen subjects: one prediction per training subject
+        const std::string file =
+            (fs::path(pred) / (s.stem + "_condition_" + subjects[static_cast<size_t>(c)] + ".npy")).string();
+        const eval::Motion p = eval::load_motion(file, verts);
+        eval::Motion gt = gt_full;
+        if (p.frames < gt.frames) gt.frames = p.frames, gt.data.resize(static_cast<size_t>(gt.frames * verts * 3));
+        seqs.push_back(eval::evaluate_sequence(gt, p, tmpl, lip, upper, file));
+      }
+    }
+    const eval::Aggregate r = eval::aggregate(seqs);
+    return std::map<std::string, double>{{"lve", r.lve},
+                                         {"fdd", r.fdd},
+                                         {"mve", r.mve},
+                                         {"test_predictions", double(r.sequences)},
+                                         {"test_frames", double(r.frames)}};
   };
   return s2_[name] = run_stage(p.cfg2, p.stage2_dir, 2, name, measure, p.stage1_dir);
 }

@@ -81,7 +81,7 @@ size_t csv_rows(const std::string& path) {
   return n - 1;  // header
 }
 
-TEST(Ablation, TableTwoAndCodebookProduceEveryRowReuseAndResume) {
+TEST(Ablation, TableTwoAndCodebookProduceEveryRowAndFinishedRunsAreReused) {
   const std::string root = test::make_tiny_dataset("ablate-data-1");
   const std::string out = test::temp_dir("ablate-1") + "/out";
   AblationOptions o = tiny_options(root, out, {AblationTable::Table2, AblationTable::Codebook});
@@ -123,8 +123,11 @@ TEST(Ablation, TableTwoAndCodebookProduceEveryRowReuseAndResume) {
     EXPECT_FALSE(row.failed()) << row.name << ": " << row.stage1.error << row.stage2.error;
     expect_finite(row.stage1, {"recon_l1", "recon_vertex_l2", "perplexity", "codes_used"}, row.name);
     EXPECT_LE(row.stage1.metrics.at("codes_used"), std::stod(row.params.at("N")));
-    if (row.params.at("P") == "0") expect_finite(row.stage2, {"lve", "fdd"}, row.name);
-    else EXPECT_EQ(row.stage2.state, "skipped") << row.name;
+    if (row.params.at("P") == "0") {
+      expect_finite(row.stage2, {"lve", "fdd"}, row.name);
+    } else {
+      EXPECT_EQ(row.stage2.state, "skipped") << row.name;
+    }
   }
   {  // H = 8 with hidden_size 32: C = 4 (VOCASET-style stage I codes hidden_size = H * C)
     io::Config c = io::Config::load(out + "/P0_H8_N16/stage1/config.yaml");
@@ -158,10 +161,11 @@ TEST(Ablation, TableTwoAndCodebookProduceEveryRowReuseAndResume) {
   for (const auto& t : again.tables)
     for (const auto& row : t.rows) {
       EXPECT_EQ(row.stage1.state, "reused") << row.name;
-      if (row.stage2.state != "skipped") EXPECT_EQ(row.stage2.state, "reused") << row.name;
+      if (row.stage2.state != "skipped") {
+        EXPECT_EQ(row.stage2.state, "reused") << row.name;
+      }
     }
   EXPECT_EQ(read_text(out + "/table2.md"), md);
-
 }
 
 TEST(Ablation, AnInterruptedRunIsResumedAndAStageTwoFollowsItsStageOne) {
