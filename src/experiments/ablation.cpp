@@ -132,7 +132,7 @@ const char* const kReconL1Head = "recon L1 (×10⁻⁵ mm)";
 const char* const kReconL2Head = "recon vertex L2 (×10⁻⁵ mm)";
 
 // --quick: the synthetic configs' network sizes and a few hundred steps per stage.
-constexpr int64_t kQuickHidden = 64, kQuickSteps1 = 300, kQuickSteps2 = 150;
+constexpr int64_t kQuickHidden = 64, kQuickSteps1 = 200, kQuickSteps2 = 100;
 
 // ------------------------------------------------------------------ plans
 
