@@ -1,11 +1,13 @@
-// A tiny dataset in the VOCASET layout of SPEC §1, generated in the test, and the config
-// overrides that fit tiny models to it. Header-only and LibTorch-based: for test_models.
+// A tiny dataset in the VOCASET layout of SPEC §1, generated in the test (with the LVE/FDD
+// region files), and the config overrides that fit tiny models to it. Header-only and
+// LibTorch-based: for test_models.
 #pragma once
 
 #include <torch/torch.h>
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <string>
 #include <vector>
@@ -33,6 +35,9 @@ inline std::string make_tiny_dataset(const std::string& name) {
   const std::string root = temp_dir(name);
   fs::create_directories(root + "/wav");
   fs::create_directories(root + "/vertices_npy");
+  fs::create_directories(root + "/regions");
+  std::ofstream(root + "/regions/lve.txt") << "20, 21, 22, 23, 24, 25";
+  std::ofstream(root + "/regions/fdd.txt") << "0, 1, 2, 3, 4, 5, 6, 7";
   std::map<std::string, io::Array> templates;
   std::vector<std::string> subjects = tiny_train_subjects();
   subjects.push_back("SubjVal_TA");
@@ -59,14 +64,31 @@ inline std::string make_tiny_dataset(const std::string& name) {
   return root;
 }
 
-// KEY VALUE overrides: the tiny dataset's splits and a tiny stage-I model, saving to `out`.
-inline std::vector<std::string> tiny_overrides(const std::string& root, const std::string& out) {
+// KEY VALUE overrides that fit a model to the tiny dataset (keys of both stage configs).
+inline std::vector<std::string> tiny_model_overrides(const std::string& root) {
   std::string train;
   for (const auto& s : tiny_train_subjects()) train += (train.empty() ? "" : " ") + s;
   return {"data_root", root, "train_subjects", "'" + train + "'", "val_subjects", "SubjVal_TA", "test_subjects",
           "SubjTest_TA", "hidden_size", "32", "num_hidden_layers", "1", "num_attention_heads", "4",
-          "intermediate_size", "48", "face_quan_num", "4", "zquant_dim", "8", "n_embed", "16", "save_path", out,
+          "intermediate_size", "48", "face_quan_num", "4", "zquant_dim", "8", "n_embed", "16",
           "eval_freq", "1", "print_freq", "1"};
+}
+
+// tiny_model_overrides, saving to `out`.
+inline std::vector<std::string> tiny_overrides(const std::string& root, const std::string& out) {
+  auto o = tiny_model_overrides(root);
+  o.insert(o.end(), {"save_path", out});
+  return o;
+}
+
+// A tiny wav2vec2 architecture folder as Hugging Face writes it (config.json only:
+// the speech encoder starts from random weights).
+inline std::string write_tiny_wav2vec2_config(const std::string& dir) {
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir + "/config.json") << R"({"hidden_size": 16, "num_hidden_layers": 1, "num_attention_heads": 2,
+      "intermediate_size": 32, "conv_dim": [16,16,16,16,16,16,16], "num_conv_pos_embedding_groups": 4,
+      "layerdrop": 0.0, "mask_time_prob": 0.05})";
+  return dir;
 }
 
 // A small stage-II model (F 32, 1 layer, stage I D 32 / H 4 / C 8 / N 16, wav2vec2 width 16) for V = 10.

@@ -116,11 +116,7 @@ TEST(Training, StageTwoTrainsFromAHuggingFaceFolderAndPredictsTheTestSplit) {
   // Stage I first (a few steps are enough for a frozen prior).
   train_stage1(stage1_config(root, out + "/s1", {"epochs", "2"}), {true});
   // A tiny wav2vec2 folder as Hugging Face writes it: config.json + pytorch_model.bin.
-  const std::string w2v = out + "/wav2vec2";
-  fs::create_directories(w2v);
-  std::ofstream(w2v + "/config.json") << R"({"hidden_size": 16, "num_hidden_layers": 1, "num_attention_heads": 2,
-      "intermediate_size": 32, "conv_dim": [16,16,16,16,16,16,16], "num_conv_pos_embedding_groups": 4,
-      "layerdrop": 0.0, "mask_time_prob": 0.05})";
+  const std::string w2v = test::write_tiny_wav2vec2_config(out + "/wav2vec2");
   Wav2Vec2Model w(Wav2Vec2Config::from_json_file(w2v + "/config.json"));
   io::write_checkpoint(w2v + "/pytorch_model.bin", state_dict(*w), "");
 
