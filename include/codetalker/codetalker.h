@@ -70,7 +70,8 @@ class Animator {
   // speech: mono 16 kHz samples (normalised inside); tmpl: V*3 neutral-face coordinates.
   Animation animate(const std::vector<float>& speech_16k, const std::vector<float>& tmpl, const StyleChoice& style,
                     const std::function<void(int64_t, int64_t)>& on_frame = {}) const;
-  // Any audio file libsndfile reads, resampled to 16 kHz.
+  // Any audio file io::read_audio reads (WAV/FLAC/MP3/OGG, M4A/AAC, Opus/WebM, a video's audio
+  // track), resampled to 16 kHz.
   Animation animate_file(const std::string& wav, const std::vector<float>& tmpl, const StyleChoice& style,
                          const std::function<void(int64_t, int64_t)>& on_frame = {}) const;
 

@@ -253,7 +253,7 @@ std::vector<Row> Runner::table_rows(AblationTable t) {
       break;
     case AblationTable::Table3: {
       add_plan("base", "base", {}, {}, {});
-      // The cross-entropy decoder of issue 16 (branch `ce`): PREDICTOR.decoder ce with LOSS.ce_weight,
+      // The cross-entropy decoder (docs/CE_DECODER.md): PREDICTOR.decoder ce with LOSS.ce_weight,
       // LOSS.reg_weight, LOSS.motion_weight; the stage I is CodeTalker's.
       auto ce = [&](const std::string& name, const char* reg_w, const char* motion_w) {
         add_plan(name, "base", {},

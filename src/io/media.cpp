@@ -1,11 +1,7 @@
 #include "codetalker/io/media.h"
 
 extern "C" {
-#include <libavcodec/avcodec.h>
-#include <libavformat/avformat.h>
 #include <libavutil/channel_layout.h>
-#include <libavutil/dict.h>
-#include <libswresample/swresample.h>
 }
 
 #include <unistd.h>
@@ -17,6 +13,7 @@ extern "C" {
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "libav.h"
 
 namespace codetalker::io {
 
@@ -26,34 +23,11 @@ const char* const kMediaDemuxers =
 
 namespace {
 
-std::string av_text(int err) {
-  char buf[AV_ERROR_MAX_STRING_SIZE] = {0};
-  av_strerror(err, buf, sizeof buf);
-  return buf;
-}
-
-struct FormatInCloser {
-  void operator()(AVFormatContext* c) const { avformat_close_input(&c); }
-};
-struct CodecCloser {
-  void operator()(AVCodecContext* c) const { avcodec_free_context(&c); }
-};
-struct SwrCloser {
-  void operator()(SwrContext* s) const { swr_free(&s); }
-};
-struct FrameCloser {
-  void operator()(AVFrame* f) const { av_frame_free(&f); }
-};
-struct PacketCloser {
-  void operator()(AVPacket* p) const { av_packet_free(&p); }
-};
-struct DictCloser {
-  void operator()(AVDictionary* d) const { av_dict_free(&d); }
-};
+using namespace libav;
 
 // Opens `path` as a local file only: an explicit "file:" URL (so "http://…" or "concat:…"
 // is a file name, not a protocol), the file protocol alone, and the allowed demuxers.
-std::unique_ptr<AVFormatContext, FormatInCloser> open_input(const std::string& path, const std::string& demuxer) {
+InputPtr open_input(const std::string& path, const std::string& demuxer) {
   if (::access(path.c_str(), F_OK) != 0) throw FormatError(path, "audio file does not exist");
   const AVInputFormat* forced = nullptr;
   if (!demuxer.empty()) {
@@ -63,7 +37,7 @@ std::unique_ptr<AVFormatContext, FormatInCloser> open_input(const std::string& p
   AVDictionary* raw_opts = nullptr;
   av_dict_set(&raw_opts, "protocol_whitelist", "file", 0);
   av_dict_set(&raw_opts, "format_whitelist", demuxer.empty() ? kMediaDemuxers : demuxer.c_str(), 0);
-  std::unique_ptr<AVDictionary, DictCloser> opts(raw_opts);
+  DictPtr opts(raw_opts);
   AVFormatContext* raw = avformat_alloc_context();
   if (!raw) throw Error("out of memory");
   raw->probesize = 5 << 20;  // bounded probing
@@ -71,10 +45,10 @@ std::unique_ptr<AVFormatContext, FormatInCloser> open_input(const std::string& p
   const int err = avformat_open_input(&raw, ("file:" + path).c_str(), forced, &o);  // frees raw on failure
   av_dict_free(&o);
   if (err < 0) {
-    throw FormatError(path, demuxer.empty() ? "not a media file FFmpeg may read here (" + av_text(err) + ")"
-                                            : "cannot open as " + demuxer + ": " + av_text(err));
+    throw FormatError(path, demuxer.empty() ? "not a media file FFmpeg may read here (" + error_text(err) + ")"
+                                            : "cannot open as " + demuxer + ": " + error_text(err));
   }
-  return std::unique_ptr<AVFormatContext, FormatInCloser>(raw);
+  return InputPtr(raw);
 }
 
 }  // namespace
@@ -83,16 +57,16 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
   av_log_set_level(AV_LOG_FATAL);  // FFmpeg's own lines would repeat what the FormatError says
   auto fmt = open_input(path, opts.demuxer);
   int err = avformat_find_stream_info(fmt.get(), nullptr);
-  if (err < 0) throw FormatError(path, "cannot read stream info: " + av_text(err));
+  if (err < 0) throw FormatError(path, "cannot read stream info: " + error_text(err));
   const AVCodec* codec = nullptr;
   const int si = av_find_best_stream(fmt.get(), AVMEDIA_TYPE_AUDIO, -1, -1, &codec, 0);
   if (si < 0 || !codec)
     throw FormatError(path, si == AVERROR_DECODER_NOT_FOUND ? "no decoder for the audio stream" : "no audio stream");
-  std::unique_ptr<AVCodecContext, CodecCloser> dec(avcodec_alloc_context3(codec));
+  CodecPtr dec(avcodec_alloc_context3(codec));
   if (!dec) throw Error("out of memory");
   avcodec_parameters_to_context(dec.get(), fmt->streams[si]->codecpar);
   if ((err = avcodec_open2(dec.get(), codec, nullptr)) < 0)
-    throw FormatError(path, std::string("cannot open the ") + codec->name + " decoder: " + av_text(err));
+    throw FormatError(path, std::string("cannot open the ") + codec->name + " decoder: " + error_text(err));
   if (dec->ch_layout.nb_channels <= 0 || dec->ch_layout.nb_channels > 64)
     throw FormatError(path, "audio stream has " + std::to_string(dec->ch_layout.nb_channels) + " channels");
   if (dec->sample_rate < kMinSampleRate || dec->sample_rate > kMaxSampleRate)
@@ -107,9 +81,9 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
   err = swr_alloc_set_opts2(&sraw, &layout, AV_SAMPLE_FMT_FLT, out_rate, &layout, dec->sample_fmt, dec->sample_rate, 0,
                             nullptr);
   av_channel_layout_uninit(&layout);
-  std::unique_ptr<SwrContext, SwrCloser> swr(sraw);
+  SwrPtr swr(sraw);
   if (err < 0 || !swr || (err = swr_init(swr.get())) < 0)
-    throw FormatError(path, "cannot set up resampling: " + av_text(err));
+    throw FormatError(path, "cannot set up resampling: " + error_text(err));
 
   MediaAudio out;
   out.sample_rate = out_rate;
@@ -127,7 +101,7 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
     buf.resize(size_t(cap) * size_t(channels));
     uint8_t* o = reinterpret_cast<uint8_t*>(buf.data());
     const int n = swr_convert(swr.get(), &o, cap, f ? const_cast<const uint8_t**>(f->extended_data) : nullptr, in);
-    if (n < 0) throw FormatError(path, "resampling failed: " + av_text(n));
+    if (n < 0) throw FormatError(path, "resampling failed: " + error_text(n));
     if (out.samples.size() + size_t(n) > max_frames)
       throw FormatError(path, "audio longer than " + std::to_string(static_cast<int64_t>(max_seconds)) + " s");
     for (int i = 0; i < n; ++i) {
@@ -140,14 +114,14 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
       out.samples.push_back(v);
     }
   };
-  std::unique_ptr<AVPacket, PacketCloser> pkt(av_packet_alloc());
-  std::unique_ptr<AVFrame, FrameCloser> frame(av_frame_alloc());
+  PacketPtr pkt(av_packet_alloc());
+  FramePtr frame(av_frame_alloc());
   if (!pkt || !frame) throw Error("out of memory");
   auto drain = [&]() {
     for (;;) {
       const int r = avcodec_receive_frame(dec.get(), frame.get());
       if (r == AVERROR(EAGAIN) || r == AVERROR_EOF) return;
-      if (r < 0) throw FormatError(path, "audio decoding failed: " + av_text(r));
+      if (r < 0) throw FormatError(path, "audio decoding failed: " + error_text(r));
       convert(frame.get());
       av_frame_unref(frame.get());
     }
@@ -155,11 +129,11 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
   for (;;) {
     const int r = av_read_frame(fmt.get(), pkt.get());
     if (r == AVERROR_EOF) break;
-    if (r < 0) throw FormatError(path, "corrupt media file: " + av_text(r));
+    if (r < 0) throw FormatError(path, "corrupt media file: " + error_text(r));
     if (pkt->stream_index == si) {
       const int s = avcodec_send_packet(dec.get(), pkt.get());
       av_packet_unref(pkt.get());
-      if (s < 0 && s != AVERROR(EAGAIN)) throw FormatError(path, "corrupt audio packet: " + av_text(s));
+      if (s < 0 && s != AVERROR(EAGAIN)) throw FormatError(path, "corrupt audio packet: " + error_text(s));
       drain();
     } else {
       av_packet_unref(pkt.get());
@@ -192,7 +166,7 @@ void write_media_audio(const std::string& path, const std::vector<int16_t>& inte
   } remove_tmp{&tmp};
   AVFormatContext* oc = nullptr;
   int err = avformat_alloc_output_context2(&oc, ofmt, nullptr, tmp.c_str());
-  if (err < 0 || !oc) throw FormatError(path, std::string("cannot set up the ") + ofmt->name + " muxer: " + av_text(err));
+  if (err < 0 || !oc) throw FormatError(path, std::string("cannot set up the ") + ofmt->name + " muxer: " + error_text(err));
   struct OutCloser {
     AVFormatContext* oc;
     ~OutCloser() {
@@ -200,7 +174,7 @@ void write_media_audio(const std::string& path, const std::vector<int16_t>& inte
       avformat_free_context(oc);
     }
   } oclose{oc};
-  std::unique_ptr<AVCodecContext, CodecCloser> c(avcodec_alloc_context3(enc));
+  CodecPtr c(avcodec_alloc_context3(enc));
   AVStream* st = avformat_new_stream(oc, nullptr);
   if (!c || !st) throw Error("out of memory");
   c->sample_rate = sample_rate;
@@ -210,26 +184,26 @@ void write_media_audio(const std::string& path, const std::vector<int16_t>& inte
   c->bit_rate = 64000 * channels;
   if (oc->oformat->flags & AVFMT_GLOBALHEADER) c->flags |= AV_CODEC_FLAG_GLOBAL_HEADER;
   auto fail = [&](const std::string& what) { throw FormatError(path, what); };
-  if ((err = avcodec_open2(c.get(), enc, nullptr)) < 0) fail("cannot open encoder " + codec_name + ": " + av_text(err));
+  if ((err = avcodec_open2(c.get(), enc, nullptr)) < 0) fail("cannot open encoder " + codec_name + ": " + error_text(err));
   avcodec_parameters_from_context(st->codecpar, c.get());
   st->time_base = c->time_base;
-  if ((err = avio_open(&oc->pb, tmp.c_str(), AVIO_FLAG_WRITE)) < 0) fail("cannot create " + tmp + ": " + av_text(err));
-  if ((err = avformat_write_header(oc, nullptr)) < 0) fail("cannot write the container header: " + av_text(err));
+  if ((err = avio_open(&oc->pb, tmp.c_str(), AVIO_FLAG_WRITE)) < 0) fail("cannot create " + tmp + ": " + error_text(err));
+  if ((err = avformat_write_header(oc, nullptr)) < 0) fail("cannot write the container header: " + error_text(err));
 
-  std::unique_ptr<AVPacket, PacketCloser> pkt(av_packet_alloc());
+  PacketPtr pkt(av_packet_alloc());
   auto pump = [&]() {
     for (;;) {
       const int r = avcodec_receive_packet(c.get(), pkt.get());
       if (r == AVERROR(EAGAIN) || r == AVERROR_EOF) return;
-      if (r < 0) fail("encoding failed: " + av_text(r));
+      if (r < 0) fail("encoding failed: " + error_text(r));
       av_packet_rescale_ts(pkt.get(), c->time_base, st->time_base);
       pkt->stream_index = st->index;
-      if ((err = av_interleaved_write_frame(oc, pkt.get())) < 0) fail("cannot write packet: " + av_text(err));
+      if ((err = av_interleaved_write_frame(oc, pkt.get())) < 0) fail("cannot write packet: " + error_text(err));
     }
   };
   const int frame_size = c->frame_size > 0 ? c->frame_size : 1024;
   const size_t total = interleaved.size() / size_t(channels);
-  std::unique_ptr<AVFrame, FrameCloser> fr(av_frame_alloc());
+  FramePtr fr(av_frame_alloc());
   for (size_t at = 0; at < total; at += size_t(frame_size)) {
     // Encoders with fixed frames get full ones (zero-padded) unless they accept a short last frame.
     const bool fixed = c->frame_size > 0 && !(enc->capabilities & AV_CODEC_CAP_VARIABLE_FRAME_SIZE) &&
@@ -257,12 +231,12 @@ void write_media_audio(const std::string& path, const std::vector<int16_t>& inte
       }
     }
     fr->pts = int64_t(at);
-    if ((err = avcodec_send_frame(c.get(), fr.get())) < 0) fail("encoding failed: " + av_text(err));
+    if ((err = avcodec_send_frame(c.get(), fr.get())) < 0) fail("encoding failed: " + error_text(err));
     pump();
   }
   avcodec_send_frame(c.get(), nullptr);
   pump();
-  if ((err = av_write_trailer(oc)) < 0) fail("cannot finish the container: " + av_text(err));
+  if ((err = av_write_trailer(oc)) < 0) fail("cannot finish the container: " + error_text(err));
   avio_closep(&oc->pb);
   commit_temporary(tmp, path);
   tmp.clear();

@@ -19,25 +19,13 @@ extern "C" {
 
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
+#include "io/libav.h"
 
 namespace codetalker::render {
 
-namespace {
-
-std::string av_err(int code) {
-  char buf[AV_ERROR_MAX_STRING_SIZE] = {};
-  av_strerror(code, buf, sizeof buf);
-  return buf;
-}
-
-struct PacketDeleter {
-  void operator()(AVPacket* p) const { av_packet_free(&p); }
-};
-struct FrameDeleter {
-  void operator()(AVFrame* f) const { av_frame_free(&f); }
-};
-
-}  // namespace
+using io::libav::error_text;
+using io::libav::FramePtr;
+using io::libav::PacketPtr;
 
 struct VideoWriter::Impl {
   std::string path, tmp_path;
@@ -48,8 +36,8 @@ struct VideoWriter::Impl {
   AVStream* vst = nullptr;
   AVStream* ast = nullptr;
   SwsContext* sws = nullptr;
-  std::unique_ptr<AVFrame, FrameDeleter> vframe, aframe;
-  std::unique_ptr<AVPacket, PacketDeleter> pkt;
+  FramePtr vframe, aframe;
+  PacketPtr pkt;
   std::vector<float> audio;  // at the encoder rate, exactly the video duration
   int64_t audio_pos = 0;     // samples sent to the encoder
   int64_t frames = 0;
@@ -72,17 +60,17 @@ struct VideoWriter::Impl {
     for (;;) {
       int r = avcodec_receive_packet(enc, pkt.get());
       if (r == AVERROR(EAGAIN) || r == AVERROR_EOF) return;
-      if (r < 0) throw FormatError(path, "encoding failed: " + av_err(r));
+      if (r < 0) throw FormatError(path, "encoding failed: " + error_text(r));
       av_packet_rescale_ts(pkt.get(), enc->time_base, st->time_base);
       pkt->stream_index = st->index;
       r = av_interleaved_write_frame(oc, pkt.get());
-      if (r < 0) throw FormatError(path, "writing a packet failed: " + av_err(r));
+      if (r < 0) throw FormatError(path, "writing a packet failed: " + error_text(r));
     }
   }
 
   void send(AVCodecContext* enc, AVStream* st, AVFrame* frame) {
     int r = avcodec_send_frame(enc, frame);
-    if (r < 0) throw FormatError(path, "encoder refused a frame: " + av_err(r));
+    if (r < 0) throw FormatError(path, "encoder refused a frame: " + error_text(r));
     drain(enc, st);
   }
 
@@ -97,7 +85,7 @@ struct VideoWriter::Impl {
       // Only full frames except the very last one.
       if (count < n && audio_pos + count < int64_t(audio.size())) break;
       int r = av_frame_make_writable(aframe.get());
-      if (r < 0) throw Error("audio frame: " + av_err(r));
+      if (r < 0) throw Error("audio frame: " + error_text(r));
       aframe->nb_samples = count;
       std::copy(audio.begin() + audio_pos, audio.begin() + audio_pos + count,
                 reinterpret_cast<float*>(aframe->data[0]));
@@ -121,7 +109,7 @@ VideoWriter::VideoWriter(const std::string& path, const VideoOptions& o) : impl_
   if (av_log_get_level() > AV_LOG_ERROR) av_log_set_level(AV_LOG_ERROR);
   int r = avformat_alloc_output_context2(&m.oc, nullptr, nullptr, path.c_str());
   if (r < 0 || !m.oc)
-    throw FormatError(path, "no container format for this file name (use .mp4): " + av_err(r));
+    throw FormatError(path, "no container format for this file name (use .mp4): " + error_text(r));
 
   // ---- video: H.264 yuv420p ----
   const AVCodec* vcodec = avcodec_find_encoder_by_name("libx264");
@@ -144,7 +132,7 @@ VideoWriter::VideoWriter(const std::string& path, const VideoOptions& o) : impl_
     av_opt_set(m.venc->priv_data, "crf", std::to_string(o.crf).c_str(), 0);
   }
   r = avcodec_open2(m.venc, vcodec, nullptr);
-  if (r < 0) throw Error(std::string("cannot open the ") + vcodec->name + " encoder: " + av_err(r));
+  if (r < 0) throw Error(std::string("cannot open the ") + vcodec->name + " encoder: " + error_text(r));
   avcodec_parameters_from_context(m.vst->codecpar, m.venc);
   m.vst->time_base = m.venc->time_base;
   m.vst->avg_frame_rate = m.venc->framerate;
@@ -195,7 +183,7 @@ VideoWriter::VideoWriter(const std::string& path, const VideoOptions& o) : impl_
     m.aenc->time_base = AVRational{1, rate};
     if (m.oc->oformat->flags & AVFMT_GLOBALHEADER) m.aenc->flags |= AV_CODEC_FLAG_GLOBAL_HEADER;
     r = avcodec_open2(m.aenc, acodec, nullptr);
-    if (r < 0) throw Error("cannot open the AAC encoder: " + av_err(r));
+    if (r < 0) throw Error("cannot open the AAC encoder: " + error_text(r));
     avcodec_parameters_from_context(m.ast->codecpar, m.aenc);
     m.ast->time_base = m.aenc->time_base;
     m.aframe.reset(av_frame_alloc());
@@ -218,14 +206,14 @@ VideoWriter::VideoWriter(const std::string& path, const VideoOptions& o) : impl_
   r = avio_open(&m.oc->pb, m.tmp_path.c_str(), AVIO_FLAG_WRITE);
   if (r < 0) {
     m.tmp_path.clear();
-    throw FormatError(path, "cannot open for writing: " + av_err(r));
+    throw FormatError(path, "cannot open for writing: " + error_text(r));
   }
   AVDictionary* mux_opts = nullptr;
   if (std::string(m.oc->oformat->name).find("mp4") != std::string::npos)
     av_dict_set(&mux_opts, "movflags", "+faststart", 0);
   r = avformat_write_header(m.oc, &mux_opts);
   av_dict_free(&mux_opts);
-  if (r < 0) throw FormatError(path, "cannot write the container header: " + av_err(r));
+  if (r < 0) throw FormatError(path, "cannot write the container header: " + error_text(r));
   m.header_written = true;
 }
 
@@ -235,7 +223,7 @@ void VideoWriter::write_frame(const uint8_t* rgb, int stride) {
   Impl& m = *impl_;
   if (m.finished) throw Error("VideoWriter: write_frame after finish");
   int r = av_frame_make_writable(m.vframe.get());
-  if (r < 0) throw Error("video frame: " + av_err(r));
+  if (r < 0) throw Error("video frame: " + error_text(r));
   const uint8_t* src[1] = {rgb};
   const int src_stride[1] = {stride};
   sws_scale(m.sws, src, src_stride, 0, m.opt.height, m.vframe->data, m.vframe->linesize);
@@ -263,9 +251,9 @@ void VideoWriter::finish() {
   }
   m.send(m.venc, m.vst, nullptr);
   int r = av_write_trailer(m.oc);
-  if (r < 0) throw FormatError(m.path, "cannot finish the container: " + av_err(r));
+  if (r < 0) throw FormatError(m.path, "cannot finish the container: " + error_text(r));
   r = avio_closep(&m.oc->pb);
-  if (r < 0) throw FormatError(m.path, "closing failed: " + av_err(r));
+  if (r < 0) throw FormatError(m.path, "closing failed: " + error_text(r));
   std::error_code ec;
   std::filesystem::rename(m.tmp_path, m.path, ec);
   if (ec) throw FormatError(m.path, "cannot move the finished video into place: " + ec.message());
@@ -282,10 +270,10 @@ VideoProbe probe_video(const std::string& path) {
   VideoProbe p;
   AVFormatContext* ic = nullptr;
   int r = avformat_open_input(&ic, path.c_str(), nullptr, nullptr);
-  if (r < 0) throw FormatError(path, "cannot open as a video: " + av_err(r));
+  if (r < 0) throw FormatError(path, "cannot open as a video: " + error_text(r));
   std::unique_ptr<AVFormatContext*, void (*)(AVFormatContext**)> guard(&ic, avformat_close_input);
   if ((r = avformat_find_stream_info(ic, nullptr)) < 0)
-    throw FormatError(path, "no stream info: " + av_err(r));
+    throw FormatError(path, "no stream info: " + error_text(r));
   if (ic->duration > 0) p.duration_seconds = double(ic->duration) / AV_TIME_BASE;
   const int vi = av_find_best_stream(ic, AVMEDIA_TYPE_VIDEO, -1, -1, nullptr, 0);
   const int ai = av_find_best_stream(ic, AVMEDIA_TYPE_AUDIO, -1, -1, nullptr, 0);
@@ -315,8 +303,8 @@ VideoProbe probe_video(const std::string& path) {
     p.audio_codec = avcodec_get_name(ic->streams[ai]->codecpar->codec_id);
     p.audio_sample_rate = ic->streams[ai]->codecpar->sample_rate;
   }
-  std::unique_ptr<AVPacket, PacketDeleter> pkt(av_packet_alloc());
-  std::unique_ptr<AVFrame, FrameDeleter> frame(av_frame_alloc());
+  PacketPtr pkt(av_packet_alloc());
+  FramePtr frame(av_frame_alloc());
   SwsContext* sws = nullptr;
   auto receive = [&](AVCodecContext* ctx, bool video) {
     while (avcodec_receive_frame(ctx, frame.get()) == 0) {

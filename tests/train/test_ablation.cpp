@@ -4,7 +4,9 @@
 // complete, and inconsistent input is refused before anything is trained.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <iostream>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -308,3 +310,49 @@ TEST(Ablation, ARunFolderMadeWithAnotherConfigIsRefused) {
 }
 
 }  // namespace
+
+// Table 3 in a tiny setting: CodeTalker and the three cross-entropy decoder variants on one shared
+// stage I; every row finite, and the CE variants really learn (training CE well below log N).
+TEST(Ablation, TableThreeTrainsTheCrossEntropyVariantsAndTheyLearn) {
+  const std::string root = test::make_tiny_dataset("ablate-data-t3");
+  const std::string out = test::temp_dir("ablate-t3") + "/out";
+  const AblationReport r = run_ablation(tiny_options(root, out, {AblationTable::Table3}, 60));
+  EXPECT_EQ(r.failed_variants, 0);
+  const TableResult& t3 = table(r, AblationTable::Table3);
+  std::vector<std::string> names;
+  for (const auto& row : t3.rows) names.push_back(row.name);
+  EXPECT_EQ(names, (std::vector<std::string>{"ce", "ce_reg", "ce_reg_motion", "base"}));
+  const double log_n = std::log(16.0);  // n_embed 16
+  for (const auto& row : t3.rows) {
+    EXPECT_FALSE(row.failed()) << row.name << ": " << row.stage1.error << row.stage2.error;
+    expect_finite(row.stage2, {"lve", "fdd", "mve"}, row.name);
+    EXPECT_EQ(row.stage2.metrics.at("test_predictions"), 2 * 3);
+    io::Config c = io::Config::load(out + "/" + row.name + "/stage2/config.yaml");
+    register_extra_keys(c);
+    EXPECT_EQ(c.get_string("decoder"), row.name == "base" ? "regression" : "ce") << row.name;
+    if (row.name == "base") continue;
+    // One stage I for every row: the CE variants use CodeTalker's.
+    EXPECT_EQ(fs::path(c.get_string("vqvae_pretrained_path")).lexically_normal(),
+              fs::absolute(out + "/base/stage1/model/model.pth.tar").lexically_normal())
+        << row.name;
+    EXPECT_FALSE(fs::exists(out + "/" + row.name + "/stage1/model/model.pth.tar")) << row.name;
+    // The training log's cross-entropy: log N at the first step (zero-initialised logits), far below at the end.
+    std::ifstream f(out + "/" + row.name + "/stage2/train_log.jsonl");
+    std::string line;
+    std::vector<double> ce;
+    while (std::getline(f, line)) {
+      const auto j = nlohmann::json::parse(line);
+      if (j.value("kind", "") == "step" && j.contains("ce")) ce.push_back(j["ce"].get<double>());
+    }
+    ASSERT_GE(ce.size(), 50u) << row.name;
+    EXPECT_NEAR(ce.front(), log_n, 0.1) << row.name;
+    const double tail = *std::min_element(ce.end() - 5, ce.end());
+    EXPECT_LT(tail, 0.6 * log_n) << row.name << ": CE " << ce.front() << " -> " << tail;
+    std::cout << row.name << ": training CE " << ce.front() << " -> " << tail << " (log N " << log_n << "), LVE "
+              << row.stage2.metrics.at("lve") << "\n";
+  }
+  const std::string md = read_text(out + "/table3.md");
+  for (const char* label : {"λ·CE", "λ·CE + L_reg", "λ·CE + L_reg + L_motion", "CodeTalker"})
+    EXPECT_NE(md.find(label), std::string::npos) << label << "\n" << md;
+  EXPECT_EQ(csv_rows(out + "/table3.csv"), 4u);
+}
