@@ -208,13 +208,14 @@ bool is_legacy(const uint8_t* d, size_t n) {
 }
 
 Checkpoint finish(ZipReader zip) {
+  const std::string name = zip.name();
   Loader l(std::move(zip));
   Checkpoint c;
   c.root = l.load();
   // All tensors, for the rich API.
   CheckpointOptions all;
   all.key = "\x01";  // sentinel: the root itself
-  c.tensors = select_tensors(*c.root, "", all);
+  c.tensors = select_tensors(*c.root, name, all);
   return c;
 }
 

@@ -457,6 +457,7 @@ TEST(Checkpoint, SharedDictDagIsBoundedNotWalked) {
     FAIL() << "walked";
   } catch (const FormatError& e) {
     EXPECT_NE(std::string(e.what()).find("too large to walk"), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).rfind("dag.pth", 0), 0u) << e.what();
   }
 }
 
