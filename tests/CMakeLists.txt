@@ -11,6 +11,13 @@ target_compile_definitions(codetalker_test_support PRIVATE
   CODETALKER_SHARED_DIR="${CODETALKER_SHARED_DIR}"
   CODETALKER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   CODETALKER_BINARY_DIR="${PROJECT_BINARY_DIR}")
+# Paths live in this one file, not in every test's flags: ccache then reuses the
+# other test objects across checkouts (CI builds in a fresh clone).
+if(TARGET codetalker_cli)
+  target_compile_definitions(codetalker_test_support PRIVATE CODETALKER_CLI_PATH="$<TARGET_FILE:codetalker_cli>")
+else()
+  target_compile_definitions(codetalker_test_support PRIVATE CODETALKER_CLI_PATH="")
+endif()
 
 # Format and data tests: no LibTorch, quick to build.
 file(GLOB TEST_IO_SOURCES CONFIGURE_DEPENDS io/*.cpp data/*.cpp eval/*.cpp)
@@ -34,7 +41,6 @@ target_compile_options(test_serve PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(test_serve PRIVATE codetalker_serve codetalker_test_support GTest::gtest_main
   PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 if(CODETALKER_WITH_TORCH)
-  target_compile_definitions(test_serve PRIVATE CODETALKER_CLI="$<TARGET_FILE:codetalker_cli>")
   add_dependencies(test_serve codetalker_cli)
   # Fails loudly when chromium or tests/browser/node_modules are missing,
   # unless CODETALKER_SKIP_BROWSER_TEST=1 (then it skips with a message).
@@ -54,7 +60,6 @@ if(CODETALKER_WITH_TORCH)
     target_link_libraries(test_models PRIVATE codetalker codetalker_test_support GTest::gtest_main)
     target_include_directories(test_models PRIVATE ${PROJECT_SOURCE_DIR}/src)  # internal kernels (half_gemv)
     target_precompile_headers(test_models REUSE_FROM codetalker)
-    target_compile_definitions(test_models PRIVATE CODETALKER_CLI="$<TARGET_FILE:codetalker_cli>")
     add_dependencies(test_models codetalker_cli)
     gtest_discover_tests(test_models DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endif()

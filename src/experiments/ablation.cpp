@@ -636,10 +636,10 @@ StageOutcome& Runner::stage2(const std::string& name) {
       for (int c : ds.conditions_for(s.subject)) {  // unseen subjects: one prediction per training subject
         const std::string file =
             (fs::path(pred) / (s.stem + "_condition_" + subjects[static_cast<size_t>(c)] + ".npy")).string();
-        const eval::Motion p = eval::load_motion(file, verts);
+        const eval::Motion got = eval::load_motion(file, verts);
         eval::Motion gt = gt_full;
-        if (p.frames < gt.frames) gt.frames = p.frames, gt.data.resize(static_cast<size_t>(gt.frames * verts * 3));
-        seqs.push_back(eval::evaluate_sequence(gt, p, tmpl, lip, upper, file));
+        if (got.frames < gt.frames) gt.frames = got.frames, gt.data.resize(static_cast<size_t>(gt.frames * verts * 3));
+        seqs.push_back(eval::evaluate_sequence(gt, got, tmpl, lip, upper, file));
       }
     }
     const eval::Aggregate r = eval::aggregate(seqs);

@@ -19,7 +19,7 @@ using namespace codetalker;
 
 namespace {
 
-std::string cli() { return CODETALKER_CLI; }
+std::string cli() { return ::codetalker::test::cli_path(); }
 
 std::string join(const std::vector<std::string>& v) {
   std::string s;

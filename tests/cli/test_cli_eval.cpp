@@ -29,7 +29,7 @@ void save_seq(const std::string& path, int T, int V, float off) {
   io::write_npy(path, io::Array::from_floats(v, {T, V * 3}));
 }
 
-std::string cli() { return CODETALKER_CLI; }
+std::string cli() { return ::codetalker::test::cli_path(); }
 
 }  // namespace
 

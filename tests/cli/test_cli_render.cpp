@@ -13,7 +13,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string cli() { return CODETALKER_CLI; }
+std::string cli() { return ::codetalker::test::cli_path(); }
 std::string face() { return test::source_dir() + "/models/synth_face.ply"; }
 
 // `frames` copies of the face, the lower half pushed down by `open` on odd frames.

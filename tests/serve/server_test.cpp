@@ -369,7 +369,6 @@ TEST(StudyServer, SecondServerOnTheSamePortIsRefused) {
 
 TEST(StudyServer, DefaultHostIsLoopback) { EXPECT_EQ(serve::ServerOptions{}.host, "127.0.0.1"); }
 
-#ifdef CODETALKER_CLI
 // Starts `codetalker study serve --port 0` and reads the port from its first stdout line.
 struct Child {
   pid_t pid = -1;
@@ -384,7 +383,8 @@ struct Child {
       ::close(out[1]);
       const int null = ::open("/dev/null", O_WRONLY);
       ::dup2(null, 2);
-      ::execl(CODETALKER_CLI, CODETALKER_CLI, "-q", "study", "serve", "--study", study.c_str(), "--db", db.c_str(),
+      const std::string cli = test::cli_path();
+      ::execl(cli.c_str(), cli.c_str(), "-q", "study", "serve", "--study", study.c_str(), "--db", db.c_str(),
               "--port", "0", static_cast<char*>(nullptr));
       ::_exit(127);
     }
@@ -417,6 +417,7 @@ struct Child {
 };
 
 TEST(StudyServer, SigkilledServerLosesNoAcknowledgedAnswer) {
+  if (test::cli_path().empty()) GTEST_SKIP() << "built without the codetalker CLI (CODETALKER_WITH_TORCH=OFF)";
   const std::string dir = test::temp_dir("serve_kill");
   const serve::Study s = test::make_fake_study(dir, 2);
   const std::string yaml = dir + "/study.yaml", db = dir + "/study.sqlite";
@@ -460,6 +461,5 @@ TEST(StudyServer, SigkilledServerLosesNoAcknowledgedAnswer) {
   EXPECT_EQ(r.rows[0].judgements, 2);
   EXPECT_EQ(r.rows[1].judgements, 2);
 }
-#endif
 
 }  // namespace

@@ -31,6 +31,7 @@ std::string shared_path(const std::string& rel) {
 }
 
 std::string source_dir() { return CODETALKER_SOURCE_DIR; }
+std::string cli_path() { return CODETALKER_CLI_PATH; }
 std::string binary_dir() { return CODETALKER_BINARY_DIR; }
 
 std::string temp_dir(const std::string& name) {

@@ -18,6 +18,8 @@ std::string shared_path(const std::string& rel);
 // left in place for inspection.
 std::string temp_dir(const std::string& name);
 std::string source_dir();
+// The codetalker CLI of this build ("" when it is built without LibTorch).
+std::string cli_path();
 std::string binary_dir();
 // Whether `/usr/bin/python3 -c "import torch, numpy"` works (for cross-checks).
 bool have_python_torch();
