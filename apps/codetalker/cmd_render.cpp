@@ -22,14 +22,6 @@ struct RenderArgs {
   bool bench = false;
 };
 
-render::Dataset dataset_for(const std::string& flag, const io::Mesh& mesh, const std::string& path) {
-  if (!flag.empty()) return render::parse_dataset(flag);
-  if (mesh.num_vertices() == 5023) return render::Dataset::Vocaset;
-  if (mesh.num_vertices() == 23370) return render::Dataset::Biwi;
-  throw FormatError(path, "mesh has " + std::to_string(mesh.num_vertices()) +
-                              " vertices (neither FLAME's 5023 nor BIWI's 23370): pass --dataset");
-}
-
 // "X,Y,Z" in degrees → a Rodrigues vector in radians.
 std::array<double, 3> parse_rotation(const std::string& text) {
   std::array<double, 3> r{};
@@ -64,7 +56,7 @@ int run_bench(const RenderArgs& a) {
   std::vector<render::BenchRow> rows;
   for (const std::string& path : a.meshes) {
     io::Mesh mesh = io::read_mesh(path);
-    const render::Dataset d = dataset_for(a.dataset, mesh, path);
+    const render::Dataset d = render::dataset_for_mesh(a.dataset, mesh.num_vertices(), path);
     const std::string name = d == render::Dataset::Vocaset ? "FLAME" : "BIWI";
     std::vector<render::AntiAliasing> modes = {render::AntiAliasing::Fxaa, render::AntiAliasing::Msaa,
                                                render::AntiAliasing::None};
@@ -85,7 +77,7 @@ int run_render(const RenderArgs& a, bool quiet) {
     throw Error("--background must be black or white, not '" + a.background + "'");
   const std::string& mesh_path = a.meshes[0];
   io::Mesh mesh = io::read_mesh(mesh_path);
-  const render::Dataset d = dataset_for(a.dataset, mesh, mesh_path);
+  const render::Dataset d = render::dataset_for_mesh(a.dataset, mesh.num_vertices(), mesh_path);
 
   std::vector<std::string> paths = {a.vertices};
   paths.insert(paths.end(), a.side_by_side.begin(), a.side_by_side.end());

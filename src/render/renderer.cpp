@@ -24,6 +24,14 @@ Dataset parse_dataset(const std::string& name) {
   throw Error("unknown dataset '" + name + "' (expected vocaset or BIWI)");
 }
 
+Dataset dataset_for_mesh(const std::string& flag, int64_t num_vertices, const std::string& mesh_path) {
+  if (!flag.empty()) return parse_dataset(flag);
+  if (num_vertices == 5023) return Dataset::Vocaset;
+  if (num_vertices == 23370) return Dataset::Biwi;
+  throw FormatError(mesh_path, "mesh has " + std::to_string(num_vertices) +
+                                   " vertices (neither FLAME's 5023 nor BIWI's 23370): pass --dataset");
+}
+
 AntiAliasing parse_antialiasing(const std::string& name) {
   if (name == "none") return AntiAliasing::None;
   if (name == "fxaa") return AntiAliasing::Fxaa;

@@ -217,13 +217,7 @@ Study make_study(const MakeStudyOptions& o) {
   if (o.clips > 0 && static_cast<size_t>(o.clips) < names.size()) names.resize(static_cast<size_t>(o.clips));
 
   const io::Mesh mesh = io::read_mesh(o.mesh);
-  render::Dataset d;
-  if (!o.dataset.empty()) d = render::parse_dataset(o.dataset);
-  else if (mesh.num_vertices() == 5023) d = render::Dataset::Vocaset;
-  else if (mesh.num_vertices() == 23370) d = render::Dataset::Biwi;
-  else
-    throw FormatError(o.mesh, "mesh has " + std::to_string(mesh.num_vertices()) +
-                                  " vertices (neither FLAME's 5023 nor BIWI's 23370): pass --dataset");
+  const render::Dataset d = render::dataset_for_mesh(o.dataset, mesh.num_vertices(), o.mesh);
 
   Study s;
   if (!o.title.empty()) s.title = o.title;

@@ -18,6 +18,9 @@ namespace codetalker::render {
 enum class Dataset { Vocaset, Biwi };
 // "vocaset" / "BIWI" (any case); throws codetalker::Error otherwise.
 Dataset parse_dataset(const std::string& name);
+// The camera set-up for a mesh: parse_dataset(flag) when given, else from the vertex count
+// (5023 = FLAME/VOCASET, 23370 = BIWI); any other count is a FormatError naming `mesh_path`.
+Dataset dataset_for_mesh(const std::string& flag, int64_t num_vertices, const std::string& mesh_path);
 const char* dataset_name(Dataset d);
 // The dataset frame rate: 30 (VOCASET after [::2]) or 25 (BIWI).
 int dataset_fps(Dataset d);
