@@ -788,13 +788,15 @@ std::vector<std::string> Runner::write_table(AblationTable t, const std::vector<
   if (t == AblationTable::Codebook) {
     // Error and usage against the row number of the table.
     eval::LinePlot err, use;
-    err.title = "Codebook study: reconstruction and lip error (x = row # of codebook.md)";
+    // Both errors as % of row 1's (the config's point): one axis shows how each variant
+    // moves them (reconstruction and LVE differ by orders of magnitude in raw units).
+    err.title = "Codebook study: error relative to the config's point (x = row # of codebook.md)";
     err.xlabel = "variant (row #)";
-    err.ylabel = "error";
+    err.ylabel = "% of row 1";
     use.title = "Codebook study: code usage over the training split (x = row # of codebook.md)";
     use.xlabel = "variant (row #)";
     use.ylabel = "% of N";
-    eval::Series rec{"recon L1 (x1e-5)", {}, {}}, lve{"stage-II LVE (x1e-4)", {}, {}};
+    eval::Series rec{"recon L1", {}, {}}, lve{"stage-II LVE", {}, {}};
     eval::Series ppl{"perplexity / N (%)", {}, {}}, usd{"codes used / N (%)", {}, {}};
     for (size_t k = 0; k < rows.size(); ++k) {
       const auto& r = rows[k];
@@ -813,8 +815,12 @@ std::vector<std::string> Runner::write_table(AblationTable t, const std::vector<
         if (get(r.stage1, "codes_used", v)) usd.x.push_back(x), usd.y.push_back(100 * v / n);
       }
     }
-    for (auto* s : {&rec, &lve})
-      if (!s->x.empty()) err.series.push_back(*s);
+    for (auto* s : {&rec, &lve}) {
+      if (s->x.empty() || s->x.front() != 1.0 || s->y.front() <= 0) continue;  // needs row 1 as the reference
+      const double ref = s->y.front();
+      for (double& y : s->y) y = 100 * y / ref;
+      err.series.push_back(*s);
+    }
     for (auto* s : {&ppl, &usd})
       if (!s->x.empty()) use.series.push_back(*s);
     for (const char* ext : {".png", ".svg"}) {
