@@ -5,6 +5,9 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# Everything position-independent: the static libraries go into libcodetalker.so and the
+# Python module too, and one setting keeps the shared precompiled header valid everywhere.
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
@@ -75,6 +78,13 @@ if(CODETALKER_WITH_TORCH)
   target_link_libraries(codetalker PUBLIC codetalker_io ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS}
     PRIVATE nlohmann_json::nlohmann_json)
   target_precompile_headers(codetalker PRIVATE src/torch_pch.h)
+  # Executables reusing the library's precompiled header must compile with its flags: -fPIC
+  # (CMake would give them -fPIE, which makes GCC ignore the header and take ~14 s a file).
+  function(codetalker_reuse_pch target)
+    set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE OFF)
+    target_compile_options(${target} PRIVATE -fPIC)
+    target_precompile_headers(${target} REUSE_FROM codetalker)
+  endfunction()
   # The half-precision matrix-vector kernel of the cached engine mode: two OpenMP threads,
   # no LibTorch headers (so no precompiled header, and -fopenmp for this file only).
   find_package(OpenMP REQUIRED COMPONENTS CXX)
@@ -87,7 +97,7 @@ if(CODETALKER_WITH_TORCH)
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve nlohmann_json::nlohmann_json)
-  target_precompile_headers(codetalker_cli REUSE_FROM codetalker)
+  codetalker_reuse_pch(codetalker_cli)
 endif()
 
 if(CODETALKER_BUILD_TESTS)

@@ -72,6 +72,7 @@ Command demo_command() {
               Animation res = anim.animate(speech, face.vertices, {a->condition, "", 1.0}, [&](int64_t d, int64_t t) {
                 progress.set_total(t);
                 progress.update(d);
+                return true;
               });
               progress.finish();
               const std::string npy = (out / "out.npy").string(), mp4 = (out / "out.mp4").string();

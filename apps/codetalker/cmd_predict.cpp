@@ -91,10 +91,7 @@ Command predict_command() {
               if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
               AnimatorOptions ao{a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides};
-              ao.mode = a->mode == "window"      ? EngineMode::Window
-                        : a->mode == "cached"    ? EngineMode::Cached
-                        : a->mode == "reference" ? EngineMode::Reference
-                                                 : EngineMode::Exact;
+              ao.mode = parse_engine_mode(a->mode);
               ao.window = a->window;
               ao.temperature = a->temperature;
               ao.top_p = a->top_p;
@@ -106,6 +103,7 @@ Command predict_command() {
                                                 [&](int64_t done, int64_t total) {
                                                   progress.set_total(total);
                                                   progress.update(done);
+                                                  return true;
                                                 });
               progress.finish();
               if (!fs::path(a->out).parent_path().empty()) fs::create_directories(fs::path(a->out).parent_path());

@@ -4,10 +4,10 @@
 #include <filesystem>
 #include <thread>
 
-#include "codetalker/infer/stream.h"
+#include "codetalker/codetalker.h"
+#include "codetalker/models/load.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
-#include "codetalker/train/stage2.h"
 #include "command.h"
 #include "config_args.h"
 #include "template_args.h"
@@ -21,7 +21,7 @@ struct StreamArgs {
   std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "cached";
   bool realtime = false;
   TemplateArgs face;
-  infer::StreamOptions opts;
+  StreamSettings opts;
 };
 
 // One self-contained .npy record (k, dim) float32: np.load() reads them one after another.
@@ -80,11 +80,12 @@ Command stream_command() {
               if (stage2_decoder(cfg) != StageIIDecoder::Regression)
                 throw Error("stream does not support decoder ce (" + a->cfg.path +
                             "): its frames come from the non-causal stage-I decode of all codes; use predict");
-              CodeTalker model = load_codetalker(cfg, {a->checkpoint, a->vqvae, a->wav2vec2});
-              model->eval();
-              Style style{condition_index(cfg, a->condition), std::nullopt, 1.0};
-              a->opts.mode = infer::parse_mode(a->mode);
-              infer::Streamer st(model, a->face.load(), style, a->opts);
+              AnimatorOptions ao{a->cfg.path, a->checkpoint, a->vqvae, a->wav2vec2, a->cfg.overrides};
+              ao.mode = EngineMode::Cached;  // prepares the half-precision weights the stream reads
+              const Animator model(ao);
+              a->opts.mode = parse_engine_mode(a->mode);
+              const auto tmpl = a->face.load();
+              Stream st = model.stream(tmpl.data(), tmpl.size(), {a->condition}, a->opts);
               if (!g.quiet)
                 std::fprintf(stderr, "stream: %.0f fps, algorithmic latency %.0f ms (chunk %.2f s, look-ahead %.2f s)\n",
                              st.fps(), st.latency_s() * 1000, a->opts.chunk_s, a->opts.lookahead_s);

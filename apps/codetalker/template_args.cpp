@@ -2,10 +2,7 @@
 
 #include <filesystem>
 
-#include "codetalker/io/error.h"
-#include "codetalker/io/mesh.h"
-#include "codetalker/io/npy.h"
-#include "codetalker/io/pickle.h"
+#include "codetalker/codetalker.h"
 
 namespace codetalker::cli {
 
@@ -18,30 +15,15 @@ void TemplateArgs::add_to(CLI::App& sub) {
 }
 
 std::vector<float> TemplateArgs::load() const {
-  if (!file.empty()) {
-    if (std::filesystem::path(file).extension() == ".npy") {
-      io::Array a = io::read_npy(file);
-      if (!(a.ndim() == 1 && a.shape[0] % 3 == 0) && !(a.ndim() == 2 && a.shape[1] == 3))
-        throw FormatError(file, "template must have shape (V, 3) or (V*3,), got " + a.shape_str());
-      return a.to_floats();
-    }
-    return io::read_mesh(file).vertices;
-  }
+  if (!file.empty()) return load_face(file).vertices;
   if (templates.empty()) throw Error("give the neutral face: --template FILE or --templates T.pkl --subject S");
   if (subject.empty()) throw Error("--templates needs --subject");
-  auto all = io::pickle::load_array_dict(templates);
-  auto it = all.find(subject);
-  if (it == all.end()) {
-    std::string keys;
-    for (auto& kv : all) keys += (keys.empty() ? "" : ", ") + kv.first;
-    throw FormatError(templates, "no subject '" + subject + "' (has: " + keys + ")");
-  }
-  return it->second.to_floats();
+  return load_face(templates, subject).vertices;
 }
 
 std::vector<int32_t> TemplateArgs::faces() const {
   if (file.empty() || std::filesystem::path(file).extension() == ".npy") return {};
-  return io::read_mesh(file).faces;
+  return load_face(file).faces;
 }
 
 }  // namespace codetalker::cli

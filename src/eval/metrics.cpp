@@ -10,6 +10,7 @@
 #include <set>
 #include <sstream>
 
+#include "codetalker/data/traits.h"
 #include "codetalker/eval/region.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/mesh.h"
@@ -227,9 +228,8 @@ const char* dataset_name(Dataset d) {
 }
 
 Dataset dataset_from_vertices(int64_t v) {
-  if (v == 5023) return Dataset::Vocaset;
-  if (v == 23370) return Dataset::BIWI;
-  return Dataset::Auto;
+  const auto* t = data::dataset_traits_for_vertices(v);
+  return !t ? Dataset::Auto : t == &data::biwi_traits() ? Dataset::BIWI : Dataset::Vocaset;
 }
 
 // ------------------------------------------------------------------ folder evaluation

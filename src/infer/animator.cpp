@@ -1,11 +1,15 @@
+// The public API (codetalker.h) over the models and the engine: Animator = the loaded,
+// immutable model with its derived weights; animate() and Stream = per-call state.
 #include "codetalker/codetalker.h"
 
 #include <torch/torch.h>
 
 #include "codetalker/infer/engine.h"
+#include "codetalker/infer/stream.h"
 #include "codetalker/io/audio.h"
-#include "codetalker/io/error.h"
-#include "codetalker/train/stage2.h"
+#include "codetalker/io/config.h"
+#include "codetalker/models/load.h"
+#include "codetalker/runtime.h"
 
 namespace codetalker {
 
@@ -15,68 +19,109 @@ struct Animator::Impl {
   CodeTalkerCE ce{nullptr};   // decoder ce
   SamplingOptions sampling;
   CodeTalkerConfig config;
+  const data::DatasetTraits* traits = nullptr;
   std::vector<std::string> subjects;
   std::string dataset;
   infer::EngineOptions engine;
+
+  Style style_of(const StyleChoice& s) const {
+    if (!(s.weight >= 0 && s.weight <= 1))
+      throw Error("style weight " + std::to_string(s.weight) + " is outside [0, 1]");
+    Style style{condition_index(cfg, s.condition), std::nullopt, s.weight};
+    if (!s.condition2.empty()) style.condition2 = condition_index(cfg, s.condition2);
+    return style;
+  }
+  void check_template(size_t n) const {
+    if (static_cast<int64_t>(n) != config.vertice_dim)
+      throw Error("template has " + std::to_string(n) + " values (" + std::to_string(n / 3) +
+                  " vertices), the model expects " + std::to_string(config.vertice_dim / 3) + " vertices");
+  }
 };
 
-Animator::Animator(const AnimatorOptions& o) : impl_(std::make_unique<Impl>()) {
-  impl_->cfg = io::Config::load(o.config);
-  register_extra_keys(impl_->cfg);
-  impl_->cfg.merge_overrides(o.overrides);
-  impl_->engine.mode = o.mode == EngineMode::Window      ? infer::Mode::Window
-                       : o.mode == EngineMode::Cached    ? infer::Mode::Cached
-                       : o.mode == EngineMode::Reference ? infer::Mode::Reference
-                                                         : infer::Mode::Exact;
+Animator::Animator(const AnimatorOptions& o) {
+  auto impl = std::make_shared<Impl>();
+  if (o.threads < 0) throw Error("threads must be 0 (keep the process setting) or positive");
+  if (o.threads > 0) configure_runtime(o.threads);
+  impl->cfg = io::Config::load(o.config);
+  register_extra_keys(impl->cfg);
+  impl->cfg.merge_overrides(o.overrides);
+  impl->engine.mode = o.mode;
   const StageIIPaths paths{o.checkpoint, o.vqvae, o.wav2vec2};
-  impl_->sampling = {o.temperature, o.top_p, o.seed};
-  impl_->sampling.validate();
-  if (stage2_decoder(impl_->cfg) == StageIIDecoder::CE) {
+  impl->sampling = {o.temperature, o.top_p, o.seed};
+  impl->sampling.validate();
+  if ((o.mode == EngineMode::Window || o.mode == EngineMode::Cached) && o.window < 1)
+    throw Error(std::string(engine_mode_name(o.mode)) + " mode: the window must be at least 1 frame");
+  impl->engine.window = o.window;
+  if (stage2_decoder(impl->cfg) == StageIIDecoder::CE) {
     if (o.mode == EngineMode::Window || o.mode == EngineMode::Cached)
-      throw Error(std::string("--mode ") + infer::mode_name(impl_->engine.mode) + " is not supported by decoder ce (" + o.config +
+      throw Error(std::string("--mode ") + engine_mode_name(o.mode) + " is not supported by decoder ce (" + o.config +
                   "): its codes come from a classifier, not the regression engine; use --mode exact or reference");
-    impl_->ce = load_codetalker_ce(impl_->cfg, paths);
-    impl_->ce->eval();
-    impl_->config = impl_->ce->config();
+    impl->ce = load_codetalker_ce(impl->cfg, paths);
+    impl->ce->eval();
+    impl->config = impl->ce->config();
   } else {
     if (o.temperature != 0 || o.top_p != 1)
       throw Error("--temperature/--top-p sample code indices: only decoder ce has them (" + o.config +
                   " selects decoder regression)");
-    impl_->model = load_codetalker(impl_->cfg, paths);
-    impl_->model->eval();
-    impl_->config = impl_->model->config();
+    impl->model = load_codetalker(impl->cfg, paths);
+    impl->model->eval();
+    impl->config = impl->model->config();
+    // Derived once here, shared by every clip and stream (the half copies for cached mode and streams).
+    if (o.mode != EngineMode::Reference)
+      impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*half=*/true);
   }
-  impl_->subjects = impl_->cfg.get_string_list("train_subjects");
-  impl_->dataset = impl_->cfg.get_string("dataset");
-  if ((o.mode == EngineMode::Window || o.mode == EngineMode::Cached) && o.window < 1)
-    throw Error(std::string(infer::mode_name(impl_->engine.mode)) + " mode: the window must be at least 1 frame");
-  impl_->engine.window = o.window;
+  impl->traits = &infer::dataset_traits(impl->config);
+  impl->subjects = impl->cfg.get_string_list("train_subjects");
+  impl->dataset = impl->cfg.get_string("dataset");
+  impl_ = std::move(impl);
 }
 
 Animator::~Animator() = default;
+Animator::Animator(const Animator&) = default;
+Animator& Animator::operator=(const Animator&) = default;
 Animator::Animator(Animator&&) noexcept = default;
 Animator& Animator::operator=(Animator&&) noexcept = default;
 
 const std::vector<std::string>& Animator::conditions() const { return impl_->subjects; }
 int64_t Animator::vertex_dim() const { return impl_->config.vertice_dim; }
-double Animator::fps() const { return impl_->dataset == "BIWI" ? 25.0 : 30.0; }
+double Animator::fps() const { return impl_->traits->fps; }
 const std::string& Animator::dataset() const { return impl_->dataset; }
+EngineMode Animator::mode() const { return impl_->engine.mode; }
 
-Animation Animator::animate(const std::vector<float>& speech, const std::vector<float>& tmpl, const StyleChoice& s,
-                            const std::function<void(int64_t, int64_t)>& on_frame) const {
-  if (static_cast<int64_t>(tmpl.size()) != vertex_dim())
-    throw Error("template has " + std::to_string(tmpl.size() / 3) + " vertices, the model expects " +
-                std::to_string(vertex_dim() / 3));
-  const int64_t frames = stage2_frames_for_samples(impl_->config, static_cast<int64_t>(speech.size()));
-  if (frames <= 0)
-    throw Error("audio too short: " + std::to_string(speech.size()) + " samples at 16 kHz give no animation frame");
-  Style style{condition_index(impl_->cfg, s.condition), std::nullopt, s.weight};
-  if (!s.condition2.empty()) style.condition2 = condition_index(impl_->cfg, s.condition2);
+int64_t Animator::min_samples() const {
+  // frames_for_samples is monotone: the smallest count with one frame, by bisection.
+  int64_t lo = 1, hi = 16000;
+  while (stage2_frames_for_samples(impl_->config, hi) <= 0) hi *= 2;
+  while (lo < hi) {
+    const int64_t mid = lo + (hi - lo) / 2;
+    if (stage2_frames_for_samples(impl_->config, mid) > 0) hi = mid;
+    else lo = mid + 1;
+  }
+  return lo;
+}
+
+Animation Animator::animate(const float* speech, size_t n, const float* tmpl, size_t tmpl_n, const StyleChoice& s,
+                            const ProgressFn& progress) const {
+  const Impl& m = *impl_;
+  m.check_template(tmpl_n);
+  if (stage2_frames_for_samples(m.config, static_cast<int64_t>(n)) <= 0)
+    throw Error("audio too short: " + std::to_string(n) + " samples at 16 kHz give no animation frame (at least " +
+                std::to_string(min_samples()) + " needed)");
+  const Style style = m.style_of(s);
+  std::function<void(int64_t, int64_t)> on_frame;
+  if (progress)
+    on_frame = [&progress](int64_t done, int64_t total) {
+      if (!progress(done, total)) throw Cancelled();
+    };
   torch::NoGradGuard ng;
-  auto audio = torch::tensor(io::normalize_speech(speech)).unsqueeze(0);
-  auto t = torch::tensor(tmpl).unsqueeze(0);
-  auto out = (impl_->ce ? impl_->ce->predict(audio, t, style, impl_->sampling, nullptr, on_frame)
-                        : infer::predict(impl_->model, audio, t, style, impl_->engine, nullptr, on_frame))
+  std::vector<float> normalised = io::normalize_speech(speech, n);
+  auto audio = torch::from_blob(normalised.data(), {1, static_cast<int64_t>(n)}, torch::kFloat);
+  // Read only: predict adds the template to its output.
+  auto t = torch::from_blob(const_cast<float*>(tmpl), {1, static_cast<int64_t>(tmpl_n)}, torch::kFloat);
+  CodeTalker model = m.model;  // holders: the modules are shared, not copied
+  CodeTalkerCE ce = m.ce;
+  auto out = (ce ? ce->predict(audio, t, style, m.sampling, nullptr, on_frame)
+                 : infer::predict(model, audio, t, style, m.engine, nullptr, on_frame))
                  .contiguous();
   Animation a;
   a.frames = out.size(0);
@@ -86,9 +131,73 @@ Animation Animator::animate(const std::vector<float>& speech, const std::vector<
   return a;
 }
 
-Animation Animator::animate_file(const std::string& wav, const std::vector<float>& tmpl, const StyleChoice& s,
-                                 const std::function<void(int64_t, int64_t)>& on_frame) const {
-  return animate(io::load_speech_16k(wav).samples, tmpl, s, on_frame);
+Animation Animator::animate(const std::vector<float>& speech, const std::vector<float>& tmpl, const StyleChoice& s,
+                            const ProgressFn& progress) const {
+  return animate(speech.data(), speech.size(), tmpl.data(), tmpl.size(), s, progress);
 }
+
+Animation Animator::animate_file(const std::string& path, const std::vector<float>& tmpl, const StyleChoice& s,
+                                 const ProgressFn& progress) const {
+  impl_->check_template(tmpl.size());  // before decoding a long file
+  return animate(load_audio(path), tmpl, s, progress);
+}
+
+// ---------------------------------------------------------------- Stream
+
+struct Stream::Impl {
+  std::shared_ptr<const Animator::Impl> model;  // keeps the model alive
+  std::unique_ptr<infer::Streamer> streamer;
+  bool finished = false;
+};
+
+Stream::Stream(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Stream::~Stream() = default;
+Stream::Stream(Stream&&) noexcept = default;
+Stream& Stream::operator=(Stream&&) noexcept = default;
+
+Stream Animator::stream(const float* tmpl, size_t tmpl_n, const StyleChoice& s, const StreamSettings& settings) const {
+  const Impl& m = *impl_;
+  if (m.ce)
+    throw Error("streaming does not support decoder ce (" + m.cfg.source() +
+                "): its frames come from the non-causal stage-I decode of all codes; use animate");
+  m.check_template(tmpl_n);
+  if (settings.mode != EngineMode::Window && settings.mode != EngineMode::Cached)
+    throw Error(std::string("stream: mode ") + engine_mode_name(settings.mode) + " cannot stream (window or cached)");
+  if (settings.window < 1) throw Error("stream: the window must be at least 1 frame");
+  infer::StreamOptions so;
+  so.window = settings.window;
+  so.chunk_s = settings.chunk_s;
+  so.lookahead_s = settings.lookahead_s;
+  so.context_s = settings.context_s;
+  so.mode = settings.mode;
+  so.weights = m.engine.weights;  // null for a reference-mode Animator: the stream prepares its own
+  auto impl = std::make_unique<Stream::Impl>();
+  impl->model = impl_;
+  impl->streamer = std::make_unique<infer::Streamer>(m.model, std::vector<float>(tmpl, tmpl + tmpl_n), m.style_of(s), so);
+  return Stream(std::move(impl));
+}
+
+std::vector<float> Stream::push(const float* samples, size_t n) {
+  if (impl_->finished) throw Error("stream: push after finish");
+  return impl_->streamer->push(samples, n);
+}
+
+std::vector<float> Stream::finish() {
+  if (impl_->finished) return {};
+  impl_->finished = true;
+  return impl_->streamer->finish();
+}
+
+int64_t Stream::frames_emitted() const { return impl_->streamer->frames_emitted(); }
+int64_t Stream::samples_received() const { return impl_->streamer->samples_received(); }
+int64_t Stream::vertex_dim() const { return impl_->streamer->vertex_dim(); }
+double Stream::fps() const { return impl_->streamer->fps(); }
+double Stream::latency_s() const { return impl_->streamer->latency_s(); }
+
+// ---------------------------------------------------------------- files
+
+std::vector<float> load_audio(const std::string& path) { return io::load_speech_16k(path).samples; }
+
+const char* version() { return CODETALKER_VERSION; }
 
 }  // namespace codetalker

@@ -107,15 +107,14 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
       model->feat_map->weight.uniform_(-b, b);
     }
     model->eval();
-    {
-      const double t0 = now_s();
-      prepare_engine(model);
-      out << label(path) << ": engine preparation (folded feedback matrix, once per model) " << now_s() - t0 << " s\n";
-    }
-    const double fps = mc.dataset == Variant::BIWI ? 25.0 : 30.0;
+    const double fps = dataset_traits(mc).fps;
     for (const auto& dev : devices) {
       model->to(dev);
       const char* dname = dev.is_cuda() ? "cuda" : "cpu";
+      double t_prep = now_s();
+      const auto weights = EngineWeights::prepare(model);  // once per model and device, as a loaded Animator
+      t_prep = now_s() - t_prep;
+      out << label(path) << " " << dname << ": engine weights (folded feedback matrix, half copies) " << t_prep << " s\n";
       if (rep.products.empty() || dev.is_cuda()) {
         // The engine's largest products: a stage-I layer over an 8 s prefix, the same over a
         // 32-frame window, and a cross-decoder row.
@@ -149,7 +148,7 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
           EngineStats st;
           sync(dev);
           const double t0 = now_s();
-          auto res = predict(model, audio, tmpl, style, {m, o.window}, nullptr,
+          auto res = predict(model, audio, tmpl, style, {m, o.window, true, weights}, nullptr,
                   [&](int64_t done, int64_t total) {
                     progress.set_total(total);
                     progress.update(done);
@@ -181,7 +180,7 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
           if (m == Mode::Exact)
             for (int64_t w : o.deviation_windows)
               for (Mode am : {Mode::Window, Mode::Cached}) {
-                Deviation d = lip_deviation(res, predict(model, audio, tmpl, style, {am, w}), {});
+                Deviation d = lip_deviation(res, predict(model, audio, tmpl, style, {am, w, true, weights}), {});
                 d.mode = mode_name(am);
                 d.window = w;
                 rep.deviations.push_back({label(path), secs, d});

@@ -1,3 +1,11 @@
+// The inference engine (algorithms in engine.h). What lives here rather than in the
+// modules' forward() is only what is genuinely different from running the layers over a
+// whole sequence: per-layer key/value caches (all rows for exact, a window for cached), the
+// cross-attention folded onto blocks of audio memory, the stage-I conv kept as stacked taps
+// so only the last rows are recomputed, InstanceNorm as running sums, single-row products
+// through BLAS gemv or the half-precision kernel, and the folded feedback matrix. The plain
+// layer maths it needs are the functional ops the modules use too (torch::layer_norm, the
+// same weights read in place): no second copy of a layer's definition.
 #include "codetalker/infer/engine.h"
 
 #include <torch/torch.h>
@@ -5,7 +13,6 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <mutex>
 #include <tuple>
 
 #include "codetalker/io/error.h"
@@ -15,32 +22,14 @@ namespace codetalker::infer {
 
 using torch::Tensor;
 
-Mode parse_mode(const std::string& name) {
-  if (name == "exact") return Mode::Exact;
-  if (name == "window") return Mode::Window;
-  if (name == "cached") return Mode::Cached;
-  if (name == "reference") return Mode::Reference;
-  throw Error("unknown engine mode '" + name + "' (exact, window, cached or reference)");
-}
-
-const char* mode_name(Mode m) {
-  switch (m) {
-    case Mode::Exact: return "exact";
-    case Mode::Window: return "window";
-    case Mode::Cached: return "cached";
-    case Mode::Reference: return "reference";
-  }
-  return "?";
-}
-
 bool engine_supports(const CodeTalkerConfig& c) { return c.vq.quant_factor == 0; }
 
 AudioUnits::AudioUnits(const CodeTalkerConfig& c) {
-  const bool biwi = c.dataset == Variant::BIWI;
-  samples = biwi ? 640 : 1600;
-  frames = biwi ? 1 : 3;
-  rows_per_frame = biwi ? 2 : 1;
-  const int64_t hop = samples / (biwi ? 2 : 5);  // samples per wav2vec2 row (50 per second)
+  const auto& t = dataset_traits(c);
+  samples = t.unit_samples;
+  frames = t.unit_frames;
+  rows_per_frame = t.audio_rows_per_frame;
+  const int64_t hop = 16000 / 50;  // samples per wav2vec2 row (50 per second)
   tail = std::max<int64_t>(0, c.wav2vec2.receptive_field() - hop);
 }
 
@@ -172,89 +161,66 @@ struct S1Layer {
   WindowCache cache;  // cached mode: keys/values of the last W frames
 };
 
-// Identifies weight tensors across calls: addresses, versions (in-place updates), shapes, and
-// a sample of the values (an address reused by another model does not match).
-struct WeightKey {
-  std::vector<const void*> ptrs;
-  std::vector<uint32_t> versions;
-  std::vector<std::vector<int64_t>> sizes;
-  Tensor print;
-  explicit WeightKey(std::initializer_list<Tensor> ws) {
-    std::vector<Tensor> samples;
-    for (const Tensor& w : ws) {
-      ptrs.push_back(w.data_ptr());
-      versions.push_back(static_cast<uint32_t>(w._version()));
-      sizes.push_back(w.sizes().vec());
-      auto f = w.reshape({-1});
-      samples.push_back(f.slice(0, 0, f.numel(), std::max<int64_t>(1, f.numel() / 97)));
-    }
-    print = torch::cat(samples).clone();
-  }
-  bool operator==(const WeightKey& o) const {
-    return ptrs == o.ptrs && versions == o.versions && sizes == o.sizes && torch::equal(print, o.print);
-  }
-};
-
-// Values derived once from weight tensors and kept for later clips of the same model
-// (at most `capacity` entries, oldest dropped).
-template <class Value>
-class DerivedCache {
- public:
-  explicit DerivedCache(size_t capacity) : capacity_(capacity) {}
-  template <class Make>
-  Value get(const WeightKey& key, Make make) {
-    std::lock_guard<std::mutex> lock(mu_);
-    for (auto& e : entries_)
-      if (e.first == key) return e.second;
-    if (entries_.size() >= capacity_) entries_.erase(entries_.begin());
-    entries_.emplace_back(key, make());
-    return entries_.back().second;
-  }
-
- private:
-  size_t capacity_;
-  std::mutex mu_;
-  std::vector<std::pair<WeightKey, Value>> entries_;
-};
-
 // vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm), folded in double precision
 // over blocks of V*3 (bounded memory).
 std::pair<Tensor, Tensor> folded_feedback(CodeTalker& m) {
-  static DerivedCache<std::pair<Tensor, Tensor>> cache(4);
   torch::NoGradGuard ng;
   const Tensor& wm = m->vertice_map->weight;
   auto out = m->autoencoder->decoder->output();
   const Tensor& wr = out->weight;
-  return cache.get(WeightKey{wm, wr}, [&] {
-    const int64_t V3 = wm.size(1), blk = 8192;
-    auto acc = torch::zeros({wm.size(0), wr.size(1)}, wm.options().dtype(torch::kDouble));
-    auto b = m->vertice_map->bias.to(torch::kDouble);
-    for (int64_t s = 0; s < V3; s += blk) {
-      const int64_t e = std::min(V3, s + blk);
-      auto wms = wm.slice(1, s, e).to(torch::kDouble);
-      acc.addmm_(wms, wr.slice(0, s, e).to(torch::kDouble));
-      if (out->bias.defined()) b += torch::mv(wms, out->bias.slice(0, s, e).to(torch::kDouble));
-    }
-    return std::make_pair(acc.to(wm.dtype()), b.to(wm.dtype()));
-  });
+  const int64_t V3 = wm.size(1), blk = 8192;
+  auto acc = torch::zeros({wm.size(0), wr.size(1)}, wm.options().dtype(torch::kDouble));
+  auto b = m->vertice_map->bias.to(torch::kDouble);
+  for (int64_t s = 0; s < V3; s += blk) {
+    const int64_t e = std::min(V3, s + blk);
+    auto wms = wm.slice(1, s, e).to(torch::kDouble);
+    acc.addmm_(wms, wr.slice(0, s, e).to(torch::kDouble));
+    if (out->bias.defined()) b += torch::mv(wms, out->bias.slice(0, s, e).to(torch::kDouble));
+  }
+  return {acc.to(wm.dtype()), b.to(wm.dtype())};
 }
 
-// A half-precision copy of w for the cached mode's matrix-vector products.
-Tensor half_copy(const Tensor& w) {
-  static DerivedCache<Tensor> cache(256);
-  torch::NoGradGuard ng;
-  return cache.get(WeightKey{w}, [&] { return w.to(torch::kHalf).contiguous(); });
+// The stage-I expander conv's k5 taps stacked: rows k·D.. = tap k, (5·D, D).
+Tensor conv_taps(const torch::nn::Conv1d& conv, int64_t D) {
+  return conv->weight.permute({2, 0, 1}).reshape({-1, D}).contiguous();
 }
+
+torch::nn::Conv1d expander_conv(CodeTalker& m) {
+  auto conv = std::dynamic_pointer_cast<torch::nn::Conv1dImpl>(m->autoencoder->decoder->expander_blocks().at(0)->ptr(0));
+  if (!conv) throw Error("inference engine: unexpected stage-I expander layout");
+  return torch::nn::Conv1d(conv);
+}
+
+Tensor half_copy(const Tensor& w) { return w.to(torch::kHalf).contiguous(); }
 
 }  // namespace
 
-void prepare_engine(CodeTalker& model) {
-  if (engine_supports(model->config())) folded_feedback(model);
+std::shared_ptr<const EngineWeights> EngineWeights::prepare(CodeTalker& m, bool half) {
+  torch::NoGradGuard ng;
+  auto w = std::make_shared<EngineWeights>();
+  w->model_id = m->feat_map->weight.data_ptr();
+  if (!engine_supports(m->config())) return w;  // the reference path needs nothing
+  std::tie(w->fold_w, w->fold_b) = folded_feedback(m);
+  const auto o = m->feat_map->weight.options();
+  if (!half || !o.device().is_cpu() || o.dtype() != torch::kFloat || !half_gemv_available()) return w;
+  for (auto& l : m->decoder_layers())
+    w->cross_h.push_back({half_copy(l->self_attn->in_proj_weight), half_copy(l->self_attn->out_proj->weight),
+                          half_copy(l->linear1->weight), half_copy(l->linear2->weight)});
+  auto& dec = m->autoencoder->decoder;
+  for (auto& p : dec->transformer()->layer_parts())
+    w->s1_h.push_back({half_copy(p.attn->to_qkv->weight), half_copy(p.attn->to_out->weight),
+                       half_copy(p.mlp->l1->weight), half_copy(p.mlp->l2->weight)});
+  w->feat_h = half_copy(m->feat_map->weight);
+  w->conv_h = half_copy(conv_taps(expander_conv(m), m->config().vq.hidden_size));
+  w->emb_h = half_copy(dec->embedding()->weight);
+  w->fold_h = half_copy(w->fold_w);
+  return w;
 }
 
 struct DecoderState::Impl {
   CodeTalker model{nullptr};
   EngineOptions opts;
+  std::shared_ptr<const EngineWeights> weights;
   CodeTalkerConfig c;
   int64_t F = 0, heads = 0, hd = 0, H = 0, C = 0, D = 0;
   torch::TensorOptions o;
@@ -357,9 +323,8 @@ struct DecoderState::Impl {
       pre_b = dec->embedding_pre()->bias;
     }
     auto block = dec->expander_blocks().at(0);
-    auto conv = block->ptr(0)->as<torch::nn::Conv1d>();
-    if (!conv) throw Error("inference engine: unexpected stage-I expander layout");
-    conv_w = conv->weight.permute({2, 0, 1}).reshape({-1, D}).contiguous();  // rows k·D.. = tap k
+    auto conv = expander_conv(m);
+    conv_w = conv_taps(conv, D);
     conv_b = conv->bias;
     neg = c.vq.neg;
     inorm = c.vq.instance_norm;
@@ -389,25 +354,25 @@ struct DecoderState::Impl {
     }
     out_w = dec->output()->weight;
     out_b = dec->output()->bias;
-    std::tie(fold_w, fold_b) = folded_feedback(m);
-    if (eo.mode == Mode::Cached && eo.half_weights && o.device().is_cpu() && o.dtype() == torch::kFloat &&
-        half_gemv_available()) {
-      for (auto& l : cross) {
-        l.h_qkv = half_copy(l.w_qkv);
-        l.h_o = half_copy(l.w_o);
-        l.h1 = half_copy(l.w1);
-        l.h2 = half_copy(l.w2);
+    const bool want_halves = eo.mode == Mode::Cached && eo.half_weights;
+    weights = eo.weights ? eo.weights : EngineWeights::prepare(m, want_halves);
+    if (weights->model_id != m->feat_map->weight.data_ptr() || !weights->fold_w.defined())
+      throw Error("inference engine: the prepared weights belong to another model (prepare them again)");
+    fold_w = weights->fold_w;
+    fold_b = weights->fold_b;
+    if (want_halves && weights->has_halves()) {
+      for (size_t i = 0; i < cross.size(); ++i) {
+        const auto& h = weights->cross_h.at(i);
+        std::tie(cross[i].h_qkv, cross[i].h_o, cross[i].h1, cross[i].h2) = std::tie(h.qkv, h.o, h.w1, h.w2);
       }
-      for (auto& l : s1) {
-        l.h_qkv = half_copy(l.w_qkv);
-        l.h_o = half_copy(l.w_o);
-        l.h1 = half_copy(l.w1);
-        l.h2 = half_copy(l.w2);
+      for (size_t i = 0; i < s1.size(); ++i) {
+        const auto& h = weights->s1_h.at(i);
+        std::tie(s1[i].h_qkv, s1[i].h_o, s1[i].h1, s1[i].h2) = std::tie(h.qkv, h.o, h.w1, h.w2);
       }
-      feat_h = half_copy(feat_w);
-      conv_h = half_copy(conv_w);
-      emb_h = half_copy(emb_w);
-      fold_h = half_copy(fold_w);
+      feat_h = weights->feat_h;
+      conv_h = weights->conv_h;
+      emb_h = weights->emb_h;
+      fold_h = weights->fold_h;
     }
     memory.init(F, 256, o);
     taps.init(5 * D, 256, o);
@@ -423,7 +388,7 @@ struct DecoderState::Impl {
 
   int64_t frames_ready() const {
     const int64_t s = memory_rows();
-    return c.dataset == Variant::BIWI ? s / 2 : s;
+    return s / dataset_traits(c).audio_rows_per_frame;
   }
 
   void add_memory(Tensor rows) {
@@ -467,7 +432,7 @@ struct DecoderState::Impl {
     auto dist = torch::arange(i + 1 - n, i + 1, torch::TensorOptions().dtype(torch::kLong).device(o.device()));
     auto alibi = (-torch::div(i - dist, c.period, "floor")).to(o.dtype());
     auto bias = slopes * alibi.view({1, 1, n});
-    const int64_t a0 = c.dataset == Variant::BIWI ? 2 * i : i, a1 = c.dataset == Variant::BIWI ? 2 * i + 2 : i + 1;
+    const int64_t r = dataset_traits(c).audio_rows_per_frame, a0 = r * i, a1 = r * i + r;
     const double rs = std::sqrt(static_cast<double>(hd));
     for (auto& l : cross) {
       auto qkv = lin(x, l.w_qkv, l.b_qkv, l.h_qkv);  // (1, 3F)

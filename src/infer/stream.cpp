@@ -12,7 +12,6 @@ namespace codetalker::infer {
 struct Streamer::Impl {
   CodeTalker model{nullptr};
   StreamOptions o;
-  bool biwi = false;
   AudioUnits units;  // block granularity: VOCASET 3 frames / 0.1 s, BIWI 1 / 0.04 s
   int64_t chunk_u = 1, la_u = 2, ctx_u = 10;
   torch::Tensor tmpl;
@@ -76,7 +75,6 @@ Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style
                 std::to_string(c.vertice_dim / 3));
   if (o.chunk_s <= 0 || o.lookahead_s < 0 || o.context_s < 0)
     throw Error("stream: chunk must be positive, look-ahead and context not negative");
-  s.biwi = c.dataset == Variant::BIWI;
   const double unit_s = static_cast<double>(s.units.samples) / 16000.0;
   auto to_units = [&](double sec) { return static_cast<int64_t>(std::floor(sec / unit_s + 1e-9)); };  // never above the asked latency
   s.chunk_u = std::max<int64_t>(1, to_units(o.chunk_s));
@@ -84,7 +82,7 @@ Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style
   s.ctx_u = to_units(o.context_s);
   if (o.mode != Mode::Window && o.mode != Mode::Cached) throw Error("stream: the engine mode must be window or cached");
   s.tmpl = torch::tensor(tmpl);
-  s.state = std::make_unique<DecoderState>(model, style, EngineOptions{o.mode, o.window});
+  s.state = std::make_unique<DecoderState>(model, style, EngineOptions{o.mode, o.window, true, o.weights});
 }
 
 Streamer::~Streamer() = default;
@@ -125,7 +123,7 @@ std::vector<float> Streamer::finish() {
 int64_t Streamer::frames_emitted() const { return impl_->emitted; }
 int64_t Streamer::samples_received() const { return impl_->received; }
 int64_t Streamer::vertex_dim() const { return impl_->tmpl.numel(); }
-double Streamer::fps() const { return impl_->biwi ? 25.0 : 30.0; }
+double Streamer::fps() const { return dataset_traits(impl_->model->config()).fps; }
 double Streamer::latency_s() const {
   const auto& s = *impl_;
   return static_cast<double>((s.chunk_u + s.la_u) * s.units.samples + s.units.tail) / 16000.0;

@@ -163,11 +163,12 @@ float numpy_pairwise_sum(const float* a, size_t n) {
   return numpy_pairwise_sum(a, n2) + numpy_pairwise_sum(a + n2, n - n2);
 }
 
-std::vector<float> normalize_speech(const std::vector<float>& x) {
-  const size_t n = x.size();
+std::vector<float> normalize_speech(const std::vector<float>& x) { return normalize_speech(x.data(), x.size()); }
+
+std::vector<float> normalize_speech(const float* x, size_t n) {
   if (n == 0) return {};
   // np.mean(float32): float32 pairwise sum (added to the identity 0), then / n.
-  const float sum = 0.0f + numpy_pairwise_sum(x.data(), n);
+  const float sum = 0.0f + numpy_pairwise_sum(x, n);
   const float mean = float(double(sum) / double(n));
   // np.var(float32): mean as a float32 array divided in float32, squared deviations in float32.
   const float arrmean = sum / float(n);

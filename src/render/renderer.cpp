@@ -12,22 +12,18 @@
 #include <cstring>
 #include <mutex>
 
+#include "codetalker/data/traits.h"
 #include "codetalker/io/error.h"
 
 namespace codetalker::render {
 
 Dataset parse_dataset(const std::string& name) {
-  std::string s;
-  for (char c : name) s += char(std::tolower(static_cast<unsigned char>(c)));
-  if (s == "vocaset") return Dataset::Vocaset;
-  if (s == "biwi") return Dataset::Biwi;
-  throw Error("unknown dataset '" + name + "' (expected vocaset or BIWI)");
+  return &data::dataset_traits(name) == &data::biwi_traits() ? Dataset::Biwi : Dataset::Vocaset;
 }
 
 Dataset dataset_for_mesh(const std::string& flag, int64_t num_vertices, const std::string& mesh_path) {
   if (!flag.empty()) return parse_dataset(flag);
-  if (num_vertices == 5023) return Dataset::Vocaset;
-  if (num_vertices == 23370) return Dataset::Biwi;
+  if (const auto* t = data::dataset_traits_for_vertices(num_vertices)) return parse_dataset(t->name);
   throw FormatError(mesh_path, "mesh has " + std::to_string(num_vertices) +
                                    " vertices (neither FLAME's 5023 nor BIWI's 23370): pass --dataset");
 }
@@ -48,8 +44,11 @@ const char* antialiasing_name(AntiAliasing a) {
   return "?";
 }
 
-const char* dataset_name(Dataset d) { return d == Dataset::Vocaset ? "vocaset" : "BIWI"; }
-int dataset_fps(Dataset d) { return d == Dataset::Vocaset ? 30 : 25; }
+static const data::DatasetTraits& traits(Dataset d) {
+  return d == Dataset::Vocaset ? data::vocaset_traits() : data::biwi_traits();
+}
+const char* dataset_name(Dataset d) { return traits(d).name; }
+int dataset_fps(Dataset d) { return static_cast<int>(traits(d).fps); }
 
 RenderSettings settings_for(Dataset d, int size, bool white_background) {
   if (size < 16 || size > 8192 || size % 2 != 0)

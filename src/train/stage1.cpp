@@ -21,33 +21,6 @@ namespace fs = std::filesystem;
 
 namespace codetalker {
 
-VQConfig vq_config_from(const io::Config& cfg) {
-  VQConfig c;
-  const std::string arch = cfg.get_string("arch", "stage1_vocaset");
-  const std::string dataset = cfg.get_string("dataset", "vocaset");
-  c.variant = (arch.find("BIWI") != std::string::npos || dataset == "BIWI") ? Variant::BIWI : Variant::Vocaset;
-  c.in_dim = cfg.get_int("in_dim");
-  c.hidden_size = cfg.get_int("hidden_size");
-  c.num_hidden_layers = cfg.get_int("num_hidden_layers");
-  c.num_attention_heads = cfg.get_int("num_attention_heads");
-  c.intermediate_size = cfg.get_int("intermediate_size");
-  c.quant_factor = cfg.get_int("quant_factor", 0);
-  c.face_quan_num = cfg.get_int("face_quan_num");
-  c.neg = cfg.get_double("neg", 0.2);
-  c.in_affine = cfg.get_bool("INaffine", false);
-  c.instance_norm = cfg.get_bool("instance_norm", true);
-  c.n_embed = cfg.get_int("n_embed");
-  c.zquant_dim = cfg.get_int("zquant_dim");
-  if (cfg.has("dropout") && !cfg.is_null("dropout")) c.dropout = cfg.get_double("dropout");
-  return c;
-}
-
-VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint) {
-  VQAutoEncoder m(c);
-  load_state_dict(*m, read_state_dict_file(checkpoint), checkpoint);
-  return m;
-}
-
 torch::Tensor Stage1Objective::loss(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
                                     Stage1Losses* report) const {
   VQOutput out = m->forward(vertices, tmpl);
@@ -205,19 +178,6 @@ torch::Tensor reconstruct_sequence(VQAutoEncoder& m, const torch::Tensor& vertic
 }  // namespace codetalker
 
 namespace codetalker {
-
-void register_extra_keys(io::Config& cfg) {
-  // Keys codetalker adds to the released layout (absent from the original YAMLs).
-  cfg.declare("max_steps", io::ConfigType::Int, io::ConfigValue::of_int(0));             // stop after N optimizer steps
-  cfg.declare("dropout", io::ConfigType::Float, io::ConfigValue::none());                // override every dropout p
-  cfg.declare("instance_norm", io::ConfigType::Bool, io::ConfigValue::of_bool(true));    // false: Table 2 "w/o IN"
-  // Stage-II decoder: regression (CodeTalker) or ce (Table 3's cross-entropy variant), and its CE weight.
-  cfg.declare("decoder", io::ConfigType::String, io::ConfigValue::of_string("regression"), "PREDICTOR");
-  cfg.declare("ce_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
-  // Declared so that integer overrides (`reg_weight 0`, Table 3's variants) are accepted as floats.
-  cfg.declare("reg_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
-  cfg.declare("motion_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
-}
 
 std::vector<int64_t> collect_code_indices(const io::Config& cfg, const std::string& checkpoint, data::Split split,
                                           bool quiet) {

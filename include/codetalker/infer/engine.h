@@ -28,14 +28,24 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
+#include "codetalker/data/traits.h"
+#include "codetalker/engine_mode.h"
 #include "codetalker/models/codetalker.h"
 
 namespace codetalker::infer {
 
-enum class Mode { Exact, Window, Cached, Reference };
-Mode parse_mode(const std::string& name);  // "exact" | "window" | "cached" | "reference"; else Error
-const char* mode_name(Mode m);
+using Mode = EngineMode;
+
+// The traits of the dataset a model is configured for (fps, audio rows per frame, units).
+inline const data::DatasetTraits& dataset_traits(const CodeTalkerConfig& c) {
+  return c.dataset == Variant::BIWI ? data::biwi_traits() : data::vocaset_traits();
+}
+inline Mode parse_mode(const std::string& name) { return parse_engine_mode(name); }
+inline const char* mode_name(Mode m) { return engine_mode_name(m); }
+
+class EngineWeights;
 
 struct EngineOptions {
   Mode mode = Mode::Exact;
@@ -43,6 +53,30 @@ struct EngineOptions {
   // Cached mode on CPUs with AVX-512F or AVX2+F16C: the per-frame matrix-vector products read
   // half-precision copies of the weights (float32 accumulation): half the bytes per frame.
   bool half_weights = true;
+  // The model's derived weights (EngineWeights::prepare), shared by every clip of a loaded
+  // model; null = derived anew for this clip (once per process for one-clip commands).
+  std::shared_ptr<const EngineWeights> weights = nullptr;
+};
+
+// What the engine derives from a model's weights once: the folded feedback matrix
+// vertice_map ∘ vertice_map_reverse and, for cached mode, half-precision copies of the
+// per-frame matrices. Immutable after prepare(): one object may serve many DecoderStates on
+// many threads. It holds references to the model's tensors: prepare again after moving the
+// model to another device or changing its weights.
+class EngineWeights {
+ public:
+  // half: also make the half-precision copies (when this CPU has the kernel for them).
+  static std::shared_ptr<const EngineWeights> prepare(CodeTalker& model, bool half = true);
+  torch::Tensor fold_w, fold_b;  // (F, D), (F), in the model's dtype (folded in double)
+  // Half copies (undefined without them): per cross-decoder and stage-I layer the qkv, out,
+  // and two MLP matrices; feat_map, the stage-I conv taps (5·D, D), linear_embedding, fold_w.
+  struct LayerHalves {
+    torch::Tensor qkv, o, w1, w2;
+  };
+  std::vector<LayerHalves> cross_h, s1_h;
+  torch::Tensor feat_h, conv_h, emb_h, fold_h;
+  bool has_halves() const { return fold_h.defined(); }
+  const void* model_id = nullptr;  // the model's feat_map weight storage: a state of another model is refused
 };
 
 struct EngineStats {
@@ -99,10 +133,6 @@ struct AudioUnits {
   };
   Call call(int64_t u0, int64_t u1, int64_t ctx, int64_t la, bool last, int64_t received, int64_t total_frames) const;
 };
-
-// One-time work per model weights (the folded feedback matrix, cached for later
-// clips); predict() does it on first use.
-void prepare_engine(CodeTalker& model);
 
 // Whether the engine supports this model (stage-I quant_factor 0).
 bool engine_supports(const CodeTalkerConfig& c);

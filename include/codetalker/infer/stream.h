@@ -34,6 +34,7 @@ struct StreamOptions {
   double lookahead_s = 0.19;  // future audio each call sees (rounded down to units: 0.1 s VOCASET, 0.16 s BIWI)
   double context_s = 1.0;    // past audio each call sees
   Mode mode = Mode::Cached;  // engine inside the loop: Cached (constant work per frame) or Window
+  std::shared_ptr<const EngineWeights> weights = nullptr;  // the model's prepared weights (null = prepared here)
 };
 
 class Streamer {

@@ -2,6 +2,7 @@
 // per-clip normalisation of the Wav2Vec2 feature extractor.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -50,6 +51,7 @@ Audio load_speech_16k(const std::string& path);
 // summation (numpy's algorithm) for mean and variance, float32 arithmetic.
 // Matches the golden audio_input.npy bit for bit. Empty input -> empty output.
 std::vector<float> normalize_speech(const std::vector<float>& samples);
+std::vector<float> normalize_speech(const float* samples, size_t n);
 
 // numpy's float32 pairwise sum (np.add.reduce on a contiguous float32 array).
 float numpy_pairwise_sum(const float* data, size_t n);

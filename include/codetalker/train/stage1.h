@@ -10,17 +10,11 @@
 
 #include "codetalker/data/dataset.h"
 #include "codetalker/io/config.h"
+#include "codetalker/models/load.h"
 #include "codetalker/models/vq_autoencoder.h"
 
 namespace codetalker {
 
-// NETWORK/VQuantizer keys → model config; `dropout` (registered extra key) overrides p.
-VQConfig vq_config_from(const io::Config& cfg);
-// Registers the keys codetalker adds to the released layout (max_steps, dropout, ...).
-void register_extra_keys(io::Config& cfg);
-
-// Builds the model and loads an official-format checkpoint with strict key and shape checks.
-VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint);
 
 struct Stage1Losses {
   double loss = 0, rec_loss = 0, quant_loss = 0, perplexity = 0;

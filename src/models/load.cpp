@@ -1,0 +1,189 @@
+// Models from released-style configs and checkpoints (moved out of train/: inference,
+// the C API and the Python module load models without the training code).
+#include "codetalker/models/load.h"
+
+#include <torch/torch.h>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "codetalker/io/error.h"
+#include "codetalker/models/state_dict.h"
+
+namespace fs = std::filesystem;
+
+namespace codetalker {
+
+void register_extra_keys(io::Config& cfg) {
+  // Keys codetalker adds to the released layout (absent from the original YAMLs).
+  cfg.declare("max_steps", io::ConfigType::Int, io::ConfigValue::of_int(0));             // stop after N optimizer steps
+  cfg.declare("dropout", io::ConfigType::Float, io::ConfigValue::none());                // override every dropout p
+  cfg.declare("instance_norm", io::ConfigType::Bool, io::ConfigValue::of_bool(true));    // false: Table 2 "w/o IN"
+  // Stage-II decoder: regression (CodeTalker) or ce (Table 3's cross-entropy variant), and its CE weight.
+  cfg.declare("decoder", io::ConfigType::String, io::ConfigValue::of_string("regression"), "PREDICTOR");
+  cfg.declare("ce_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
+  // Declared so that integer overrides (`reg_weight 0`, Table 3's variants) are accepted as floats.
+  cfg.declare("reg_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
+  cfg.declare("motion_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
+}
+
+VQConfig vq_config_from(const io::Config& cfg) {
+  VQConfig c;
+  const std::string arch = cfg.get_string("arch", "stage1_vocaset");
+  const std::string dataset = cfg.get_string("dataset", "vocaset");
+  c.variant = (arch.find("BIWI") != std::string::npos || dataset == "BIWI") ? Variant::BIWI : Variant::Vocaset;
+  c.in_dim = cfg.get_int("in_dim");
+  c.hidden_size = cfg.get_int("hidden_size");
+  c.num_hidden_layers = cfg.get_int("num_hidden_layers");
+  c.num_attention_heads = cfg.get_int("num_attention_heads");
+  c.intermediate_size = cfg.get_int("intermediate_size");
+  c.quant_factor = cfg.get_int("quant_factor", 0);
+  c.face_quan_num = cfg.get_int("face_quan_num");
+  c.neg = cfg.get_double("neg", 0.2);
+  c.in_affine = cfg.get_bool("INaffine", false);
+  c.instance_norm = cfg.get_bool("instance_norm", true);
+  c.n_embed = cfg.get_int("n_embed");
+  c.zquant_dim = cfg.get_int("zquant_dim");
+  if (cfg.has("dropout") && !cfg.is_null("dropout")) c.dropout = cfg.get_double("dropout");
+  return c;
+}
+
+VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint) {
+  VQAutoEncoder m(c);
+  load_state_dict(*m, read_state_dict_file(checkpoint), checkpoint);
+  return m;
+}
+
+std::string resolve_config_path(const io::Config& cfg, const std::string& path) {
+  if (path.empty() || fs::path(path).is_absolute() || fs::exists(path)) return path;
+  // config/<dataset>/<file>.yaml → the folder that holds config/.
+  const fs::path root = fs::path(cfg.source()).parent_path().parent_path().parent_path();
+  const fs::path alt = root / path;
+  return fs::exists(alt) ? alt.string() : path;
+}
+
+CodeTalkerConfig codetalker_config_from(const io::Config& cfg, const std::string& wav2vec2_dir) {
+  CodeTalkerConfig c;
+  c.vq = vq_config_from(cfg);
+  c.dataset = cfg.get_string("dataset") == "BIWI" ? Variant::BIWI : Variant::Vocaset;
+  c.vq.variant = c.dataset;
+  c.feature_dim = cfg.get_int("feature_dim");
+  c.vertice_dim = cfg.get_int("vertice_dim");
+  c.period = cfg.get_int("period");
+  c.num_layers = cfg.get_int("num_layers");
+  c.n_head = cfg.get_int("n_head", 4);
+  c.n_subjects = static_cast<int64_t>(cfg.get_string_list("train_subjects").size());
+  if (c.n_subjects == 0) throw FormatError(cfg.source(), "train_subjects is empty");
+  const std::string json = wav2vec2_dir.empty() ? std::string() : wav2vec2_dir + "/config.json";
+  if (!json.empty() && fs::exists(json)) c.wav2vec2 = Wav2Vec2Config::from_json_file(json);
+  if (cfg.has("dropout") && !cfg.is_null("dropout")) {
+    const double p = cfg.get_double("dropout");
+    c.dropout = p;
+    c.vq.dropout = p;
+    c.wav2vec2.set_all_dropout(p);
+  }
+  return c;
+}
+
+int64_t condition_index(const io::Config& cfg, const std::string& subject) {
+  const auto subjects = cfg.get_string_list("train_subjects");
+  for (size_t i = 0; i < subjects.size(); ++i)
+    if (subjects[i] == subject) return static_cast<int64_t>(i);
+  std::string list;
+  for (const auto& s : subjects) list += (list.empty() ? "" : ", ") + s;
+  throw Error("unknown condition subject '" + subject + "': the model was trained on " + list);
+}
+
+StageIIDecoder stage2_decoder(const io::Config& cfg) {
+  const std::string d = cfg.get_string("decoder", "regression");
+  if (d == "regression") return StageIIDecoder::Regression;
+  if (d == "ce") return StageIIDecoder::CE;
+  throw FormatError(cfg.source(), "unknown decoder '" + d + "' (valid: regression, ce)");
+}
+
+const char* decoder_name(StageIIDecoder d) { return d == StageIIDecoder::CE ? "ce" : "regression"; }
+
+CEWeights ce_weights_from(const io::Config& cfg) {
+  CEWeights w;
+  w.ce = cfg.get_double("ce_weight", 1.0);
+  w.reg = cfg.get_double("reg_weight", 1.0);
+  w.motion = cfg.get_double("motion_weight", 1.0);
+  if (w.ce == 0 && w.reg == 0 && w.motion == 0)
+    throw FormatError(cfg.source(), "decoder ce: ce_weight, reg_weight and motion_weight are all 0");
+  return w;
+}
+
+namespace {
+
+struct ResolvedPaths {
+  std::string w2v, vq;
+};
+
+ResolvedPaths resolve_stage2_paths(const io::Config& cfg, const StageIIPaths& paths) {
+  ResolvedPaths r;
+  r.w2v = resolve_config_path(cfg, !paths.wav2vec2.empty() ? paths.wav2vec2 : cfg.get_string("wav2vec2model_path", ""));
+  r.vq = resolve_config_path(cfg, !paths.vqvae.empty() ? paths.vqvae : cfg.get_string("vqvae_pretrained_path", ""));
+  if (r.vq.empty() || !fs::exists(r.vq))
+    throw FormatError(cfg.source(), "stage-I checkpoint not found: '" + r.vq + "' (vqvae_pretrained_path or --vqvae)");
+  return r;
+}
+
+// Either decoder: the stage-I weights into `autoencoder.*`, then the stage-II checkpoint
+// (without autoencoder.*) or the wav2vec2 folder's weights.
+void load_stage2_weights(torch::nn::Module& model, VQAutoEncoder& autoencoder, Wav2Vec2Model& audio_encoder,
+                         const io::Config& cfg, const ResolvedPaths& r, const StageIIPaths& paths) {
+  const std::string& w2v = r.w2v;
+  load_state_dict(*autoencoder, read_state_dict_file(r.vq), r.vq);
+  if (!paths.stage2.empty()) {
+    // The released save omits autoencoder.*: every other key must be there.
+    NamedArrays arrays;
+    NamedArrays audio;
+    for (auto& kv : read_state_dict_file(paths.stage2)) {
+      if (kv.first.rfind("autoencoder.", 0) == 0) continue;
+      if (kv.first.rfind("audio_encoder.", 0) == 0) audio.emplace_back(kv.first.substr(14), kv.second);
+      else arrays.emplace_back(kv.first, kv.second);
+    }
+    for (auto& kv : canonical_wav2vec2_keys(audio)) arrays.emplace_back("audio_encoder." + kv.first, kv.second);
+    LoadOptions opts;
+    opts.ignore_prefixes = {"autoencoder."};
+    try {
+      load_state_dict(model, arrays, paths.stage2, opts);
+    } catch (const FormatError& e) {
+      const std::string what = e.what();
+      if (what.find("missing key") == std::string::npos && what.find("unexpected key") == std::string::npos) throw;
+      throw FormatError("", what + "; the config selects decoder " + decoder_name(stage2_decoder(cfg)) +
+                                ": was the checkpoint trained with the other decoder (key `decoder` in " +
+                                cfg.source() + ")?");
+    }
+  } else {
+    if (!fs::is_directory(w2v))
+      throw FormatError(cfg.source(), "wav2vec2 folder not found: '" + w2v + "' (wav2vec2model_path or --wav2vec2)");
+    if (fs::exists(fs::path(w2v) / "model.safetensors") || fs::exists(fs::path(w2v) / "pytorch_model.bin"))
+      load_wav2vec2_weights(audio_encoder, read_hf_weights(w2v), w2v);
+    else  // an architecture-only folder (e.g. config/synth/wav2vec2): train the speech encoder from scratch
+      std::fprintf(stderr, "note: %s has no weights: the wav2vec2 encoder starts from random initialisation\n",
+                   w2v.c_str());
+  }
+}
+
+}  // namespace
+
+CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
+  if (stage2_decoder(cfg) != StageIIDecoder::Regression)
+    throw FormatError(cfg.source(), "decoder ce is not supported here, only decoder regression (train, test and "
+                                    "predict support decoder ce; library: load_codetalker_ce)");
+  const ResolvedPaths r = resolve_stage2_paths(cfg, paths);
+  CodeTalker m(codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string()));
+  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
+  return m;
+}
+
+CodeTalkerCE load_codetalker_ce(const io::Config& cfg, const StageIIPaths& paths) {
+  if (stage2_decoder(cfg) != StageIIDecoder::CE)
+    throw FormatError(cfg.source(), "this config selects decoder regression: use load_codetalker");
+  const ResolvedPaths r = resolve_stage2_paths(cfg, paths);
+  CodeTalkerCE m(codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string()));
+  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
+  return m;
+}
+}  // namespace codetalker
