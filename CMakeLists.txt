@@ -76,7 +76,7 @@ if(CODETALKER_WITH_TORCH)
   target_include_directories(codetalker PUBLIC include PRIVATE src)
   target_compile_options(codetalker PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker PUBLIC codetalker_io ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS}
-    PRIVATE nlohmann_json::nlohmann_json)
+    PRIVATE nlohmann_json::nlohmann_json ZLIB::ZLIB)
   target_precompile_headers(codetalker PRIVATE src/torch_pch.h)
   # Executables reusing the library's precompiled header must compile with its flags: -fPIC
   # (CMake would give them -fPIE, which makes GCC ignore the header and take ~14 s a file).

@@ -227,9 +227,9 @@ PrepareReport prepare_biwi(const std::string& raw_dir, const std::string& out_di
   const std::string vdir = out_dir + "/vertices_npy", wdir = out_dir + "/wav";
   detail::make_dirs(vdir);
   detail::make_dirs(wdir);
-  detail::remove_stale_temporaries(vdir);
-  detail::remove_stale_temporaries(wdir);
-  detail::remove_stale_temporaries(out_dir);
+  io::remove_stale_temporaries(vdir);
+  io::remove_stale_temporaries(wdir);
+  io::remove_stale_temporaries(out_dir);
 
   // Templates.
   struct Template {

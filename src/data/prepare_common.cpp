@@ -161,17 +161,6 @@ std::vector<std::string> list_dir(const std::string& path) {
   return names;
 }
 
-void remove_stale_temporaries(const std::string& dir) {
-  if (!is_dir(dir)) return;
-  for (const auto& n : list_dir(dir)) {
-    // io::create_temporary_beside's "<name>.tmp.XXXXXX" (mkostemp: six letters or digits).
-    const size_t p = n.rfind(".tmp.");
-    if (p == std::string::npos || p == 0 || n.size() != p + 11) continue;
-    if (std::all_of(n.begin() + long(p) + 5, n.end(), [](char c) { return std::isalnum(static_cast<unsigned char>(c)); }))
-      std::remove((dir + "/" + n).c_str());
-  }
-}
-
 std::string unsafe_name_reason(const std::string& name) {
   if (name.empty()) return "an empty name";
   if (name.size() > 200) return "a name longer than 200 characters";

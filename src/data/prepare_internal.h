@@ -16,8 +16,6 @@ bool is_file(const std::string& path);
 bool is_dir(const std::string& path);
 void make_dirs(const std::string& path);  // mkdir -p; FormatError on failure
 std::vector<std::string> list_dir(const std::string& path);  // sorted names, no . / ..
-// Removes temporaries left by an interrupted write_file_atomic ("<name>.tmp.XXXXXX").
-void remove_stale_temporaries(const std::string& dir);
 // Whether `path` is a readable .npy whose shape is `shape` (a finished output).
 bool npy_has_shape(const std::string& path, const std::vector<int64_t>& shape);
 // Whether `path` exists with exactly `size` bytes.

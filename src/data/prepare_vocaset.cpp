@@ -165,9 +165,9 @@ PrepareReport prepare_vocaset(const std::string& raw_dir, const std::string& out
   const std::string vdir = out_dir + "/vertices_npy", wdir = out_dir + "/wav";
   detail::make_dirs(vdir);
   detail::make_dirs(wdir);
-  detail::remove_stale_temporaries(vdir);
-  detail::remove_stale_temporaries(wdir);
-  detail::remove_stale_temporaries(out_dir);
+  io::remove_stale_temporaries(vdir);
+  io::remove_stale_temporaries(wdir);
+  io::remove_stale_temporaries(out_dir);
 
   // templates.pkl: validated, then copied (or rewritten as protocol 2).
   {

@@ -478,7 +478,7 @@ RunState run_state(const io::Config& cfg, const std::string& dir) {
   RunState s;
   const fs::path model = fs::path(dir) / "model";
   const fs::path ckpt = model / "model.pth.tar", meta = model / "train_state.json";
-  if (!fs::exists(ckpt) || !fs::exists(meta) || !fs::exists(model / "train_state.pt")) return s;
+  if (!fs::exists(ckpt) || !fs::exists(meta)) return s;
   s.has_checkpoint = true;
   auto bytes = io::read_file(meta.string(), 1 << 20);
   try {

@@ -18,14 +18,23 @@ struct Streamer::Impl {
   std::unique_ptr<DecoderState> state;
   std::vector<float> audio;  // samples from `base` on
   int64_t base = 0, received = 0;
+  // Mean/variance of samples [0, stat_end), summed in sample order: each call normalises with
+  // the statistics of the audio up to the end of what it encodes, so the frames do not depend
+  // on how the audio was cut into push() calls.
   double sum = 0, sumsq = 0;
+  int64_t stat_end = 0;
   int64_t encoded_u = 0;  // units whose memory rows are in the decoder
   int64_t emitted = 0;
   bool finished = false;
 
-  // Normalised copy of samples [a0, a1) with the statistics of everything received.
-  torch::Tensor chunk(int64_t a0, int64_t a1) const {
-    const double n = static_cast<double>(received);
+  // Normalised copy of samples [a0, a1) with the statistics of samples [0, a1).
+  torch::Tensor chunk(int64_t a0, int64_t a1) {
+    for (; stat_end < a1; ++stat_end) {
+      const double x = audio[stat_end - base];
+      sum += x;
+      sumsq += x * x;
+    }
+    const double n = static_cast<double>(a1);
     const double mean = sum / n, var = std::max(0.0, sumsq / n - mean * mean);
     const double inv = 1.0 / std::sqrt(var + 1e-5);
     auto t = torch::empty({1, a1 - a0});
@@ -90,10 +99,6 @@ Streamer::~Streamer() = default;
 std::vector<float> Streamer::push(const float* samples, size_t n) {
   auto& s = *impl_;
   if (s.finished) throw Error("stream: push after finish");
-  for (size_t i = 0; i < n; ++i) {
-    s.sum += samples[i];
-    s.sumsq += static_cast<double>(samples[i]) * samples[i];
-  }
   s.audio.insert(s.audio.end(), samples, samples + n);
   s.received += static_cast<int64_t>(n);
   std::vector<float> out;

@@ -5,8 +5,11 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
 
 #include "codetalker/io/error.h"
 
@@ -142,6 +145,17 @@ void write_file_atomic(const std::string& path, const void* data, size_t size) {
   write_file_atomic(path, [&](std::FILE* f) {
     if (size && std::fwrite(data, 1, size, f) != size) throw FormatError(path, "write failed: " + errno_text());
   });
+}
+
+void remove_stale_temporaries(const std::string& dir) {
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string n = e.path().filename().string();
+    const size_t p = n.rfind(".tmp.");
+    if (p == std::string::npos || p == 0 || n.size() != p + 11) continue;
+    if (std::all_of(n.begin() + long(p) + 5, n.end(), [](char c) { return std::isalnum(static_cast<unsigned char>(c)); }))
+      std::filesystem::remove(e.path(), ec);
+  }
 }
 
 }  // namespace codetalker::io

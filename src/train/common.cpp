@@ -17,6 +17,7 @@
 #include "codetalker/io/file.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/progress.h"
+#include "codetalker/train/train_state.h"
 
 namespace fs = std::filesystem;
 
@@ -70,22 +71,15 @@ double TrainLoop::lr_for_epoch(int64_t epoch) const {
 void TrainLoop::resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& lo) {
   const std::string resume = opt_string(cfg_, "resume");
   if (resume.empty()) return;
-  load_state_dict(model, read_state_dict_file(resume), resume, lo);
-  const fs::path state = fs::path(resume).parent_path() / "train_state.pt";
-  const fs::path meta = fs::path(resume).parent_path() / "train_state.json";
-  if (!fs::exists(state) || !fs::exists(meta))
-    throw FormatError(resume, "resume needs train_state.pt and train_state.json beside the checkpoint "
-                              "(written by codetalker train); use `weight` to start from weights only");
-  torch::load(opt, state.string());
-  auto bytes = io::read_file(meta.string(), 1 << 20);
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(bytes.begin(), bytes.end());
-    start_epoch_ = j.at("epoch").get<int64_t>();
-    step_ = j.at("step").get<int64_t>();
-  } catch (const std::exception& e) {
-    throw FormatError(meta.string(), std::string("malformed training state: ") + e.what());
-  }
+  // The weights that belong to the optimizer state (train_state.json's record), not
+  // necessarily `resume` itself: after a crash model.pth.tar may lag one save behind.
+  const ResumeState rs = load_train_state(fs::path(resume).parent_path().string(), opt);
+  std::error_code ec;
+  if (!fs::equivalent(resume, rs.checkpoint, ec) && fs::path(resume).filename() != "model.pth.tar" && !quiet_)
+    std::fprintf(stderr, "note: resuming with %s, the weights the training state belongs to\n", rs.checkpoint.c_str());
+  load_state_dict(model, read_state_dict_file(rs.checkpoint), rs.checkpoint, lo);
+  start_epoch_ = rs.at.epoch;
+  step_ = rs.at.step;
   if (!quiet_) std::fprintf(stderr, "resumed from %s at epoch %lld, step %lld\n", resume.c_str(),
                             static_cast<long long>(start_epoch_), static_cast<long long>(step_));
 }
@@ -103,15 +97,7 @@ void TrainLoop::log(const std::string& kind, int64_t epoch, const StepLog& value
 
 void TrainLoop::save_all(torch::optim::Optimizer& opt, const std::function<void(const std::string&)>& save,
                          int64_t epochs_done) {
-  // Optimizer state first, the model last: a checkpoint that exists is always complete.
-  const fs::path dir = fs::path(save_path_) / "model";
-  const std::string state = (dir / "train_state.pt").string(), tmp = state + ".tmp";
-  torch::save(opt, tmp);
-  fs::rename(tmp, state);
-  nlohmann::json meta = {{"epoch", epochs_done}, {"step", step_}};
-  const std::string m = meta.dump();
-  io::write_file_atomic((dir / "train_state.json").string(), m.data(), m.size());
-  save(checkpoint_path());
+  save_train_state((fs::path(save_path_) / "model").string(), opt, {epochs_done, step_}, save);
 }
 
 void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int64_t n,
@@ -161,6 +147,8 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
       save_all(opt, save, epoch_log);  // a resumed run continues with the next epoch
       break;
     }
+    // Saved before validation: a crash there loses nothing.
+    if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, epoch_log);
     if (evaluate_ && epoch_log % eval_freq_ == 0) {
       model.eval();
       StepLog v;
@@ -172,7 +160,6 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
         std::fputc('\n', stderr);
       }
     }
-    if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, epoch_log);
   }
   progress.finish();
 }

@@ -209,14 +209,13 @@ TEST(Ablation, AFailingVariantIsReportedAndTheOthersComplete) {
   const std::string model = out + "/no_in/stage1/model";
   fs::create_directories(model);
   std::ofstream(model + "/model.pth.tar") << "not a checkpoint";
-  std::ofstream(model + "/train_state.pt") << "not a state";
-  std::ofstream(model + "/train_state.json") << R"({"epoch": 0, "step": 1})";
+  std::ofstream(model + "/train_state.json") << R"({"epoch": 0, "step": 1})";  // not a record this version writes
   const AblationReport r = run_ablation(tiny_options(root, out, {AblationTable::Table2}));
   EXPECT_EQ(r.failed_variants, 1);
   const auto& rows = table(r, AblationTable::Table2).rows;
   ASSERT_EQ(rows.size(), 2u);
   EXPECT_EQ(rows[0].stage1.state, "failed");
-  EXPECT_NE(rows[0].stage1.error.find("model.pth.tar"), std::string::npos) << rows[0].stage1.error;
+  EXPECT_NE(rows[0].stage1.error.find("train_state.json"), std::string::npos) << rows[0].stage1.error;
   EXPECT_EQ(rows[0].stage2.state, "failed");
   EXPECT_NE(rows[0].stage2.error.find("stage I"), std::string::npos) << rows[0].stage2.error;
   EXPECT_FALSE(rows[1].failed()) << rows[1].stage1.error << rows[1].stage2.error;

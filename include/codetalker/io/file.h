@@ -32,5 +32,8 @@ void write_file_atomic(const std::string& path, const void* data, size_t size);
 // folder (on failure the temporary is removed). Both throw FormatError naming `path`.
 int create_temporary_beside(const std::string& path, std::string* tmp);
 void commit_temporary(const std::string& tmp, const std::string& path);
+// Removes the temporaries an interrupted write left in `dir`: only names of the
+// create_temporary_beside pattern ("<name>.tmp.XXXXXX", six letters or digits).
+void remove_stale_temporaries(const std::string& dir);
 
 }  // namespace codetalker::io

@@ -24,8 +24,8 @@ class TrainLoop {
  public:
   TrainLoop(const io::Config& cfg, bool quiet);
 
-  // With `resume FILE`: loads the model weights and, from the train_state.pt beside
-  // it, the optimizer state and the epoch/step counters.
+  // With `resume FILE`: loads the training state recorded beside FILE (train_state.h: the
+  // weights it belongs to, the optimizer and RNG state, the epoch/step counters).
   // `opts` says which model keys the checkpoint may lack (stage II saves no autoencoder.*).
   void resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& opts = {});
 
