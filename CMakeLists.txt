@@ -17,6 +17,7 @@ option(CODETALKER_WITH_TORCH "Build the model layers (needs LibTorch)" ON)
 
 set(CODETALKER_WARNINGS -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local> -Wno-unused-parameter)
 
+include(GNUInstallDirs)
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 find_package(ZLIB REQUIRED)
@@ -98,6 +99,9 @@ if(CODETALKER_WITH_TORCH)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
+
+  include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c
+  include(cmake/install.cmake)         # cmake --install: library, headers, package files, CLI, bundled model
 endif()
 
 if(CODETALKER_BUILD_TESTS)

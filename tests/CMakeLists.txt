@@ -65,6 +65,32 @@ if(CODETALKER_WITH_TORCH)
   endif()
 endif()
 
+if(TARGET codetalker_shared)
+  # The C API through libcodetalker.so only (its C++ symbols included): the example against
+  # the golden predictions and `codetalker predict`, C vs C++ frames, offline and streaming.
+  add_executable(test_capi capi/test_capi.cpp)
+  target_compile_options(test_capi PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(test_capi PRIVATE codetalker_shared codetalker_test_support GTest::gtest_main)
+  add_dependencies(test_capi codetalker_cli ct_animate_c)
+  gtest_discover_tests(test_capi DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
+  # Every error path, from C (exit 77 = skipped: no shared/golden).
+  add_executable(test_capi_errors capi/test_capi_errors.c)
+  set_target_properties(test_capi_errors PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+  target_compile_options(test_capi_errors PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(test_capi_errors PRIVATE codetalker_shared Threads::Threads)
+  add_test(NAME capi_errors COMMAND test_capi_errors ${CODETALKER_SHARED_DIR} ${PROJECT_BINARY_DIR}/test-tmp
+                                    ${PROJECT_SOURCE_DIR})
+  set_tests_properties(capi_errors PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+
+  # cmake --install into build/test-tmp, then the C example built against the installed tree
+  # (find_package and pkg-config) and the installed CLI's demo run from outside the checkout.
+  add_test(NAME capi_install
+    COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/capi/test_install.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
+            ${CMAKE_COMMAND} ${CMAKE_C_COMPILER})
+  set_tests_properties(capi_install PROPERTIES TIMEOUT 600)
+endif()
+
 option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
 # The fuzz targets' entry points replay their seed corpus and every past finding
 # (fuzz/regressions/<target>/) in the normal build: one ctest per target.

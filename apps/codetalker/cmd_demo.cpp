@@ -18,12 +18,12 @@ namespace codetalker::cli {
 
 namespace {
 
-// The folder holding models/ and config/: the working directory, or the
-// checkout the executable was built in (build/codetalker → ..).
+// The folder holding models/ and config/: the working directory, the checkout
+// the executable was built in (build/codetalker → ..), or PREFIX/share/codetalker.
 fs::path project_root() {
   fs::path root = checkout_root_with("models/synth_stage2.pth.tar");
   if (root.empty())
-    throw Error("bundled model not found (models/synth_stage2.pth.tar): run the demo from the codetalker checkout");
+    throw Error("bundled model not found (models/synth_stage2.pth.tar): run the demo from the codetalker checkout, or install it (cmake --install build --prefix P)");
   return root;
 }
 
