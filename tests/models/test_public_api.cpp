@@ -198,6 +198,10 @@ TEST_F(PublicApi, ErrorsSayWhatIsWrong) {
   AnimatorOptions bad = g_.opts;
   bad.checkpoint = g_.ck + "/no-such.pth.tar";
   EXPECT_NE(error_of([&] { Animator m(bad); }).find("no-such.pth.tar"), std::string::npos);
+  AnimatorOptions typo = g_.opts;
+  typo.wav2vec2 = g_.ck + "/facebook/wav2vec2-typo";
+  const std::string w = error_of([&] { Animator m(typo); });
+  EXPECT_NE(w.find("wav2vec2-typo: wav2vec2 folder not found"), std::string::npos) << w;
   EXPECT_THROW(parse_engine_mode("fast"), Error);
   EXPECT_EQ(parse_engine_mode(engine_mode_name(EngineMode::Cached)), EngineMode::Cached);
 }
