@@ -98,6 +98,8 @@ if(CODETALKER_WITH_TORCH)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
+
+  add_subdirectory(python)  # the Python module: build/python/codetalker*.so
 endif()
 
 if(CODETALKER_BUILD_TESTS)

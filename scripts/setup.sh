@@ -20,6 +20,7 @@ PACKAGES=(
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
   libcpp-httplib-dev libsqlite3-dev     # study serve: HTTP server + SQLite (WAL) study database
   chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core)
+  pybind11-dev python3-dev              # the Python module (build/python/codetalker*.so) for Debian's python3
 )
 
 missing=()

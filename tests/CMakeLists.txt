@@ -65,6 +65,18 @@ if(CODETALKER_WITH_TORCH)
   endif()
 endif()
 
+# The Python module (python/): tests/python/test_module.py, one CTest entry per unittest
+# class, run by the interpreter the module is built for (Debian's /usr/bin/python3).
+if(TARGET codetalker_python)
+  foreach(cls Golden Streaming Threads Errors Files Bundled TemplatePickle)
+    add_test(NAME python.${cls}
+             COMMAND ${PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_module.py -v ${cls})
+    set_tests_properties(python.${cls} PROPERTIES TIMEOUT 600
+      ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;CODETALKER_SHARED_DEFAULT=${CODETALKER_SHARED_DIR};CODETALKER_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
+      SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
+  endforeach()
+endif()
+
 option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
 # The fuzz targets' entry points replay their seed corpus and every past finding
 # (fuzz/regressions/<target>/) in the normal build: one ctest per target.
