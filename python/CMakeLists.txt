@@ -5,6 +5,9 @@
 set(PYTHON_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python interpreter the module is built for")
 find_package(pybind11 CONFIG REQUIRED)
 
+# No link-time optimisation (pybind11 adds it to Release modules by default): one translation
+# unit gains nothing, and GCC warns about its serial LTRANS jobs.
+set(CMAKE_INTERPROCEDURAL_OPTIMIZATION OFF)
 pybind11_add_module(codetalker_python MODULE codetalker_module.cpp)
 set_target_properties(codetalker_python PROPERTIES
   OUTPUT_NAME codetalker

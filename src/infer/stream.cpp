@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "codetalker/infer/engine.h"
@@ -18,14 +19,29 @@ struct Streamer::Impl {
   std::unique_ptr<DecoderState> state;
   std::vector<float> audio;  // samples from `base` on
   int64_t base = 0, received = 0;
+  // Normalisation statistics of samples [0, counted): a block counts up to the end of its
+  // look-ahead (the samples it waits for), finish() to the end, so the frames depend on the
+  // audio only, not on how it was cut into pushes.
   double sum = 0, sumsq = 0;
+  int64_t counted = 0;
+
+  void count_to(int64_t upto) {
+    for (int64_t i = counted; i < upto; ++i) {
+      const double x = audio[i - base];
+      sum += x;
+      sumsq += x * x;
+    }
+    counted = std::max(counted, upto);
+  }
+  // Samples block [.., u1) waits for: its look-ahead and the receptive-field tail.
+  int64_t block_end(int64_t u1) const { return (u1 + la_u) * units.samples + units.tail; }
   int64_t encoded_u = 0;  // units whose memory rows are in the decoder
   int64_t emitted = 0;
   bool finished = false;
 
-  // Normalised copy of samples [a0, a1) with the statistics of everything received.
+  // Normalised copy of samples [a0, a1) with the statistics counted so far.
   torch::Tensor chunk(int64_t a0, int64_t a1) const {
-    const double n = static_cast<double>(received);
+    const double n = static_cast<double>(counted);
     const double mean = sum / n, var = std::max(0.0, sumsq / n - mean * mean);
     const double inv = 1.0 / std::sqrt(var + 1e-5);
     auto t = torch::empty({1, a1 - a0});
@@ -37,6 +53,7 @@ struct Streamer::Impl {
   // Encodes units [u0, u1) (final: up to the end of the audio) and runs the decoder.
   std::vector<float> encode(int64_t u0, int64_t u1, bool last) {
     torch::NoGradGuard ng;
+    count_to(last ? received : std::min(received, block_end(u1)));
     const int64_t total = last ? model->frames_for_samples(received) : 0;
     const auto k = units.call(u0, u1, ctx_u, la_u, last, received, total);
     std::vector<float> out;
@@ -61,7 +78,7 @@ struct Streamer::Impl {
   }
 
   explicit Impl(const CodeTalkerConfig& c) : units(c) {}
-  bool block_ready() const { return received >= (encoded_u + chunk_u + la_u) * units.samples + units.tail; }
+  bool block_ready() const { return received >= block_end(encoded_u + chunk_u); }
 };
 
 Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style& style, const StreamOptions& o)
@@ -90,10 +107,6 @@ Streamer::~Streamer() = default;
 std::vector<float> Streamer::push(const float* samples, size_t n) {
   auto& s = *impl_;
   if (s.finished) throw Error("stream: push after finish");
-  for (size_t i = 0; i < n; ++i) {
-    s.sum += samples[i];
-    s.sumsq += static_cast<double>(samples[i]) * samples[i];
-  }
   s.audio.insert(s.audio.end(), samples, samples + n);
   s.received += static_cast<int64_t>(n);
   std::vector<float> out;
@@ -131,7 +144,7 @@ double Streamer::latency_s() const {
 int64_t Streamer::samples_needed_for(int64_t frame) const {
   const auto& s = *impl_;
   const int64_t block = frame / s.units.frames / s.chunk_u;  // the block holding the frame
-  return ((block + 1) * s.chunk_u + s.la_u) * s.units.samples + s.units.tail;
+  return s.block_end((block + 1) * s.chunk_u);
 }
 
 }  // namespace codetalker::infer

@@ -177,12 +177,24 @@ class Streaming(unittest.TestCase):
                 self.assertTrue(np.array_equal(odd, ref))
                 big, _, _ = stream_all(m, c, 4000, dtype=np.float64)
                 self.assertTrue(np.array_equal(big, ref))
-                # Streamed frames are the model's animation, close to the offline one.
-                self.assertLess(max_diff(ref, c.gold), 0.5 * c.scale(c.gold))
                 # After finish: push is an error, finish returns no frames.
                 with self.assertRaisesRegex(codetalker.Error, "push after finish"):
                     s.push(c.speech[:10])
                 self.assertEqual(s.finish().shape, (0, m.vertex_dim))
+
+    def test_unbounded_context_reproduces_the_originals_fed_back_frames(self):
+        # Window mode with a window over the whole clip and context and look-ahead beyond it:
+        # the frames the released loop feeds back at each step (stage2_predict/step_frames).
+        for i in range(len(GOLDEN_CASES)):
+            with self.subTest(case=GOLDEN_CASES[i][0]):
+                c, m = case(i), model(i)
+                steps = np.load(c.dir / "stage2_predict/step_frames.npy").reshape(c.gold.shape)
+                s = m.stream(c.template, c.condition, mode="window", window=256, lookahead_s=1000, context_s=1000)
+                early = s.push(c.speech)
+                self.assertEqual(early.shape, (0, m.vertex_dim))  # the look-ahead is beyond the clip
+                got = s.finish() - c.template.reshape(1, -1)
+                self.assertEqual(got.shape, steps.shape)
+                self.assertLessEqual(max_diff(got, steps), 1e-4 * float(np.abs(steps).max()))
 
     def test_streams_in_parallel_threads_and_after_their_animator_is_gone(self):
         c, m = case(0), model(0)

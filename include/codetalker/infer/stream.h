@@ -11,7 +11,8 @@
 // Algorithmic latency (audio in → frame out, before compute) ≤ chunk_s +
 // lookahead_s + 5 ms (the wav2vec2 receptive field beyond a hop); 0.1 + 0.2 s by
 // default. How the output differs from offline (`predict --mode window`):
-//  * audio normalisation uses the mean/variance of the audio received so far;
+//  * audio normalisation uses the mean/variance of the audio up to the end of each
+//    block's look-ahead (so the frames do not depend on how the audio is cut into pushes);
 //  * wav2vec2 sees a bounded context (its GroupNorm and attention span one call);
 //  * VOCASET's 50→30 fps interpolation runs per call (block-aligned, 0.1 s units);
 //  * the frames are the causal decodes of the loop, not the final decode over
