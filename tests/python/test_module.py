@@ -13,7 +13,7 @@ import functools
 import json
 import os
 import pathlib
-import re
+import sys
 import tempfile
 import threading
 import time
@@ -279,6 +279,7 @@ class Threads(unittest.TestCase):
         self.assertGreater(took, 0.1, "the clip is too short to tell")
         self.assertGreater(during, 0)
         self.assertLess(gap, took / 2, f"the counter stood still {gap:.3f} s of a {took:.3f} s animate")
+        print(f"animate {took:.3f} s, longest counter pause {gap:.4f} s, {during} counts", file=sys.stderr)
 
 
 def message(f):
