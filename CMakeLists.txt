@@ -102,6 +102,7 @@ if(CODETALKER_WITH_TORCH)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c
   include(cmake/install.cmake)         # cmake --install: library, headers, package files, CLI, bundled model
+  add_subdirectory(python)  # the Python module: build/python/codetalker*.so
 endif()
 
 if(CODETALKER_BUILD_TESTS)
