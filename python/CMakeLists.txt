@@ -15,3 +15,5 @@ set_target_properties(codetalker_python PROPERTIES
 target_compile_options(codetalker_python PRIVATE ${CODETALKER_WARNINGS})
 # The static libraries are position-independent (top-level CMAKE_POSITION_INDEPENDENT_CODE).
 target_link_libraries(codetalker_python PRIVATE codetalker codetalker_io)
+# cmake --install: where Debian's python3 finds it under a prefix (/usr/local: on its path).
+install(TARGETS codetalker_python LIBRARY DESTINATION lib/python3/dist-packages)
