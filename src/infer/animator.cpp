@@ -146,8 +146,7 @@ Animation Animator::animate_file(const std::string& path, const std::vector<floa
 
 struct Stream::Impl {
   std::shared_ptr<const Animator::Impl> model;  // keeps the model alive
-  std::unique_ptr<infer::Streamer> streamer;
-  bool finished = false;
+  std::unique_ptr<infer::Streamer> streamer;  // refuses push after finish; finish again → no frames
 };
 
 Stream::Stream(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -177,16 +176,8 @@ Stream Animator::stream(const float* tmpl, size_t tmpl_n, const StyleChoice& s, 
   return Stream(std::move(impl));
 }
 
-std::vector<float> Stream::push(const float* samples, size_t n) {
-  if (impl_->finished) throw Error("stream: push after finish");
-  return impl_->streamer->push(samples, n);
-}
-
-std::vector<float> Stream::finish() {
-  if (impl_->finished) return {};
-  impl_->finished = true;
-  return impl_->streamer->finish();
-}
+std::vector<float> Stream::push(const float* samples, size_t n) { return impl_->streamer->push(samples, n); }
+std::vector<float> Stream::finish() { return impl_->streamer->finish(); }
 
 int64_t Stream::frames_emitted() const { return impl_->streamer->frames_emitted(); }
 int64_t Stream::samples_received() const { return impl_->streamer->samples_received(); }
