@@ -865,8 +865,13 @@ void Config::require(const std::string& key, ConfigType type, bool nullable) con
 
 namespace {
 
+// A string is written plain only when it cannot be read back as anything else:
+// it starts with a letter, '_' or '/' (not a digit, sign or YAML indicator such
+// as '@'), and the scalar resolver calls it a string. Anything else is quoted.
 bool plain_ok(const std::string& s, bool flow) {
-  if (s.empty() || s.front() == ' ' || s.back() == ' ' || s.back() == ':' || s.front() == '-' || s.front() == ':') return false;
+  if (s.empty() || s.back() == ' ' || s.back() == ':') return false;
+  const unsigned char first = static_cast<unsigned char>(s.front());
+  if (!std::isalpha(first) && first != '_' && first != '/') return false;
   for (size_t k = 0; k < s.size(); ++k) {
     const char c = s[k];
     const bool ok = std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '.' || c == '/' || c == '+' ||
@@ -875,7 +880,11 @@ bool plain_ok(const std::string& s, bool flow) {
     if (c == ':' && k + 1 < s.size() && s[k + 1] == ' ') return false;
     if (c == ' ' && k + 1 < s.size() && s[k + 1] == ' ') return false;
   }
-  return resolve_yaml_scalar(s).type == ConfigType::String;
+  try {
+    return resolve_yaml_scalar(s).type == ConfigType::String;
+  } catch (const Error&) {
+    return false;  // e.g. an integer out of range: quoted, it stays a string
+  }
 }
 
 std::string yaml_quote(const std::string& s) {
