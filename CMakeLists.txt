@@ -53,14 +53,30 @@ target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::
 # ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
+# Web pages compiled into the binary: codetalker_embed(OUT FUNCTION name=path ...) generates OUT
+# defining codetalker::serve::FUNCTION() (src/serve/assets.h).
+function(codetalker_embed out function)
+  set(paths "")
+  foreach(entry ${ARGN})
+    string(REGEX REPLACE "^[^=]*=" "" path "${entry}")
+    list(APPEND paths "${path}")
+  endforeach()
+  string(REPLACE ";" "|" arg "${ARGN}")
+  add_custom_command(OUTPUT ${out}
+    COMMAND ${CMAKE_COMMAND} -DOUT=${out} -DFUNCTION=${function} "-DFILES=${arg}"
+            -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+    DEPENDS ${paths} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+    COMMENT "Embedding ${function}" VERBATIM)
+  set_source_files_properties(${out} PROPERTIES OBJECT_DEPENDS "${paths}")  # .incbin'd bytes
+endfunction()
 file(GLOB CODETALKER_WEB_STUDY CONFIGURE_DEPENDS web/study/*)
+set(CODETALKER_WEB_STUDY_ENTRIES "")
+foreach(f ${CODETALKER_WEB_STUDY})
+  get_filename_component(name "${f}" NAME)
+  list(APPEND CODETALKER_WEB_STUDY_ENTRIES "${name}=${f}")
+endforeach()
 set(CODETALKER_WEB_STUDY_CPP ${PROJECT_BINARY_DIR}/generated/study_assets.cpp)
-string(REPLACE ";" "|" CODETALKER_WEB_STUDY_ARG "${CODETALKER_WEB_STUDY}")
-add_custom_command(OUTPUT ${CODETALKER_WEB_STUDY_CPP}
-  COMMAND ${CMAKE_COMMAND} -DOUT=${CODETALKER_WEB_STUDY_CPP} "-DFILES=${CODETALKER_WEB_STUDY_ARG}"
-          -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
-  DEPENDS ${CODETALKER_WEB_STUDY} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
-  COMMENT "Embedding the study page (web/study)" VERBATIM)
+codetalker_embed(${CODETALKER_WEB_STUDY_CPP} embedded_files ${CODETALKER_WEB_STUDY_ENTRIES})
 file(GLOB CODETALKER_SERVE_SOURCES CONFIGURE_DEPENDS src/serve/*.cpp)
 add_library(codetalker_serve STATIC ${CODETALKER_SERVE_SOURCES} ${CODETALKER_WEB_STUDY_CPP})
 target_include_directories(codetalker_serve PUBLIC include PRIVATE src src/serve)
@@ -93,11 +109,41 @@ if(CODETALKER_WITH_TORCH)
     COMPILE_OPTIONS "${OpenMP_CXX_FLAGS}" SKIP_PRECOMPILE_HEADERS ON)
   target_link_libraries(codetalker PRIVATE ${OpenMP_CXX_LIBRARIES})
 
+  # `codetalker serve`: the HTTP animation server over the public API (no LibTorch headers).
+  file(GLOB CODETALKER_SERVER_SOURCES CONFIGURE_DEPENDS src/serve/animation/*.cpp)
+  # The viewer page (web/viewer) and three.js from npm (web/viewer/node_modules, scripts/setup.sh).
+  set(THREE_DIR ${PROJECT_SOURCE_DIR}/web/viewer/node_modules/three)
+  set(CODETALKER_VIEWER_ENTRIES "")
+  if(EXISTS ${THREE_DIR}/build/three.module.js)
+    file(GLOB CODETALKER_VIEWER_FILES CONFIGURE_DEPENDS web/viewer/*.html web/viewer/*.js web/viewer/*.css web/viewer/*.svg)
+    foreach(f ${CODETALKER_VIEWER_FILES})
+      get_filename_component(name "${f}" NAME)
+      list(APPEND CODETALKER_VIEWER_ENTRIES "${name}=${f}")
+    endforeach()
+    foreach(rel build/three.module.js build/three.core.js examples/jsm/loaders/GLTFLoader.js
+                examples/jsm/utils/BufferGeometryUtils.js examples/jsm/utils/SkeletonUtils.js
+                examples/jsm/controls/OrbitControls.js)
+      string(REGEX REPLACE "^build/" "three/" name "${rel}")
+      string(REGEX REPLACE "^examples/jsm/" "three/addons/" name "${name}")
+      list(APPEND CODETALKER_VIEWER_ENTRIES "${name}=${THREE_DIR}/${rel}")
+    endforeach()
+  else()
+    message(WARNING "three.js not found in web/viewer/node_modules (run scripts/setup.sh): `codetalker serve` is built without its web viewer")
+  endif()
+  set(CODETALKER_VIEWER_CPP ${PROJECT_BINARY_DIR}/generated/viewer_assets.cpp)
+  codetalker_embed(${CODETALKER_VIEWER_CPP} viewer_files ${CODETALKER_VIEWER_ENTRIES})
+  add_library(codetalker_server STATIC ${CODETALKER_SERVER_SOURCES} ${CODETALKER_VIEWER_CPP})
+  target_include_directories(codetalker_server PUBLIC include PRIVATE src src/serve)
+  target_compile_options(codetalker_server PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_serve codetalker_render
+    PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve nlohmann_json::nlohmann_json)
+  target_link_libraries(codetalker_cli PRIVATE codetalker_server codetalker codetalker_render codetalker_serve
+    nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c

@@ -44,6 +44,16 @@ if [ ! -d tests/browser/node_modules/playwright-core ]; then
   fi
 fi
 
+# three.js for the web viewer of `codetalker serve` (pinned by web/viewer/package-lock.json;
+# CMake embeds it into the binary, so it must be here before configuring).
+if [ ! -f web/viewer/node_modules/three/build/three.module.js ]; then
+  if command -v npm >/dev/null; then
+    (cd web/viewer && npm ci --no-audit --no-fund --loglevel=error)
+  else
+    echo "setup.sh: npm not found: codetalker serve is built without its web viewer" >&2
+  fi
+fi
+
 # One thread pool: LibTorch's intra-op pool does the parallel work, so OpenBLAS
 # must not spin up its own threads on top (see docs/PERFORMANCE.md).
 BUILD_DIR=${BUILD_DIR:-build}

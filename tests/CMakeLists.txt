@@ -4,9 +4,9 @@ include(GoogleTest)
 # Where the read-only reference material lives (tests skip when it is absent).
 set(CODETALKER_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH "shared/ reference folder")
 
-add_library(codetalker_test_support STATIC support/test_support.cpp)
+add_library(codetalker_test_support STATIC support/test_support.cpp support/raw_http.cpp)
 target_include_directories(codetalker_test_support PUBLIC support)
-target_link_libraries(codetalker_test_support PUBLIC codetalker_io GTest::gtest)
+target_link_libraries(codetalker_test_support PUBLIC codetalker_io GTest::gtest nlohmann_json::nlohmann_json)
 target_compile_definitions(codetalker_test_support PRIVATE
   CODETALKER_SHARED_DIR="${CODETALKER_SHARED_DIR}"
   CODETALKER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
@@ -53,6 +53,14 @@ endif()
 gtest_discover_tests(test_serve DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 if(CODETALKER_WITH_TORCH)
+  # `codetalker serve`'s library over loopback with the bundled model.
+  file(GLOB TEST_SERVER_SOURCES CONFIGURE_DEPENDS server/*.cpp)
+  add_executable(test_server ${TEST_SERVER_SOURCES})
+  target_compile_options(test_server PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(test_server PRIVATE codetalker_server codetalker_render codetalker_test_support
+    GTest::gtest_main PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+  gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
   file(GLOB TEST_MODEL_SOURCES CONFIGURE_DEPENDS models/*.cpp train/*.cpp cli/*.cpp)
   if(TEST_MODEL_SOURCES)
     add_executable(test_models ${TEST_MODEL_SOURCES})

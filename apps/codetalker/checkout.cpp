@@ -1,5 +1,7 @@
 #include "checkout.h"
 
+#include "codetalker/io/error.h"
+
 #include <unistd.h>
 
 namespace fs = std::filesystem;
@@ -23,6 +25,15 @@ fs::path checkout_root_with(const std::string& relative) {
     }
   }
   return {};
+}
+
+BundledModel bundled_model() {
+  const fs::path root = checkout_root_with("models/synth_stage2.pth.tar");
+  if (root.empty())
+    throw Error("bundled model not found (models/synth_stage2.pth.tar): run from the codetalker checkout, or install it (cmake --install build --prefix P)");
+  return {(root / "config/synth/stage2.yaml").string(), (root / "models/synth_stage2.pth.tar").string(),
+          (root / "models/synth_stage1.pth.tar").string(), (root / "config/synth/wav2vec2").string(),
+          (root / "models/synth_face.ply").string()};
 }
 
 }  // namespace codetalker::cli

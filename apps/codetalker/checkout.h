@@ -14,4 +14,11 @@ namespace codetalker::cli {
 // PREFIX/share/codetalker); empty when none does.
 std::filesystem::path checkout_root_with(const std::string& relative);
 
+// The bundled model (models/synth_*.pth.tar, config/synth) and its face (models/synth_face.ply),
+// as `demo` and a bare `serve` use them. Error when they are not found.
+struct BundledModel {
+  std::string config, checkpoint, vqvae, wav2vec2, face;
+};
+BundledModel bundled_model();
+
 }  // namespace codetalker::cli

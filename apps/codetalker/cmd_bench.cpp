@@ -5,6 +5,7 @@
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/runtime.h"
+#include "bench_serve.h"
 #include "command.h"
 
 namespace codetalker::cli {
@@ -59,7 +60,10 @@ Command bench_command() {
             sub.add_flag("--components", *components,
                          "Instead: stage-I autoencoder (config/{vocaset,BIWI}/stage1.yaml, 120 frames) and wav2vec2 "
                          "(2, 8, 32 s) rows");
-            return [o, clips, modes, dev, json, components, &g]() {
+            auto serve_bench = std::make_shared<ServeBenchArgs>();
+            serve_bench->add_to(sub);
+            return [o, clips, modes, dev, json, components, serve_bench, &g]() {
+              if (serve_bench->enabled) return serve_bench->run(g.quiet);
               if (*components) {
                 std::cout << format_runtime_info(runtime_info());
                 infer::run_component_bench({"config/vocaset/stage1.yaml", "config/BIWI/stage1.yaml"}, {2, 8, 32}, 120,

@@ -16,19 +16,6 @@ namespace fs = std::filesystem;
 
 namespace codetalker::cli {
 
-namespace {
-
-// The folder holding models/ and config/: the working directory, the checkout
-// the executable was built in (build/codetalker → ..), or PREFIX/share/codetalker.
-fs::path project_root() {
-  fs::path root = checkout_root_with("models/synth_stage2.pth.tar");
-  if (root.empty())
-    throw Error("bundled model not found (models/synth_stage2.pth.tar): run the demo from the codetalker checkout, or install it (cmake --install build --prefix P)");
-  return root;
-}
-
-}  // namespace
-
 Command demo_command() {
   struct Args {
     std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
@@ -46,7 +33,7 @@ Command demo_command() {
             sub.add_option("--out", a->out, "Output folder (out.npy, out.mp4, speech.wav)");
             sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
             return [a, &g]() {
-              const fs::path root = project_root();
+              const BundledModel bundled = bundled_model();
               const fs::path out(a->out);
               fs::create_directories(out);
               std::vector<float> speech;
@@ -62,12 +49,12 @@ Command demo_command() {
                 speech = io::load_speech_16k(wav).samples;
               }
               AnimatorOptions ao;
-              ao.config = (root / "config/synth/stage2.yaml").string();
-              ao.checkpoint = (root / "models/synth_stage2.pth.tar").string();
-              ao.vqvae = (root / "models/synth_stage1.pth.tar").string();
-              ao.wav2vec2 = (root / "config/synth/wav2vec2").string();
+              ao.config = bundled.config;
+              ao.checkpoint = bundled.checkpoint;
+              ao.vqvae = bundled.vqvae;
+              ao.wav2vec2 = bundled.wav2vec2;
               Animator anim(ao);
-              io::Mesh face = io::read_mesh((root / "models/synth_face.ply").string());
+              io::Mesh face = io::read_mesh(bundled.face);
               Progress progress("animate", 0, "frames", g.quiet);
               Animation res = anim.animate(speech, face.vertices, {a->condition, "", 1.0}, [&](int64_t d, int64_t t) {
                 progress.set_total(t);

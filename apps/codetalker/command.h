@@ -43,5 +43,6 @@ Command stream_command();
 Command demo_command();
 Command pretrain_audio_command();
 Command study_command();
+Command serve_command();
 
 }  // namespace codetalker::cli

@@ -14,6 +14,7 @@ const std::vector<Command>& commands() {
       test_command(),
       predict_command(),   // speech -> animation
       stream_command(),    // live speech -> frames
+      serve_command(),     // HTTP animation server + web viewer
       reconstruct_command(),
       eval_command(),      // LVE, FDD, MVE, reconstruction error
       lipdist_command(),

@@ -135,6 +135,10 @@ class Animator {
   EngineMode mode() const;
   // Samples of 16 kHz speech needed for at least one frame.
   int64_t min_samples() const;
+  // The same loaded model run in another engine mode (window 0 = keep this one's): shares
+  // the weights, derives the half copies only when this Animator has none. Thread-safe.
+  // Error where the decoder cannot run that mode (ce: exact and reference only).
+  Animator with_mode(EngineMode mode, int64_t window = 0) const;
 
   // speech: n mono 16 kHz samples (normalised inside, not copied); tmpl: V*3 neutral-face
   // coordinates. Thread-safe. Errors: wrong template size, unknown condition (the message
@@ -153,6 +157,7 @@ class Animator {
   struct Impl;
 
  private:
+  explicit Animator(std::shared_ptr<const Impl> impl) : impl_(std::move(impl)) {}
   std::shared_ptr<const Impl> impl_;
 };
 

@@ -31,6 +31,13 @@ struct Animator::Impl {
     if (!s.condition2.empty()) style.condition2 = condition_index(cfg, s.condition2);
     return style;
   }
+  void check_mode(EngineMode mode, int64_t window, bool ce_decoder) const {
+    if ((mode == EngineMode::Window || mode == EngineMode::Cached) && window < 1)
+      throw Error(std::string(engine_mode_name(mode)) + " mode: the window must be at least 1 frame");
+    if (ce_decoder && (mode == EngineMode::Window || mode == EngineMode::Cached))
+      throw Error(std::string("--mode ") + engine_mode_name(mode) + " is not supported by decoder ce (" +
+                  cfg.source() + "): its codes come from a classifier, not the regression engine; use --mode exact or reference");
+  }
   void check_template(size_t n) const {
     if (static_cast<int64_t>(n) != config.vertice_dim)
       throw Error("template has " + std::to_string(n) + " values (" + std::to_string(n / 3) +
@@ -49,13 +56,9 @@ Animator::Animator(const AnimatorOptions& o) {
   const StageIIPaths paths{o.checkpoint, o.vqvae, o.wav2vec2};
   impl->sampling = {o.temperature, o.top_p, o.seed};
   impl->sampling.validate();
-  if ((o.mode == EngineMode::Window || o.mode == EngineMode::Cached) && o.window < 1)
-    throw Error(std::string(engine_mode_name(o.mode)) + " mode: the window must be at least 1 frame");
+  impl->check_mode(o.mode, o.window, stage2_decoder(impl->cfg) == StageIIDecoder::CE);
   impl->engine.window = o.window;
   if (stage2_decoder(impl->cfg) == StageIIDecoder::CE) {
-    if (o.mode == EngineMode::Window || o.mode == EngineMode::Cached)
-      throw Error(std::string("--mode ") + engine_mode_name(o.mode) + " is not supported by decoder ce (" + o.config +
-                  "): its codes come from a classifier, not the regression engine; use --mode exact or reference");
     impl->ce = load_codetalker_ce(impl->cfg, paths);
     impl->ce->eval();
     impl->config = impl->ce->config();
@@ -74,6 +77,18 @@ Animator::Animator(const AnimatorOptions& o) {
   impl->subjects = impl->cfg.get_string_list("train_subjects");
   impl->dataset = impl->cfg.get_string("dataset");
   impl_ = std::move(impl);
+}
+
+Animator Animator::with_mode(EngineMode mode, int64_t window) const {
+  const Impl& m = *impl_;
+  if (mode == m.engine.mode && (window == 0 || window == m.engine.window)) return *this;
+  auto impl = std::make_shared<Impl>(m);  // module holders and derived weights are shared, not copied
+  impl->check_mode(mode, window == 0 ? m.engine.window : window, static_cast<bool>(m.ce));
+  impl->engine.mode = mode;
+  if (window != 0) impl->engine.window = window;
+  if (impl->model && mode != EngineMode::Reference && !impl->engine.weights)
+    impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*half=*/true);
+  return Animator(std::shared_ptr<const Impl>(std::move(impl)));
 }
 
 Animator::~Animator() = default;

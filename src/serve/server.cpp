@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "assets.h"
+#include "http_util.h"
 #include "codetalker/io/error.h"
 #include "codetalker/serve/store.h"
 
@@ -22,79 +23,10 @@ namespace codetalker::serve {
 
 namespace {
 
-// httplib's ThreadPool queues without bound; this one holds at most
-// `max_queued` connections: when full, enqueue() (called by the accept loop)
-// waits, so further connections wait in the kernel's listen backlog.
-class BoundedPool : public httplib::TaskQueue {
- public:
-  BoundedPool(int threads, int max_queued) : max_queued_(static_cast<size_t>(max_queued)) {
-    for (int i = 0; i < threads; ++i) workers_.emplace_back([this] { work(); });
-  }
-  void enqueue(std::function<void()> fn) override {
-    std::unique_lock<std::mutex> lock(mutex_);
-    space_.wait(lock, [&] { return jobs_.size() < max_queued_ || shutdown_; });
-    jobs_.push_back(std::move(fn));
-    ready_.notify_one();
-  }
-  void shutdown() override {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      shutdown_ = true;
-    }
-    ready_.notify_all();
-    space_.notify_all();
-    for (auto& t : workers_) t.join();
-  }
-
- private:
-  void work() {
-    for (;;) {
-      std::function<void()> fn;
-      {
-        std::unique_lock<std::mutex> lock(mutex_);
-        ready_.wait(lock, [&] { return !jobs_.empty() || shutdown_; });
-        if (jobs_.empty()) return;
-        fn = std::move(jobs_.front());
-        jobs_.pop_front();
-        space_.notify_one();
-      }
-      fn();
-    }
-  }
-  size_t max_queued_;
-  std::vector<std::thread> workers_;
-  std::deque<std::function<void()>> jobs_;
-  std::mutex mutex_;
-  std::condition_variable ready_, space_;
-  bool shutdown_ = false;
-};
-
 struct Media {
   std::string path;  // absolute file
   std::string mime;
 };
-
-const char* mime_of(const std::string& name) {
-  const std::string ext = fs::path(name).extension().string();
-  if (ext == ".html") return "text/html; charset=utf-8";
-  if (ext == ".js") return "text/javascript; charset=utf-8";
-  if (ext == ".css") return "text/css; charset=utf-8";
-  if (ext == ".svg") return "image/svg+xml";
-  if (ext == ".png") return "image/png";
-  if (ext == ".webm") return "video/webm";
-  if (ext == ".mp4" || ext == ".m4v") return "video/mp4";
-  return "application/octet-stream";
-}
-
-void send_json(httplib::Response& res, int status, const json& body) {
-  res.status = status;
-  res.set_header("Cache-Control", "no-store");
-  res.set_content(body.dump(), "application/json");
-}
-
-void send_error(httplib::Response& res, int status, const std::string& message) {
-  send_json(res, status, json{{"error", message}});
-}
 
 int http_status(Status s) {
   switch (s) {
@@ -161,8 +93,7 @@ struct StudyServer::Impl {
   std::map<std::string, Media> media;         // URL path -> file
   std::map<std::string, std::string> urls;    // study video path -> URL path
   std::map<std::string, const StudyPair*> pairs;
-  std::thread thread;
-  int port = -1;
+  HttpListener listener{http, "study serve"};
 
   Impl(const Study& s, const std::string& db, ServerOptions o)
       : study(s), options(std::move(o)), store(s, db, store_options(options)) {}
@@ -207,14 +138,7 @@ struct StudyServer::Impl {
         media[url] = {study.video_path(*v), mime_of(v->video)};
       }
     }
-    for (const EmbeddedFile& f : embedded_files()) {
-      const std::string name = f.name, url = name == "index.html" ? "/" : "/" + name;
-      const std::string body(f.data, f.size), mime = mime_of(name);
-      http.Get(url, [body, mime](const httplib::Request&, httplib::Response& res) {
-        res.set_header("Cache-Control", "no-cache");
-        res.set_content(body, mime.c_str());
-      });
-    }
+    serve_embedded(http, embedded_files());
     http.Get("/healthz", [](const httplib::Request&, httplib::Response& res) { send_json(res, 200, {{"ok", true}}); });
     http.Get("/api/study", [this](const httplib::Request&, httplib::Response& res) {
       send_json(res, 200,
@@ -284,24 +208,6 @@ struct StudyServer::Impl {
                                  return got > 0 && sink.write(buf.data(), got);
                                });
     });
-    http.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
-      res.set_header("X-Content-Type-Options", "nosniff");
-      res.set_header("Referrer-Policy", "no-referrer");
-      res.set_header("X-Frame-Options", "DENY");
-      res.set_header("Content-Security-Policy",
-                     "default-src 'self'; media-src 'self'; object-src 'none'; frame-ancestors 'none'");
-      if (req.method != "GET" && req.method != "HEAD" && req.method != "POST") {
-        send_error(res, 405, "method not allowed");
-        return httplib::Server::HandlerResponse::Handled;
-      }
-      return httplib::Server::HandlerResponse::Unhandled;
-    });
-    http.set_error_handler([](const httplib::Request&, httplib::Response& res) {
-      if (res.body.empty()) {
-        const char* what = res.status == 404 ? "not found" : res.status == 413 ? "request body too large" : "error";
-        res.set_content(json{{"error", what}}.dump(), "application/json");
-      }
-    });
     http.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
       std::string what = "internal error";
       try {
@@ -321,19 +227,14 @@ struct StudyServer::Impl {
         log(req.method + " " + path + " " + std::to_string(res.status));
       });
     }
-    const int threads = std::max(1, options.threads), queued = std::max(1, options.max_queued);
-    http.new_task_queue = [threads, queued] { return new BoundedPool(threads, queued); };
-    // httplib's default also sets SO_REUSEPORT, which would let a second server (with another
-    // database) share the port and silently take half the participants: SO_REUSEADDR only.
-    http.set_socket_options([](socket_t sock) {
-      int yes = 1;
-      ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
-    });
-    http.set_payload_max_length(options.max_body);
-    http.set_read_timeout(options.read_timeout_s, 0);
-    http.set_write_timeout(options.write_timeout_s, 0);
-    http.set_keep_alive_timeout(options.keep_alive_s);
-    http.set_keep_alive_max_count(100);
+    HttpLimits limits;
+    limits.threads = options.threads;
+    limits.max_queued = options.max_queued;
+    limits.max_body = options.max_body;
+    limits.read_timeout_s = options.read_timeout_s;
+    limits.write_timeout_s = options.write_timeout_s;
+    limits.keep_alive_s = options.keep_alive_s;
+    configure_server(http, limits);
   }
 };
 
@@ -344,39 +245,23 @@ StudyServer::StudyServer(const Study& study, const std::string& db_path, ServerO
 
 StudyServer::~StudyServer() { stop(); }
 
-int StudyServer::bind() {
-  if (impl_->port >= 0) return impl_->port;
-  const auto& o = impl_->options;
-  if (o.port < 0 || o.port > 65535) throw Error("study serve: --port must be 0..65535");
-  const int port = o.port == 0 ? impl_->http.bind_to_any_port(o.host)
-                               : (impl_->http.bind_to_port(o.host, o.port) ? o.port : -1);
-  if (port < 0)
-    throw Error("study serve: cannot listen on " + o.host + ":" + std::to_string(o.port) +
-                " (address in use or not an address of this machine)");
-  impl_->port = port;
-  return port;
-}
+int StudyServer::bind() { return impl_->listener.bind(impl_->options.host, impl_->options.port); }
 
 void StudyServer::run() {
   bind();
-  impl_->http.listen_after_bind();
+  impl_->listener.run();
 }
 
 int StudyServer::start() {
-  const int p = bind();
-  impl_->thread = std::thread([this] { impl_->http.listen_after_bind(); });
-  for (int i = 0; i < 5000 && !impl_->http.is_running(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(2));
-  if (!impl_->http.is_running()) throw Error("study serve: the server did not start");
-  return p;
+  bind();
+  return impl_->listener.start();
 }
 
 void StudyServer::stop() {
-  if (!impl_) return;
-  impl_->http.stop();
-  if (impl_->thread.joinable()) impl_->thread.join();
+  if (impl_) impl_->listener.stop();
 }
 
-int StudyServer::port() const { return impl_->port; }
+int StudyServer::port() const { return impl_->listener.port(); }
 
 std::string StudyServer::media_url(const StudyVideo& v) const { return impl_->urls.at(v.video); }
 

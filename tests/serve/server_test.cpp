@@ -25,6 +25,7 @@
 #include "codetalker/serve/server.h"
 #include "codetalker/serve/store.h"
 #include "study_fixture.h"
+#include "raw_http.h"
 #include "test_support.h"
 
 namespace {
@@ -33,51 +34,9 @@ using namespace codetalker;
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-struct Reply {
-  int status = 0;
-  std::string body;
-  json js() const { return json::parse(body, nullptr, false); }
-};
-
-// One raw HTTP/1.1 request (the path is sent exactly as given), read to EOF
-// with a 10 s receive timeout.
-Reply raw_request(int port, const std::string& request) {
-  Reply r;
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  if (fd < 0) return r;
-  timeval tv{10, 0};
-  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
-    ::close(fd);
-    return r;
-  }
-  size_t sent = 0;
-  while (sent < request.size()) {
-    const ssize_t n = ::send(fd, request.data() + sent, request.size() - sent, MSG_NOSIGNAL);
-    if (n <= 0) break;
-    sent += static_cast<size_t>(n);
-  }
-  std::string all;
-  char buf[8192];
-  for (;;) {
-    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
-    if (n <= 0) break;
-    all.append(buf, static_cast<size_t>(n));
-  }
-  ::close(fd);
-  if (all.compare(0, 9, "HTTP/1.1 ") == 0) r.status = std::atoi(all.c_str() + 9);
-  const size_t split = all.find("\r\n\r\n");
-  if (split != std::string::npos) r.body = all.substr(split + 4);
-  return r;
-}
-
-Reply raw_get(int port, const std::string& path) {
-  return raw_request(port, "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
-}
+using codetalker::test::raw_get;
+using codetalker::test::raw_request;
+using codetalker::test::Reply;
 
 class Api {
  public:
@@ -88,11 +47,11 @@ class Api {
   Reply post(const std::string& path, const json& body) { return post_raw(path, body.dump()); }
   Reply post_raw(const std::string& path, const std::string& body, const char* type = "application/json") {
     auto res = cli_.Post(path.c_str(), body, type);
-    return res ? Reply{res->status, res->body} : Reply{};
+    return res ? Reply{res->status, "", res->body} : Reply{};
   }
   Reply get(const std::string& path) {
     auto res = cli_.Get(path.c_str());
-    return res ? Reply{res->status, res->body} : Reply{};
+    return res ? Reply{res->status, "", res->body} : Reply{};
   }
   json join() {
     Reply r = post("/api/participants", json::object());

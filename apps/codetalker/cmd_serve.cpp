@@ -1,0 +1,126 @@
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+
+#include "codetalker/codetalker.h"
+#include "codetalker/io/error.h"
+#include "codetalker/serve/animation_server.h"
+#include "checkout.h"
+#include "command.h"
+#include "template_args.h"
+
+namespace codetalker::cli {
+
+namespace {
+
+struct ServeArgs {
+  std::string config, checkpoint, vqvae, wav2vec2, mode = "exact", access_log = "-";
+  std::vector<std::string> overrides;
+  TemplateArgs face;
+  serve::AnimationServerOptions server;
+  double max_body_mb = 20;
+};
+
+serve::AnimationServer* g_server = nullptr;
+void on_signal(int) {
+  if (g_server) g_server->stop();
+}
+
+}  // namespace
+
+Command serve_command() {
+  return {"serve", "HTTP animation server: speech in, animation out (npy/json/glb/mp4), streaming, web viewer",
+          [](CLI::App& sub, const GlobalOptions& g) {
+            auto a = std::make_shared<ServeArgs>();
+            sub.add_option("--config", a->config, "Stage-II config (default: the bundled model's)")->check(CLI::ExistingFile);
+            sub.add_option("overrides", a->overrides, "KEY VALUE pairs overriding config keys");
+            sub.add_option("--checkpoint", a->checkpoint, "Stage-II checkpoint (default: the config's model_path)");
+            sub.add_option("--vqvae", a->vqvae, "Stage-I checkpoint (default: vqvae_pretrained_path)");
+            sub.add_option("--wav2vec2", a->wav2vec2, "Hugging Face wav2vec2 folder (architecture only)");
+            a->face.add_to(sub);
+            sub.add_option("--mode", a->mode, "Default engine mode (a request may ask for another with mode=)")
+                ->check(CLI::IsMember({"exact", "cached", "window", "reference"}))
+                ->capture_default_str();
+            sub.add_option("--host", a->server.host, "Address to listen on")->capture_default_str();
+            sub.add_option("--port", a->server.port, "Port (0 = any free port; the first stdout line says which)")
+                ->check(CLI::Range(0, 65535))
+                ->capture_default_str();
+            sub.add_option("--workers", a->server.workers, "Animations computed at once")
+                ->check(CLI::Range(1, 64))
+                ->capture_default_str();
+            sub.add_option("--queue", a->server.queue, "Animations waiting for a worker; beyond: 429")
+                ->check(CLI::Range(0, 1024))
+                ->capture_default_str();
+            sub.add_option("--max-body", a->max_body_mb, "Largest request body (MB); beyond: 413")
+                ->check(CLI::Range(0.001, 2048.0))
+                ->capture_default_str();
+            sub.add_option("--max-seconds", a->server.max_seconds, "Longest speech per request or stream (s); beyond: 413")
+                ->check(CLI::Range(0.1, 7200.0))
+                ->capture_default_str();
+            sub.add_option("--max-streams", a->server.max_streams, "Open streaming sessions; beyond: 429")
+                ->check(CLI::Range(0, 1024))
+                ->capture_default_str();
+            sub.add_option("--access-log", a->access_log, "JSON-lines access log: '-' = stderr (off with -q), or a file (appended)")
+                ->capture_default_str();
+            return [a, &g]() {
+              AnimatorOptions ao;
+              Face face;
+              if (a->config.empty()) {
+                if (!a->checkpoint.empty() || !a->vqvae.empty())
+                  throw Error("serve: --checkpoint/--vqvae need the --config they were trained with");
+                const BundledModel b = bundled_model();
+                ao.config = b.config;
+                ao.checkpoint = b.checkpoint;
+                ao.vqvae = b.vqvae;
+                ao.wav2vec2 = b.wav2vec2;
+                if (!a->face.given()) face = load_face(b.face);
+              } else {
+                ao.config = a->config;
+                ao.checkpoint = a->checkpoint;
+                ao.vqvae = a->vqvae;
+                ao.wav2vec2 = a->wav2vec2;
+                if (!a->face.given())
+                  throw Error("serve: give the neutral face to animate: --template FILE or --templates T.pkl --subject S");
+              }
+              if (a->face.given()) face = Face{a->face.load(), a->face.faces()};
+              ao.overrides = a->overrides;
+              ao.mode = parse_engine_mode(a->mode);
+              ao.threads = g.threads;
+              Animator model(ao);
+
+              std::shared_ptr<std::ostream> log_file;
+              auto log_mutex = std::make_shared<std::mutex>();
+              if (a->access_log != "-") {
+                log_file = std::make_shared<std::ofstream>(a->access_log, std::ios::app);
+                if (!*log_file) throw Error("serve: cannot open the access log " + a->access_log);
+              }
+              if (log_file || !g.quiet)
+                a->server.log = [log_file, log_mutex](const std::string& line) {
+                  std::lock_guard<std::mutex> lock(*log_mutex);
+                  std::ostream& out = log_file ? *log_file : std::cerr;
+                  out << line << '\n';
+                  out.flush();
+                };
+              a->server.max_body = static_cast<size_t>(a->max_body_mb * 1024 * 1024);
+              serve::AnimationServer server(model, face, a->server);
+              const int port = server.bind();
+              g_server = &server;
+              std::signal(SIGINT, on_signal);
+              std::signal(SIGTERM, on_signal);
+              // The first stdout line: what scripts (and the tests) read for the port.
+              std::cout << "listening on http://" << a->server.host << ":" << port << "/" << std::endl;
+              if (!g.quiet)
+                std::cerr << "serve: " << model.dataset() << ", " << model.vertex_dim() / 3 << " vertices at "
+                          << model.fps() << " fps, " << model.conditions().size() << " conditions, "
+                          << a->server.workers << " worker(s) + " << a->server.queue << " queued (Ctrl-C to stop)\n";
+              server.run();
+              g_server = nullptr;
+              if (!g.quiet) std::cerr << "serve: stopped\n";
+              return 0;
+            };
+          }};
+}
+
+}  // namespace codetalker::cli

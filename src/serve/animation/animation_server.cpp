@@ -1,0 +1,626 @@
+#include "codetalker/serve/animation_server.h"
+
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <map>
+#include <mutex>
+#include <optional>
+#include <random>
+#include <set>
+
+#include "../assets.h"
+#include "../http_util.h"
+#include "codetalker/io/array.h"
+#include "codetalker/io/audio.h"
+#include "codetalker/io/file.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/render/animation.h"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace codetalker::serve {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// An error a request earns: its HTTP status and message.
+struct HttpError {
+  int status;
+  std::string message;
+};
+
+// At most `workers` animations run; at most `queue` wait. A request beyond both is refused at
+// once (429) instead of waiting on a connection the client may time out.
+class Admission {
+ public:
+  Admission(int workers, int queue) : workers_(std::max(1, workers)), queue_(std::max(0, queue)) {}
+  bool enter() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (running_ + waiting_ >= workers_ + queue_) return false;
+    ++waiting_;
+    free_.wait(lock, [&] { return running_ < workers_; });
+    --waiting_;
+    ++running_;
+    return true;
+  }
+  void leave() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    --running_;
+    free_.notify_one();
+  }
+  std::pair<int, int> load() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return {running_, waiting_};
+  }
+
+ private:
+  const int workers_, queue_;
+  int running_ = 0, waiting_ = 0;
+  std::mutex mutex_;
+  std::condition_variable free_;
+};
+
+// A private temporary folder for uploads (decoders read files), removed with the server.
+class TempDir {
+ public:
+  explicit TempDir(const std::string& parent) {
+    std::string base = parent;
+    if (base.empty()) {
+      const char* t = std::getenv("TMPDIR");
+      base = t && *t ? t : "/tmp";
+    }
+    std::string tmpl = (fs::path(base) / "codetalker-serve-XXXXXX").string();
+    if (!::mkdtemp(tmpl.data())) throw Error("serve: cannot create a temporary folder in " + base);
+    path_ = tmpl;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  // A new file name inside (the caller removes it; FileGuard does).
+  std::string file(const std::string& ext) { return (fs::path(path_) / ("u" + std::to_string(++n_) + ext)).string(); }
+
+ private:
+  std::string path_;
+  std::atomic<uint64_t> n_{0};
+};
+
+struct FileGuard {
+  std::string path;
+  ~FileGuard() {
+    std::error_code ec;
+    if (!path.empty()) fs::remove(path, ec);
+  }
+};
+
+void write_bytes(const std::string& path, const std::string& bytes) {
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) throw HttpError{500, "cannot write a temporary file"};
+  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
+  if (std::fclose(f) != 0 || !ok) throw HttpError{500, "cannot write a temporary file"};
+}
+
+std::string read_bytes(const std::string& path) {
+  const std::vector<uint8_t> b = io::read_file(path);
+  return std::string(b.begin(), b.end());
+}
+
+// "<temp path>: reason" → "<what>: reason": clients never see server paths.
+std::string rename_source(std::string message, const std::string& path, const std::string& what) {
+  for (size_t at; (at = message.find(path)) != std::string::npos;) message.replace(at, path.size(), what);
+  return message;
+}
+
+std::string iso_now() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms));
+  return buf;
+}
+
+std::string random_id() {
+  static std::mutex m;
+  static std::mt19937_64 rng(std::random_device{}());
+  std::lock_guard<std::mutex> lock(m);
+  char buf[33];
+  std::snprintf(buf, sizeof buf, "%016llx%016llx", static_cast<unsigned long long>(rng()),
+                static_cast<unsigned long long>(rng()));
+  return buf;
+}
+
+// The query parameters a route accepts; anything else is a 400 naming it.
+void check_params(const httplib::Request& req, std::initializer_list<const char*> allowed) {
+  for (const auto& kv : req.params) {
+    bool ok = false;
+    for (const char* a : allowed) ok |= kv.first == a;
+    if (!ok) {
+      std::string list;
+      for (const char* a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
+      throw HttpError{400, "unknown parameter '" + kv.first.substr(0, 64) + "' (accepted: " + list + ")"};
+    }
+  }
+}
+
+std::string frames_json(const float* rows, int64_t first, int64_t count, int64_t dim) {
+  json frames = json::array();
+  for (int64_t t = 0; t < count; ++t) frames.push_back(std::vector<float>(rows + t * dim, rows + (t + 1) * dim));
+  return json{{"first", first}, {"frames", frames}}.dump();
+}
+
+// A live stream: one request at a time (409 otherwise), dropped after stream_idle_s.
+struct StreamSession {
+  Stream stream;
+  std::mutex busy;
+  Clock::time_point last_used = Clock::now();
+  int64_t samples = 0;
+  explicit StreamSession(Stream s) : stream(std::move(s)) {}
+};
+
+}  // namespace
+
+struct AnimationServer::Impl {
+  Animator model;
+  Face face;
+  AnimationServerOptions options;
+  httplib::Server http;
+  HttpListener listener{http, "serve"};
+  Admission admission;
+  TempDir temp;
+  std::mutex streams_mutex;
+  std::map<std::string, std::shared_ptr<StreamSession>> streams;
+
+  Impl(Animator m, Face f, AnimationServerOptions o)
+      : model(std::move(m)), face(std::move(f)), options(std::move(o)), admission(options.workers, options.queue),
+        temp(options.temp_dir) {
+    if (static_cast<int64_t>(face.vertices.size()) != model.vertex_dim())
+      throw Error("serve: the face has " + std::to_string(face.vertices.size() / 3) + " vertices, the model expects " +
+                  std::to_string(model.vertex_dim() / 3));
+  }
+
+  // ------------------------------------------------------------ request parsing
+
+  StyleChoice style_of(const httplib::Request& req) const {
+    StyleChoice s;
+    s.condition = req.get_param_value("condition");
+    if (s.condition.empty()) s.condition = model.conditions().empty() ? "" : model.conditions().front();
+    s.condition2 = req.get_param_value("condition2");
+    for (const std::string* c : {&s.condition, &s.condition2}) {
+      if (c->empty() && c == &s.condition2) continue;
+      const auto& all = model.conditions();
+      if (std::find(all.begin(), all.end(), *c) == all.end()) {
+        std::string list;
+        for (const auto& a : all) list += (list.empty() ? "" : ", ") + a;
+        throw HttpError{400, "unknown condition '" + c->substr(0, 64) + "' (valid: " + list + ")"};
+      }
+    }
+    if (req.has_param("style_weight")) {
+      const std::string w = req.get_param_value("style_weight");
+      char* end = nullptr;
+      s.weight = std::strtod(w.c_str(), &end);
+      if (w.empty() || *end != '\0' || !(s.weight >= 0 && s.weight <= 1))
+        throw HttpError{400, "style_weight must be a number in [0, 1], got '" + w.substr(0, 32) + "'"};
+      if (s.condition2.empty()) throw HttpError{400, "style_weight needs condition2"};
+    }
+    return s;
+  }
+
+  // The uploaded speech, decoded to 16 kHz mono, at most max_seconds long.
+  std::vector<float> decode_audio(const std::string& bytes, const std::string& filename) {
+    if (bytes.empty()) throw HttpError{400, "no audio: the body (or the multipart part 'audio') is empty"};
+    FileGuard f{temp.file(".audio")};
+    write_bytes(f.path, bytes);
+    const std::string what = filename.empty() ? "the uploaded audio" : "the uploaded audio '" + filename.substr(0, 64) + "'";
+    std::vector<float> speech;
+    try {
+      speech = load_audio(f.path);
+    } catch (const Error& e) {
+      throw HttpError{400, rename_source(e.what(), f.path, what)};
+    }
+    const double seconds = speech.size() / 16000.0;
+    if (seconds > options.max_seconds)
+      throw HttpError{413, what + " is " + std::to_string(static_cast<int>(std::ceil(seconds))) +
+                               " s long, more than the server's limit of " + std::to_string(options.max_seconds) + " s"};
+    if (static_cast<int64_t>(speech.size()) < model.min_samples())
+      throw HttpError{400, what + " is too short: " + std::to_string(speech.size()) + " samples at 16 kHz, at least " +
+                               std::to_string(model.min_samples()) + " give one frame"};
+    return speech;
+  }
+
+  Face decode_template(const httplib::MultipartFormData& part) {
+    const std::string ext = fs::path(part.filename).extension().string();
+    if (ext != ".npy" && ext != ".ply" && ext != ".obj")
+      throw HttpError{400, "the part 'template' must be a .npy, .ply or .obj file (its filename says '" +
+                               part.filename.substr(0, 64) + "')"};
+    FileGuard f{temp.file(ext)};
+    write_bytes(f.path, part.content);
+    Face t;
+    try {
+      t = load_face(f.path);
+    } catch (const Error& e) {
+      throw HttpError{400, rename_source(e.what(), f.path, "the uploaded template")};
+    }
+    if (static_cast<int64_t>(t.vertices.size()) != model.vertex_dim())
+      throw HttpError{400, "the uploaded template has " + std::to_string(t.vertices.size() / 3) +
+                               " vertices, the model animates " + std::to_string(model.vertex_dim() / 3)};
+    if (ext == ".npy") t.faces = face.faces;  // same topology as the server's face
+    return t;
+  }
+
+  // ------------------------------------------------------------ /v1/animate
+
+  void animate(const httplib::Request& req, httplib::Response& res) {
+    check_params(req, {"condition", "condition2", "style_weight", "mode", "format"});
+    const StyleChoice style = style_of(req);
+    const std::string format = req.has_param("format") ? req.get_param_value("format") : "npy";
+    if (format != "npy" && format != "json" && format != "mp4")
+      throw HttpError{400, "format must be npy, json or mp4, got '" + format.substr(0, 32) + "'"};
+    Animator run = model;
+    if (req.has_param("mode")) {
+      EngineMode mode;
+      try {
+        mode = parse_engine_mode(req.get_param_value("mode"));
+      } catch (const Error& e) {
+        throw HttpError{400, e.what()};
+      }
+      try {
+        run = model.with_mode(mode);
+      } catch (const Error& e) {
+        throw HttpError{400, e.what()};
+      }
+    }
+    std::string audio_bytes, audio_name;
+    const Face* tmpl = &face;
+    Face uploaded;
+    if (req.is_multipart_form_data()) {
+      for (const auto& kv : req.files)
+        if (kv.first != "audio" && kv.first != "template")
+          throw HttpError{400, "unknown multipart part '" + kv.first.substr(0, 64) + "' (accepted: audio, template)"};
+      if (!req.has_file("audio")) throw HttpError{400, "the multipart body has no part 'audio'"};
+      const auto audio = req.get_file_value("audio");
+      audio_bytes = audio.content;
+      audio_name = audio.filename;
+      if (req.has_file("template")) {
+        uploaded = decode_template(req.get_file_value("template"));
+        tmpl = &uploaded;
+      }
+    } else {
+      const std::string type = req.get_header_value("Content-Type");
+      if (type.rfind("application/json", 0) == 0 || type.rfind("text/", 0) == 0 ||
+          type.rfind("application/x-www-form-urlencoded", 0) == 0)
+        throw HttpError{415, "the body must be an audio file (audio/*, application/octet-stream) or multipart/form-data, not " +
+                                 type.substr(0, 64)};
+      audio_bytes = req.body;
+    }
+    if (format == "mp4" && tmpl->faces.empty())
+      throw HttpError{400, "format " + format + " draws triangles: the server's face has none (start it with a .ply/.obj "
+                           "--template) and the request sent none"};
+    const std::vector<float> speech = decode_audio(audio_bytes, audio_name);
+
+    if (!admission.enter()) throw HttpError{429, "every worker is busy and the queue is full; retry later"};
+    Animation a;
+    try {
+      a = run.animate(speech.data(), speech.size(), tmpl->vertices.data(), tmpl->vertices.size(), style);
+    } catch (...) {
+      admission.leave();
+      throw;
+    }
+    admission.leave();
+    res.set_header("X-Frames", std::to_string(a.frames));
+    res.set_header("X-Fps", std::to_string(a.fps));
+    if (format == "npy") {
+      const std::vector<uint8_t> b = io::npy_bytes(io::Array::from_floats(a.vertices, {a.frames, a.vertex_dim}));
+      res.set_content(std::string(b.begin(), b.end()), "application/octet-stream");
+    } else if (format == "json") {
+      json j{{"fps", a.fps}, {"frames", a.frames}, {"vertex_dim", a.vertex_dim}};
+      j["vertices"] = json::parse(frames_json(a.vertices.data(), 0, a.frames, a.vertex_dim))["frames"];
+      res.set_content(j.dump(), "application/json");
+    } else {
+      FileGuard wav{temp.file(".wav")}, mp4{temp.file(".mp4")};
+      io::write_wav(wav.path, speech, 16000);
+      render::render_video(tmpl->faces, a.vertex_dim / 3, a.vertices.data(), a.frames,
+                           render_dataset(), wav.path, mp4.path, /*quiet=*/true);
+      res.set_content(read_bytes(mp4.path), "video/mp4");
+    }
+    res.set_header("Cache-Control", "no-store");
+  }
+
+  // The camera and fps of the model's dataset (the synthetic faces use VOCASET's).
+  render::Dataset render_dataset() const {
+    try {
+      return render::parse_dataset(model.dataset());
+    } catch (const Error&) {
+      return render::Dataset::Vocaset;
+    }
+  }
+
+  // ------------------------------------------------------------ streams
+
+  std::shared_ptr<StreamSession> find_stream(const std::string& id) {
+    std::lock_guard<std::mutex> lock(streams_mutex);
+    auto it = streams.find(id);
+    if (it == streams.end()) throw HttpError{404, "unknown stream (finished, dropped after being idle, or never opened)"};
+    return it->second;
+  }
+
+  void drop_idle_streams() {
+    const auto now = Clock::now();
+    std::lock_guard<std::mutex> lock(streams_mutex);
+    for (auto it = streams.begin(); it != streams.end();) {
+      const double idle = std::chrono::duration<double>(now - it->second->last_used).count();
+      std::unique_lock<std::mutex> busy(it->second->busy, std::try_to_lock);
+      if (busy.owns_lock() && idle > options.stream_idle_s) it = streams.erase(it);
+      else ++it;
+    }
+  }
+
+  void open_stream(const httplib::Request& req, httplib::Response& res) {
+    check_params(req, {"condition", "condition2", "style_weight"});
+    const StyleChoice style = style_of(req);
+    drop_idle_streams();
+    Stream s = [&] {
+      try {
+        return model.stream(face.vertices.data(), face.vertices.size(), style);
+      } catch (const Error& e) {
+        throw HttpError{400, e.what()};
+      }
+    }();
+    auto session = std::make_shared<StreamSession>(std::move(s));
+    const std::string id = random_id();
+    {
+      std::lock_guard<std::mutex> lock(streams_mutex);
+      if (static_cast<int>(streams.size()) >= options.max_streams)
+        throw HttpError{429, std::to_string(options.max_streams) + " streams are open already; finish one or retry later"};
+      streams[id] = session;
+    }
+    send_json(res, 201,
+              {{"id", id},
+               {"fps", session->stream.fps()},
+               {"vertex_dim", session->stream.vertex_dim()},
+               {"latency_s", session->stream.latency_s()},
+               {"sample_rate", 16000},
+               {"format", "s16le"}});
+  }
+
+  void reply_frames(httplib::Response& res, const std::string& format, const std::vector<float>& rows, int64_t first,
+                    int64_t dim) {
+    const int64_t count = dim ? static_cast<int64_t>(rows.size()) / dim : 0;
+    res.set_header("X-Frames", std::to_string(count));
+    res.set_header("X-First-Frame", std::to_string(first));
+    res.set_header("Cache-Control", "no-store");
+    if (format == "json") res.set_content(frames_json(rows.data(), first, count, dim), "application/json");
+    else res.set_content(std::string(reinterpret_cast<const char*>(rows.data()), rows.size() * sizeof(float)),
+                         "application/octet-stream");
+  }
+
+  std::string frames_format(const httplib::Request& req) {
+    check_params(req, {"format"});
+    const std::string f = req.has_param("format") ? req.get_param_value("format") : "raw";
+    if (f != "raw" && f != "json") throw HttpError{400, "format must be raw or json, got '" + f.substr(0, 32) + "'"};
+    return f;
+  }
+
+  // The body is read as it arrives; every complete PCM sample pair goes to the stream at once.
+  void push_stream(const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader,
+                   const std::string& id) {
+    const std::string format = frames_format(req);
+    auto session = find_stream(id);
+    std::unique_lock<std::mutex> busy(session->busy, std::try_to_lock);
+    if (!busy.owns_lock()) throw HttpError{409, "the stream is busy with another request"};
+    session->last_used = Clock::now();
+    if (req.is_multipart_form_data()) throw HttpError{415, "stream audio is raw s16le PCM, not multipart"};
+    const int64_t first = session->stream.frames_emitted();
+    std::vector<float> out;
+    std::string carry;  // an odd byte between chunks
+    std::vector<float> pcm;
+    std::optional<HttpError> failed;
+    const int64_t max_samples = static_cast<int64_t>(options.max_seconds * 16000);
+    reader([&](const char* data, size_t n) {
+      if (failed) return true;  // drain the body, then answer
+      carry.append(data, n);
+      const size_t pairs = carry.size() / 2;
+      if (session->samples + static_cast<int64_t>(pairs) > max_samples) {
+        failed = HttpError{413, "the stream is longer than the server's limit of " + std::to_string(options.max_seconds) + " s"};
+        return true;
+      }
+      pcm.resize(pairs);
+      for (size_t i = 0; i < pairs; ++i) {
+        const auto lo = static_cast<uint8_t>(carry[2 * i]), hi = static_cast<uint8_t>(carry[2 * i + 1]);
+        pcm[i] = static_cast<int16_t>(static_cast<uint16_t>(lo | (hi << 8))) / 32768.0f;
+      }
+      carry.erase(0, pairs * 2);
+      session->samples += static_cast<int64_t>(pairs);
+      const std::vector<float> frames = session->stream.push(pcm.data(), pcm.size());
+      out.insert(out.end(), frames.begin(), frames.end());
+      return true;
+    });
+    session->last_used = Clock::now();
+    if (failed) throw *failed;
+    if (!carry.empty()) throw HttpError{400, "the PCM body has an odd number of bytes (s16le: 2 bytes a sample)"};
+    reply_frames(res, format, out, first, session->stream.vertex_dim());
+  }
+
+  void finish_stream(const httplib::Request& req, httplib::Response& res, const std::string& id) {
+    const std::string format = frames_format(req);
+    auto session = find_stream(id);
+    std::unique_lock<std::mutex> busy(session->busy, std::try_to_lock);
+    if (!busy.owns_lock()) throw HttpError{409, "the stream is busy with another request"};
+    const int64_t first = session->stream.frames_emitted();
+    std::vector<float> out;
+    try {
+      out = session->stream.finish();
+    } catch (const Error& e) {
+      close_stream(id);
+      throw HttpError{400, e.what()};
+    }
+    close_stream(id);
+    reply_frames(res, format, out, first, session->stream.vertex_dim());
+  }
+
+  void close_stream(const std::string& id) {
+    std::lock_guard<std::mutex> lock(streams_mutex);
+    streams.erase(id);
+  }
+
+  // ------------------------------------------------------------ routes
+
+  json models_json() const {
+    return {{"dataset", model.dataset()},
+            {"fps", model.fps()},
+            {"vertices", model.vertex_dim() / 3},
+            {"vertex_dim", model.vertex_dim()},
+            {"conditions", model.conditions()},
+            {"mode", engine_mode_name(model.mode())},
+            {"modes", {"exact", "cached", "window", "reference"}},
+            {"min_samples", model.min_samples()},
+            {"sample_rate", 16000},
+            {"formats", {"npy", "json", "mp4"}},
+            {"face_has_triangles", !face.faces.empty()},
+            {"limits",
+             {{"workers", options.workers},
+              {"queue", options.queue},
+              {"max_body", options.max_body},
+              {"max_seconds", options.max_seconds},
+              {"max_streams", options.max_streams}}}};
+  }
+
+  // Runs a handler: HttpError → its status; a library Error → 400 (bad input it found);
+  // anything else → 500 with the message logged, not sent.
+  template <typename F>
+  static void guarded(httplib::Response& res, F&& f) {
+    try {
+      f();
+    } catch (const HttpError& e) {
+      send_error(res, e.status, e.message);
+    } catch (const Error& e) {
+      send_error(res, 400, e.what());
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "serve: internal error: %s\n", e.what());
+      send_error(res, 500, "internal error");
+    }
+  }
+
+  void routes() {
+    // three.js's addons import the bare specifier 'three'; an import map would need an inline
+    // script, which the Content-Security-Policy forbids: the addons get the module's URL instead.
+    serve_embedded(http, viewer_files(), [](const std::string& name, std::string body) {
+      if (name.rfind("three/addons/", 0) != 0) return body;
+      const std::string from = "from 'three'", to = "from '/three/three.module.js'";
+      for (size_t at = 0; (at = body.find(from, at)) != std::string::npos; at += to.size()) body.replace(at, from.size(), to);
+      return body;
+    });
+    if (viewer_files().empty())
+      http.Get("/", [](const httplib::Request&, httplib::Response& res) {
+        res.set_content("codetalker serve: this build has no web viewer (three.js was not found at build time: "
+                        "run scripts/setup.sh, then rebuild). The API is at /v1/.\n", "text/plain");
+      });
+    http.Get("/healthz", [](const httplib::Request&, httplib::Response& res) { res.set_content("ok", "text/plain"); });
+    http.Get("/v1/models", [this](const httplib::Request&, httplib::Response& res) { send_json(res, 200, models_json()); });
+    http.Get("/v1/status", [this](const httplib::Request&, httplib::Response& res) {
+      const auto [running, waiting] = admission.load();
+      size_t open;
+      {
+        std::lock_guard<std::mutex> lock(streams_mutex);
+        open = streams.size();
+      }
+      send_json(res, 200, {{"running", running}, {"waiting", waiting}, {"streams", open}});
+    });
+    http.Post("/v1/animate", [this](const httplib::Request& req, httplib::Response& res) {
+      guarded(res, [&] { animate(req, res); });
+    });
+    http.Post("/v1/streams", [this](const httplib::Request& req, httplib::Response& res) {
+      guarded(res, [&] { open_stream(req, res); });
+    });
+    http.Post(R"(/v1/streams/([0-9a-f]{32}))",
+              [this](const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader) {
+                guarded(res, [&] { push_stream(req, res, reader, req.matches[1]); });
+              });
+    http.Post(R"(/v1/streams/([0-9a-f]{32})/finish)", [this](const httplib::Request& req, httplib::Response& res) {
+      guarded(res, [&] { finish_stream(req, res, req.matches[1]); });
+    });
+    http.Delete(R"(/v1/streams/([0-9a-f]{32}))", [this](const httplib::Request& req, httplib::Response& res) {
+      guarded(res, [&] {
+        find_stream(req.matches[1]);
+        close_stream(req.matches[1]);
+        res.status = 204;
+      });
+    });
+    http.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr) {
+      send_error(res, 500, "internal error");
+    });
+
+    HttpLimits limits;
+    // Connections: every animation slot (running or queued), every stream, and a few for the cheap
+    // routes and the 429 answers themselves.
+    limits.threads = options.workers + options.queue + options.max_streams + 4;
+    limits.max_queued = 64;
+    limits.max_body = options.max_body;
+    limits.read_timeout_s = options.read_timeout_s;
+    limits.write_timeout_s = options.write_timeout_s;
+    limits.methods = {"GET", "HEAD", "POST", "DELETE"};
+    limits.content_security_policy =
+        "default-src 'self'; media-src 'self' blob:; img-src 'self' blob: data:; connect-src 'self' blob: data:; "
+        "object-src 'none'; frame-ancestors 'none'";
+    if (options.log) {
+      static thread_local Clock::time_point started{};
+      limits.on_request = [](const httplib::Request&) { started = Clock::now(); };
+      auto log = options.log;
+      http.set_logger([log](const httplib::Request& req, const httplib::Response& res) {
+        json line{{"ts", iso_now()},
+                  {"method", req.method},
+                  {"path", req.path},
+                  {"status", res.status},
+                  {"bytes_in", req.body.size()},
+                  {"bytes_out", res.body.size()},
+                  {"remote", req.remote_addr}};
+        if (started != Clock::time_point{})
+          line["ms"] = std::round(std::chrono::duration<double, std::milli>(Clock::now() - started).count() * 10) / 10;
+        started = Clock::time_point{};
+        if (req.has_param("condition")) line["condition"] = req.get_param_value("condition").substr(0, 64);
+        if (req.has_param("format")) line["format"] = req.get_param_value("format").substr(0, 16);
+        log(line.dump());
+      });
+    }
+    configure_server(http, limits);
+  }
+};
+
+AnimationServer::AnimationServer(Animator model, Face face, AnimationServerOptions options)
+    : impl_(std::make_unique<Impl>(std::move(model), std::move(face), std::move(options))) {
+  impl_->routes();
+}
+
+AnimationServer::~AnimationServer() { stop(); }
+
+int AnimationServer::bind() { return impl_->listener.bind(impl_->options.host, impl_->options.port); }
+
+void AnimationServer::run() {
+  bind();
+  impl_->listener.run();
+}
+
+int AnimationServer::start() {
+  bind();
+  return impl_->listener.start();
+}
+
+void AnimationServer::stop() {
+  if (impl_) impl_->listener.stop();
+}
+
+int AnimationServer::port() const { return impl_->listener.port(); }
+
+}  // namespace codetalker::serve

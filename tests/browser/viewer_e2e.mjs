@@ -1,0 +1,210 @@
+#!/usr/bin/env node
+// End-to-end test of the web viewer of `codetalker serve` in a real browser (headless Debian
+// Chromium, WebGL through SwiftShader, driven by playwright-core):
+//   1. `codetalker serve --port 0` serves the bundled model and face;
+//   2. a .glb of the demo sentence (from POST /v1/animate?format=glb) is opened with the page's
+//      file input, with its speech as the audio file;
+//   3. the face is drawn (most of its box differs from the background), and between two times
+//      of the clip the mouth region changes more than the forehead;
+//   4. Play runs the animation on the audio clock (the clip time follows audio.currentTime);
+//   5. Record, with Chromium's fake microphone playing the speech file, animates the recording
+//      through /v1/animate and plays it.
+// Screenshots: <work>/viewer_t1.png, viewer_t2.png, viewer_recorded.png.
+//
+// usage: node viewer_e2e.mjs --cli build/codetalker --work DIR
+// Exit 0 pass, 1 fail, 77 skipped (only with CODETALKER_SKIP_BROWSER_TEST=1).
+import { spawn, execFileSync } from 'node:child_process';
+import fs from 'node:fs';
+import path from 'node:path';
+import readline from 'node:readline';
+
+const args = {};
+for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, '')] = process.argv[i + 1];
+for (const k of ['cli', 'work']) if (!args[k]) { console.error('viewer_e2e: --' + k + ' is required'); process.exit(1); }
+const CHROMIUM = process.env.CODETALKER_CHROMIUM || '/usr/bin/chromium';
+
+function unavailable(what) {
+  if (process.env.CODETALKER_SKIP_BROWSER_TEST === '1') {
+    console.log('*** viewer_browser SKIPPED (CODETALKER_SKIP_BROWSER_TEST=1): ' + what + ' ***');
+    process.exit(77);
+  }
+  console.error('*** viewer_browser FAILED: ' + what + ' ***\n' +
+    '    ./scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser);\n' +
+    '    set CODETALKER_SKIP_BROWSER_TEST=1 to skip this test instead.');
+  process.exit(1);
+}
+if (!fs.existsSync(CHROMIUM)) unavailable(CHROMIUM + ' not found');
+let chromium;
+try {
+  ({ chromium } = await import('playwright-core'));
+} catch (e) {
+  unavailable('node module playwright-core not found (tests/browser/node_modules): ' + e.message);
+}
+
+let failures = 0;
+function check(ok, what) {
+  console.log((ok ? 'ok    ' : 'FAIL  ') + what);
+  if (!ok) failures += 1;
+}
+let server = null, context = null;
+function cleanup() {
+  if (server && server.exitCode === null) server.kill('SIGTERM');
+}
+process.on('exit', cleanup);
+const watchdog = setTimeout(() => { console.error('viewer_e2e: timed out'); cleanup(); process.exit(1); }, 240000);
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+const work = path.resolve(args.work);
+fs.rmSync(work, { recursive: true, force: true });
+fs.mkdirSync(work, { recursive: true });
+const cli = path.resolve(args.cli);
+
+// ---- speech: the demo's eSpeak sentence (no video) ----
+execFileSync(cli, ['-q', 'demo', '--no-video', '--out', path.join(work, 'demo'),
+  '--text', 'Hello there, how are you doing today?'], { stdio: 'inherit' });
+const wav = path.join(work, 'demo', 'speech.wav');
+
+// ---- codetalker serve ----
+server = spawn(cli, ['serve', '--port', '0', '--access-log', path.join(work, 'access.jsonl')],
+  { stdio: ['ignore', 'pipe', 'inherit'] });
+const port = await new Promise((resolve, reject) => {
+  const rl = readline.createInterface({ input: server.stdout });
+  rl.once('line', (line) => {
+    const m = line.match(/^listening on http:\/\/127\.0\.0\.1:(\d+)\//);
+    m ? resolve(Number(m[1])) : reject(new Error('unexpected first line: ' + line));
+  });
+  server.once('exit', (code) => reject(new Error('serve exited with ' + code)));
+});
+const base = 'http://127.0.0.1:' + port;
+console.log('serve: ' + base);
+
+const glbReply = await fetch(base + '/v1/animate?format=glb', { method: 'POST', body: fs.readFileSync(wav),
+  headers: { 'Content-Type': 'audio/wav' } });
+check(glbReply.status === 200, 'POST /v1/animate?format=glb: ' + glbReply.status);
+const glb = path.join(work, 'clip.glb');
+fs.writeFileSync(glb, Buffer.from(await glbReply.arrayBuffer()));
+const frames = Number(glbReply.headers.get('x-frames'));
+check(frames > 30, 'the clip has ' + frames + ' frames');
+
+// Statistics of the canvas at clip time t, computed in the page from the WebGL pixels:
+// the face's box (pixels unlike the background) and the RGB bytes for region differences.
+async function capture(page, t, file) {
+  await page.evaluate((time) => window.viewer.seek(time), t);
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  await page.locator('#view').screenshot({ path: path.join(work, file) });
+  return page.evaluate(() => {
+    const c = document.getElementById('view');
+    const g = document.createElement('canvas');
+    g.width = c.width; g.height = c.height;
+    const ctx = g.getContext('2d');
+    ctx.drawImage(c, 0, 0);
+    const { data } = ctx.getImageData(0, 0, g.width, g.height);
+    const bg = [data[0], data[1], data[2]];
+    let x0 = g.width, y0 = g.height, x1 = -1, y1 = -1, count = 0;
+    for (let y = 0; y < g.height; y++) for (let x = 0; x < g.width; x++) {
+      const i = 4 * (y * g.width + x);
+      if (Math.abs(data[i] - bg[0]) + Math.abs(data[i + 1] - bg[1]) + Math.abs(data[i + 2] - bg[2]) > 30) {
+        count++; x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y);
+      }
+    }
+    return { w: g.width, h: g.height, count, box: [x0, y0, x1, y1], pixels: Array.from(data) };
+  });
+}
+
+// Mean absolute RGB difference of a and b inside the box fractions [fx0, fy0, fx1, fy1] of a's face box.
+function regionDiff(a, b, [fx0, fy0, fx1, fy1]) {
+  const [x0, y0, x1, y1] = a.box;
+  const X0 = Math.round(x0 + fx0 * (x1 - x0)), X1 = Math.round(x0 + fx1 * (x1 - x0));
+  const Y0 = Math.round(y0 + fy0 * (y1 - y0)), Y1 = Math.round(y0 + fy1 * (y1 - y0));
+  let sum = 0, n = 0;
+  for (let y = Y0; y < Y1; y++) for (let x = X0; x < X1; x++) {
+    const i = 4 * (y * a.w + x);
+    sum += Math.abs(a.pixels[i] - b.pixels[i]) + Math.abs(a.pixels[i + 1] - b.pixels[i + 1]) + Math.abs(a.pixels[i + 2] - b.pixels[i + 2]);
+    n++;
+  }
+  return n ? sum / n : 0;
+}
+
+try {
+  const profile = fs.mkdtempSync(path.join(work, 'profile-'));
+  context = await chromium.launchPersistentContext(profile, {
+    executablePath: CHROMIUM,
+    headless: true,
+    viewport: { width: 1280, height: 900 },
+    args: ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run', '--disable-background-networking',
+      '--disable-component-update', '--disable-sync', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
+      '--autoplay-policy=no-user-gesture-required', '--use-fake-ui-for-media-stream',
+      '--use-fake-device-for-media-stream', '--use-file-for-fake-audio-capture=' + wav],
+  });
+  await context.grantPermissions(['microphone'], { origin: base });
+  const page = context.pages()[0] || await context.newPage();
+  const errors = [];
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  page.on('pageerror', (e) => errors.push(String(e)));
+  await page.goto(base + '/');
+  await page.waitForFunction(() => window.viewer !== undefined, null, { timeout: 20000 });
+  await page.waitForFunction(() => document.getElementById('condition').options.length > 0, null, { timeout: 10000 });
+  check((await page.textContent('#model')).includes('vocaset'), 'the page shows the model: ' + await page.textContent('#model'));
+
+  // ---- open the .glb and its audio with the file inputs ----
+  await page.setInputFiles('#audio-file', wav);
+  await page.setInputFiles('#glb-file', glb);
+  await page.waitForFunction(() => window.viewer.state().loaded, null, { timeout: 20000 });
+  const state = await page.evaluate(() => window.viewer.state());
+  check(Math.abs(state.duration - (frames - 1) / 30) < 0.05 || Math.abs(state.duration - frames / 30) < 0.05,
+    'the animation lasts ' + state.duration.toFixed(3) + ' s for ' + frames + ' frames at 30 fps');
+
+  // ---- the face is drawn, and its mouth moves ----
+  const a = await capture(page, 0.0, 'viewer_t0.png');
+  const b = await capture(page, 0.8, 'viewer_t1.png');
+  const c = await capture(page, 1.5, 'viewer_t2.png');
+  const [x0, y0, x1, y1] = a.box;
+  check(a.count > 0.05 * a.w * a.h && x1 - x0 > a.w / 4 && y1 - y0 > a.h / 4,
+    `the face is drawn: ${a.count} pixels unlike the background, box ${a.box}`);
+  const mouth = [0.3, 0.6, 0.7, 0.9], forehead = [0.25, 0.05, 0.75, 0.3];
+  for (const [name, other] of [['0.8 s', b], ['1.5 s', c]]) {
+    const dm = regionDiff(a, other, mouth), df = regionDiff(a, other, forehead);
+    check(dm > 1.0 && dm > 3 * df, `from 0 s to ${name} the mouth region changes (${dm.toFixed(2)}) more than the forehead (${df.toFixed(2)})`);
+  }
+
+  // ---- playback follows the audio clock ----
+  await page.click('#play');
+  await sleep(1200);
+  const playing = await page.evaluate(() => ({ s: window.viewer.state(), audio: document.getElementById('audio').currentTime,
+    paused: document.getElementById('audio').paused }));
+  check(!playing.paused && playing.audio > 0.3, 'the audio plays (currentTime ' + playing.audio.toFixed(2) + ' s)');
+  check(Math.abs(playing.s.time - playing.audio) < 0.05, 'the animation time follows the audio (' +
+    playing.s.time.toFixed(3) + ' vs ' + playing.audio.toFixed(3) + ' s)');
+  await page.click('#pause');
+
+  // ---- record from the (fake) microphone ----
+  await page.click('#record');
+  await sleep(2500);
+  await page.click('#stop');
+  await page.waitForFunction(() => /animated in/.test(document.getElementById('status').textContent) ||
+    /refused|no microphone/.test(document.getElementById('status').textContent), null, { timeout: 60000 });
+  const recorded = await page.textContent('#status');
+  check(/animated in/.test(recorded), 'the recording was animated: ' + recorded);
+  const rs = await page.evaluate(() => window.viewer.state());
+  check(rs.loaded && rs.duration > 1.5 && rs.duration < 4, 'the recorded clip lasts ' + rs.duration.toFixed(2) + ' s');
+  await sleep(500);
+  await page.locator('#view').screenshot({ path: path.join(work, 'viewer_recorded.png') });
+  await page.screenshot({ path: path.join(work, 'viewer_page.png') });
+  check(errors.length === 0, 'no errors in the page' + (errors.length ? ': ' + errors.join(' | ') : ''));
+} catch (e) {
+  console.error(e);
+  failures += 1;
+} finally {
+  if (context) await context.close();
+}
+
+// ---- the access log has one JSON line per request ----
+cleanup();
+await new Promise((r) => (server.exitCode !== null ? r() : server.once('exit', r)));
+const lines = fs.readFileSync(path.join(work, 'access.jsonl'), 'utf8').trim().split('\n').map((l) => JSON.parse(l));
+check(lines.some((l) => l.path === '/v1/animate' && l.status === 200 && typeof l.ms === 'number'),
+  'the access log has the animate requests with their latency (' + lines.length + ' lines)');
+check(server.exitCode === 0, 'serve exits 0 on SIGTERM (' + server.exitCode + ')');
+clearTimeout(watchdog);
+console.log(failures ? `viewer_e2e: ${failures} check(s) FAILED` : 'viewer_e2e: all checks passed');
+process.exit(failures ? 1 : 0);
