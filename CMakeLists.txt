@@ -93,11 +93,21 @@ if(CODETALKER_WITH_TORCH)
     COMPILE_OPTIONS "${OpenMP_CXX_FLAGS}" SKIP_PRECOMPILE_HEADERS ON)
   target_link_libraries(codetalker PRIVATE ${OpenMP_CXX_LIBRARIES})
 
+  # ---- codetalker_export: glTF 2.0 (.glb) export, PCA morph targets (LibTorch inside, none in its header) ----
+  file(GLOB CODETALKER_EXPORT_SOURCES CONFIGURE_DEPENDS src/export/*.cpp)
+  add_library(codetalker_export STATIC ${CODETALKER_EXPORT_SOURCES})
+  target_include_directories(codetalker_export PUBLIC include PRIVATE src)
+  target_compile_options(codetalker_export PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(codetalker_export PUBLIC codetalker_io
+    PRIVATE codetalker codetalker_render nlohmann_json::nlohmann_json)
+  codetalker_reuse_pch(codetalker_export)
+
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve nlohmann_json::nlohmann_json)
+  target_link_libraries(codetalker_cli PRIVATE codetalker codetalker_render codetalker_serve codetalker_export
+    nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c

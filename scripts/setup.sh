@@ -19,7 +19,8 @@ PACKAGES=(
   libespeak-ng-dev                      # synth-data: eSpeak NG speech + phoneme events
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
   libcpp-httplib-dev libsqlite3-dev     # study serve: HTTP server + SQLite (WAL) study database
-  chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core)
+  chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core);
+                                        # gltf_validator test: the Khronos glTF validator under Node
   pybind11-dev python3-dev              # the Python module (build/python/codetalker*.so) for Debian's python3
 )
 
@@ -41,6 +42,16 @@ if [ ! -d tests/browser/node_modules/playwright-core ]; then
     (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error)
   else
     echo "setup.sh: npm not found: the study_browser test will fail (CODETALKER_SKIP_BROWSER_TEST=1 skips it)" >&2
+  fi
+fi
+
+# The glTF test's one npm module (gltf-validator: the Khronos validator, pinned by
+# tests/gltf/package-lock.json).
+if [ ! -d tests/gltf/node_modules/gltf-validator ]; then
+  if command -v npm >/dev/null; then
+    (cd tests/gltf && npm ci --no-audit --no-fund --loglevel=error)
+  else
+    echo "setup.sh: npm not found: the gltf_validator test will fail (CODETALKER_SKIP_GLTF_VALIDATOR=1 skips it)" >&2
   fi
 fi
 

@@ -65,6 +65,25 @@ if(CODETALKER_WITH_TORCH)
   endif()
 endif()
 
+if(TARGET codetalker_export)
+  # glTF export: the .glb parsed back and every frame rebuilt; the CLI's export.
+  file(GLOB TEST_EXPORT_SOURCES CONFIGURE_DEPENDS export/*.cpp)
+  add_executable(test_export ${TEST_EXPORT_SOURCES})
+  target_compile_options(test_export PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(test_export PRIVATE codetalker_export codetalker_test_support GTest::gtest_main
+    nlohmann_json::nlohmann_json)
+  add_dependencies(test_export codetalker_cli)
+  gtest_discover_tests(test_export DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  # The Khronos glTF validator (npm gltf-validator, tests/gltf) on the .glb files of
+  # `codetalker demo` and `codetalker export`: 0 errors. Fails loudly when node or
+  # tests/gltf/node_modules is missing, unless CODETALKER_SKIP_GLTF_VALIDATOR=1 (skip, 77).
+  add_test(NAME gltf_validator
+    COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/gltf/validate.mjs
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/gltf_validator
+            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply)
+  set_tests_properties(gltf_validator PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+endif()
+
 if(TARGET codetalker_shared)
   # The C API through libcodetalker.so only (its C++ symbols included): the example against
   # the golden predictions and `codetalker predict`, C vs C++ frames, offline and streaming.

@@ -11,6 +11,7 @@
 #include "codetalker/render/animation.h"
 #include "checkout.h"
 #include "command.h"
+#include "glb_output.h"
 
 namespace fs = std::filesystem;
 
@@ -43,7 +44,7 @@ Command demo_command() {
             sub.add_option("--text", a->text, "Sentence to synthesise with eSpeak NG when no --wav is given");
             sub.add_option("--voice", a->voice, "eSpeak NG voice for --text (e.g. en+f3, en-us+m3)");
             sub.add_option("--condition", a->condition, "Speaking style: one of the bundled model's training subjects");
-            sub.add_option("--out", a->out, "Output folder (out.npy, out.mp4, speech.wav)");
+            sub.add_option("--out", a->out, "Output folder (out.npy, out.glb, out.mp4, speech.wav)");
             sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
             return [a, &g]() {
               const fs::path root = project_root();
@@ -77,12 +78,22 @@ Command demo_command() {
               progress.finish();
               const std::string npy = (out / "out.npy").string(), mp4 = (out / "out.mp4").string();
               io::write_npy(npy, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              // The glTF scene: speech.wav is already beside it; a --wav clip is copied as out.<ext>.
+              exporter::GlbInput glb =
+                  glb_input(res, face.vertices, face.faces, npy, (root / "models/synth_face.ply").string());
+              if (a->wav.empty()) glb.audio_uri = "speech.wav";
+              const std::string glb_path = (out / "out.glb").string();
+              const exporter::GlbStats gs = write_glb_file(glb, glb_path, a->wav, true);
               if (!a->no_video)
                 render::render_video(face.faces, face.num_vertices(), res.vertices.data(), res.frames,
                                      render::Dataset::Vocaset, wav, mp4, g.quiet);
               std::printf("animated %.1f s of speech: %lld frames at %.0f fps\n", speech.size() / 16000.0,
                           static_cast<long long>(res.frames), res.fps);
               std::printf("  vertices: %s  (T, V*3) float32\n", npy.c_str());
+              std::printf("  glTF:     %s  (%lld morph targets, max vertex error %.2g of the face size, %.2f MB, "
+                          "exported in %.2f s)\n",
+                          glb_path.c_str(), static_cast<long long>(gs.targets), gs.max_error_relative(),
+                          double(gs.bytes) / 1e6, gs.seconds);
               if (!a->no_video) std::printf("  video:    %s  (H.264 + AAC)\n", mp4.c_str());
               std::printf("animate your own speech:  codetalker demo --wav my.wav\n"
                           "the bundled model is trained on synthetic speech and faces (see models/README.md);\n"

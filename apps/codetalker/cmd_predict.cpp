@@ -9,6 +9,7 @@
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
 #include "command.h"
+#include "glb_output.h"
 #include "template_args.h"
 
 namespace fs = std::filesystem;
@@ -18,7 +19,7 @@ namespace codetalker::cli {
 namespace {
 
 struct PredictArgs {
-  std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh, render;
+  std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh, render, glb;
   double style_weight = 1.0;
   std::string mode = "exact";
   int64_t window = 32;
@@ -80,8 +81,10 @@ Command predict_command() {
             sub.add_option("--seed", a->seed, "Decoder ce sampling: random seed")->capture_default_str();
             sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
-            sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render use (default: --template)");
+            sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render/--glb use (default: --template)");
             sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
+            sub.add_option("--glb", a->glb,
+                           "Also write glTF 2.0 (.glb): morph targets + animation, the speech copied beside it");
             sub.add_option("overrides", a->overrides, "KEY VALUE config overrides");
             return [a, &g]() {
               io::Config cfg = io::Config::load(a->config);
@@ -109,10 +112,15 @@ Command predict_command() {
               if (!fs::path(a->out).parent_path().empty()) fs::create_directories(fs::path(a->out).parent_path());
               io::write_npy(a->out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
               std::vector<int32_t> faces;
-              if (!a->obj_dir.empty() || !a->render.empty()) {
+              if (!a->obj_dir.empty() || !a->render.empty() || !a->glb.empty()) {
                 faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
                 if (faces.empty())
-                  throw Error("--obj-dir/--render need faces: give --mesh FILE.ply (or a mesh --template)");
+                  throw Error("--obj-dir/--render/--glb need faces: give --mesh FILE.ply (or a mesh --template)");
+              }
+              if (!a->glb.empty()) {
+                const std::string mesh_name =
+                    !a->mesh.empty() ? a->mesh : !a->face.file.empty() ? a->face.file : a->face.templates;
+                write_glb_file(glb_input(res, tmpl, faces, a->out, mesh_name), a->glb, a->wav, g.quiet);
               }
               if (!a->render.empty()) {
                 auto d = render::parse_dataset(anim.dataset());

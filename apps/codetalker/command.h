@@ -37,6 +37,7 @@ Command lipdist_command();
 Command prepare_command();
 Command codebook_command();
 Command render_command();
+Command export_command();
 Command synth_data_command();
 Command bench_command();
 Command stream_command();

@@ -20,6 +20,7 @@ const std::vector<Command>& commands() {
       codebook_command(),  // code usage / collapse check
       ablate_command(),    // the supplement's tables (InstanceNorm, CE decoder, codebook sweep)
       render_command(),    // animation -> MP4 with audio
+      export_command(),    // animation -> glTF 2.0 (.glb) with morph targets
       study_command(),     // user study: A/B videos, web server, report
       audio_features_command(),
       bench_command(),     // inference engine timings

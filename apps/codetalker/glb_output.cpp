@@ -1,0 +1,34 @@
+#include "glb_output.h"
+
+#include <cstdio>
+#include <filesystem>
+
+namespace codetalker::cli {
+
+exporter::GlbInput glb_input(const Animation& res, const std::vector<float>& base, const std::vector<int32_t>& faces,
+                             const std::string& frames_name, const std::string& mesh_name) {
+  exporter::GlbInput in;
+  in.base = base;
+  in.faces = faces;
+  in.frames = res.vertices.data();
+  in.num_frames = res.frames;
+  in.frame_floats = res.vertex_dim;
+  in.fps = res.fps;
+  in.frames_name = frames_name;
+  in.mesh_name = mesh_name;
+  return in;
+}
+
+exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out, const std::string& wav,
+                                  bool quiet) {
+  const std::filesystem::path parent = std::filesystem::path(out).parent_path();
+  if (!parent.empty()) std::filesystem::create_directories(parent);
+  exporter::GlbStats s = exporter::write_glb(in, out, wav);
+  if (!quiet) {
+    std::fprintf(stderr, "%s\n", exporter::describe(s, out).c_str());
+    if (!wav.empty()) std::fprintf(stderr, "  audio: %s\n", exporter::audio_path_beside(out, wav).c_str());
+  }
+  return s;
+}
+
+}  // namespace codetalker::cli
