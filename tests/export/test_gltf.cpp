@@ -510,3 +510,31 @@ TEST(CliExport, BadInputFailsNamingTheFileAndWritesNothing) {
   EXPECT_FALSE(fs::exists(d + "/x.glb"));
   EXPECT_FALSE(fs::exists(d + "/x.wav"));
 }
+
+TEST(CliExport, PredictWritesAGlbOfItsFramesWithTheSpeech) {
+  const std::string root = test::source_dir(), d = test::temp_dir("cli_predict_glb");
+  std::vector<float> tone(16000, 0.0f);  // 1 s: any sound animates
+  for (size_t i = 0; i < tone.size(); ++i) tone[i] = 0.3f * std::sin(0.05f * float(i)) * std::sin(0.0007f * float(i));
+  io::write_wav(d + "/speech.wav", tone, 16000);
+  std::string out;
+  ASSERT_EQ(test::run_command(cli() + " predict -q --config " + root + "/config/synth/stage2.yaml --checkpoint " + root +
+                                  "/models/synth_stage2.pth.tar --vqvae " + root + "/models/synth_stage1.pth.tar" +
+                                  " --wav2vec2 " + root + "/config/synth/wav2vec2 --wav " + d + "/speech.wav" +
+                                  " --template " + face_path() + " --condition SynthFace_01 --out " + d +
+                                  "/anim.npy --glb " + d + "/anim.glb",
+                              &out),
+            0)
+      << out;
+  const io::Array a = io::read_npy(d + "/anim.npy");
+  const std::vector<float> frames = a.to_floats();
+  const std::vector<uint8_t> bytes = io::read_file(d + "/anim.glb");
+  const Glb g = parse(std::string(bytes.begin(), bytes.end()));
+  EXPECT_EQ(g.doc["extras"]["frames"], a.shape[0]);
+  EXPECT_EQ(g.doc["extras"]["audio"], "anim.wav");
+  EXPECT_EQ(io::read_file(d + "/anim.wav"), io::read_file(d + "/speech.wav"));
+  const double fps = g.doc["extras"]["fps"].get<double>();
+  EXPECT_EQ(fps, 30.0);
+  EXPECT_LE(reconstruction_error(g, frames, a.shape[0], fps), 1e-4 * g.doc["extras"]["face_size"].get<double>());
+  // The rest pose is the template.
+  EXPECT_EQ(g.floats(g.doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]), face().vertices);
+}
