@@ -109,6 +109,15 @@ if(CODETALKER_WITH_TORCH)
     COMPILE_OPTIONS "${OpenMP_CXX_FLAGS}" SKIP_PRECOMPILE_HEADERS ON)
   target_link_libraries(codetalker PRIVATE ${OpenMP_CXX_LIBRARIES})
 
+  # ---- codetalker_export: glTF 2.0 (.glb) export, PCA morph targets (LibTorch inside, none in its header) ----
+  file(GLOB CODETALKER_EXPORT_SOURCES CONFIGURE_DEPENDS src/export/*.cpp)
+  add_library(codetalker_export STATIC ${CODETALKER_EXPORT_SOURCES})
+  target_include_directories(codetalker_export PUBLIC include PRIVATE src)
+  target_compile_options(codetalker_export PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(codetalker_export PUBLIC codetalker_io
+    PRIVATE codetalker codetalker_render nlohmann_json::nlohmann_json)
+  codetalker_reuse_pch(codetalker_export)
+
   # `codetalker serve`: the HTTP animation server over the public API (no LibTorch headers).
   file(GLOB CODETALKER_SERVER_SOURCES CONFIGURE_DEPENDS src/serve/animation/*.cpp)
   # The viewer page (web/viewer) and three.js from npm (web/viewer/node_modules, scripts/setup.sh).
@@ -135,14 +144,14 @@ if(CODETALKER_WITH_TORCH)
   add_library(codetalker_server STATIC ${CODETALKER_SERVER_SOURCES} ${CODETALKER_VIEWER_CPP})
   target_include_directories(codetalker_server PUBLIC include PRIVATE src src/serve)
   target_compile_options(codetalker_server PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_serve codetalker_render
+  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render
     PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_cli PRIVATE codetalker_server codetalker codetalker_render codetalker_serve
+  target_link_libraries(codetalker_cli PRIVATE codetalker_server codetalker_export codetalker codetalker_render codetalker_serve
     nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
 

@@ -49,6 +49,12 @@ if(CODETALKER_WITH_TORCH)
             --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/study_browser
             --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply)
   set_tests_properties(study_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+  # The web viewer of `codetalker serve`: a .glb played in sync with its audio, the fake
+  # microphone's recording animated (headless Chromium, WebGL through SwiftShader).
+  add_test(NAME viewer_browser
+    COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/viewer_e2e.mjs
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/viewer_browser)
+  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
 gtest_discover_tests(test_serve DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -71,6 +77,25 @@ if(CODETALKER_WITH_TORCH)
     add_dependencies(test_models codetalker_cli)
     gtest_discover_tests(test_models DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endif()
+endif()
+
+if(TARGET codetalker_export)
+  # glTF export: the .glb parsed back and every frame rebuilt; the CLI's export.
+  file(GLOB TEST_EXPORT_SOURCES CONFIGURE_DEPENDS export/*.cpp)
+  add_executable(test_export ${TEST_EXPORT_SOURCES})
+  target_compile_options(test_export PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(test_export PRIVATE codetalker_export codetalker_test_support GTest::gtest_main
+    nlohmann_json::nlohmann_json)
+  add_dependencies(test_export codetalker_cli)
+  gtest_discover_tests(test_export DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  # The Khronos glTF validator (npm gltf-validator, tests/gltf) on the .glb files of
+  # `codetalker demo` and `codetalker export`: 0 errors. Fails loudly when node or
+  # tests/gltf/node_modules is missing, unless CODETALKER_SKIP_GLTF_VALIDATOR=1 (skip, 77).
+  add_test(NAME gltf_validator
+    COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/gltf/validate.mjs
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/gltf_validator
+            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply)
+  set_tests_properties(gltf_validator PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
 
 if(TARGET codetalker_shared)

@@ -168,6 +168,7 @@ try {
   }
 
   // ---- playback follows the audio clock ----
+  await page.evaluate(() => window.viewer.seek(0));
   await page.click('#play');
   await sleep(1200);
   const playing = await page.evaluate(() => ({ s: window.viewer.state(), audio: document.getElementById('audio').currentTime,

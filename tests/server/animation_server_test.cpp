@@ -14,6 +14,7 @@
 
 #include "codetalker/codetalker.h"
 #include "codetalker/data/synth.h"
+#include "codetalker/export/gltf.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/npy.h"
@@ -122,6 +123,19 @@ TEST(AnimationServer, AnimateEqualsTheLibrary) {
   ASSERT_EQ(body["frames"], want.frames);
   EXPECT_EQ(body["vertices"][want.frames - 1].get<std::vector<float>>(),
             std::vector<float>(want.vertices.end() - want.vertex_dim, want.vertices.end()));
+
+  // glb: the exporter's file of the same frames on the server's face
+  auto g = s.client->Post(("/v1/animate?format=glb&condition=" + cond).c_str(), sh.wav_bytes, "audio/wav");
+  ASSERT_TRUE(g);
+  ASSERT_EQ(g->status, 200) << g->body;
+  EXPECT_EQ(g->get_header_value("Content-Type"), "model/gltf-binary");
+  exporter::GlbInput in;
+  in.base = sh.face.vertices;
+  in.faces = sh.face.faces;
+  in.frames = want.vertices.data();
+  in.num_frames = want.frames;
+  in.fps = want.fps;
+  EXPECT_TRUE(g->body == exporter::glb_bytes(in)) << "the glb differs from the exporter's";
 
   // style interpolation and another mode are what the library gives for them
   const Animation mixed =

@@ -21,6 +21,7 @@
 #include "codetalker/io/audio.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/npy.h"
+#include "codetalker/export/gltf.h"
 #include "codetalker/render/animation.h"
 
 namespace fs = std::filesystem;
@@ -266,8 +267,8 @@ struct AnimationServer::Impl {
     check_params(req, {"condition", "condition2", "style_weight", "mode", "format"});
     const StyleChoice style = style_of(req);
     const std::string format = req.has_param("format") ? req.get_param_value("format") : "npy";
-    if (format != "npy" && format != "json" && format != "mp4")
-      throw HttpError{400, "format must be npy, json or mp4, got '" + format.substr(0, 32) + "'"};
+    if (format != "npy" && format != "json" && format != "glb" && format != "mp4")
+      throw HttpError{400, "format must be npy, json, glb or mp4, got '" + format.substr(0, 32) + "'"};
     Animator run = model;
     if (req.has_param("mode")) {
       EngineMode mode;
@@ -305,7 +306,7 @@ struct AnimationServer::Impl {
                                  type.substr(0, 64)};
       audio_bytes = req.body;
     }
-    if (format == "mp4" && tmpl->faces.empty())
+    if ((format == "glb" || format == "mp4") && tmpl->faces.empty())
       throw HttpError{400, "format " + format + " draws triangles: the server's face has none (start it with a .ply/.obj "
                            "--template) and the request sent none"};
     const std::vector<float> speech = decode_audio(audio_bytes, audio_name);
@@ -328,6 +329,17 @@ struct AnimationServer::Impl {
       json j{{"fps", a.fps}, {"frames", a.frames}, {"vertex_dim", a.vertex_dim}};
       j["vertices"] = json::parse(frames_json(a.vertices.data(), 0, a.frames, a.vertex_dim))["frames"];
       res.set_content(j.dump(), "application/json");
+    } else if (format == "glb") {
+      exporter::GlbInput in;
+      in.base = tmpl->vertices;
+      in.faces = tmpl->faces;
+      in.frames = a.vertices.data();
+      in.num_frames = a.frames;
+      in.fps = a.fps;
+      exporter::GlbStats stats;
+      res.set_content(exporter::glb_bytes(in, &stats), "model/gltf-binary");
+      res.set_header("X-Morph-Targets", std::to_string(stats.targets));
+      res.set_header("X-Max-Error", std::to_string(stats.max_error));
     } else {
       FileGuard wav{temp.file(".wav")}, mp4{temp.file(".mp4")};
       io::write_wav(wav.path, speech, 16000);
@@ -487,7 +499,7 @@ struct AnimationServer::Impl {
             {"modes", {"exact", "cached", "window", "reference"}},
             {"min_samples", model.min_samples()},
             {"sample_rate", 16000},
-            {"formats", {"npy", "json", "mp4"}},
+            {"formats", {"npy", "json", "glb", "mp4"}},
             {"face_has_triangles", !face.faces.empty()},
             {"limits",
              {{"workers", options.workers},
