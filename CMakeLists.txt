@@ -25,6 +25,7 @@ find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json REQUIRED)
 pkg_check_modules(SNDFILE REQUIRED IMPORTED_TARGET sndfile)
 pkg_check_modules(SOXR REQUIRED IMPORTED_TARGET soxr)
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 pkg_check_modules(LIBARCHIVE REQUIRED IMPORTED_TARGET libarchive)
 pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libswresample libavutil)
@@ -36,7 +37,7 @@ add_library(codetalker_io STATIC ${CODETALKER_IO_SOURCES})
 target_include_directories(codetalker_io PUBLIC include PRIVATE src)
 target_compile_options(codetalker_io PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_io PUBLIC Threads::Threads
-  PRIVATE ZLIB::ZLIB yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR PkgConfig::CAIRO nlohmann_json::nlohmann_json
+  PRIVATE ZLIB::ZLIB PkgConfig::LIBDEFLATE yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR PkgConfig::CAIRO nlohmann_json::nlohmann_json
           PkgConfig::LIBARCHIVE PkgConfig::FFMPEG PkgConfig::ESPEAK)
 set_target_properties(codetalker_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(codetalker_io PUBLIC CODETALKER_VERSION="${PROJECT_VERSION}")

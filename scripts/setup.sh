@@ -11,6 +11,7 @@ PACKAGES=(
   libcairo2-dev                         # PNG/SVG plots (eval, lipdist, codebook usage)
   libarchive-dev libavformat-dev libavcodec-dev libswresample-dev libavutil-dev  # BIWI prepare: .tgz frames, FLV audio
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
+  libdeflate-dev                        # checkpoint CRC-32 with carry-less multiplication (3x zlib's)
   libgtest-dev libgmock-dev
   libegl-dev libgles-dev libegl-mesa0 libgl1-mesa-dri libpng-dev  # headless OpenGL (EGL surfaceless, llvmpipe) + PNG
   libavformat-dev libavcodec-dev libswscale-dev libavutil-dev      # in-process H.264 (libx264) + AAC video encoding

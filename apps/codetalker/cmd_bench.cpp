@@ -59,7 +59,47 @@ Command bench_command() {
             sub.add_flag("--components", *components,
                          "Instead: stage-I autoencoder (config/{vocaset,BIWI}/stage1.yaml, 120 frames) and wav2vec2 "
                          "(2, 8, 32 s) rows");
-            return [o, clips, modes, dev, json, components, &g]() {
+            auto wp = std::make_shared<infer::WholeProcessOptions>();
+            auto whole = std::make_shared<bool>(false);
+            auto save_dir = std::make_shared<std::string>();
+            sub.add_flag("--whole-process", *whole,
+                         "Instead: `codetalker predict` as a child process on saved random full-size checkpoints "
+                         "(wall s, peak RSS, load/predict split); clips default 2,8");
+            sub.add_option("--dir", wp->dir, "--whole-process: folder for the checkpoints, clips and logs (kept, reused)")
+                ->capture_default_str();
+            wp->dir = "bench-whole-process";
+            sub.add_option("--compare", wp->compare, "--whole-process: also run these codetalker binaries (e.g. an older build)");
+            sub.add_option("--predict-mode", wp->mode, "--whole-process: predict --mode")
+                ->check(CLI::IsMember({"exact", "window", "cached", "reference"}))
+                ->capture_default_str();
+            sub.add_option("--repeats", wp->repeats, "--whole-process: fastest of N runs per row")
+                ->check(CLI::PositiveNumber)
+                ->capture_default_str();
+            sub.add_option("--save-random", *save_dir,
+                           "Instead: only save the random full-size models of --configs as released-layout checkpoints "
+                           "(+ a template) in this folder, for `codetalker predict`");
+            return [o, clips, modes, dev, json, components, wp, whole, save_dir, &sub, &g]() {
+              if (!save_dir->empty()) {
+                for (const auto& c : o->configs) {
+                  auto f = infer::save_random_model(c, *save_dir, o->seed, g.quiet);
+                  std::cout << f.label << ": --config " << c << " --checkpoint " << f.stage2 << " --vqvae " << f.stage1
+                            << " --template " << f.tmpl << " --condition " << f.condition << "\n";
+                }
+                return 0;
+              }
+              if (*whole) {
+                wp->configs = o->configs;
+                if (sub.count("--clips")) wp->clips = parse_list<double>(*clips, "--clips");
+                wp->quiet = g.quiet;
+                wp->seed = o->seed;
+                std::cout << format_runtime_info(runtime_info());
+                auto rows = infer::run_whole_process_bench(*wp, std::cout);
+                if (!json->empty()) {
+                  const std::string text = infer::whole_process_json(rows);
+                  io::write_file_atomic(*json, text.data(), text.size());
+                }
+                return 0;
+              }
               if (*components) {
                 std::cout << format_runtime_info(runtime_info());
                 infer::run_component_bench({"config/vocaset/stage1.yaml", "config/BIWI/stage1.yaml"}, {2, 8, 32}, 120,

@@ -1,3 +1,4 @@
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 
@@ -24,6 +25,7 @@ struct PredictArgs {
   int64_t window = 32;
   double temperature = 0, top_p = 1;
   uint64_t seed = 0;
+  bool timings = false;
   TemplateArgs face;
   std::vector<std::string> overrides;
 };
@@ -82,6 +84,9 @@ Command predict_command() {
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
             sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render use (default: --template)");
             sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
+            sub.add_flag("--timings", a->timings,
+                         "Print to stderr: timings: load X s (models, derived weights), predict Y s (speech file and "
+                         "inference), write Z s");
             sub.add_option("overrides", a->overrides, "KEY VALUE config overrides");
             return [a, &g]() {
               io::Config cfg = io::Config::load(a->config);
@@ -96,7 +101,9 @@ Command predict_command() {
               ao.temperature = a->temperature;
               ao.top_p = a->top_p;
               ao.seed = a->seed;
+              const auto t_load = std::chrono::steady_clock::now();
               Animator anim(ao);
+              const auto t_predict = std::chrono::steady_clock::now();
               Progress progress("predict", 0, "frames", g.quiet);
               auto tmpl = a->face.load();
               Animation res = anim.animate_file(a->wav, tmpl, {a->condition, a->condition2, a->style_weight},
@@ -106,6 +113,7 @@ Command predict_command() {
                                                   return true;
                                                 });
               progress.finish();
+              const auto t_write = std::chrono::steady_clock::now();
               if (!fs::path(a->out).parent_path().empty()) fs::create_directories(fs::path(a->out).parent_path());
               io::write_npy(a->out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
               std::vector<int32_t> faces;
@@ -128,6 +136,11 @@ Command predict_command() {
                   io::write_obj_vertices((fs::path(a->obj_dir) / name).string(), res.vertices.data() + t * res.vertex_dim,
                                          res.vertex_dim / 3, faces);
                 }
+              }
+              if (a->timings) {
+                auto secs = [](auto d) { return std::chrono::duration<double>(d).count(); };
+                std::fprintf(stderr, "timings: load %.3f s, predict %.3f s, write %.3f s\n", secs(t_predict - t_load),
+                             secs(t_write - t_predict), secs(std::chrono::steady_clock::now() - t_write));
               }
               if (!g.quiet)
                 std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps (%lld vertices)\n", a->out.c_str(),

@@ -66,9 +66,10 @@ Animator::Animator(const AnimatorOptions& o) {
     impl->model = load_codetalker(impl->cfg, paths);
     impl->model->eval();
     impl->config = impl->model->config();
-    // Derived once here, shared by every clip and stream (the half copies for cached mode and streams).
+    // Derived once here, shared by every clip and stream; the half copies (cached mode, streams)
+    // now only for cached mode, else when a stream first needs them.
     if (o.mode != EngineMode::Reference)
-      impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*half=*/true);
+      impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*half=*/o.mode == EngineMode::Cached);
   }
   impl->traits = &infer::dataset_traits(impl->config);
   impl->subjects = impl->cfg.get_string_list("train_subjects");

@@ -6,14 +6,29 @@
 #include <torch/cuda.h>
 #include <torch/torch.h>
 
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 
+#include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/models/load.h"
+#include "codetalker/models/state_dict.h"
 #include "codetalker/progress.h"
 #include "codetalker/train/stage2.h"
 
@@ -85,6 +100,20 @@ Deviation lip_deviation(const torch::Tensor& exact, const torch::Tensor& window,
   return r;
 }
 
+CodeTalker random_model(const std::string& config, uint64_t seed) {
+  torch::NoGradGuard ng;
+  io::Config cfg = io::Config::load(config);
+  register_extra_keys(cfg);
+  CodeTalkerConfig mc = codetalker_config_from(cfg, "");
+  torch::manual_seed(seed);
+  CodeTalker model(mc);
+  // The released zero initialisation would make every code equal: random instead.
+  const double b = 1.0 / std::sqrt(static_cast<double>(mc.feature_dim));
+  model->feat_map->weight.uniform_(-b, b);
+  model->eval();
+  return model;
+}
+
 BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
   if (o.configs.empty()) throw Error("bench: no config");
   torch::NoGradGuard ng;
@@ -96,17 +125,8 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
   out << "config   mode      dev   audio frames  wav2vec2      loop   decode     total     RTF  peakRSS  loopGF/s\n"
          "                           s            s             s         s        s              MB\n";
   for (const auto& path : o.configs) {
-    io::Config cfg = io::Config::load(path);
-    register_extra_keys(cfg);
-    CodeTalkerConfig mc = codetalker_config_from(cfg, "");
-    torch::manual_seed(o.seed);
-    CodeTalker model(mc);
-    {
-      // The released zero initialisation would make every code equal: random instead.
-      const double b = 1.0 / std::sqrt(static_cast<double>(mc.feature_dim));
-      model->feat_map->weight.uniform_(-b, b);
-    }
-    model->eval();
+    CodeTalker model = random_model(path, o.seed);
+    const CodeTalkerConfig& mc = model->config();
     const double fps = dataset_traits(mc).fps;
     for (const auto& dev : devices) {
       model->to(dev);
@@ -282,6 +302,191 @@ void run_component_bench(const std::vector<std::string>& stage1_configs, const s
                   14.0 * secs / best, peak_rss_mb());
     out << line << std::flush;
   }
+}
+
+// ---------------------------------------------------------------- whole process
+
+namespace {
+
+namespace fs = std::filesystem;
+
+uint64_t file_bytes(const std::string& p) { return static_cast<uint64_t>(fs::file_size(p)); }
+
+// Reads a file once so that the timed runs start from a warm page cache.
+void warm_page_cache(const std::string& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::vector<char> buf(1 << 20);
+  while (f.read(buf.data(), static_cast<std::streamsize>(buf.size())) || f.gcount() > 0) {
+  }
+}
+
+struct ChildResult {
+  double wall_s = 0, peak_rss_mb = 0;
+  std::string log;
+};
+
+// Runs argv[0] with the arguments, stdout and stderr into `log_path`; throws when it fails.
+ChildResult run_child(const std::vector<std::string>& argv, const std::string& log_path) {
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  pid_t pid = 0;
+  const double t0 = now_s();
+  const int rc = posix_spawn(&pid, argv[0].c_str(), &fa, nullptr, args.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  if (rc != 0) throw Error("bench: cannot run " + argv[0] + ": " + std::strerror(rc));
+  int status = 0;
+  struct rusage ru {};
+  while (::wait4(pid, &status, 0, &ru) < 0)
+    if (errno != EINTR) throw Error(std::string("bench: wait4 failed: ") + std::strerror(errno));
+  ChildResult r;
+  r.wall_s = now_s() - t0;
+  r.peak_rss_mb = static_cast<double>(ru.ru_maxrss) / 1024.0;  // kilobytes on Linux
+  std::ifstream f(log_path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  r.log = ss.str();
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw Error("bench: " + argv[0] + " failed (see " + log_path + "):\n" + r.log.substr(0, 2000));
+  return r;
+}
+
+// "timings: load X s, predict Y s" as `predict --timings` prints it.
+void parse_timings(const std::string& log, WholeProcessRow& row) {
+  const auto at = log.find("timings: load ");
+  if (at == std::string::npos) return;
+  double load = -1, predict = -1;
+  if (std::sscanf(log.c_str() + at, "timings: load %lf s, predict %lf s", &load, &predict) == 2) {
+    row.load_s = load;
+    row.predict_s = predict;
+  }
+}
+
+std::string self_exe() {
+  char buf[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n <= 0) throw Error("bench: cannot find this executable (/proc/self/exe)");
+  return std::string(buf, static_cast<size_t>(n));
+}
+
+}  // namespace
+
+RandomModelFiles save_random_model(const std::string& config, const std::string& dir, uint64_t seed, bool quiet) {
+  RandomModelFiles f;
+  f.config = config;
+  f.label = label(config);
+  const std::string stem = (fs::path(dir) / (f.label + "-seed" + std::to_string(seed))).string();
+  f.stage1 = stem + "_stage1.pth.tar";
+  f.stage2 = stem + "_stage2.pth.tar";
+  f.tmpl = stem + "_template.npy";
+  io::Config cfg = io::Config::load(config);
+  const auto subjects = cfg.get_string_list("train_subjects");
+  if (subjects.empty()) throw FormatError(config, "train_subjects is empty");
+  f.condition = subjects.front();
+  fs::create_directories(dir);
+  if (!fs::exists(f.stage1) || !fs::exists(f.stage2) || !fs::exists(f.tmpl)) {
+    if (!quiet) std::fprintf(stderr, "bench: saving random full-size %s checkpoints to %s_*\n", f.label.c_str(), stem.c_str());
+    CodeTalker model = random_model(config, seed);
+    write_state_dict_file(f.stage1, state_dict(*model->autoencoder));
+    NamedArrays stage2;
+    for (auto& kv : state_dict(*model))
+      if (kv.first.rfind("autoencoder.", 0) != 0) stage2.push_back(std::move(kv));  // as the released save
+    write_state_dict_file(f.stage2, stage2);
+    const int64_t v3 = model->config().vertice_dim;
+    std::mt19937 rng(static_cast<uint32_t>(seed));
+    std::normal_distribution<float> n01(0.f, 0.1f);
+    std::vector<float> face(static_cast<size_t>(v3));
+    for (auto& x : face) x = n01(rng);
+    io::write_npy(f.tmpl, io::Array::from_floats(face, {v3 / 3, 3}));
+  }
+  f.checkpoint_bytes = file_bytes(f.stage1) + file_bytes(f.stage2);
+  return f;
+}
+
+std::vector<WholeProcessRow> run_whole_process_bench(const WholeProcessOptions& o, std::ostream& out) {
+  if (o.configs.empty()) throw Error("bench: no config");
+  if (o.dir.empty()) throw Error("bench --whole-process: no folder for the checkpoints");
+  if (o.repeats < 1) throw Error("bench --whole-process: repeats must be at least 1");
+  std::vector<std::string> binaries = {o.binary.empty() ? self_exe() : o.binary};
+  for (const auto& b : o.compare) binaries.push_back(b);
+  for (const auto& b : binaries)
+    if (::access(b.c_str(), X_OK) != 0) throw Error("bench: " + b + " is not an executable");
+  std::vector<WholeProcessRow> rows;
+  out << "whole process: codetalker predict --mode " << o.mode << " as a child process, fastest of " << o.repeats
+      << ", warm page cache\n";
+  out << "config   audio  ckpt_MB    wall_s  load_s  predict_s  peakRSS_MB  RSS/ckpt  binary\n";
+  for (const auto& config : o.configs) {
+    const RandomModelFiles f = save_random_model(config, o.dir, o.seed, o.quiet);
+    for (double secs : o.clips) {
+      char name[64];
+      std::snprintf(name, sizeof name, "clip-%gs.wav", secs);
+      const std::string wav = (fs::path(o.dir) / name).string();
+      if (!fs::exists(wav)) {
+        // Speech-like noise: a gliding tone with noise (the content does not change the work).
+        std::mt19937 rng(7);
+        std::normal_distribution<float> n01(0.f, 1.f);
+        std::vector<float> samples(static_cast<size_t>(secs * 16000));
+        for (size_t i = 0; i < samples.size(); ++i) {
+          const double t = static_cast<double>(i) / 16000.0;
+          samples[i] = static_cast<float>(0.3 * std::sin(2 * M_PI * (150 + 50 * std::sin(t)) * t) + 0.05 * n01(rng));
+        }
+        io::write_wav(wav, samples, 16000);
+      }
+      for (const auto& p : {f.stage1, f.stage2, wav}) warm_page_cache(p);
+      for (size_t bi = 0; bi < binaries.size(); ++bi) {
+        const std::string& bin = binaries[bi];
+        WholeProcessRow row;
+        row.binary = bin;
+        row.config = f.label;
+        row.mode = o.mode;
+        row.audio_s = secs;
+        row.checkpoint_bytes = f.checkpoint_bytes;
+        row.wall_s = 1e30;
+        const std::string npy = (fs::path(o.dir) / ("out-" + std::to_string(bi) + ".npy")).string();
+        std::vector<std::string> argv = {bin,          "-q",           "predict",     "--config", config,
+                                         "--checkpoint", f.stage2,     "--vqvae",     f.stage1,   "--wav",
+                                         wav,          "--template",   f.tmpl,        "--condition", f.condition,
+                                         "--mode",     o.mode,         "--out",       npy};
+        if (bi == 0) argv.push_back("--timings");
+        for (int r = 0; r < o.repeats; ++r) {
+          const ChildResult c = run_child(argv, (fs::path(o.dir) / "predict.log").string());
+          if (c.wall_s < row.wall_s) {
+            row.wall_s = c.wall_s;
+            row.peak_rss_mb = c.peak_rss_mb;
+            parse_timings(c.log, row);
+          }
+        }
+        char buf[512];
+        const double ckpt_mb = static_cast<double>(f.checkpoint_bytes) / 1048576.0;
+        std::snprintf(buf, sizeof buf, "%-8s %5.0f %8.0f %9.2f %7s %10s %11.0f %9.2f  %s\n", f.label.c_str(), secs,
+                      ckpt_mb, row.wall_s, row.load_s < 0 ? "-" : std::to_string(row.load_s).substr(0, 5).c_str(),
+                      row.predict_s < 0 ? "-" : std::to_string(row.predict_s).substr(0, 5).c_str(), row.peak_rss_mb,
+                      row.peak_rss_mb / ckpt_mb, bin.c_str());
+        out << buf << std::flush;
+        rows.push_back(row);
+      }
+    }
+  }
+  return rows;
+}
+
+std::string whole_process_json(const std::vector<WholeProcessRow>& rows) {
+  nlohmann::json a = nlohmann::json::array();
+  for (const auto& r : rows)
+    a.push_back({{"binary", r.binary},
+                 {"config", r.config},
+                 {"mode", r.mode},
+                 {"audio_s", r.audio_s},
+                 {"wall_s", r.wall_s},
+                 {"load_s", r.load_s},
+                 {"predict_s", r.predict_s},
+                 {"peak_rss_mb", r.peak_rss_mb},
+                 {"checkpoint_bytes", r.checkpoint_bytes}});
+  return nlohmann::json{{"whole_process", a}}.dump(1) + "\n";
 }
 
 }  // namespace codetalker::infer

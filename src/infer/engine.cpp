@@ -161,24 +161,34 @@ struct S1Layer {
   WindowCache cache;  // cached mode: keys/values of the last W frames
 };
 
-// vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm), folded in double precision
-// over blocks of V*3 (bounded memory).
+}  // namespace
+
+// vertice_map(vertice_map_reverse(h)) = (Wm·Wr)·h + (Wm·br + bm). The product runs in the
+// weights' precision over blocks of kFoldBlock of the V*3 inner dimension, the block results
+// summed in double: every entry is within γ_kFoldBlock·Σ|Wm||Wr| (γ_n = n·u/(1 − n·u), u the
+// unit roundoff: 2⁻²⁴ for float32, so 1.5e-5 of the absolute-value product) of the exact
+// product, plus the final rounding to float — the folded matrix is then rounded to float as
+// before. (Folding in double throughout cost 0.7 s for VOCASET and 3 s for BIWI at every start.)
 std::pair<Tensor, Tensor> folded_feedback(CodeTalker& m) {
   torch::NoGradGuard ng;
   const Tensor& wm = m->vertice_map->weight;
   auto out = m->autoencoder->decoder->output();
   const Tensor& wr = out->weight;
-  const int64_t V3 = wm.size(1), blk = 8192;
+  const int64_t V3 = wm.size(1);
   auto acc = torch::zeros({wm.size(0), wr.size(1)}, wm.options().dtype(torch::kDouble));
+  auto part = torch::empty({wm.size(0), wr.size(1)}, wm.options());
   auto b = m->vertice_map->bias.to(torch::kDouble);
-  for (int64_t s = 0; s < V3; s += blk) {
-    const int64_t e = std::min(V3, s + blk);
-    auto wms = wm.slice(1, s, e).to(torch::kDouble);
-    acc.addmm_(wms, wr.slice(0, s, e).to(torch::kDouble));
-    if (out->bias.defined()) b += torch::mv(wms, out->bias.slice(0, s, e).to(torch::kDouble));
+  for (int64_t s = 0; s < V3; s += kFoldBlock) {
+    const int64_t e = std::min(V3, s + kFoldBlock);
+    auto wms = wm.slice(1, s, e);
+    torch::mm_out(part, wms, wr.slice(0, s, e));
+    acc.add_(part);  // promoted to double
+    if (out->bias.defined()) b += torch::mv(wms.to(torch::kDouble), out->bias.slice(0, s, e).to(torch::kDouble));
   }
   return {acc.to(wm.dtype()), b.to(wm.dtype())};
 }
+
+namespace {
 
 // The stage-I expander conv's k5 taps stacked: rows k·D.. = tap k, (5·D, D).
 Tensor conv_taps(const torch::nn::Conv1d& conv, int64_t D) {
@@ -199,22 +209,35 @@ std::shared_ptr<const EngineWeights> EngineWeights::prepare(CodeTalker& m, bool 
   torch::NoGradGuard ng;
   auto w = std::make_shared<EngineWeights>();
   w->model_id = m->feat_map->weight.data_ptr();
+  w->model_ = m;
   if (!engine_supports(m->config())) return w;  // the reference path needs nothing
   std::tie(w->fold_w, w->fold_b) = folded_feedback(m);
-  const auto o = m->feat_map->weight.options();
-  if (!half || !o.device().is_cpu() || o.dtype() != torch::kFloat || !half_gemv_available()) return w;
-  for (auto& l : m->decoder_layers())
-    w->cross_h.push_back({half_copy(l->self_attn->in_proj_weight), half_copy(l->self_attn->out_proj->weight),
-                          half_copy(l->linear1->weight), half_copy(l->linear2->weight)});
-  auto& dec = m->autoencoder->decoder;
-  for (auto& p : dec->transformer()->layer_parts())
-    w->s1_h.push_back({half_copy(p.attn->to_qkv->weight), half_copy(p.attn->to_out->weight),
-                       half_copy(p.mlp->l1->weight), half_copy(p.mlp->l2->weight)});
-  w->feat_h = half_copy(m->feat_map->weight);
-  w->conv_h = half_copy(conv_taps(expander_conv(m), m->config().vq.hidden_size));
-  w->emb_h = half_copy(dec->embedding()->weight);
-  w->fold_h = half_copy(w->fold_w);
+  if (half) w->halves();
   return w;
+}
+
+const EngineWeights::Halves* EngineWeights::halves() const {
+  std::call_once(halves_once_, [this] {
+    if (!fold_w.defined()) return;
+    const auto o = fold_w.options();
+    if (!o.device().is_cpu() || o.dtype() != torch::kFloat || !half_gemv_available()) return;
+    torch::NoGradGuard ng;
+    CodeTalker m = model_;
+    auto h = std::make_unique<Halves>();
+    for (auto& l : m->decoder_layers())
+      h->cross.push_back({half_copy(l->self_attn->in_proj_weight), half_copy(l->self_attn->out_proj->weight),
+                          half_copy(l->linear1->weight), half_copy(l->linear2->weight)});
+    auto& dec = m->autoencoder->decoder;
+    for (auto& p : dec->transformer()->layer_parts())
+      h->s1.push_back({half_copy(p.attn->to_qkv->weight), half_copy(p.attn->to_out->weight),
+                       half_copy(p.mlp->l1->weight), half_copy(p.mlp->l2->weight)});
+    h->feat = half_copy(m->feat_map->weight);
+    h->conv = half_copy(conv_taps(expander_conv(m), m->config().vq.hidden_size));
+    h->emb = half_copy(dec->embedding()->weight);
+    h->fold = half_copy(fold_w);
+    halves_ = std::move(h);
+  });
+  return halves_.get();
 }
 
 struct DecoderState::Impl {
@@ -360,19 +383,19 @@ struct DecoderState::Impl {
       throw Error("inference engine: the prepared weights belong to another model (prepare them again)");
     fold_w = weights->fold_w;
     fold_b = weights->fold_b;
-    if (want_halves && weights->has_halves()) {
+    if (const EngineWeights::Halves* hw = want_halves ? weights->halves() : nullptr) {
       for (size_t i = 0; i < cross.size(); ++i) {
-        const auto& h = weights->cross_h.at(i);
+        const auto& h = hw->cross.at(i);
         std::tie(cross[i].h_qkv, cross[i].h_o, cross[i].h1, cross[i].h2) = std::tie(h.qkv, h.o, h.w1, h.w2);
       }
       for (size_t i = 0; i < s1.size(); ++i) {
-        const auto& h = weights->s1_h.at(i);
+        const auto& h = hw->s1.at(i);
         std::tie(s1[i].h_qkv, s1[i].h_o, s1[i].h1, s1[i].h2) = std::tie(h.qkv, h.o, h.w1, h.w2);
       }
-      feat_h = weights->feat_h;
-      conv_h = weights->conv_h;
-      emb_h = weights->emb_h;
-      fold_h = weights->fold_h;
+      feat_h = hw->feat;
+      conv_h = hw->conv;
+      emb_h = hw->emb;
+      fold_h = hw->fold;
     }
     memory.init(F, 256, o);
     taps.init(5 * D, 256, o);

@@ -311,7 +311,9 @@ TensorMap select_tensors(const pk::Value& root, const std::string& name, const C
 }
 
 Checkpoint read_checkpoint_full(const std::string& path) {
-  MappedFile m = map_file(path);
+  // Copy-on-write: stored entries become tensors in place (LoadOptions::share_buffers), which
+  // training may then update.
+  MappedFile m = map_file(path, /*copy_on_write=*/true);
   return open_checkpoint(m.data, m.size, path);
 }
 

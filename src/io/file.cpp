@@ -49,7 +49,7 @@ std::vector<uint8_t> read_file(const std::string& path, uint64_t max_bytes) {
   return out;
 }
 
-MappedFile map_file(const std::string& path) {
+MappedFile map_file(const std::string& path, bool copy_on_write) {
   int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw FormatError(path, "cannot open: " + errno_text());
   struct stat st {};
@@ -64,7 +64,7 @@ MappedFile map_file(const std::string& path) {
     m.data = std::shared_ptr<const uint8_t>(new uint8_t[1](), std::default_delete<uint8_t[]>());
     return m;
   }
-  void* p = ::mmap(nullptr, m.size, PROT_READ, MAP_PRIVATE, fd, 0);
+  void* p = ::mmap(nullptr, m.size, copy_on_write ? PROT_READ | PROT_WRITE : PROT_READ, MAP_PRIVATE, fd, 0);
   ::close(fd);
   if (p == MAP_FAILED) throw FormatError(path, "cannot memory-map: " + errno_text());
   const uint64_t size = m.size;

@@ -1,5 +1,6 @@
 #include "codetalker/io/zip.h"
 
+#include <libdeflate.h>
 #include <zlib.h>
 
 #include <algorithm>
@@ -26,15 +27,17 @@ uint64_t rd(const uint8_t* p, int width) {
   return v;
 }
 
+// libdeflate's CRC-32 (carry-less multiplication where the CPU has it): ~3x zlib's crc32 here,
+// which was 5% of a full-size model load.
 uint32_t crc_of(const uint8_t* p, uint64_t n) {
-  uLong c = crc32(0L, Z_NULL, 0);
+  uint32_t c = 0;
   while (n > 0) {
-    uInt chunk = n > (1u << 30) ? (1u << 30) : static_cast<uInt>(n);
-    c = crc32(c, p, chunk);
+    const size_t chunk = n > (uint64_t(1) << 30) ? (size_t(1) << 30) : static_cast<size_t>(n);
+    c = libdeflate_crc32(c, p, chunk);
     p += chunk;
     n -= chunk;
   }
-  return static_cast<uint32_t>(c);
+  return c;
 }
 
 }  // namespace

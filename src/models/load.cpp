@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "codetalker/io/error.h"
+#include "codetalker/models/skip_init.h"
 #include "codetalker/models/state_dict.h"
 
 namespace fs = std::filesystem;
@@ -48,9 +49,27 @@ VQConfig vq_config_from(const io::Config& cfg) {
   return c;
 }
 
+namespace {
+
+// Strict loads of arrays read for this one module: they lend it their buffers.
+LoadOptions sharing_load() {
+  LoadOptions o;
+  o.share_buffers = true;
+  return o;
+}
+
+// A model every key of which a strict load fills: built without the random initialisation.
+template <typename M, typename C>
+M construct_for_load(const C& c) {
+  SkipRandomInit skip;
+  return M(c);
+}
+
+}  // namespace
+
 VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint) {
-  VQAutoEncoder m(c);
-  load_state_dict(*m, read_state_dict_file(checkpoint), checkpoint);
+  VQAutoEncoder m = construct_for_load<VQAutoEncoder>(c);
+  load_state_dict(*m, read_state_dict_file(checkpoint), checkpoint, sharing_load());
   return m;
 }
 
@@ -138,7 +157,7 @@ ResolvedPaths resolve_stage2_paths(const io::Config& cfg, const StageIIPaths& pa
 void load_stage2_weights(torch::nn::Module& model, VQAutoEncoder& autoencoder, Wav2Vec2Model& audio_encoder,
                          const io::Config& cfg, const ResolvedPaths& r, const StageIIPaths& paths) {
   const std::string& w2v = r.w2v;
-  load_state_dict(*autoencoder, read_state_dict_file(r.vq), r.vq);
+  load_state_dict(*autoencoder, read_state_dict_file(r.vq), r.vq, sharing_load());
   if (!paths.stage2.empty()) {
     // The released save omits autoencoder.*: every other key must be there.
     NamedArrays arrays;
@@ -149,7 +168,7 @@ void load_stage2_weights(torch::nn::Module& model, VQAutoEncoder& autoencoder, W
       else arrays.emplace_back(kv.first, kv.second);
     }
     for (auto& kv : canonical_wav2vec2_keys(audio)) arrays.emplace_back("audio_encoder." + kv.first, kv.second);
-    LoadOptions opts;
+    LoadOptions opts = sharing_load();
     opts.ignore_prefixes = {"autoencoder."};
     try {
       load_state_dict(model, arrays, paths.stage2, opts);
@@ -178,7 +197,10 @@ CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
     throw FormatError(cfg.source(), "decoder ce is not supported here, only decoder regression (train, test and "
                                     "predict support decoder ce; library: load_codetalker_ce)");
   const ResolvedPaths r = resolve_stage2_paths(cfg, paths);
-  CodeTalker m(codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string()));
+  const CodeTalkerConfig c = codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string());
+  // With a stage-II checkpoint every key is loaded (strictly): no random initialisation to
+  // overwrite. Without one (training from the wav2vec2 weights) the decoder starts random.
+  CodeTalker m = paths.stage2.empty() ? CodeTalker(c) : construct_for_load<CodeTalker>(c);
   load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
   return m;
 }
@@ -187,7 +209,10 @@ CodeTalkerCE load_codetalker_ce(const io::Config& cfg, const StageIIPaths& paths
   if (stage2_decoder(cfg) != StageIIDecoder::CE)
     throw FormatError(cfg.source(), "this config selects decoder regression: use load_codetalker");
   const ResolvedPaths r = resolve_stage2_paths(cfg, paths);
-  CodeTalkerCE m(codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string()));
+  const CodeTalkerConfig c = codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string());
+  // With a stage-II checkpoint every key is loaded (strictly): no random initialisation to
+  // overwrite. Without one (training from the wav2vec2 weights) the decoder starts random.
+  CodeTalkerCE m = paths.stage2.empty() ? CodeTalkerCE(c) : construct_for_load<CodeTalkerCE>(c);
   load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
   return m;
 }

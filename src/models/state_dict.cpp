@@ -66,12 +66,32 @@ bool starts_with(const std::string& s, const std::string& p) { return s.compare(
 
 }  // namespace
 
-torch::Tensor to_tensor(const io::Array& a) {
+namespace {
+
+// The array's elements in place (read only; `a` must outlive the view).
+torch::Tensor view_of(const io::Array& a) {
   auto opts = torch::TensorOptions().dtype(scalar_type(a.dtype));
   if (a.numel() == 0) return torch::empty(a.shape, opts);
-  void* p = const_cast<uint8_t*>(a.bytes());
-  return torch::from_blob(p, a.shape, a.strides, opts).clone(at::MemoryFormat::Contiguous);
+  return torch::from_blob(const_cast<uint8_t*>(a.bytes()), a.shape, a.strides, opts);
 }
+
+// A tensor owning a reference to the array's buffer (no copy).
+torch::Tensor sharing(const io::Array& a) {
+  auto keep = std::make_shared<std::shared_ptr<const uint8_t>>(a.data);
+  return torch::from_blob(
+      const_cast<uint8_t*>(a.bytes()), a.shape, a.strides, [keep](void*) mutable { keep.reset(); },
+      torch::TensorOptions().dtype(scalar_type(a.dtype)));
+}
+
+bool can_share(const io::Array& a, const torch::Tensor& dst) {
+  return a.numel() > 0 && a.data && dst.device().is_cpu() && dst.is_contiguous() &&
+         scalar_type(a.dtype) == dst.scalar_type() && a.is_contiguous() &&
+         reinterpret_cast<uintptr_t>(a.bytes()) % 64 == 0;
+}
+
+}  // namespace
+
+torch::Tensor to_tensor(const io::Array& a) { return view_of(a).clone(at::MemoryFormat::Contiguous); }
 
 io::Array from_tensor(const torch::Tensor& t) {
   auto c = t.detach().to(torch::kCPU).contiguous();
@@ -119,7 +139,8 @@ void load_state_dict(torch::nn::Module& m, const NamedArrays& arrays, const std:
     if (!io::dtype_is_float(a.dtype) && kv.second.is_floating_point())
       throw FormatError(source, "dtype mismatch for '" + opts.prefix + kv.first + "': checkpoint " +
                                     io::dtype_name(a.dtype) + ", model floating point");
-    kv.second.copy_(to_tensor(a).to(kv.second.scalar_type()));
+    if (opts.share_buffers && can_share(a, kv.second)) kv.second.set_data(sharing(a));
+    else kv.second.copy_(view_of(a));  // converts the dtype
     used[kv.first] = true;
   }
   if (opts.strict)

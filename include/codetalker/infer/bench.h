@@ -67,4 +67,41 @@ void run_component_bench(const std::vector<std::string>& stage1_configs, const s
 // One JSON object per row (+ the matrix-product rates).
 std::string bench_json(const BenchReport& r);
 
+// The random full-size model of `config` that run_bench times (seeded; feat_map random
+// instead of the released zero initialisation, which would make every code equal).
+CodeTalker random_model(const std::string& config, uint64_t seed);
+
+// That model saved as the released checkpoints are laid out, so `codetalker predict` can run on
+// it: <dir>/<label>-seed<S>_stage1.pth.tar ({'state_dict': stage I}), ..._stage2.pth.tar
+// (stage II without autoencoder.*, the wav2vec2 encoder included) and ..._template.npy (V, 3).
+// Files already there (an earlier run, same label and seed) are reused.
+struct RandomModelFiles {
+  std::string config, label, stage1, stage2, tmpl, condition;  // condition: the first training subject
+  uint64_t checkpoint_bytes = 0;                                // stage1 + stage2 file sizes
+};
+RandomModelFiles save_random_model(const std::string& config, const std::string& dir, uint64_t seed, bool quiet);
+
+// `bench --whole-process`: `codetalker predict` as a child process (what a user runs once per
+// clip), on the saved random model and a random clip per length: wall seconds, the child's peak
+// RSS (wait4), and its load/predict split when it prints `--timings`.
+struct WholeProcessOptions {
+  std::vector<std::string> configs;
+  std::vector<double> clips = {2, 8};
+  std::string dir;                   // checkpoints, clips, logs (created; kept)
+  std::string binary;                // the codetalker to run ("" = this executable); gets --timings
+  std::vector<std::string> compare;  // other codetalker binaries on the same files (e.g. an older build), no --timings
+  std::string mode = "exact";
+  int repeats = 1;                   // per row: the fastest of this many runs
+  bool quiet = false;
+  uint64_t seed = 1;
+};
+struct WholeProcessRow {
+  std::string binary, config, mode;
+  double audio_s = 0, wall_s = 0, peak_rss_mb = 0;
+  double load_s = -1, predict_s = -1;  // from --timings (-1: not printed)
+  uint64_t checkpoint_bytes = 0;
+};
+std::vector<WholeProcessRow> run_whole_process_bench(const WholeProcessOptions& opts, std::ostream& out);
+std::string whole_process_json(const std::vector<WholeProcessRow>& rows);
+
 }  // namespace codetalker::infer

@@ -27,6 +27,7 @@
 
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -63,20 +64,37 @@ struct EngineOptions {
 // per-frame matrices. Immutable after prepare(): one object may serve many DecoderStates on
 // many threads. It holds references to the model's tensors: prepare again after moving the
 // model to another device or changing its weights.
+// The folded feedback matrix (Wm·Wr, Wm·br + bm) of vertice_map ∘ vertice_map_reverse:
+// products in the weights' precision over blocks of kFoldBlock inner elements, summed in double
+// (error bound in engine.cpp).
+constexpr int64_t kFoldBlock = 512;
+std::pair<torch::Tensor, torch::Tensor> folded_feedback(CodeTalker& model);
+
 class EngineWeights {
  public:
-  // half: also make the half-precision copies (when this CPU has the kernel for them).
+  // half: make the half-precision copies now (when this CPU has the kernel for them); without
+  // it they are made on first use (halves()), so a model that only runs exact mode never pays
+  // for them.
   static std::shared_ptr<const EngineWeights> prepare(CodeTalker& model, bool half = true);
-  torch::Tensor fold_w, fold_b;  // (F, D), (F), in the model's dtype (folded in double)
-  // Half copies (undefined without them): per cross-decoder and stage-I layer the qkv, out,
-  // and two MLP matrices; feat_map, the stage-I conv taps (5·D, D), linear_embedding, fold_w.
+  torch::Tensor fold_w, fold_b;  // (F, D), (F), in the model's dtype (folded_feedback)
+  // Half copies: per cross-decoder and stage-I layer the qkv, out, and two MLP matrices;
+  // feat_map, the stage-I conv taps (5·D, D), linear_embedding, fold_w.
   struct LayerHalves {
     torch::Tensor qkv, o, w1, w2;
   };
-  std::vector<LayerHalves> cross_h, s1_h;
-  torch::Tensor feat_h, conv_h, emb_h, fold_h;
-  bool has_halves() const { return fold_h.defined(); }
+  struct Halves {
+    std::vector<LayerHalves> cross, s1;
+    torch::Tensor feat, conv, emb, fold;
+  };
+  // The half copies, made once (thread-safe); null where the kernel or the weights do not suit
+  // them (no AVX-512F/AVX2+F16C, not float32 on the CPU).
+  const Halves* halves() const;
   const void* model_id = nullptr;  // the model's feat_map weight storage: a state of another model is refused
+
+ private:
+  CodeTalker model_{nullptr};
+  mutable std::once_flag halves_once_;
+  mutable std::unique_ptr<Halves> halves_;
 };
 
 struct EngineStats {

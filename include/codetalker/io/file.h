@@ -13,12 +13,14 @@ namespace codetalker::io {
 // Reads a whole file; refuses files larger than `max_bytes`.
 std::vector<uint8_t> read_file(const std::string& path, uint64_t max_bytes = (uint64_t(1) << 34));
 
-// A read-only memory map of a whole file. The shared_ptr keeps the mapping alive.
+// A memory map of a whole file. The shared_ptr keeps the mapping alive. Read only, or with
+// copy_on_write a private writable mapping: writes make private copies of their pages and never
+// reach the file (for buffers handed to code that may write them, e.g. model parameters).
 struct MappedFile {
   std::shared_ptr<const uint8_t> data;
   uint64_t size = 0;
 };
-MappedFile map_file(const std::string& path);
+MappedFile map_file(const std::string& path, bool copy_on_write = false);
 
 // Writes a file atomically: `write` fills a temporary file next to `path`,
 // which is fsync'ed and renamed over `path` only when `write` returns

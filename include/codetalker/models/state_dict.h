@@ -25,6 +25,12 @@ struct LoadOptions {
   std::string prefix;                        // take only keys under this prefix, stripping it
   std::vector<std::string> ignore_prefixes;  // model keys allowed to be missing (e.g. a frozen part)
   bool strict = true;                        // missing/unexpected keys are errors
+  // Parameters and buffers take the arrays' own buffers (no copy) where the dtype matches, the
+  // array is contiguous and 64-byte aligned (torch.save's stored entries are): a checkpoint read
+  // with read_state_dict_file is a private copy-on-write mapping, so the module owns its values
+  // as with a copy, but the file must not be rewritten in place while the module lives (replace
+  // it by rename, as codetalker's writers do). Only for arrays no one else writes or loads again.
+  bool share_buffers = false;
 };
 
 // Copies matching arrays into the module's parameters and buffers. Errors name
