@@ -77,7 +77,8 @@ double product_rate(int64_t m, int64_t k, int64_t n, const torch::Device& dev) {
 std::string label(const std::string& path) {
   if (path.find("BIWI") != std::string::npos) return "BIWI";
   if (path.find("vocaset") != std::string::npos) return "vocaset";
-  return path;
+  const std::string folder = std::filesystem::path(path).parent_path().filename().string();  // config/<name>/…
+  return folder.empty() ? std::filesystem::path(path).stem().string() : folder;
 }
 
 void print_row(std::ostream& out, const BenchRow& r) {
@@ -104,7 +105,10 @@ CodeTalker random_model(const std::string& config, uint64_t seed) {
   torch::NoGradGuard ng;
   io::Config cfg = io::Config::load(config);
   register_extra_keys(cfg);
-  CodeTalkerConfig mc = codetalker_config_from(cfg, "");
+  // The wav2vec2 architecture as `predict` resolves it (the config's folder when it exists, else
+  // the built-in base-960h), so the saved checkpoints load there.
+  const std::string w2v = resolve_config_path(cfg, cfg.get_string("wav2vec2model_path", ""));
+  CodeTalkerConfig mc = codetalker_config_from(cfg, std::filesystem::is_directory(w2v) ? w2v : std::string());
   torch::manual_seed(seed);
   CodeTalker model(mc);
   // The released zero initialisation would make every code equal: random instead.

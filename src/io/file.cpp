@@ -67,6 +67,12 @@ MappedFile map_file(const std::string& path, bool copy_on_write) {
   void* p = ::mmap(nullptr, m.size, copy_on_write ? PROT_READ | PROT_WRITE : PROT_READ, MAP_PRIVATE, fd, 0);
   ::close(fd);
   if (p == MAP_FAILED) throw FormatError(path, "cannot memory-map: " + errno_text());
+#ifdef MADV_POPULATE_READ
+  // The caller reads the whole file (CRC, then tensors): map its pages in one call rather than
+  // one page fault per few pages. Without breaking copy-on-write (unlike MAP_POPULATE); kernels
+  // before 5.14 refuse it, harmlessly.
+  if (copy_on_write) ::madvise(p, m.size, MADV_POPULATE_READ);
+#endif
   const uint64_t size = m.size;
   m.data = std::shared_ptr<const uint8_t>(static_cast<const uint8_t*>(p),
                                           [size](const uint8_t* q) { ::munmap(const_cast<uint8_t*>(q), size); });

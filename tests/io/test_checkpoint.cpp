@@ -485,3 +485,41 @@ TEST(Pickle, RepeatedCopiesOfAMemoisedBlobHitTheBudget) {
   ASSERT_EQ(v->items.size(), 3u);
   EXPECT_EQ(v->items[2]->text.size(), size_t(1) << 20);
 }
+
+// The entry CRC (libdeflate's CRC-32) is zip's: the check value of "123456789", and a changed
+// byte is refused when read.
+TEST(Checkpoint, ZipCrcIsZipsAndChecked) {
+  const std::string d = test::temp_dir("zip_crc");
+  const std::string p = d + "/a.zip";
+  std::string payload = "123456789";
+  std::string big(3 << 20, '\0');  // past libdeflate's small-input path
+  for (size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>((i * 2654435761u) >> 13);
+  write_file_atomic(p, [&](std::FILE* f) {
+    ZipWriter z(f);
+    z.add("archive/check", payload.data(), payload.size());
+    z.add("archive/big", big.data(), big.size());
+    z.finish();
+  });
+  std::vector<uint8_t> bytes = read_file(p);
+  auto reader = [&](const std::vector<uint8_t>& b) {
+    std::shared_ptr<uint8_t> copy(new uint8_t[b.size()], std::default_delete<uint8_t[]>());
+    std::memcpy(copy.get(), b.data(), b.size());
+    return ZipReader::from_memory(copy, b.size(), p);
+  };
+  ZipReader z = reader(bytes);
+  ASSERT_NE(z.find("archive/check"), nullptr);
+  EXPECT_EQ(z.find("archive/check")->crc32, 0xCBF43926u);
+  Blob b = z.read(*z.find("archive/big"));
+  ASSERT_EQ(b.size, big.size());
+  EXPECT_EQ(std::memcmp(b.data.get(), big.data(), big.size()), 0);
+  // One byte of the big entry changed: its CRC no longer matches.
+  const uint64_t at = z.find("archive/big")->data_offset + 1234567;
+  bytes[at] ^= 0x40;
+  ZipReader bad = reader(bytes);
+  try {
+    bad.read(*bad.find("archive/big"));
+    FAIL() << "a corrupted entry was read";
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("CRC mismatch in entry 'archive/big'"), std::string::npos) << e.what();
+  }
+}
