@@ -8,7 +8,7 @@
 #include <filesystem>
 
 #include "codetalker/io/error.h"
-#include "codetalker/models/skip_init.h"
+#include "codetalker/nn/skip_init.h"
 #include "codetalker/models/state_dict.h"
 
 namespace fs = std::filesystem;

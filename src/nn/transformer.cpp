@@ -4,6 +4,8 @@
 
 #include <cmath>
 
+#include "codetalker/nn/skip_init.h"
+
 namespace codetalker::nn {
 
 torch::Tensor sinusoid_table(int64_t positions, int64_t d) {
@@ -19,7 +21,9 @@ torch::Tensor sinusoid_table(int64_t positions, int64_t d) {
 
 PositionalEncodingImpl::PositionalEncodingImpl(int64_t d, double p, int64_t max_len) {
   dropout = register_module("dropout", torch::nn::Dropout(p));
-  pe = register_buffer("pe", sinusoid_table(max_len, d).unsqueeze(1));
+  // A persistent buffer: constructed for a strict load, the checkpoint's copy replaces it.
+  pe = register_buffer("pe", SkipRandomInit::active() ? torch::empty({max_len, 1, d})
+                                                      : sinusoid_table(max_len, d).unsqueeze(1));
 }
 
 torch::Tensor PositionalEncodingImpl::forward(const torch::Tensor& x) {

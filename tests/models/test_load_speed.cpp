@@ -11,7 +11,8 @@
 #include "codetalker/infer/engine.h"
 #include "codetalker/io/config.h"
 #include "codetalker/models/load.h"
-#include "codetalker/models/skip_init.h"
+#include "codetalker/nn/skip_init.h"
+#include "codetalker/nn/transformer.h"
 #include "codetalker/models/state_dict.h"
 #include "test_support.h"
 
@@ -34,7 +35,13 @@ TEST(SkipRandomInit, SamplersKeepValuesOtherOpsRun) {
     EXPECT_EQ(z.sum().item<float>(), 8.f);
     torch::nn::LayerNorm ln(torch::nn::LayerNormOptions({16}));
     EXPECT_TRUE(torch::all(ln->weight == 1).item<bool>());
+    EXPECT_TRUE(SkipRandomInit::active());
+    nn::PositionalEncoding pe(16, 0.1, 50);  // its table is a persistent buffer: allocated only
+    EXPECT_EQ(pe->pe.sizes(), (std::vector<int64_t>{50, 1, 16}));
   }
+  EXPECT_FALSE(SkipRandomInit::active());
+  nn::PositionalEncoding pe(16, 0.1, 50);
+  EXPECT_TRUE(torch::allclose(pe->pe.squeeze(1), nn::sinusoid_table(50, 16)));
   t.uniform_();  // guard gone: sampling again
   EXPECT_FALSE(torch::all(t == 3).item<bool>());
   EXPECT_TRUE(torch::all((t >= 0) & (t < 1)).item<bool>());

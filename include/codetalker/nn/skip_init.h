@@ -2,8 +2,10 @@
 // load): the random initialisation the modules' constructors run (uniform_, normal_, random_ and
 // the other in-place samplers, as torch::nn::init and torch::randn call them) is skipped, so
 // parameters stay as allocated (torch::empty, untouched pages) until the checkpoint fills them.
-// Deterministic construction work (zeros, ones, positional encodings, masks) still runs.
-// Thread-local, scoped; training from scratch never uses it.
+// Deterministic construction work (zeros, ones, masks) still runs, except where a module asks
+// active() to skip computing a persistent buffer the load fills as well (the sinusoid table of
+// nn::PositionalEncoding, 2 × 20 MB and ~0.2 s each for stage I). Thread-local, scoped;
+// training from scratch never uses it.
 #pragma once
 
 #include <c10/core/impl/LocalDispatchKeySet.h>
@@ -15,6 +17,8 @@ class SkipRandomInit {
   SkipRandomInit();
   SkipRandomInit(const SkipRandomInit&) = delete;
   SkipRandomInit& operator=(const SkipRandomInit&) = delete;
+  // Whether this thread is inside one.
+  static bool active();
 
  private:
   c10::impl::IncludeDispatchKeyGuard guard_;

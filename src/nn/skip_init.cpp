@@ -1,7 +1,7 @@
 // SkipRandomInit: the samplers become no-ops while the dispatch key CustomRNGKeyId (meant for
 // out-of-tree RNG kernels; unused otherwise) is in this thread's included set. Every other
 // operator falls through to its normal kernel.
-#include "codetalker/models/skip_init.h"
+#include "codetalker/nn/skip_init.h"
 
 #include <ATen/ATen.h>
 #include <torch/library.h>
@@ -25,6 +25,8 @@ at::Tensor& keep_geometric(at::Tensor& self, double, OptGen) { return self; }
 }  // namespace
 
 SkipRandomInit::SkipRandomInit() : guard_(c10::DispatchKeySet(c10::DispatchKey::CustomRNGKeyId)) {}
+
+bool SkipRandomInit::active() { return c10::impl::tls_is_dispatch_key_included(c10::DispatchKey::CustomRNGKeyId); }
 
 }  // namespace codetalker
 
