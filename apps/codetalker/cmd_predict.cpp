@@ -9,6 +9,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/runtime.h"
 #include "command.h"
 #include "template_args.h"
 
@@ -86,7 +87,7 @@ Command predict_command() {
             sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
             sub.add_flag("--timings", a->timings,
                          "Print to stderr: timings: load X s (models, derived weights), predict Y s (speech file and "
-                         "inference), write Z s");
+                         "inference), write Z s, peak RSS M MB");
             sub.add_option("overrides", a->overrides, "KEY VALUE config overrides");
             return [a, &g]() {
               io::Config cfg = io::Config::load(a->config);
@@ -139,8 +140,9 @@ Command predict_command() {
               }
               if (a->timings) {
                 auto secs = [](auto d) { return std::chrono::duration<double>(d).count(); };
-                std::fprintf(stderr, "timings: load %.3f s, predict %.3f s, write %.3f s\n", secs(t_predict - t_load),
-                             secs(t_write - t_predict), secs(std::chrono::steady_clock::now() - t_write));
+                std::fprintf(stderr, "timings: load %.3f s, predict %.3f s, write %.3f s, peak RSS %.0f MB\n",
+                             secs(t_predict - t_load), secs(t_write - t_predict),
+                             secs(std::chrono::steady_clock::now() - t_write), peak_rss_mb());
               }
               if (!g.quiet)
                 std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps (%lld vertices)\n", a->out.c_str(),

@@ -24,5 +24,7 @@ void configure_runtime(int threads = 0);
 
 RuntimeInfo runtime_info();
 std::string format_runtime_info(const RuntimeInfo& info);
+// This process's peak resident set so far (VmHWM of /proc/self/status), MB; 0 where unknown.
+double peak_rss_mb();
 
 }  // namespace codetalker

@@ -7,7 +7,6 @@
 #include <torch/torch.h>
 
 #include <fcntl.h>
-#include <spawn.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -30,6 +29,7 @@
 #include "codetalker/models/load.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/progress.h"
+#include "codetalker/runtime.h"
 #include "codetalker/train/stage2.h"
 
 namespace codetalker::infer {
@@ -45,13 +45,6 @@ void reset_peak_rss() {
   if (f) f << "5";
 }
 
-double peak_rss_mb() {
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  return 0;
-}
 
 void sync(const torch::Device& d) {
   if (d.is_cuda()) torch::cuda::synchronize();
@@ -330,19 +323,28 @@ struct ChildResult {
 };
 
 // Runs argv[0] with the arguments, stdout and stderr into `log_path`; throws when it fails.
+// fork + exec, not posix_spawn: a vfork-style child shares our address space until exec, and
+// Linux then counts our own peak RSS (e.g. a random model built just before) into the child's
+// ru_maxrss; a forked child starts from our current RSS only.
 ChildResult run_child(const std::vector<std::string>& argv, const std::string& log_path) {
   std::vector<char*> args;
   for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
   args.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  pid_t pid = 0;
+  const int log = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (log < 0) throw Error("bench: cannot write " + log_path + ": " + std::strerror(errno));
   const double t0 = now_s();
-  const int rc = posix_spawn(&pid, argv[0].c_str(), &fa, nullptr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  if (rc != 0) throw Error("bench: cannot run " + argv[0] + ": " + std::strerror(rc));
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(log);
+    throw Error(std::string("bench: fork failed: ") + std::strerror(errno));
+  }
+  if (pid == 0) {
+    ::dup2(log, 1);
+    ::dup2(log, 2);
+    ::execv(args[0], args.data());
+    ::_exit(127);
+  }
+  ::close(log);
   int status = 0;
   struct rusage ru {};
   while (::wait4(pid, &status, 0, &ru) < 0)
@@ -363,11 +365,14 @@ ChildResult run_child(const std::vector<std::string>& argv, const std::string& l
 void parse_timings(const std::string& log, WholeProcessRow& row) {
   const auto at = log.find("timings: load ");
   if (at == std::string::npos) return;
-  double load = -1, predict = -1;
-  if (std::sscanf(log.c_str() + at, "timings: load %lf s, predict %lf s", &load, &predict) == 2) {
+  double load = -1, predict = -1, write = -1, peak = -1;
+  const int n = std::sscanf(log.c_str() + at, "timings: load %lf s, predict %lf s, write %lf s, peak RSS %lf MB", &load,
+                            &predict, &write, &peak);
+  if (n >= 2) {
     row.load_s = load;
     row.predict_s = predict;
   }
+  if (n == 4) row.peak_rss_mb = peak;  // the child's own VmHWM: exactly its peak
 }
 
 std::string self_exe() {

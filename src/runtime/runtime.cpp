@@ -86,4 +86,12 @@ std::string format_runtime_info(const RuntimeInfo& info) {
   return os.str();
 }
 
+double peak_rss_mb() {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  return 0;
+}
+
 }  // namespace codetalker
