@@ -49,7 +49,7 @@ std::vector<uint8_t> read_file(const std::string& path, uint64_t max_bytes) {
   return out;
 }
 
-MappedFile map_file(const std::string& path) {
+MappedFile map_file(const std::string& path, bool copy_on_write) {
   int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw FormatError(path, "cannot open: " + errno_text());
   struct stat st {};
@@ -64,9 +64,15 @@ MappedFile map_file(const std::string& path) {
     m.data = std::shared_ptr<const uint8_t>(new uint8_t[1](), std::default_delete<uint8_t[]>());
     return m;
   }
-  void* p = ::mmap(nullptr, m.size, PROT_READ, MAP_PRIVATE, fd, 0);
+  void* p = ::mmap(nullptr, m.size, copy_on_write ? PROT_READ | PROT_WRITE : PROT_READ, MAP_PRIVATE, fd, 0);
   ::close(fd);
   if (p == MAP_FAILED) throw FormatError(path, "cannot memory-map: " + errno_text());
+#ifdef MADV_POPULATE_READ
+  // The caller reads the whole file (CRC, then tensors): map its pages in one call rather than
+  // one page fault per few pages. Without breaking copy-on-write (unlike MAP_POPULATE); kernels
+  // before 5.14 refuse it, harmlessly.
+  if (copy_on_write) ::madvise(p, m.size, MADV_POPULATE_READ);
+#endif
   const uint64_t size = m.size;
   m.data = std::shared_ptr<const uint8_t>(static_cast<const uint8_t*>(p),
                                           [size](const uint8_t* q) { ::munmap(const_cast<uint8_t*>(q), size); });
