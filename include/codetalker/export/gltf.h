@@ -15,8 +15,10 @@
 //   - `extras` (root and scene, which three.js exposes as scene.userData):
 //     {"fps", "frames", "audio" (when given), "morph": "pca"|"frames", "max_error"}.
 //
-// No LibTorch types here: float arrays and shapes. The PCA runs in double precision with
-// LibTorch (deterministic for the same input and thread count).
+// No LibTorch types here: float arrays and shapes. The PCA runs with LibTorch: a blocked
+// randomized range finder with fixed test vectors, then the exact PCA inside its span
+// (deterministic for the same input and thread count; docs/EXPORT.md).
+// Thread safety: every function may run on any number of threads at once.
 #pragma once
 
 #include <cstdint>
