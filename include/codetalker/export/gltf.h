@@ -13,7 +13,7 @@
 //   - one animation, sampler input = frame times t / fps, output = the weights, LINEAR or
 //     STEP interpolation;
 //   - `extras` (root and scene, which three.js exposes as scene.userData):
-//     {"fps", "frames", "audio" (when given), "morph": "pca"|"frames", "max_error"}.
+//     {"fps", "frames", "audio" (when given), "morph": "pca"|"frames", "max_error", "face_size"}.
 //
 // No LibTorch types here: float arrays and shapes. The PCA runs with LibTorch: a blocked
 // randomized range finder with fixed test vectors, then the exact PCA inside its span
