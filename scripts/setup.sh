@@ -45,6 +45,16 @@ if [ ! -d tests/browser/node_modules/playwright-core ]; then
   fi
 fi
 
+# three.js for the web viewer of `codetalker serve` (pinned by web/viewer/package-lock.json;
+# CMake embeds it into the binary, so it must be here before configuring).
+if [ ! -f web/viewer/node_modules/three/build/three.module.js ]; then
+  if command -v npm >/dev/null; then
+    (cd web/viewer && npm ci --no-audit --no-fund --loglevel=error)
+  else
+    echo "setup.sh: npm not found: codetalker serve is built without its web viewer" >&2
+  fi
+fi
+
 # The glTF test's one npm module (gltf-validator: the Khronos validator, pinned by
 # tests/gltf/package-lock.json).
 if [ ! -d tests/gltf/node_modules/gltf-validator ]; then
