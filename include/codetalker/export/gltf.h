@@ -13,10 +13,12 @@
 //   - one animation, sampler input = frame times t / fps, output = the weights, LINEAR or
 //     STEP interpolation;
 //   - `extras` (root and scene, which three.js exposes as scene.userData):
-//     {"fps", "frames", "audio" (when given), "morph": "pca"|"frames", "max_error"}.
+//     {"fps", "frames", "audio" (when given), "morph": "pca"|"frames", "max_error", "face_size"}.
 //
-// No LibTorch types here: float arrays and shapes. The PCA runs in double precision with
-// LibTorch (deterministic for the same input and thread count).
+// No LibTorch types here: float arrays and shapes. The PCA runs with LibTorch: a blocked
+// randomized range finder with fixed test vectors, then the exact PCA inside its span
+// (deterministic for the same input and thread count; docs/EXPORT.md).
+// Thread safety: every function may run on any number of threads at once.
 #pragma once
 
 #include <cstdint>
