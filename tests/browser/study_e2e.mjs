@@ -15,42 +15,30 @@
 //
 // usage: node study_e2e.mjs --cli build/codetalker --work DIR --mesh models/synth_face.ply
 // Exit 0 pass, 1 fail, 77 skipped (only with CODETALKER_SKIP_BROWSER_TEST=1).
-import { spawn, execFileSync } from 'node:child_process';
+import { execFileSync } from 'node:child_process';
 import { createHash } from 'node:crypto';
 import fs from 'node:fs';
 import path from 'node:path';
-import readline from 'node:readline';
 
-const args = {};
-for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, '')] = process.argv[i + 1];
-for (const k of ['cli', 'work', 'mesh']) if (!args[k]) { console.error('study_e2e: --' + k + ' is required'); process.exit(1); }
+import { checker, parseArgs, requireArgs, startServer, unavailable } from '../support/e2e.mjs';
+
+const args = parseArgs(process.argv);
+requireArgs(args, 'study_e2e', ['cli', 'work', 'mesh']);
 const CHROMIUM = process.env.CODETALKER_CHROMIUM || '/usr/bin/chromium';
 const MIN_DURATION = 10;      // seconds: participant 1 takes longer, participant 2 less
 const CLIPS = 3, FRAMES = 30;  // 1 s videos at 30 fps
 
-function unavailable(what) {
-  if (process.env.CODETALKER_SKIP_BROWSER_TEST === '1') {
-    console.log('*** study_browser SKIPPED (CODETALKER_SKIP_BROWSER_TEST=1): ' + what + ' ***');
-    process.exit(77);
-  }
-  console.error('*** study_browser FAILED: ' + what + ' ***\n' +
-    '    ./scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser);\n' +
-    '    set CODETALKER_SKIP_BROWSER_TEST=1 to skip this test instead.');
-  process.exit(1);
-}
-if (!fs.existsSync(CHROMIUM)) unavailable(CHROMIUM + ' not found');
+const INSTALL = './scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser)';
+if (!fs.existsSync(CHROMIUM)) unavailable('study_browser', CHROMIUM + ' not found', INSTALL, 'CODETALKER_SKIP_BROWSER_TEST');
 let chromium;
 try {
   ({ chromium } = await import('playwright-core'));
 } catch (e) {
-  unavailable('node module playwright-core not found (tests/browser/node_modules): ' + e.message);
+  unavailable('study_browser', 'node module playwright-core not found (tests/browser/node_modules): ' + e.message, INSTALL,
+    'CODETALKER_SKIP_BROWSER_TEST');
 }
 
-let failures = 0;
-function check(ok, what) {
-  console.log((ok ? 'ok    ' : 'FAIL  ') + what);
-  if (!ok) failures += 1;
-}
+const { check, fail, failures } = checker();
 const watchdog = setTimeout(() => { console.error('study_e2e: timed out'); cleanup(); process.exit(1); }, 240000);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
@@ -136,17 +124,9 @@ function cleanup() {
   if (server && server.exitCode === null) server.kill('SIGTERM');
 }
 process.on('exit', cleanup);
-server = spawn(cli, ['study', 'serve', '--study', path.join(study, 'study.yaml'), '--db', db, '--port', '0'],
-  { stdio: ['ignore', 'pipe', 'inherit'] });
-const port = await new Promise((resolve, reject) => {
-  const rl = readline.createInterface({ input: server.stdout });
-  rl.once('line', (line) => {
-    const m = line.match(/^listening on http:\/\/127\.0\.0\.1:(\d+)\//);
-    m ? resolve(Number(m[1])) : reject(new Error('unexpected first line: ' + line));
-  });
-  server.once('exit', (code) => reject(new Error('study serve exited with ' + code)));
-});
-const base = 'http://127.0.0.1:' + port;
+const { child, base } = await startServer(cli, ['study', 'serve', '--study', path.join(study, 'study.yaml'), '--db', db,
+  '--port', '0']);
+server = child;
 console.log('study serve: ' + base);
 
 async function methodOf(url) {
@@ -274,7 +254,7 @@ try {
   context = null;
 } catch (e) {
   console.error(e);
-  failures += 1;
+  fail();
 }
 
 // ---- study report ----
@@ -304,9 +284,9 @@ try {
     check(fs.statSync(path.join(work, 'report', f)).size > 100, 'report wrote ' + f);
 } catch (e) {
   console.error(e);
-  failures += 1;
+  fail();
 }
 cleanup();
 clearTimeout(watchdog);
-console.log(failures ? 'study_browser: ' + failures + ' check(s) FAILED' : 'study_browser: all checks passed (' + work + ')');
-process.exit(failures ? 1 : 0);
+console.log(failures() ? 'study_browser: ' + failures() + ' check(s) FAILED' : 'study_browser: all checks passed (' + work + ')');
+process.exit(failures() ? 1 : 0);

@@ -13,40 +13,27 @@
 //
 // usage: node viewer_e2e.mjs --cli build/codetalker --work DIR
 // Exit 0 pass, 1 fail, 77 skipped (only with CODETALKER_SKIP_BROWSER_TEST=1).
-import { spawn, execFileSync } from 'node:child_process';
+import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
-import readline from 'node:readline';
 
-const args = {};
-for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, '')] = process.argv[i + 1];
-for (const k of ['cli', 'work']) if (!args[k]) { console.error('viewer_e2e: --' + k + ' is required'); process.exit(1); }
+import { checker, parseArgs, requireArgs, startServer, unavailable } from '../support/e2e.mjs';
+
+const args = parseArgs(process.argv);
+requireArgs(args, 'viewer_e2e', ['cli', 'work']);
 const CHROMIUM = process.env.CODETALKER_CHROMIUM || '/usr/bin/chromium';
-
-function unavailable(what) {
-  if (process.env.CODETALKER_SKIP_BROWSER_TEST === '1') {
-    console.log('*** viewer_browser SKIPPED (CODETALKER_SKIP_BROWSER_TEST=1): ' + what + ' ***');
-    process.exit(77);
-  }
-  console.error('*** viewer_browser FAILED: ' + what + ' ***\n' +
-    '    ./scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser);\n' +
-    '    set CODETALKER_SKIP_BROWSER_TEST=1 to skip this test instead.');
-  process.exit(1);
-}
-if (!fs.existsSync(CHROMIUM)) unavailable(CHROMIUM + ' not found');
+const INSTALL = './scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser)';
+if (!fs.existsSync(CHROMIUM)) unavailable('viewer_browser', CHROMIUM + ' not found', INSTALL, 'CODETALKER_SKIP_BROWSER_TEST');
 let chromium;
 try {
   ({ chromium } = await import('playwright-core'));
 } catch (e) {
-  unavailable('node module playwright-core not found (tests/browser/node_modules): ' + e.message);
+  unavailable('viewer_browser', 'node module playwright-core not found (tests/browser/node_modules): ' + e.message, INSTALL,
+    'CODETALKER_SKIP_BROWSER_TEST');
 }
 
-let failures = 0;
-function check(ok, what) {
-  console.log((ok ? 'ok    ' : 'FAIL  ') + what);
-  if (!ok) failures += 1;
-}
-let server = null, context = null;
+const { check, fail, failures } = checker();
+let server = null, context = null, base = '';
 function cleanup() {
   if (server && server.exitCode === null) server.kill('SIGTERM');
 }
@@ -65,17 +52,7 @@ execFileSync(cli, ['-q', 'demo', '--no-video', '--out', path.join(work, 'demo'),
 const wav = path.join(work, 'demo', 'speech.wav');
 
 // ---- codetalker serve ----
-server = spawn(cli, ['serve', '--port', '0', '--access-log', path.join(work, 'access.jsonl')],
-  { stdio: ['ignore', 'pipe', 'inherit'] });
-const port = await new Promise((resolve, reject) => {
-  const rl = readline.createInterface({ input: server.stdout });
-  rl.once('line', (line) => {
-    const m = line.match(/^listening on http:\/\/127\.0\.0\.1:(\d+)\//);
-    m ? resolve(Number(m[1])) : reject(new Error('unexpected first line: ' + line));
-  });
-  server.once('exit', (code) => reject(new Error('serve exited with ' + code)));
-});
-const base = 'http://127.0.0.1:' + port;
+({ child: server, base } = await startServer(cli, ['serve', '--port', '0', '--access-log', path.join(work, 'access.jsonl')]));
 console.log('serve: ' + base);
 
 const glbReply = await fetch(base + '/v1/animate?format=glb', { method: 'POST', body: fs.readFileSync(wav),
@@ -194,7 +171,7 @@ try {
   check(errors.length === 0, 'no errors in the page' + (errors.length ? ': ' + errors.join(' | ') : ''));
 } catch (e) {
   console.error(e);
-  failures += 1;
+  fail();
 } finally {
   if (context) await context.close();
 }
@@ -207,5 +184,5 @@ check(lines.some((l) => l.path === '/v1/animate' && l.status === 200 && typeof l
   'the access log has the animate requests with their latency (' + lines.length + ' lines)');
 check(server.exitCode === 0, 'serve exits 0 on SIGTERM (' + server.exitCode + ')');
 clearTimeout(watchdog);
-console.log(failures ? `viewer_e2e: ${failures} check(s) FAILED` : 'viewer_e2e: all checks passed');
-process.exit(failures ? 1 : 0);
+console.log(failures() ? `viewer_e2e: ${failures()} check(s) FAILED` : 'viewer_e2e: all checks passed');
+process.exit(failures() ? 1 : 0);

@@ -14,25 +14,16 @@ import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 
-const args = { glb: [] };
-for (let i = 2; i < process.argv.length; i += 2) {
-  const k = process.argv[i].replace(/^--/, '');
-  if (k === 'glb') args.glb.push(process.argv[i + 1]); else args[k] = process.argv[i + 1];
-}
+import { parseArgs, requireArgs, unavailable } from '../support/e2e.mjs';
+
+const args = parseArgs(process.argv, [], ['glb']);
 
 let validator;
 try {
   validator = (await import('gltf-validator')).default;
 } catch (e) {
-  const what = 'node module gltf-validator not found (tests/gltf/node_modules): ' + e.message;
-  if (process.env.CODETALKER_SKIP_GLTF_VALIDATOR === '1') {
-    console.log('*** gltf_validator SKIPPED (CODETALKER_SKIP_GLTF_VALIDATOR=1): ' + what + ' ***');
-    process.exit(77);
-  }
-  console.error('*** gltf_validator FAILED: ' + what + ' ***\n' +
-    '    ./scripts/setup.sh installs it (npm ci in tests/gltf);\n' +
-    '    set CODETALKER_SKIP_GLTF_VALIDATOR=1 to skip this test instead.');
-  process.exit(1);
+  unavailable('gltf_validator', 'node module gltf-validator not found (tests/gltf/node_modules): ' + e.message,
+    './scripts/setup.sh installs it (npm ci in tests/gltf)', 'CODETALKER_SKIP_GLTF_VALIDATOR');
 }
 
 // Runs a codetalker command, its output shown as it comes; a failure ends the test.
@@ -48,7 +39,7 @@ function run(argv) {
 
 let files = args.glb;
 if (files.length === 0) {
-  for (const k of ['cli', 'work', 'mesh']) if (!args[k]) { console.error('validate: --' + k + ' is required'); process.exit(1); }
+  requireArgs(args, 'validate', ['cli', 'work', 'mesh']);
   const work = path.resolve(args.work);
   fs.rmSync(work, { recursive: true, force: true });
   fs.mkdirSync(work, { recursive: true });
