@@ -343,8 +343,13 @@ struct AnimationServer::Impl {
     } else {
       FileGuard wav{temp.file(".wav")}, mp4{temp.file(".mp4")};
       io::write_wav(wav.path, speech, 16000);
-      render::render_video(tmpl->faces, a.vertex_dim / 3, a.vertices.data(), a.frames,
-                           render_dataset(), wav.path, mp4.path, /*quiet=*/true);
+      try {
+        render::render_video(tmpl->faces, a.vertex_dim / 3, a.vertices.data(), a.frames, render_dataset(), wav.path,
+                             mp4.path, /*quiet=*/true);
+      } catch (const Error& e) {  // the request was fine: a failure here is the server's
+        std::fprintf(stderr, "serve: rendering failed: %s\n", e.what());
+        throw HttpError{500, "rendering the video failed"};
+      }
       res.set_content(read_bytes(mp4.path), "video/mp4");
     }
     res.set_header("Cache-Control", "no-store");
