@@ -156,10 +156,11 @@ void check_params(const httplib::Request& req, std::initializer_list<const char*
   }
 }
 
-std::string frames_json(const float* rows, int64_t first, int64_t count, int64_t dim) {
+// `count` rows of `dim` floats as a JSON array of arrays.
+json frames_array(const float* rows, int64_t count, int64_t dim) {
   json frames = json::array();
   for (int64_t t = 0; t < count; ++t) frames.push_back(std::vector<float>(rows + t * dim, rows + (t + 1) * dim));
-  return json{{"first", first}, {"frames", frames}}.dump();
+  return frames;
 }
 
 // A live stream: one request at a time (409 otherwise), dropped after stream_idle_s.
@@ -199,15 +200,15 @@ struct AnimationServer::Impl {
     s.condition = req.get_param_value("condition");
     if (s.condition.empty()) s.condition = model.conditions().empty() ? "" : model.conditions().front();
     s.condition2 = req.get_param_value("condition2");
-    for (const std::string* c : {&s.condition, &s.condition2}) {
-      if (c->empty() && c == &s.condition2) continue;
-      const auto& all = model.conditions();
-      if (std::find(all.begin(), all.end(), *c) == all.end()) {
-        std::string list;
-        for (const auto& a : all) list += (list.empty() ? "" : ", ") + a;
-        throw HttpError{400, "unknown condition '" + c->substr(0, 64) + "' (valid: " + list + ")"};
-      }
-    }
+    const auto& all = model.conditions();
+    auto check = [&](const std::string& c) {
+      if (std::find(all.begin(), all.end(), c) != all.end()) return;
+      std::string list;
+      for (const auto& a : all) list += (list.empty() ? "" : ", ") + a;
+      throw HttpError{400, "unknown condition '" + c.substr(0, 64) + "' (valid: " + list + ")"};
+    };
+    check(s.condition);
+    if (!s.condition2.empty()) check(s.condition2);
     if (req.has_param("style_weight")) {
       const std::string w = req.get_param_value("style_weight");
       char* end = nullptr;
@@ -311,15 +312,13 @@ struct AnimationServer::Impl {
                            "--template) and the request sent none"};
     const std::vector<float> speech = decode_audio(audio_bytes, audio_name);
 
+    // The slot is held until the answer is built: the glb's PCA and the mp4's rendering are work too.
     if (!admission.enter()) throw HttpError{429, "every worker is busy and the queue is full; retry later"};
-    Animation a;
-    try {
-      a = run.animate(speech.data(), speech.size(), tmpl->vertices.data(), tmpl->vertices.size(), style);
-    } catch (...) {
-      admission.leave();
-      throw;
-    }
-    admission.leave();
+    struct Leave {
+      Admission& admission;
+      ~Leave() { admission.leave(); }
+    } leave{admission};
+    const Animation a = run.animate(speech.data(), speech.size(), tmpl->vertices.data(), tmpl->vertices.size(), style);
     res.set_header("X-Frames", std::to_string(a.frames));
     res.set_header("X-Fps", std::to_string(a.fps));
     if (format == "npy") {
@@ -327,7 +326,7 @@ struct AnimationServer::Impl {
       res.set_content(std::string(b.begin(), b.end()), "application/octet-stream");
     } else if (format == "json") {
       json j{{"fps", a.fps}, {"frames", a.frames}, {"vertex_dim", a.vertex_dim}};
-      j["vertices"] = json::parse(frames_json(a.vertices.data(), 0, a.frames, a.vertex_dim))["frames"];
+      j["vertices"] = frames_array(a.vertices.data(), a.frames, a.vertex_dim);
       res.set_content(j.dump(), "application/json");
     } else if (format == "glb") {
       exporter::GlbInput in;
@@ -418,7 +417,8 @@ struct AnimationServer::Impl {
     res.set_header("X-Frames", std::to_string(count));
     res.set_header("X-First-Frame", std::to_string(first));
     res.set_header("Cache-Control", "no-store");
-    if (format == "json") res.set_content(frames_json(rows.data(), first, count, dim), "application/json");
+    if (format == "json")
+      res.set_content(json{{"first", first}, {"frames", frames_array(rows.data(), count, dim)}}.dump(), "application/json");
     else res.set_content(std::string(reinterpret_cast<const char*>(rows.data()), rows.size() * sizeof(float)),
                          "application/octet-stream");
   }
