@@ -151,15 +151,33 @@ struct ArchiveCloser {
   void operator()(archive* a) const { archive_read_free(a); }
 };
 
-// All *.vl members of a tar archive (any compression libarchive knows).
-std::vector<RawFrame> read_archive_frames(const std::string& path) {
+// A sequence's frames held in memory at once (archive members are inflated before sorting):
+// 1 GiB is ~3,800 BIWI frames (23,370 vertices), 150 s at 25 fps.
+constexpr uint64_t kMaxArchiveFrameBytes = uint64_t(1) << 30;
+
+// All *.vl members of a tar archive (plain, gzip, bzip2 or xz) whose template has V vertices.
+// Only libarchive's built-in decompressors are enabled: a filter it would run as an external
+// program (ARCHIVE_WARN) is refused. Each member's stated size must be that of a V-vertex
+// frame, and the sum is capped, before anything is inflated.
+std::vector<RawFrame> read_archive_frames(const std::string& path, int64_t V) {
   std::unique_ptr<archive, ArchiveCloser> a(archive_read_new());
-  archive_read_support_filter_all(a.get());
+  const struct {
+    const char* name;
+    int (*enable)(archive*);
+  } filters[] = {{"gzip", archive_read_support_filter_gzip},
+                 {"bzip2", archive_read_support_filter_bzip2},
+                 {"xz", archive_read_support_filter_xz}};
+  for (const auto& f : filters)
+    if (f.enable(a.get()) != ARCHIVE_OK)
+      throw FormatError(path, std::string("this libarchive has no built-in ") + f.name +
+                                  " decompressor (an external program is not run)");
   archive_read_support_format_tar(a.get());
   archive_read_support_format_gnutar(a.get());
   if (archive_read_open_filename(a.get(), path.c_str(), 1 << 16) != ARCHIVE_OK)
     throw FormatError(path, std::string("cannot open archive: ") + archive_error_string(a.get()));
+  const la_int64_t frame4 = 4 + 12 * la_int64_t(V), frame8 = 8 + 12 * la_int64_t(V);
   std::vector<RawFrame> frames;
+  uint64_t total = 0;
   archive_entry* e = nullptr;
   for (;;) {
     const int r = archive_read_next_header(a.get(), &e);
@@ -169,8 +187,14 @@ std::vector<RawFrame> read_archive_frames(const std::string& path) {
     const std::string member = archive_entry_pathname(e) ? archive_entry_pathname(e) : "";
     if (archive_entry_filetype(e) != AE_IFREG || !ends_with(member, ".vl")) continue;
     const la_int64_t size = archive_entry_size(e);
-    if (size < 0 || size > (la_int64_t(1) << 30))
-      throw FormatError(path + ":" + member, "implausible member size " + std::to_string(size));
+    if (size != frame4 && size != frame8)
+      throw FormatError(path + ":" + member, "member of " + std::to_string(size) + " bytes is not a frame of the template's " +
+                                                 std::to_string(V) + " vertices (" + std::to_string(frame4) + " or " +
+                                                 std::to_string(frame8) + " bytes)");
+    total += uint64_t(size);
+    if (total > kMaxArchiveFrameBytes)
+      throw FormatError(path, "frames inflate to more than " + std::to_string(kMaxArchiveFrameBytes >> 20) +
+                                  " MiB (" + std::to_string(frames.size() + 1) + " frames so far); not read");
     RawFrame f;
     f.name = path + ":" + member;
     f.number = vl_frame_number(member);
@@ -299,7 +323,7 @@ PrepareReport prepare_biwi(const std::string& raw_dir, const std::string& out_di
             frames.push_back(std::move(f));
           }
         } else {
-          frames = read_archive_frames(q.archive);
+          frames = read_archive_frames(q.archive, V);
         }
         if (frames.empty()) throw FormatError(src, "no .vl frames");
         for (const auto& f : frames)

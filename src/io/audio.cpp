@@ -12,6 +12,7 @@
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/media.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io {
 namespace {
@@ -63,7 +64,13 @@ AudioInfo audio_info(const std::string& path) {
   return AudioInfo{info.channels, info.samplerate, int64_t(info.frames)};
 }
 
+static Audio decode_audio_file(const std::string& path);
+
 Audio read_audio(const std::string& path) {
+  return guard_reading(path, [&] { return decode_audio_file(path); });
+}
+
+static Audio decode_audio_file(const std::string& path) {
   if (::access(path.c_str(), F_OK) != 0) throw FormatError(path, "audio file does not exist");
   SF_INFO info{};
   SndPtr f(sf_open(path.c_str(), SFM_READ, &info));

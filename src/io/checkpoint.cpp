@@ -7,6 +7,7 @@
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/zip.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io {
 
@@ -222,7 +223,7 @@ Checkpoint finish(ZipReader zip) {
 Checkpoint open_checkpoint(std::shared_ptr<const uint8_t> data, uint64_t size, const std::string& name) {
   if (size >= 4 && std::memcmp(data.get(), "PK\x03\x04", 4) != 0 && is_legacy(data.get(), static_cast<size_t>(size)))
     throw FormatError(name, "legacy torch.save format; re-save with torch>=1.6");
-  return finish(ZipReader::from_memory(std::move(data), size, name));
+  return guard_reading(name, [&] { return finish(ZipReader::from_memory(std::move(data), size, name)); });
 }
 
 // A bound on the nodes a walk of the unpickled tree visits: the tree may share sub-trees

@@ -12,6 +12,7 @@
 #include <filesystem>
 
 #include "codetalker/io/error.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io {
 
@@ -32,7 +33,7 @@ std::vector<uint8_t> read_file(const std::string& path, uint64_t max_bytes) {
       throw FormatError(path, "file too large (" + std::to_string(st.st_size) + " bytes, limit " +
                                   std::to_string(max_bytes) + ")");
     }
-    out.reserve(static_cast<size_t>(st.st_size));
+    guard_reading(path, [&] { out.reserve(static_cast<size_t>(st.st_size)); });
   }
   uint8_t buf[1 << 16];
   size_t n;

@@ -13,6 +13,7 @@ extern "C" {
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/reading.h"
 #include "libav.h"
 
 namespace codetalker::io {
@@ -39,7 +40,7 @@ InputPtr open_input(const std::string& path, const std::string& demuxer) {
   av_dict_set(&raw_opts, "format_whitelist", demuxer.empty() ? kMediaDemuxers : demuxer.c_str(), 0);
   DictPtr opts(raw_opts);
   AVFormatContext* raw = avformat_alloc_context();
-  if (!raw) throw Error("out of memory");
+  if (!raw) throw_out_of_memory(path);
   raw->probesize = 5 << 20;  // bounded probing
   AVDictionary* o = opts.release();
   const int err = avformat_open_input(&raw, ("file:" + path).c_str(), forced, &o);  // frees raw on failure
@@ -53,7 +54,13 @@ InputPtr open_input(const std::string& path, const std::string& demuxer) {
 
 }  // namespace
 
+static MediaAudio decode_media_audio(const std::string& path, const MediaReadOptions& opts);
+
 MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opts) {
+  return guard_reading(path, [&] { return decode_media_audio(path, opts); });
+}
+
+static MediaAudio decode_media_audio(const std::string& path, const MediaReadOptions& opts) {
   av_log_set_level(AV_LOG_FATAL);  // FFmpeg's own lines would repeat what the FormatError says
   auto fmt = open_input(path, opts.demuxer);
   int err = avformat_find_stream_info(fmt.get(), nullptr);
@@ -63,7 +70,7 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
   if (si < 0 || !codec)
     throw FormatError(path, si == AVERROR_DECODER_NOT_FOUND ? "no decoder for the audio stream" : "no audio stream");
   CodecPtr dec(avcodec_alloc_context3(codec));
-  if (!dec) throw Error("out of memory");
+  if (!dec) throw_out_of_memory(path);
   avcodec_parameters_to_context(dec.get(), fmt->streams[si]->codecpar);
   if ((err = avcodec_open2(dec.get(), codec, nullptr)) < 0)
     throw FormatError(path, std::string("cannot open the ") + codec->name + " decoder: " + error_text(err));
@@ -72,7 +79,7 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
   if (dec->sample_rate < kMinSampleRate || dec->sample_rate > kMaxSampleRate)
     throw FormatError(path, "unsupported sample rate " + std::to_string(dec->sample_rate) + " Hz (allowed " +
                                 std::to_string(kMinSampleRate) + ".." + std::to_string(kMaxSampleRate) + ")");
-  AVChannelLayout layout;
+  AVChannelLayout layout{};  // zeroed: av_channel_layout_copy uninits the destination first
   if (dec->ch_layout.order == AV_CHANNEL_ORDER_UNSPEC) av_channel_layout_default(&layout, dec->ch_layout.nb_channels);
   else av_channel_layout_copy(&layout, &dec->ch_layout);
   const int channels = layout.nb_channels;
@@ -116,7 +123,7 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
   };
   PacketPtr pkt(av_packet_alloc());
   FramePtr frame(av_frame_alloc());
-  if (!pkt || !frame) throw Error("out of memory");
+  if (!pkt || !frame) throw_out_of_memory(path);
   auto drain = [&]() {
     for (;;) {
       const int r = avcodec_receive_frame(dec.get(), frame.get());
@@ -176,7 +183,7 @@ void write_media_audio(const std::string& path, const std::vector<int16_t>& inte
   } oclose{oc};
   CodecPtr c(avcodec_alloc_context3(enc));
   AVStream* st = avformat_new_stream(oc, nullptr);
-  if (!c || !st) throw Error("out of memory");
+  if (!c || !st) throw FormatError(path, "out of memory while writing it");
   c->sample_rate = sample_rate;
   av_channel_layout_default(&c->ch_layout, channels);
   c->sample_fmt = enc->sample_fmts ? enc->sample_fmts[0] : AV_SAMPLE_FMT_S16;

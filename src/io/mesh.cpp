@@ -12,6 +12,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io {
 
@@ -199,7 +200,13 @@ class PlyCursor {
 
 }  // namespace
 
+static Mesh parse_ply(const uint8_t* data, size_t size, const std::string& name);
+
 Mesh read_ply_bytes(const uint8_t* data, size_t size, const std::string& name) {
+  return guard_reading(name, [&] { return parse_ply(data, size, name); });
+}
+
+static Mesh parse_ply(const uint8_t* data, size_t size, const std::string& name) {
   const char* text = reinterpret_cast<const char*>(data);
   const char* end = text + size;
   const char* p = text;
@@ -358,7 +365,13 @@ Mesh read_ply(const std::string& path) {
 
 // ---------------------------------------------------------------- OBJ ----
 
+static Mesh parse_obj(const uint8_t* data, size_t size, const std::string& name);
+
 Mesh read_obj_bytes(const uint8_t* data, size_t size, const std::string& name) {
+  return guard_reading(name, [&] { return parse_obj(data, size, name); });
+}
+
+static Mesh parse_obj(const uint8_t* data, size_t size, const std::string& name) {
   const char* p = reinterpret_cast<const char*>(data);
   const char* end = p + size;
   Mesh mesh;

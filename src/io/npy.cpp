@@ -9,6 +9,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io {
 
@@ -378,8 +379,10 @@ Array payload(const Array& a) {
 }  // namespace
 
 Array read_npy_bytes(const uint8_t* data, size_t size, const std::string& name) {
-  const NpyHeader hd = parse_header(data, size, name);
-  return decode_copy(hd, data);
+  return guard_reading(name, [&] {
+    const NpyHeader hd = parse_header(data, size, name);
+    return decode_copy(hd, data);
+  });
 }
 
 Array read_npy(const std::string& path) {
@@ -388,7 +391,13 @@ Array read_npy(const std::string& path) {
   return read_npy_bytes(m.data.get(), static_cast<size_t>(m.size), path);
 }
 
+static Array map_npy_unguarded(const std::string& path);
+
 Array map_npy(const std::string& path) {
+  return guard_reading(path, [&] { return map_npy_unguarded(path); });
+}
+
+static Array map_npy_unguarded(const std::string& path) {
   const MappedFile m = map_file(path);
   const NpyHeader hd = parse_header(m.data.get(), static_cast<size_t>(m.size), path);
   const size_t es = dtype_size(hd.dtype);

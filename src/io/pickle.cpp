@@ -9,6 +9,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io::pickle {
 
@@ -1035,8 +1036,10 @@ ValuePtr VM::run() {
 ValuePtr loads(const uint8_t* data, size_t size, const std::string& name, const LoadOptions& opts) {
   if (!data && size) throw FormatError(name, "pickle: null input");
   static const uint8_t empty = 0;
-  VM vm(data ? data : &empty, size, name, opts);
-  return vm.run();
+  return guard_reading(name, [&] {
+    VM vm(data ? data : &empty, size, name, opts);
+    return vm.run();
+  });
 }
 
 ValuePtr load(const std::string& path, const LoadOptions& opts) {

@@ -7,6 +7,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/io/reading.h"
 
 namespace codetalker::io {
 
@@ -117,13 +118,13 @@ Safetensors parse(std::shared_ptr<const uint8_t> buf, uint64_t size, const std::
 
 Safetensors read_safetensors(const std::string& path) {
   MappedFile m = map_file(path);
-  return parse(m.data, m.size, path);
+  return guard_reading(path, [&] { return parse(m.data, m.size, path); });
 }
 
 Safetensors read_safetensors_bytes(const uint8_t* data, size_t size, const std::string& name) {
   std::shared_ptr<uint8_t> c(new uint8_t[size ? size : 1], std::default_delete<uint8_t[]>());
   if (size) std::memcpy(c.get(), data, size);
-  return parse(c, size, name);
+  return guard_reading(name, [&] { return parse(c, size, name); });
 }
 
 void write_safetensors(const std::string& path, const TensorMap& tensors,

@@ -65,6 +65,21 @@ M construct_for_load(const C& c) {
   return M(c);
 }
 
+// Builds a model whose sizes come from the config `source`: running out of memory names the
+// config (its sizes are what asked for the memory) instead of surfacing as a bare allocator error.
+template <typename Build>
+auto building_from(const std::string& source, Build&& build) -> decltype(build()) {
+  try {
+    return build();
+  } catch (const std::bad_alloc&) {
+    throw FormatError(source, "out of memory building the model its sizes describe");
+  } catch (const c10::Error& e) {
+    const std::string what = e.what_without_backtrace();
+    if (what.find("allocate") == std::string::npos) throw;
+    throw FormatError(source, "out of memory building the model its sizes describe (" + what + ")");
+  }
+}
+
 }  // namespace
 
 VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint) {
@@ -200,7 +215,7 @@ CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
   const CodeTalkerConfig c = codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string());
   // With a stage-II checkpoint every key is loaded (strictly): no random initialisation to
   // overwrite. Without one (training from the wav2vec2 weights) the decoder starts random.
-  CodeTalker m = paths.stage2.empty() ? CodeTalker(c) : construct_for_load<CodeTalker>(c);
+  CodeTalker m = building_from(cfg.source(), [&] { return paths.stage2.empty() ? CodeTalker(c) : construct_for_load<CodeTalker>(c); });
   load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
   return m;
 }
@@ -212,7 +227,7 @@ CodeTalkerCE load_codetalker_ce(const io::Config& cfg, const StageIIPaths& paths
   const CodeTalkerConfig c = codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string());
   // With a stage-II checkpoint every key is loaded (strictly): no random initialisation to
   // overwrite. Without one (training from the wav2vec2 weights) the decoder starts random.
-  CodeTalkerCE m = paths.stage2.empty() ? CodeTalkerCE(c) : construct_for_load<CodeTalkerCE>(c);
+  CodeTalkerCE m = building_from(cfg.source(), [&] { return paths.stage2.empty() ? CodeTalkerCE(c) : construct_for_load<CodeTalkerCE>(c); });
   load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
   return m;
 }

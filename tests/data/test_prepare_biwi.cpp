@@ -356,3 +356,34 @@ TEST(PrepareBiwi, BadInputIsReportedPerFile) {
   // Dataset-level: no faces/ folder.
   EXPECT_THROW(data::prepare_biwi(out, out, quiet()), ct::FormatError);
 }
+
+// Archives are read with libarchive's built-in gzip/bzip2/xz only, and each member's
+// stated size is checked against the template before anything is inflated.
+TEST(PrepareBiwi, ArchivesAreSizeCheckedAndLimitedToBuiltInFilters) {
+  const Raw raw = make_raw("prepare_biwi_archives");
+  const std::string f = raw.dir + "/faces", stage = raw.dir + "/stage/more";
+  mkdir_p(stage);
+  write_vl(stage + "/frame_1.vl", frame_xyz(0));
+  write_vl(stage + "/frame_2.vl", frame_xyz(1), 8);
+  auto big = frame_xyz(2);
+  big.resize(big.size() + 3 * 1000, 0.5f);  // a member of 1006 vertices for a 6-vertex template
+  write_vl(stage + "/frame_3.vl", big);
+  const std::string tar = "cd '" + stage + "' && tar c";
+  // e07: xz and e08: bzip2 (both fine); e09: a member of the wrong size; e10: zstd (not enabled).
+  EXPECT_EQ(0, ct::test::run_command(tar + "Jf '" + f + "/F1/e07.tar.xz' frame_1.vl frame_2.vl"));
+  EXPECT_EQ(0, ct::test::run_command(tar + "jf '" + f + "/F1/e08.tar.bz2' frame_1.vl frame_2.vl"));
+  EXPECT_EQ(0, ct::test::run_command(tar + "zf '" + f + "/F1/e09.tgz' frame_1.vl frame_3.vl"));
+  EXPECT_EQ(0, ct::test::run_command(tar + "f - frame_1.vl frame_2.vl | zstd -q -o '" + f + "/F1/e10.tgz'"));
+  const std::string out = ct::test::temp_dir("prepare_biwi_archives_out");
+  const PrepareReport r = data::prepare_biwi(raw.dir, out, quiet());
+  const std::string s = r.summary();
+  EXPECT_TRUE(exists(out + "/vertices_npy/F1_e07.npy")) << s;
+  EXPECT_TRUE(exists(out + "/vertices_npy/F1_e08.npy")) << s;
+  EXPECT_EQ(io::read_npy(out + "/vertices_npy/F1_e08.npy").shape, (std::vector<int64_t>{2, 18}));
+  EXPECT_NE(s.find("e09.tgz:frame_3.vl: member of 12076 bytes is not a frame of the template's 6 vertices (76 or 80 bytes)"),
+            std::string::npos) << s;
+  EXPECT_NE(s.find("e10.tgz: "), std::string::npos) << s;
+  EXPECT_FALSE(exists(out + "/vertices_npy/F1_e09.npy"));
+  EXPECT_FALSE(exists(out + "/vertices_npy/F1_e10.npy"));
+  EXPECT_EQ(r.errors(), 2) << s;
+}
