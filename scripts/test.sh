@@ -5,4 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
 BUILD_DIR=${BUILD_DIR:-build}
+# One BLAS thread per test process: ctest runs one process per core, and a BLAS pool per
+# process as large as the machine would oversubscribe it (cores x cores threads spinning).
+export CODETALKER_THREADS=${CODETALKER_THREADS:-1}
 ctest --test-dir "$BUILD_DIR" --output-on-failure -j"$(nproc)" "$@"

@@ -69,7 +69,7 @@ if(CODETALKER_WITH_TORCH)
 
   file(GLOB TEST_MODEL_SOURCES CONFIGURE_DEPENDS models/*.cpp train/*.cpp cli/*.cpp)
   if(TEST_MODEL_SOURCES)
-    add_executable(test_models ${TEST_MODEL_SOURCES})
+    add_executable(test_models ${TEST_MODEL_SOURCES} support/runtime_threads.cpp)
     target_compile_options(test_models PRIVATE ${CODETALKER_WARNINGS})
     target_link_libraries(test_models PRIVATE codetalker codetalker_test_support GTest::gtest_main)
     target_include_directories(test_models PRIVATE ${PROJECT_SOURCE_DIR}/src)  # internal kernels (half_gemv)

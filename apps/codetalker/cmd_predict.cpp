@@ -109,7 +109,7 @@ Command predict_command() {
               Animator anim(ao);
               const auto t_predict = std::chrono::steady_clock::now();
               Progress progress("predict", 0, "frames", g.quiet);
-              auto tmpl = a->face.load();
+              auto tmpl = a->face.load(anim.vertex_dim() / 3);
               Animation res = anim.animate_file(a->wav, tmpl, {a->condition, a->condition2, a->style_weight},
                                                 [&](int64_t done, int64_t total) {
                                                   progress.set_total(total);

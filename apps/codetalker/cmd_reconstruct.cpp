@@ -27,10 +27,16 @@ Command reconstruct_command() {
             return [a]() {
               io::Config cfg = io::Config::load(a->config);
               register_extra_keys(cfg);
-              VQAutoEncoder m = load_vq_autoencoder(vq_config_from(cfg), a->checkpoint);
-              auto tmpl = torch::tensor(a->face.load());
-              auto verts = to_tensor(io::read_npy(a->vertices).astype(io::DType::F32));
-              verts = verts.reshape({verts.size(0), -1});
+              const VQConfig vc = vq_config_from(cfg);
+              VQAutoEncoder m = load_vq_autoencoder(vc, a->checkpoint);
+              auto tmpl = torch::tensor(a->face.load(vc.in_dim / 3));
+              const io::Array frames = io::read_npy(a->vertices);
+              if (frames.ndim() < 2 || frames.shape[0] == 0 || frames.numel() != frames.shape[0] * vc.in_dim)
+                throw FormatError(a->vertices, "shape " + frames.shape_str() + " is not (T, " + std::to_string(vc.in_dim) +
+                                                   ") or (T, " + std::to_string(vc.in_dim / 3) +
+                                                   ", 3): the model's faces have " + std::to_string(vc.in_dim / 3) +
+                                                   " vertices");
+              auto verts = to_tensor(frames.astype(io::DType::F32)).reshape({frames.shape[0], vc.in_dim});
               torch::Tensor codes;
               auto recon = reconstruct_sequence(m, verts, tmpl, a->codes.empty() ? nullptr : &codes);
               io::write_npy(a->out, from_tensor(recon));

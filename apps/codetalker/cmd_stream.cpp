@@ -84,7 +84,7 @@ Command stream_command() {
               ao.mode = EngineMode::Cached;  // prepares the half-precision weights the stream reads
               const Animator model(ao);
               a->opts.mode = parse_engine_mode(a->mode);
-              const auto tmpl = a->face.load();
+              const auto tmpl = a->face.load(model.vertex_dim() / 3);
               Stream st = model.stream(tmpl.data(), tmpl.size(), {a->condition}, a->opts);
               if (!g.quiet)
                 std::fprintf(stderr, "stream: %.0f fps, algorithmic latency %.0f ms (chunk %.2f s, look-ahead %.2f s)\n",

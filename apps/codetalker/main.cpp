@@ -25,7 +25,8 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help/--version exit 0; every bad command line exits 1, like every other bad input.
+    return app.exit(e) == 0 ? 0 : 1;
   }
   try {
     codetalker::configure_runtime(globals.threads);

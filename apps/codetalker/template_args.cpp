@@ -21,6 +21,15 @@ std::vector<float> TemplateArgs::load() const {
   return load_face(templates, subject).vertices;
 }
 
+std::vector<float> TemplateArgs::load(int64_t vertices) const {
+  std::vector<float> v = load();
+  if (int64_t(v.size()) != 3 * vertices)
+    throw FormatError(file.empty() ? templates + " (subject " + subject + ")" : file,
+                      "the face has " + std::to_string(v.size() / 3) + " vertices, the model expects " +
+                          std::to_string(vertices));
+  return v;
+}
+
 std::vector<int32_t> TemplateArgs::faces() const {
   if (file.empty() || std::filesystem::path(file).extension() == ".npy") return {};
   return load_face(file).faces;

@@ -4,6 +4,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -15,6 +16,8 @@ struct TemplateArgs {
   bool given() const { return !file.empty() || !templates.empty(); }
   // V*3 coordinates; throws naming the missing flag or subject.
   std::vector<float> load() const;
+  // load(), refused naming the file when it is not a face of `vertices` vertices.
+  std::vector<float> load(int64_t vertices) const;
   // Triangles of --template when it is a mesh (empty otherwise).
   std::vector<int32_t> faces() const;
 };

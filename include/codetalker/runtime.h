@@ -18,9 +18,15 @@ struct RuntimeInfo {
 // Threads policy (measured on 2 cores, see docs/PERFORMANCE.md): LibTorch keeps
 // one intra-op thread and the pthread OpenBLAS its own pool of one thread per
 // core, so matrix products use every core without the two pools fighting.
-// `threads` > 0 sets the BLAS pool size explicitly. Also keeps freed memory in the
-// malloc heap (large tensors are otherwise page-faulted in anew on every pass).
+// `threads` > 0 (or else $CODETALKER_THREADS, see requested_threads) sets the BLAS pool size
+// explicitly. Also keeps freed memory in the malloc heap (large tensors are otherwise
+// page-faulted in anew on every pass).
 void configure_runtime(int threads = 0);
+
+// The BLAS pool size asked for: `threads` when > 0, else $CODETALKER_THREADS (a positive
+// integer, e.g. 1 per process when several run side by side, as scripts/test.sh does),
+// else 0 = the BLAS library's own default. A malformed variable is an Error naming it.
+int requested_threads(int threads);
 
 RuntimeInfo runtime_info();
 std::string format_runtime_info(const RuntimeInfo& info);

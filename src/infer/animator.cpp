@@ -43,12 +43,32 @@ struct Animator::Impl {
       throw Error("template has " + std::to_string(n) + " values (" + std::to_string(n / 3) +
                   " vertices), the model expects " + std::to_string(config.vertice_dim / 3) + " vertices");
   }
+  int64_t min_samples() const {
+    // frames_for_samples is monotone: the smallest count with one frame, by bisection.
+    int64_t lo = 1, hi = 16000;
+    while (stage2_frames_for_samples(config, hi) <= 0) hi *= 2;
+    while (lo < hi) {
+      const int64_t mid = lo + (hi - lo) / 2;
+      if (stage2_frames_for_samples(config, mid) > 0) hi = mid;
+      else lo = mid + 1;
+    }
+    return lo;
+  }
+  // `source`: the file the speech came from ("" for samples handed in).
+  void check_speech(size_t n, const std::string& source) const {
+    if (stage2_frames_for_samples(config, static_cast<int64_t>(n)) > 0) return;
+    const std::string what = "audio too short: " + std::to_string(n) +
+                             " samples at 16 kHz give no animation frame (at least " + std::to_string(min_samples()) +
+                             " needed)";
+    if (source.empty()) throw Error(what);  // samples handed in: a bad argument, not a bad file
+    throw FormatError(source, what);
+  }
 };
 
 Animator::Animator(const AnimatorOptions& o) {
   auto impl = std::make_shared<Impl>();
   if (o.threads < 0) throw Error("threads must be 0 (keep the process setting) or positive");
-  if (o.threads > 0) configure_runtime(o.threads);
+  if (requested_threads(o.threads) > 0) configure_runtime(o.threads);  // else the process keeps its setting
   impl->cfg = io::Config::load(o.config);
   register_extra_keys(impl->cfg);
   impl->cfg.merge_overrides(o.overrides);
@@ -104,25 +124,13 @@ double Animator::fps() const { return impl_->traits->fps; }
 const std::string& Animator::dataset() const { return impl_->dataset; }
 EngineMode Animator::mode() const { return impl_->engine.mode; }
 
-int64_t Animator::min_samples() const {
-  // frames_for_samples is monotone: the smallest count with one frame, by bisection.
-  int64_t lo = 1, hi = 16000;
-  while (stage2_frames_for_samples(impl_->config, hi) <= 0) hi *= 2;
-  while (lo < hi) {
-    const int64_t mid = lo + (hi - lo) / 2;
-    if (stage2_frames_for_samples(impl_->config, mid) > 0) hi = mid;
-    else lo = mid + 1;
-  }
-  return lo;
-}
+int64_t Animator::min_samples() const { return impl_->min_samples(); }
 
 Animation Animator::animate(const float* speech, size_t n, const float* tmpl, size_t tmpl_n, const StyleChoice& s,
                             const ProgressFn& progress) const {
   const Impl& m = *impl_;
   m.check_template(tmpl_n);
-  if (stage2_frames_for_samples(m.config, static_cast<int64_t>(n)) <= 0)
-    throw Error("audio too short: " + std::to_string(n) + " samples at 16 kHz give no animation frame (at least " +
-                std::to_string(min_samples()) + " needed)");
+  m.check_speech(n, "");
   const Style style = m.style_of(s);
   std::function<void(int64_t, int64_t)> on_frame;
   if (progress)
@@ -155,7 +163,9 @@ Animation Animator::animate(const std::vector<float>& speech, const std::vector<
 Animation Animator::animate_file(const std::string& path, const std::vector<float>& tmpl, const StyleChoice& s,
                                  const ProgressFn& progress) const {
   impl_->check_template(tmpl.size());  // before decoding a long file
-  return animate(load_audio(path), tmpl, s, progress);
+  const std::vector<float> speech = load_audio(path);
+  impl_->check_speech(speech.size(), path);
+  return animate(speech, tmpl, s, progress);
 }
 
 // ---------------------------------------------------------------- Stream

@@ -229,7 +229,10 @@ Checkpoint open_checkpoint(std::shared_ptr<const uint8_t> data, uint64_t size, c
 // A bound on the nodes a walk of the unpickled tree visits: the tree may share sub-trees
 // (a DAG), so a walk can be exponentially longer than the pickle; past the bound it is an error.
 struct WalkBudget {
-  static constexpr uint64_t kNodes = uint64_t(1) << 20, kKeyBytes = uint64_t(1) << 28;
+  // Every name built while walking is charged (not only the tensors' own): a deep chain
+  // of shared sub-trees otherwise builds long prefixes at every node within the node budget.
+  // Released checkpoints hold ~500 names of ~60 bytes.
+  static constexpr uint64_t kNodes = uint64_t(1) << 17, kKeyBytes = uint64_t(1) << 24;
   const std::string& name;
   uint64_t nodes = 0, key_bytes = 0;
   void visit() {
@@ -239,19 +242,23 @@ struct WalkBudget {
   }
   void key(const std::string& k) {
     if ((key_bytes += k.size()) > kKeyBytes)
-      throw FormatError(name, "checkpoint tensor names exceed " + std::to_string(kKeyBytes >> 20) + " MiB");
+      throw FormatError(name, "checkpoint names exceed " + std::to_string(kKeyBytes >> 20) +
+                                  " MiB while walking it (deeply nested or shared sub-trees)");
   }
 };
 
 void flatten(const pk::Value& v, const std::string& prefix, TensorMap& out, bool strip, int depth, WalkBudget& w) {
   if (depth > 300) return;
   w.visit();
-  auto join = [&](const std::string& k) { return prefix.empty() ? k : prefix + "." + k; };
+  auto join = [&](const std::string& k) {
+    std::string joined = prefix.empty() ? k : prefix + "." + k;
+    w.key(joined);
+    return joined;
+  };
   if (v.kind == pk::Kind::Array) {
     if (v.text == kStorageTag) return;
     std::string k = prefix;
     if (strip && k.compare(0, 7, "module.") == 0) k = k.substr(7);
-    w.key(k);
     out.emplace_back(std::move(k), v.array);
   } else if (v.kind == pk::Kind::Dict) {
     for (const auto& e : v.entries) {

@@ -1,10 +1,14 @@
 #include "codetalker/runtime.h"
 
+#include "codetalker/io/error.h"
+
 #include <dlfcn.h>
 #include <malloc.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <climits>
+#include <cstdlib>
 
 #include <ATen/Parallel.h>
 #include <ATen/Version.h>
@@ -42,7 +46,20 @@ std::string loaded_library(const std::string& needle) {
 
 }  // namespace
 
+int requested_threads(int threads) {
+  if (threads > 0) return threads;
+  const char* env = std::getenv("CODETALKER_THREADS");
+  if (!env || !*env) return 0;
+  char* end = nullptr;
+  errno = 0;
+  const long n = std::strtol(env, &end, 10);
+  if (*end != '\0' || errno != 0 || n < 1 || n > 1024)
+    throw Error(std::string("CODETALKER_THREADS='") + env + "': expected a thread count from 1 to 1024");
+  return static_cast<int>(n);
+}
+
 void configure_runtime(int threads) {
+  threads = requested_threads(threads);
   at::set_num_threads(1);
   // glibc serves large blocks with fresh mmap'd pages and returns them on free, so every
   // forward pass page-faults its activations in again (measured: wav2vec2 over a 60 s clip

@@ -49,10 +49,8 @@ void run_stage2_training(const io::Config& cfg, const RunOptions& opts, const da
   if (ds.vertex_dim() != vertice_dim)
     throw FormatError(cfg.source(), "vertice_dim is " + std::to_string(vertice_dim) +
                                         " but the dataset templates have " + std::to_string(ds.vertex_dim()));
-  std::vector<torch::Tensor> trainable;
-  for (auto& p : model.parameters())
-    if (p.requires_grad()) trainable.push_back(p);
-  torch::optim::Adam optimizer(trainable, torch::optim::AdamOptions(cfg.get_double("base_lr")));
+  auto optimizer_owner = make_stage2_optimizer(cfg, model);
+  torch::optim::Optimizer& optimizer = *optimizer_owner;
 
   TrainLoop loop(cfg, opts.quiet);
   LoadOptions frozen;
@@ -112,6 +110,13 @@ int64_t run_stage2_test(const io::Config& cfg, const RunOptions& opts, const dat
 }
 
 }  // namespace
+
+std::unique_ptr<torch::optim::Optimizer> make_stage2_optimizer(const io::Config& cfg, torch::nn::Module& model) {
+  std::vector<torch::Tensor> trainable;
+  for (auto& p : model.parameters())
+    if (p.requires_grad()) trainable.push_back(p);
+  return std::make_unique<torch::optim::Adam>(trainable, torch::optim::AdamOptions(cfg.get_double("base_lr")));
+}
 
 void train_stage2(const io::Config& cfg, const RunOptions& opts) {
   const StageIIDecoder decoder = stage2_decoder(cfg);  // an unknown decoder fails before anything runs

@@ -4,6 +4,7 @@
 
 #include <torch/torch.h>
 
+#include <map>
 #include <string>
 
 #include "codetalker/io/npy.h"
@@ -16,6 +17,32 @@ namespace codetalker::test {
 
 inline torch::Tensor npy(const std::string& path) { return to_tensor(io::read_npy(path)); }
 inline double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
+// After one optimiser step from a fresh state Adam/AdamW moves each weight by about
+// lr·g/(|g|+eps): where the gradient is decisive (|g| > 1e-4·max|g| of its tensor) the
+// original's post-step weight is matched closely, so a wrong sign, a missed update or a wrong
+// learning rate shows (each is off by ≥ 0.1·lr there; measured agreement: ≤ 4e-4·lr, the
+// weights' float resolution). `params`: ours after the step.
+// Returns how many weights were checked.
+inline int64_t expect_post_step_weights(const std::map<std::string, torch::Tensor>& params,
+                                        const NamedArrays& gold_after, const NamedArrays& gold_grads, double lr) {
+  std::map<std::string, torch::Tensor> grads;
+  for (const auto& kv : gold_grads) grads[kv.first] = to_tensor(kv.second);
+  int64_t checked = 0;
+  for (const auto& kv : gold_after) {
+    auto p = params.find(kv.first);
+    auto g = grads.find(kv.first);
+    if (p == params.end() || g == grads.end()) continue;  // buffers, frozen weights
+    const double gmax = max_abs(g->second);
+    if (gmax == 0) continue;
+    const auto decisive = g->second.abs() > 1e-4 * gmax;
+    const auto diff = (p->second.detach() - to_tensor(kv.second)).abs().masked_select(decisive);
+    if (diff.numel() == 0) continue;
+    EXPECT_LE(diff.max().item<double>(), 0.005 * lr) << kv.first << " (" << diff.numel() << " decisive weights)";
+    checked += diff.numel();
+  }
+  return checked;
+}
+
 // A stage-II golden case: config, checkpoint paths, manifest and the clip's inputs.
 // Derived fixtures call Stage2Golden::SetUp() and return when IsSkipped().
 class Stage2Golden : public ::testing::TestWithParam<GoldenCase> {

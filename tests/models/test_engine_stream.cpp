@@ -24,6 +24,9 @@ struct StreamCase {
   const char* stage2;
 };
 
+// How gtest prints a case (instead of its bytes).
+void PrintTo(const StreamCase& c, std::ostream* os) { *os << c.dataset; }
+
 class EngineStream : public ::testing::TestWithParam<StreamCase> {
  protected:
   void SetUp() override {

@@ -10,28 +10,17 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/train/stage1.h"
+#include "golden_cases.h"
 #include "test_support.h"
 
 using namespace codetalker;
 
 namespace {
 
-struct Case {
-  const char* golden;  // golden folder (relative to shared/golden)
-  const char* ckpt;    // checkpoint folder
-  const char* dataset;
-  const char* stage1;  // checkpoint file in the folder
-};
-
-const Case kCases[] = {
-    {"golden-tiny-100/vocaset", "ckpt-tiny-100", "vocaset", "vocaset/vocaset_stage1.pth.tar"},
-    {"golden-tiny-100/BIWI", "ckpt-tiny-100", "BIWI", "BIWI/biwi_stage1.pth.tar"},
-    {"golden-tiny-real/vocaset", "ckpt-tiny-real", "vocaset", "vocaset/vocaset_stage1.pth.tar"},
-};
-
-torch::Tensor npy(const std::string& path) { return to_tensor(io::read_npy(path)); }
-
-double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
+using Case = test::GoldenCase;
+const auto& kCases = test::kGoldenCases;
+using test::max_abs;
+using test::npy;
 
 class Stage1Parity : public ::testing::TestWithParam<Case> {
  protected:
@@ -100,18 +89,11 @@ TEST_P(Stage1Parity, OneTrainingStepMatchesLossesGradientsAndWeights) {
   }
 
   opt->step();
-  const double lr = cfg_.get_double("base_lr");
-  for (auto& kv : read_state_dict_file(dir_ + "/stage1_train/state_dict.pth.tar")) {
-    if (!params.count(kv.first)) continue;  // buffers
-    EXPECT_LE(max_abs(params[kv.first].detach() - to_tensor(kv.second)), 3 * lr) << kv.first;
-  }
+  const int64_t checked = test::expect_post_step_weights(
+      params, read_state_dict_file(dir_ + "/stage1_train/state_dict.pth.tar"), grads, cfg_.get_double("base_lr"));
+  EXPECT_GT(checked, 1000);
 }
 
-INSTANTIATE_TEST_SUITE_P(Golden, Stage1Parity, ::testing::ValuesIn(kCases), [](const ::testing::TestParamInfo<Case>& p) {
-  std::string n = p.param.golden;
-  for (char& ch : n)
-    if (!isalnum(static_cast<unsigned char>(ch))) ch = '_';
-  return n;
-});
+INSTANTIATE_TEST_SUITE_P(Golden, Stage1Parity, ::testing::ValuesIn(kCases), test::golden_case_name);
 
 }  // namespace

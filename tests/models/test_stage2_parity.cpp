@@ -54,16 +54,13 @@ TEST_P(Stage2Parity, OneTrainingStepMatchesLossesGradientsAndWeights) {
   cfg_.set("dropout", "0");
   CodeTalker m = load_codetalker(cfg_, paths_);
   m->train();
-  std::vector<torch::Tensor> trainable;
-  for (auto& p : m->parameters())
-    if (p.requires_grad()) trainable.push_back(p);
-  torch::optim::Adam opt(trainable, torch::optim::AdamOptions(cfg_.get_double("base_lr")));
+  auto opt = make_stage2_optimizer(cfg_, *m);  // the production optimiser and parameter selection
   auto gold = read_json(dir_ + "/stage2_train/losses.json");
   StageIILosses l;
   auto loss = m->loss(audio_, template_, npy(dir_ + "/input/s2_vertices.npy").unsqueeze(0),
                       condition_index(cfg_, manifest_["condition"].get<std::string>()), gold["motion_weight"].get<double>(),
                       gold["reg_weight"].get<double>(), &l);
-  opt.zero_grad();
+  opt->zero_grad();
   loss.backward();
   EXPECT_EQ(l.frames_used, gold["frames_used"].get<int64_t>());
   for (const char* k : {"loss", "loss_motion", "loss_reg"}) {
@@ -86,15 +83,10 @@ TEST_P(Stage2Parity, OneTrainingStepMatchesLossesGradientsAndWeights) {
     EXPECT_TRUE(std::any_of(grads.begin(), grads.end(), [&](auto& g) { return g.first == kv.first; }))
         << "unexpected gradient for " << kv.first;
   }
-  opt.step();
-  const double lr = cfg_.get_double("base_lr");
-  int checked = 0;
-  for (auto& kv : read_state_dict_file(dir_ + "/stage2_train/state_dict.pth.tar")) {
-    if (!params.count(kv.first) || !params[kv.first].requires_grad()) continue;
-    EXPECT_LE(max_abs(params[kv.first].detach() - to_tensor(kv.second)), 3 * lr) << kv.first;
-    ++checked;
-  }
-  EXPECT_GT(checked, 10);
+  opt->step();
+  const int64_t checked = test::expect_post_step_weights(
+      params, read_state_dict_file(dir_ + "/stage2_train/state_dict.pth.tar"), grads, cfg_.get_double("base_lr"));
+  EXPECT_GT(checked, 1000);
 }
 
 INSTANTIATE_TEST_SUITE_P(Golden, Stage2Parity, ::testing::ValuesIn(kCases),

@@ -5,26 +5,18 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/models/wav2vec2.h"
+#include "golden_cases.h"
 #include "test_support.h"
 
 using namespace codetalker;
 
 namespace {
 
-torch::Tensor npy(const std::string& path) { return to_tensor(io::read_npy(path)); }
-double max_abs(const torch::Tensor& t) { return t.abs().max().item<double>(); }
+using Case = test::GoldenCase;
+using test::max_abs;
+using test::npy;
 
-struct Case {
-  const char* golden;
-  const char* ckpt;
-  const char* stage2;
-  AudioMode mode;
-};
-const Case kCases[] = {
-    {"golden-tiny-100/vocaset", "ckpt-tiny-100", "vocaset/vocaset_stage2.pth.tar", AudioMode::Vocaset},
-    {"golden-tiny-100/BIWI", "ckpt-tiny-100", "BIWI/biwi_stage2.pth.tar", AudioMode::BIWI},
-    {"golden-tiny-real/vocaset", "ckpt-tiny-real", "vocaset/vocaset_stage2.pth.tar", AudioMode::Vocaset},
-};
+AudioMode audio_mode(const Case& c) { return std::string(c.dataset) == "BIWI" ? AudioMode::BIWI : AudioMode::Vocaset; }
 
 class Wav2Vec2Parity : public ::testing::TestWithParam<Case> {};
 
@@ -37,7 +29,7 @@ TEST_P(Wav2Vec2Parity, IntermediateOutputsMatchTheOriginal) {
   m->eval();
   torch::NoGradGuard ng;
   auto audio = npy(g + "/input/audio_input.npy").reshape({1, -1});
-  Wav2Vec2Outputs out = m->forward(audio, c.mode);
+  Wav2Vec2Outputs out = m->forward(audio, audio_mode(c));
   const std::string p = g + "/stage2_predict/";
   struct {
     const char* file;
@@ -53,13 +45,7 @@ TEST_P(Wav2Vec2Parity, IntermediateOutputsMatchTheOriginal) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Golden, Wav2Vec2Parity, ::testing::ValuesIn(kCases),
-                         [](const ::testing::TestParamInfo<Case>& p) {
-                           std::string n = p.param.golden;
-                           for (char& ch : n)
-                             if (!isalnum(static_cast<unsigned char>(ch))) ch = '_';
-                           return n;
-                         });
+INSTANTIATE_TEST_SUITE_P(Golden, Wav2Vec2Parity, ::testing::ValuesIn(test::kGoldenCases), test::golden_case_name);
 
 TEST(Wav2Vec2, InterpolatedLengthIsEvaluatedInDoublePrecision) {
   EXPECT_EQ(frames_30fps(205), 122);  // not 205*3//5 = 123

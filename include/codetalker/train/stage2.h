@@ -2,6 +2,7 @@
 // (the released main/train_pred.py and test_pred.py recipe, SPEC §4).
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "codetalker/io/config.h"
@@ -11,6 +12,10 @@
 #include "codetalker/train/stage1.h"
 
 namespace codetalker {
+
+// Stage II's optimiser, as the released train_pred.py: Adam(base_lr) on the parameters that
+// train (requires_grad: the frozen stage I and the wav2vec2 feature extractor are not).
+std::unique_ptr<torch::optim::Optimizer> make_stage2_optimizer(const io::Config& cfg, torch::nn::Module& model);
 
 // `codetalker train` for stage II (either decoder; the log has CE and accuracy for ce).
 void train_stage2(const io::Config& cfg, const RunOptions& opts);
