@@ -1,9 +1,12 @@
 // The training state as one consistent unit (train_state.h): a run SIGKILLed at random
-// moments and resumed each time ends with the weights of an uninterrupted run, and no file
-// under a final name is ever incomplete; the resume reader refuses mismatched or foreign
+// moments (every third one as a save begins) and resumed each time ends with the weights
+// of an uninterrupted run, and no file under a final name is ever incomplete; the resume
+// reader refuses mismatched or foreign
 // state with an error naming the file.
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/inotify.h>
 #include <sys/wait.h>
 #include <torch/torch.h>
 #include <unistd.h>
@@ -87,6 +90,31 @@ bool expect_complete(const std::string& model, int kill) {
   return in_save;
 }
 
+// SIGKILLs `pid` the moment a temporary file is created in one of `dirs` (a save has begun:
+// the kill lands while it is written or fsynced), or after `timeout_s`. Returns whether a
+// save start triggered it.
+bool kill_when_a_save_starts(pid_t pid, const std::vector<std::string>& dirs, double timeout_s) {
+  const int fd = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
+  for (const auto& d : dirs)
+    if (fd >= 0 && fs::is_directory(d)) inotify_add_watch(fd, d.c_str(), IN_CREATE);
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  bool started = false;
+  alignas(inotify_event) char buf[4096];
+  while (fd >= 0 && !started && std::chrono::steady_clock::now() < end) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 5) <= 0) continue;
+    const ssize_t n = ::read(fd, buf, sizeof buf);
+    for (ssize_t off = 0; off < n;) {
+      const auto* ev = reinterpret_cast<const inotify_event*>(buf + off);
+      if (ev->len && is_temporary(ev->name)) started = true;
+      off += ssize_t(sizeof(inotify_event) + ev->len);
+    }
+  }
+  ::kill(pid, SIGKILL);
+  if (fd >= 0) ::close(fd);
+  return started;
+}
+
 std::map<std::string, torch::Tensor> weights(const std::string& ckpt) {
   std::map<std::string, torch::Tensor> w;
   for (auto& kv : read_state_dict_file(ckpt)) w[kv.first] = to_tensor(kv.second);
@@ -105,14 +133,19 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
 
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> when(0.05, 1.0);
-  int kills = 0, launches = 0, in_save = 0;
+  int kills = 0, launches = 0, in_save = 0, aimed = 0;
   for (; launches < 40; ++launches) {
     const bool resumable = fs::exists(run + "/model/train_state.json");
     const pid_t pid = spawn(train_args(root, run, resumable ? run + "/model/model.pth.tar" : ""));
     if (kills < 10) {
-      // A random moment in the run (the process start included, so saves and steps both get hit).
-      std::this_thread::sleep_for(std::chrono::duration<double>(when(rng) * full_s * 0.5));
-      ::kill(pid, SIGKILL);
+      if (resumable && kills % 3 == 2) {
+        // Every third kill aimed at a save: the moment it creates its first temporary.
+        aimed += kill_when_a_save_starts(pid, {run + "/model", run + "/model/state"}, full_s) ? 1 : 0;
+      } else {
+        // A random moment in the run (the process start included, so saves and steps both get hit).
+        std::this_thread::sleep_for(std::chrono::duration<double>(when(rng) * full_s * 0.5));
+        ::kill(pid, SIGKILL);
+      }
       const int rc = wait_exit(pid);
       if (rc == -SIGKILL) {
         ++kills;
@@ -126,7 +159,9 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
     break;
   }
   EXPECT_GE(kills, 8) << "too few kills landed to test anything";
-  std::printf("%d kills, %d of them inside a save (a temporary left behind)\n", kills, in_save);
+  std::printf("%d kills, %d aimed at a save's start, %d of them inside a save (a temporary left behind)\n", kills,
+              aimed, in_save);
+  EXPECT_GE(in_save, 1) << "no kill landed inside a save";
   auto a = weights(ref + "/model/model.pth.tar"), b = weights(run + "/model/model.pth.tar");
   ASSERT_EQ(a.size(), b.size());
   for (auto& kv : a) {
