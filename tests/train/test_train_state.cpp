@@ -1,8 +1,7 @@
 // The training state as one consistent unit (train_state.h): a run SIGKILLed at random
 // moments (every third one as a save begins) and resumed each time ends with the weights
 // of an uninterrupted run, and no file under a final name is ever incomplete; the resume
-// reader refuses mismatched or foreign
-// state with an error naming the file.
+// reader refuses mismatched or foreign state with an error naming the file.
 #include <gtest/gtest.h>
 #include <poll.h>
 #include <signal.h>
