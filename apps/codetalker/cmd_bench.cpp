@@ -79,10 +79,36 @@ Command bench_command() {
             sub.add_option("--save-random", *save_dir,
                            "Instead: only save the random full-size models of --configs as released-layout checkpoints "
                            "(+ a template) in this folder, for `codetalker predict`");
+            auto sb = std::make_shared<infer::StreamBenchOptions>();
+            auto stream = std::make_shared<bool>(false);
+            auto stream_mode = std::make_shared<std::string>("cached");
+            sub.add_flag("--stream", *stream,
+                         "Instead: a stream fed each clip (default 12,60 s) in chunks; per-frame compute, RTF and the "
+                         "lag of a live stream fed in real time (simulated from the measured pushes)");
+            sub.add_option("--stream-chunk", sb->stream.chunk_s, "--stream: audio per push (s)")->capture_default_str();
+            sub.add_option("--stream-lookahead", sb->stream.lookahead_s, "--stream: future audio the encoder sees (s)")
+                ->capture_default_str();
+            sub.add_option("--stream-context", sb->stream.context_s, "--stream: past audio the encoder sees (s)")
+                ->capture_default_str();
+            sub.add_option("--stream-mode", *stream_mode, "--stream: engine inside the loop")
+                ->check(CLI::IsMember({"window", "cached"}))
+                ->capture_default_str();
             auto serve_bench = std::make_shared<ServeBenchArgs>();
             serve_bench->add_to(sub);
-            return [o, clips, modes, dev, json, components, wp, whole, save_dir, serve_bench, &sub, &g]() {
+            return [o, clips, modes, dev, json, components, wp, whole, save_dir, serve_bench, sb, stream, stream_mode,
+                    &sub, &g]() {
               if (serve_bench->enabled) return serve_bench->run(g.quiet);
+              if (*stream) {
+                sb->configs = o->configs;
+                if (sub.count("--clips")) sb->clips = parse_list<double>(*clips, "--clips");
+                sb->stream.window = o->window;
+                sb->stream.mode = infer::parse_mode(*stream_mode);
+                sb->quiet = g.quiet;
+                sb->seed = o->seed;
+                std::cout << format_runtime_info(runtime_info());
+                infer::run_stream_bench(*sb, std::cout);
+                return 0;
+              }
               if (!save_dir->empty()) {
                 for (const auto& c : o->configs) {
                   auto f = infer::save_random_model(c, *save_dir, o->seed, g.quiet);

@@ -498,4 +498,86 @@ std::string whole_process_json(const std::vector<WholeProcessRow>& rows) {
   return nlohmann::json{{"whole_process", a}}.dump(1) + "\n";
 }
 
+LagSummary realtime_lag(const std::vector<double>& arrival_s, const std::vector<double>& compute_s,
+                        const std::vector<int64_t>& frames, double fps) {
+  if (arrival_s.size() != compute_s.size() || frames.size() != compute_s.size())
+    throw Error("realtime_lag: one arrival, compute time and frame count per push");
+  LagSummary s;
+  double done = 0;  // when the previous push finished
+  int64_t f = 0;
+  for (size_t i = 0; i < arrival_s.size(); ++i) {
+    done = std::max(done, arrival_s[i]) + compute_s[i];
+    for (int64_t k = 0; k < frames[i]; ++k, ++f) {
+      const double lag = done - static_cast<double>(f) / fps;
+      if (f == 0) s.first = lag;
+      s.last = lag;
+      s.max = std::max(s.max, lag);
+    }
+  }
+  return s;
+}
+
+std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::ostream& out) {
+  if (o.configs.empty()) throw Error("bench --stream: no config");
+  torch::NoGradGuard ng;
+  std::vector<StreamBenchRow> rows;
+  out << "config   mode    audio  frames  latency  ms/frame    RTF  lag first   last    max  growth\n"
+         "                    s             ms                          s      s      s       s\n";
+  for (const auto& path : o.configs) {
+    CodeTalker model = random_model(path, o.seed);
+    StreamOptions so = o.stream;
+    so.weights = EngineWeights::prepare(model);  // once, as a loaded Animator holds them
+    std::mt19937 rng(static_cast<uint32_t>(o.seed));
+    std::normal_distribution<float> noise(0.f, 0.05f);
+    std::vector<float> tmpl(static_cast<size_t>(model->config().vertice_dim));
+    for (float& v : tmpl) v = noise(rng);
+    const Style style{0, std::nullopt, 1.0};
+    {  // warm-up (first-touch of the weights, allocator growth): a 1 s stream, not timed
+      std::vector<float> second(16000);
+      for (float& v : second) v = noise(rng);
+      Streamer warm(model, tmpl, style, so);
+      warm.push(second.data(), second.size());
+    }
+    for (double secs : o.clips) {
+      std::vector<float> audio(static_cast<size_t>(secs * 16000));
+      for (size_t i = 0; i < audio.size(); ++i)  // speech-like: a voiced tone with a syllable envelope, plus noise
+        audio[i] = 0.3f * std::sin(0.06f * float(i)) * std::abs(std::sin(float(i) * 3.1416f * 4.f / 16000.f)) + noise(rng);
+      Streamer st(model, tmpl, style, so);
+      const size_t chunk = std::max<size_t>(1, static_cast<size_t>(std::lround(so.chunk_s * 16000)));
+      std::vector<double> arrival, compute;
+      std::vector<int64_t> frames;
+      Progress progress("stream " + label(path), static_cast<int64_t>((audio.size() + chunk - 1) / chunk), "chunks",
+                        o.quiet);
+      for (size_t at = 0; at < audio.size(); at += chunk) {
+        const size_t n = std::min(chunk, audio.size() - at);
+        const double t0 = now_s();
+        const auto got = st.push(audio.data() + at, n);
+        compute.push_back(now_s() - t0);
+        arrival.push_back(static_cast<double>(at + n) / 16000.0);
+        frames.push_back(static_cast<int64_t>(got.size()) / st.vertex_dim());
+        progress.step();
+      }
+      progress.finish();
+      StreamBenchRow r;
+      r.config = label(path);
+      r.mode = mode_name(so.mode);
+      r.audio_s = secs;
+      for (int64_t k : frames) r.frames += k;
+      r.latency_s = st.latency_s();
+      double total = 0;
+      for (double c : compute) total += c;
+      r.compute_per_frame_ms = r.frames ? 1000.0 * total / static_cast<double>(r.frames) : 0;
+      r.rtf = total / secs;
+      r.lag = realtime_lag(arrival, compute, frames, st.fps());
+      char line[256];
+      std::snprintf(line, sizeof line, "%-8s %-6s %6.1f %7lld %8.0f %9.1f %6.2f %9.2f %6.2f %6.2f %7.2f\n",
+                    r.config.c_str(), r.mode.c_str(), r.audio_s, static_cast<long long>(r.frames), 1000 * r.latency_s,
+                    r.compute_per_frame_ms, r.rtf, r.lag.first, r.lag.last, r.lag.max, r.lag.growth());
+      out << line << std::flush;
+      rows.push_back(r);
+    }
+  }
+  return rows;
+}
+
 }  // namespace codetalker::infer

@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "codetalker/infer/bench.h"
 #include "codetalker/io/config.h"
 #include "codetalker/io/npy.h"
 #include "test_support.h"
@@ -59,4 +60,35 @@ TEST(CliBench, WholeProcessRowsAndSavedCheckpoints) {
   io::Array b = io::read_npy(d + "/again.npy");
   ASSERT_EQ(a.shape, b.shape);
   EXPECT_EQ(std::memcmp(a.bytes(), b.bytes(), a.nbytes()), 0);
+}
+
+// The real-time simulation of `bench --stream`: a push starts when its chunk has arrived and
+// the previous push is done; a frame's lag is when it is out minus its instant in the speech.
+TEST(StreamBench, RealtimeLagQueuesPushesBehindSlowOnes) {
+  // Three 0.1 s chunks at 10 fps, one frame each. Fast pushes: lag = arrival + compute - f/fps.
+  auto fast = infer::realtime_lag({0.1, 0.2, 0.3}, {0.01, 0.01, 0.01}, {1, 1, 1}, 10.0);
+  EXPECT_NEAR(fast.first, 0.11, 1e-12);
+  EXPECT_NEAR(fast.last, 0.11, 1e-12);
+  EXPECT_NEAR(fast.growth(), 0.0, 1e-12);
+  // Pushes slower than the speech: each waits for the previous one, the lag grows by 0.1 s a push.
+  auto slow = infer::realtime_lag({0.1, 0.2, 0.3}, {0.2, 0.2, 0.2}, {1, 1, 1}, 10.0);
+  EXPECT_NEAR(slow.first, 0.3, 1e-12);   // done at 0.3
+  EXPECT_NEAR(slow.last, 0.5, 1e-12);    // done at 0.7, frame instant 0.2
+  EXPECT_NEAR(slow.growth(), 0.2, 1e-12);
+  EXPECT_NEAR(slow.max, 0.5, 1e-12);
+  // A push that emits no frame still takes its time; two frames from one push share its end.
+  auto uneven = infer::realtime_lag({0.1, 0.2}, {0.05, 0.05}, {0, 2}, 10.0);
+  EXPECT_NEAR(uneven.first, 0.25, 1e-12);
+  EXPECT_NEAR(uneven.last, 0.15, 1e-12);
+}
+
+TEST(CliBench, StreamRowsOnTheSynthConfig) {
+  std::string out;
+  ASSERT_EQ(test::run_command(test::cli_path() + " -q bench --stream --configs " + test::source_dir() +
+                                  "/config/synth/stage2.yaml --clips 2",
+                              &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("\nsynth    cached    2.0 "), std::string::npos) << out;
+  EXPECT_NE(out.find("growth"), std::string::npos) << out;
 }

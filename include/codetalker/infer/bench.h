@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "codetalker/infer/engine.h"
+#include "codetalker/infer/stream.h"
 
 namespace codetalker::infer {
 
@@ -103,5 +104,37 @@ struct WholeProcessRow {
 };
 std::vector<WholeProcessRow> run_whole_process_bench(const WholeProcessOptions& opts, std::ostream& out);
 std::string whole_process_json(const std::vector<WholeProcessRow>& rows);
+
+// `bench --stream`: a Streamer on the random full-size model fed a clip in chunks of
+// `stream.chunk_s`. Each push is timed and feeding in real time is simulated: chunk i arrives
+// when its audio has been spoken, a push starts when its chunk is there and the previous
+// push is done. A frame's lag is when it is out minus its instant in the speech (f / fps), so
+// the lags are what a live stream on this machine would see, without speaking the clip.
+// A 1 s stream runs first, untimed (the weights' first touch), so rows are the steady state.
+struct StreamBenchOptions {
+  std::vector<std::string> configs;
+  std::vector<double> clips = {12, 60};
+  StreamOptions stream;
+  bool quiet = false;
+  uint64_t seed = 1;
+};
+struct LagSummary {
+  double first = 0, last = 0, max = 0;  // seconds
+  double growth() const { return last - first; }
+};
+// The simulation: push i's chunk arrives at arrival_s[i], takes compute_s[i] and emits frames[i]
+// frames (in order, at `fps`).
+LagSummary realtime_lag(const std::vector<double>& arrival_s, const std::vector<double>& compute_s,
+                        const std::vector<int64_t>& frames, double fps);
+struct StreamBenchRow {
+  std::string config, mode;
+  double audio_s = 0;
+  int64_t frames = 0;                // emitted by the pushes (finish() excluded)
+  double latency_s = 0;              // algorithmic (Streamer::latency_s)
+  double compute_per_frame_ms = 0;   // the pushes' compute / frames
+  double rtf = 0;                    // the pushes' compute / audio
+  LagSummary lag;
+};
+std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& opts, std::ostream& out);
 
 }  // namespace codetalker::infer
