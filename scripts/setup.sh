@@ -7,6 +7,8 @@ cd "$(dirname "$0")/.."
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libtorch-dev libopenblas-dev          # tensors/autograd; OpenBLAS, not the 30x slower reference BLAS
+  libgloo-dev                           # Gloo's headers, which LibTorch's c10d ProcessGroupGloo.hpp includes
+                                        # (data-parallel training: src/train/distributed.cpp)
   libsndfile1-dev libsoxr-dev           # audio decode + resampling
   libcairo2-dev                         # PNG/SVG plots (eval, lipdist, codebook usage)
   libarchive-dev libavformat-dev libavcodec-dev libswresample-dev libavutil-dev  # BIWI prepare: .tgz frames, FLV audio

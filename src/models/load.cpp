@@ -18,6 +18,8 @@ namespace codetalker {
 void register_extra_keys(io::Config& cfg) {
   // Keys codetalker adds to the released layout (absent from the original YAMLs).
   cfg.declare("max_steps", io::ConfigType::Int, io::ConfigValue::of_int(0));             // stop after N optimizer steps
+  // Micro-batches (samples) accumulated per optimizer step on each rank (sampler.h).
+  cfg.declare("grad_accum", io::ConfigType::Int, io::ConfigValue::of_int(1), "TRAIN");
   cfg.declare("dropout", io::ConfigType::Float, io::ConfigValue::none());                // override every dropout p
   cfg.declare("instance_norm", io::ConfigType::Bool, io::ConfigValue::of_bool(true));    // false: Table 2 "w/o IN"
   // Stage-II decoder: regression (CodeTalker) or ce (Table 3's cross-entropy variant), and its CE weight.

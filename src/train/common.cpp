@@ -7,8 +7,6 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <numeric>
-#include <random>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -17,6 +15,8 @@
 #include "codetalker/io/file.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/progress.h"
+#include "codetalker/train/distributed.h"
+#include "codetalker/train/sampler.h"
 #include "codetalker/train/train_state.h"
 
 namespace fs = std::filesystem;
@@ -43,7 +43,8 @@ std::string opt_string(const io::Config& cfg, const std::string& key) {
 }
 }  // namespace
 
-TrainLoop::TrainLoop(const io::Config& cfg, bool quiet) : cfg_(cfg), quiet_(quiet) {
+TrainLoop::TrainLoop(const io::Config& cfg, bool quiet, std::shared_ptr<Distributed> dist)
+    : cfg_(cfg), quiet_(quiet || (dist && dist->rank() != 0)), dist_(std::move(dist)) {
   save_path_ = opt_string(cfg, "save_path");
   if (save_path_.empty()) throw FormatError(cfg.source(), "training needs save_path (pass: save_path DIR)");
   epochs_ = cfg.get_int("epochs");
@@ -58,7 +59,9 @@ TrainLoop::TrainLoop(const io::Config& cfg, bool quiet) : cfg_(cfg), quiet_(quie
   gamma_ = cfg.get_double("gamma", 1.0);
   base_lr_ = cfg.get_double("base_lr");
   seed_ = static_cast<uint64_t>(cfg.get_int("manual_seed", 131));
-  fs::create_directories(fs::path(save_path_) / "model");
+  grad_accum_ = cfg.get_int("grad_accum", 1);
+  if (grad_accum_ < 1) throw FormatError(cfg.source(), "grad_accum must be at least 1, got " + std::to_string(grad_accum_));
+  if (!dist_ || dist_->rank() == 0) fs::create_directories(fs::path(save_path_) / "model");
 }
 
 std::string TrainLoop::checkpoint_path() const { return (fs::path(save_path_) / "model" / "model.pth.tar").string(); }
@@ -85,6 +88,7 @@ void TrainLoop::resume_if_asked(torch::nn::Module& model, torch::optim::Optimize
 }
 
 void TrainLoop::log(const std::string& kind, int64_t epoch, const StepLog& values) {
+  if (dist_ && dist_->rank() != 0) return;
   nlohmann::json j;
   j["kind"] = kind;
   j["epoch"] = epoch;
@@ -97,39 +101,70 @@ void TrainLoop::log(const std::string& kind, int64_t epoch, const StepLog& value
 
 void TrainLoop::save_all(torch::optim::Optimizer& opt, const std::function<void(const std::string&)>& save,
                          int64_t epochs_done) {
+  if (dist_ && dist_->rank() != 0) return;
   save_train_state((fs::path(save_path_) / "model").string(), opt, {epochs_done, step_}, save);
 }
 
+StepLog TrainLoop::reduced_means(StepLog sums, int64_t* count) {
+  if (dist_) {
+    const std::string key = "\x01count";  // sorts first, clashes with no logged name
+    sums[key] = static_cast<double>(*count);
+    dist_->allreduce_sums(sums);
+    *count = static_cast<int64_t>(sums[key]);
+    sums.erase(key);
+  }
+  for (auto& kv : sums) kv.second /= static_cast<double>(std::max<int64_t>(1, *count));
+  return sums;
+}
+
 void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int64_t n,
-                    const std::function<void(int64_t, StepLog&)>& step, const std::function<void(StepLog&)>& validate,
+                    const std::function<torch::Tensor(int64_t, StepLog&)>& loss_of,
+                    const std::function<void(int64_t, int64_t, ValidationSums&)>& validate,
                     const std::function<void(const std::string&)>& save) {
-  const int64_t total = max_steps_ > 0 ? std::min(max_steps_, (epochs_ - start_epoch_) * n + step_)
-                                       : (epochs_ - start_epoch_) * n + step_;
+  const int64_t world = dist_ ? dist_->world() : 1, rank = dist_ ? dist_->rank() : 0;
+  std::vector<torch::Tensor> params;
+  for (const auto& g : opt.param_groups())
+    for (const auto& p : g.params()) params.push_back(p);
+  if (dist_) dist_->broadcast_module(model);  // every rank starts from rank 0's weights
+  const int64_t per_epoch = EpochSampler(n, seed_, 0, world, rank, grad_accum_).steps();
+  const int64_t total = max_steps_ > 0 ? std::min(max_steps_, (epochs_ - start_epoch_) * per_epoch + step_)
+                                       : (epochs_ - start_epoch_) * per_epoch + step_;
   Progress progress("train", total, "steps", quiet_);
   for (int64_t epoch = start_epoch_; epoch < epochs_; ++epoch) {
     const double lr = lr_for_epoch(epoch);
     for (auto& g : opt.param_groups()) g.options().set_lr(lr);
-    std::vector<int64_t> order(static_cast<size_t>(n));
-    std::iota(order.begin(), order.end(), 0);
-    std::mt19937_64 rng(seed_ + static_cast<uint64_t>(epoch));
-    std::shuffle(order.begin(), order.end(), rng);
+    const EpochSampler sampler(n, seed_, epoch, world, rank, grad_accum_);
     model.train();
     StepLog sum;
     int64_t count = 0;
     bool stop = false;
-    for (int64_t i : order) {
-      StepLog l;
-      step(i, l);
+    for (int64_t j = 0; j < sampler.steps(); ++j) {
+      opt.zero_grad();
+      const double scale = 1.0 / static_cast<double>(sampler.step_samples(j));
+      StepLog step_sum;
+      int64_t step_count = 0;
+      for (const MicroBatch& mb : sampler.micro_batches(j)) {
+        torch::manual_seed(sample_seed(seed_, epoch, mb.position));
+        StepLog l;
+        torch::Tensor loss = loss_of(mb.sample, l);
+        (loss * scale).backward();
+        for (const auto& kv : l) step_sum[kv.first] += kv.second;
+        ++step_count;
+      }
+      if (dist_) dist_->allreduce_gradients(params);
+      opt.step();
       ++step_;
-      ++count;
-      for (const auto& kv : l) sum[kv.first] += kv.second;
-      std::ostringstream detail;
-      detail << "epoch " << epoch + 1 << "/" << epochs_;
-      for (const auto& kv : l) detail << "  " << kv.first << " " << kv.second;
-      detail << "  lr " << lr;
-      progress.update(step_, detail.str());
+      for (const auto& kv : step_sum) sum[kv.first] += kv.second;
+      count += step_count;
+      if (!quiet_) {
+        std::ostringstream detail;
+        detail << "epoch " << epoch + 1 << "/" << epochs_;
+        for (const auto& kv : step_sum) detail << "  " << kv.first << " " << kv.second / std::max<int64_t>(1, step_count);
+        detail << "  lr " << lr;
+        progress.update(step_, detail.str());
+      }
       if (step_ % print_freq_ == 0) {
-        StepLog withlr = l;
+        StepLog withlr = reduced_means(step_sum, &step_count);
         withlr["lr"] = lr;
         log("step", epoch + 1, withlr);
       }
@@ -138,9 +173,9 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
         break;
       }
     }
-    StepLog mean;
-    for (const auto& kv : sum) mean[kv.first] = kv.second / std::max<int64_t>(1, count);
+    StepLog mean = reduced_means(sum, &count);
     mean["lr"] = lr;
+    if (dist_) mean["grad_sync_s"] = dist_->gradient_sync_seconds();  // rank 0's, since the start
     log("epoch", epoch + 1, mean);
     const int64_t epoch_log = epoch + 1;
     if (stop) {
@@ -151,8 +186,11 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
     if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, epoch_log);
     if (evaluate_ && epoch_log % eval_freq_ == 0) {
       model.eval();
-      StepLog v;
-      validate(v);
+      ValidationSums vs;
+      validate(rank, world, vs);
+      int64_t items = vs.items;
+      StepLog v = reduced_means(vs.sums, &items);
+      v[vs.items_name] = static_cast<double>(items);
       log("val", epoch_log, v);
       if (!quiet_) {
         std::fprintf(stderr, "\nval epoch %lld:", static_cast<long long>(epoch_log));
@@ -162,6 +200,7 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
     }
   }
   progress.finish();
+  if (dist_) dist_->barrier();  // every rank ends together (a late failure is not a success)
 }
 
 }  // namespace codetalker

@@ -87,7 +87,7 @@ void train_stage1(const io::Config& cfg, const RunOptions& opts) {
   auto optimizer = make_optimizer(cfg, *model);
   Stage1Objective objective{cfg.get_double("quant_loss_weight", 1.0)};
 
-  TrainLoop loop(cfg, opts.quiet);
+  TrainLoop loop(cfg, opts.quiet, opts.dist);
   loop.resume_if_asked(*model, *optimizer);
   loop.run(
       *model, *optimizer, static_cast<int64_t>(train.size()),
@@ -95,24 +95,22 @@ void train_stage1(const io::Config& cfg, const RunOptions& opts) {
         auto [v, t] = sample_tensors(ds, train[static_cast<size_t>(i)], vc);
         Stage1Losses l;
         auto loss = objective.loss(model, v, t, &l);
-        optimizer->zero_grad();
-        loss.backward();
-        optimizer->step();
         log = {{"loss", l.loss}, {"rec_loss", l.rec_loss}, {"quant_loss", l.quant_loss}, {"perplexity", l.perplexity}};
+        return loss;
       },
-      [&](StepLog& log) {
+      [&](int64_t rank, int64_t world, ValidationSums& out) {
         const auto& val = ds.samples(data::Split::Val);
         torch::NoGradGuard ng;
         Stage1Losses sum;
-        for (const auto& s : val) {
-          auto [v, t] = sample_tensors(ds, s, vc);
+        for (size_t i = static_cast<size_t>(rank); i < val.size(); i += static_cast<size_t>(world)) {
+          auto [v, t] = sample_tensors(ds, val[i], vc);
           Stage1Losses l;
           objective.loss(model, v, t, &l);
           sum.loss += l.loss, sum.rec_loss += l.rec_loss, sum.quant_loss += l.quant_loss;
+          ++out.items;
         }
-        const double n = std::max<double>(1, static_cast<double>(val.size()));
-        log = {{"loss", sum.loss / n}, {"rec_loss", sum.rec_loss / n}, {"quant_loss", sum.quant_loss / n},
-               {"sequences", static_cast<double>(val.size())}};
+        out.sums = {{"loss", sum.loss}, {"rec_loss", sum.rec_loss}, {"quant_loss", sum.quant_loss}};
+        out.items_name = "sequences";
       },
       [&](const std::string& path) { write_state_dict_file(path, state_dict(*model)); });
 }

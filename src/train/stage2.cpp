@@ -54,7 +54,7 @@ void run_stage2_training(const io::Config& cfg, const RunOptions& opts, const da
     if (p.requires_grad()) trainable.push_back(p);
   torch::optim::Adam optimizer(trainable, torch::optim::AdamOptions(cfg.get_double("base_lr")));
 
-  TrainLoop loop(cfg, opts.quiet);
+  TrainLoop loop(cfg, opts.quiet, opts.dist);
   LoadOptions frozen;
   frozen.ignore_prefixes = {"autoencoder."};  // the frozen stage I comes from vqvae_pretrained_path
   loop.resume_if_asked(model, optimizer, frozen);
@@ -62,27 +62,25 @@ void run_stage2_training(const io::Config& cfg, const RunOptions& opts, const da
       model, optimizer, static_cast<int64_t>(train.size()),
       [&](int64_t i, StepLog& log) {
         const auto& s = train[static_cast<size_t>(i)];
-        auto loss = loss_of(load_sample(ds, s), ds.train_index(s.subject), log);
-        optimizer.zero_grad();
-        loss.backward();
-        optimizer.step();
+        return loss_of(load_sample(ds, s), ds.train_index(s.subject), log);
       },
-      [&](StepLog& log) {
+      [&](int64_t rank, int64_t world, ValidationSums& out) {
         torch::NoGradGuard ng;
-        StepLog sum;
-        int64_t n = 0;
+        out.sums = {{"loss", 0.0}};
+        out.items_name = "evaluations";
+        int64_t item = 0;  // (sequence, condition) pairs, dealt out to the ranks in turn
         for (const auto& s : ds.samples(data::Split::Val)) {
-          auto x = load_sample(ds, s);
-          for (int c : ds.conditions_for(s.subject)) {  // seen subject: itself; unseen: every condition
+          const auto conditions = ds.conditions_for(s.subject);  // seen subject: itself; unseen: every condition
+          StageIISample x;
+          for (int c : conditions) {
+            if (item++ % world != rank) continue;
+            if (!x.audio.defined()) x = load_sample(ds, s);
             StepLog l;
             loss_of(x, c, l);
-            for (const auto& kv : l) sum[kv.first] += kv.second;
-            ++n;
+            for (const auto& kv : l) out.sums[kv.first] += kv.second;
+            ++out.items;
           }
         }
-        log = {{"loss", 0.0}};
-        for (const auto& kv : sum) log[kv.first] = kv.second / static_cast<double>(n);
-        log["evaluations"] = static_cast<double>(n);
       },
       [&](const std::string& path) { write_state_dict_file(path, stage2_state(model)); });
 }

@@ -7,6 +7,7 @@
 
 #include <functional>
 #include <map>
+#include <memory>
 #include <string>
 
 #include "codetalker/data/dataset.h"
@@ -20,20 +21,38 @@ data::DatasetSpec dataset_spec_from(const io::Config& cfg);
 
 using StepLog = std::map<std::string, double>;
 
+class Distributed;
+
+// Sums of the values a validation logs over the items it evaluated; the loop reduces them
+// over the ranks and logs their means and `items` under the name items_name.
+struct ValidationSums {
+  StepLog sums;
+  int64_t items = 0;
+  std::string items_name = "items";
+};
+
 class TrainLoop {
  public:
-  TrainLoop(const io::Config& cfg, bool quiet);
+  // `dist`: this process's rank of a data-parallel run (null: a single process). Only
+  // rank 0 logs, shows progress and writes checkpoints.
+  TrainLoop(const io::Config& cfg, bool quiet, std::shared_ptr<Distributed> dist = nullptr);
 
   // With `resume FILE`: loads the training state recorded beside FILE (train_state.h: the
   // weights it belongs to, the optimizer and RNG state, the epoch/step counters).
   // `opts` says which model keys the checkpoint may lack (stage II saves no autoencoder.*).
   void resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& opts = {});
 
-  // Runs epochs [start, epochs): each visits the n samples in a seeded shuffled
-  // order calling step(i); lr follows StepLR; validation every eval_freq
-  // epochs; save(path) every save_freq epochs and when max_steps stops the run.
+  // Runs epochs [start, epochs): each visits the n samples in the seeded shuffled order of
+  // sampler.h, grad_accum micro-batches per optimizer step on each rank; loss_of(i, log)
+  // returns sample i's loss (and fills the values to log), the loop back-propagates it
+  // scaled by 1/(samples in the step), sums the gradients over the ranks and steps the
+  // optimizer. The random generator is seeded per sample (sample_seed). lr follows StepLR;
+  // validate(rank, world, sums) every eval_freq epochs evaluates the items i with
+  // i % world == rank; save(path) every save_freq epochs and when max_steps (optimizer
+  // steps) stops the run.
   void run(torch::nn::Module& model, torch::optim::Optimizer& opt, int64_t n,
-           const std::function<void(int64_t, StepLog&)>& step, const std::function<void(StepLog&)>& validate,
+           const std::function<torch::Tensor(int64_t, StepLog&)>& loss_of,
+           const std::function<void(int64_t, int64_t, ValidationSums&)>& validate,
            const std::function<void(const std::string&)>& save);
 
   int64_t global_step() const { return step_; }
@@ -41,12 +60,16 @@ class TrainLoop {
 
  private:
   void log(const std::string& kind, int64_t epoch, const StepLog& values);
+  // Means of `sums` over `count` items, both summed over the ranks first.
+  StepLog reduced_means(StepLog sums, int64_t* count);
   void save_all(torch::optim::Optimizer& opt, const std::function<void(const std::string&)>& save,
                 int64_t epochs_done);
   double lr_for_epoch(int64_t epoch) const;
 
   const io::Config& cfg_;
   bool quiet_;
+  std::shared_ptr<Distributed> dist_;
+  int64_t grad_accum_;
   std::string save_path_;
   int64_t epochs_, start_epoch_ = 0, step_ = 0, max_steps_;
   int64_t eval_freq_, save_freq_, print_freq_;

@@ -31,8 +31,12 @@ struct Stage1Objective {
 // or SGD(lr, momentum, weight_decay) when use_sgd.
 std::unique_ptr<torch::optim::Optimizer> make_optimizer(const io::Config& cfg, torch::nn::Module& m);
 
+class Distributed;
+
 struct RunOptions {
+  RunOptions(bool q = false, std::shared_ptr<Distributed> d = nullptr) : quiet(q), dist(std::move(d)) {}
   bool quiet = false;
+  std::shared_ptr<Distributed> dist;  // a rank of a data-parallel run (distributed.h); null: one process
 };
 
 // `codetalker train` for stage I: epochs, StepLR, validation every eval_freq,
