@@ -72,7 +72,11 @@ double TrainLoop::lr_for_epoch(int64_t epoch) const {
 }
 
 void TrainLoop::resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& lo) {
-  const std::string resume = opt_string(cfg_, "resume");
+  std::string resume = opt_string(cfg_, "resume");
+  if (resume == "auto") {  // the latest state of this save_path when there is one (restarts by torchrun)
+    resume = checkpoint_path();
+    if (!fs::exists(fs::path(resume).parent_path() / "train_state.json")) return;
+  }
   if (resume.empty()) return;
   // The weights that belong to the optimizer state (train_state.json's record), not
   // necessarily `resume` itself: after a crash model.pth.tar may lag one save behind.

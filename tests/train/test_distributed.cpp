@@ -262,10 +262,9 @@ TEST(DistributedTraining, ResumesWithAnotherWorldSize) {
   ASSERT_EQ(run_train(train_args(root, a, {"epochs", "4", "grad_accum", "2", "resume", a + "/model/model.pth.tar"}),
                       a + "2.log"),
             0);
-  ASSERT_EQ(run_train(train_args(root, b, {"epochs", "2", "grad_accum", "2"}), b + ".log"), 0);
-  ASSERT_EQ(run_train(train_args(root, b, {"epochs", "4", "resume", b + "/model/model.pth.tar"}, {"--nproc", "2"}),
-                      b + "2.log"),
-            0);
+  // `resume auto`: a fresh start where there is no state yet, then the state of save_path.
+  ASSERT_EQ(run_train(train_args(root, b, {"epochs", "2", "grad_accum", "2", "resume", "auto"}), b + ".log"), 0);
+  ASSERT_EQ(run_train(train_args(root, b, {"epochs", "4", "resume", "auto"}, {"--nproc", "2"}), b + "2.log"), 0);
   const auto ref = weights(base + "/ref");
   const double da = relative_diff(ref, weights(a)), db = relative_diff(ref, weights(b));
   std::printf("resumed with another world size vs uninterrupted: 2->1 ranks %.3g, 1->2 ranks %.3g\n", da, db);

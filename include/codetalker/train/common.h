@@ -39,6 +39,8 @@ class TrainLoop {
 
   // With `resume FILE`: loads the training state recorded beside FILE (train_state.h: the
   // weights it belongs to, the optimizer and RNG state, the epoch/step counters).
+  // `resume auto`: <save_path>/model's state when there is one, else a fresh start (what a
+  // job restarted with the same arguments wants, e.g. by torchrun --max-restarts).
   // `opts` says which model keys the checkpoint may lack (stage II saves no autoencoder.*).
   void resume_if_asked(torch::nn::Module& model, torch::optim::Optimizer& opt, const LoadOptions& opts = {});
 
