@@ -15,7 +15,7 @@ CLI=$BUILD/codetalker
 PY=/usr/bin/python3
 mkdir -p "$WORK"
 
-# A random dataset: 8 subjects x 8 sentences, templates + (120, V*3) vertex sequences.
+# A random dataset: 8 subjects x 4 sentences, templates + (120, V*3) vertex sequences.
 make_data() {  # DIR VERTS
   [ -f "$1/templates.pkl" ] && return 0
   $PY - "$1" "$2" <<'PYEOF'
@@ -30,7 +30,7 @@ for s in range(8):
     subj = "BenchFace_%02d_TA" % s
     t = (rng.standard_normal((verts, 3)) * 0.05).astype(np.float32)
     templates[subj] = t
-    for k in range(1, 9):
+    for k in range(1, 5):
         stem = "%s_sentence%02d" % (subj, k)
         with wave.open(root + "/wav/" + stem + ".wav", "wb") as w:
             w.setnchannels(1); w.setsampwidth(2); w.setframerate(16000); w.writeframes(b"\0\0" * 1600)
