@@ -1,10 +1,12 @@
 #include "codetalker/models/wav2vec2.h"
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <mutex>
 #include <numeric>
 #include <random>
 
@@ -228,10 +230,23 @@ torch::Tensor Wav2Vec2ModelImpl::conv_features(const torch::Tensor& audio) {
   return h;
 }
 
+namespace {
+
+// Training-time draws (SpecAugment masks, LayerDrop) from a generator seeded by LibTorch's
+// default one: they follow torch::manual_seed, so training is reproducible and, seeded per
+// sample (train/sampler.h), the same whichever data-parallel rank runs the sample.
+std::mt19937_64 torch_seeded_rng() {
+  at::Generator gen = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  return std::mt19937_64(gen.get<at::CPUGeneratorImpl>()->random64());
+}
+
+}  // namespace
+
 torch::Tensor Wav2Vec2ModelImpl::spec_augment(torch::Tensor h) {
   // SpecAugment time masking as transformers 4.6.1 _compute_mask_indices(min_masks=2).
   const int64_t B = h.size(0), T = h.size(1);
-  static thread_local std::mt19937_64 rng(std::random_device{}());
+  std::mt19937_64 rng = torch_seeded_rng();
   std::uniform_real_distribution<double> u(0.0, 1.0);
   auto mask = torch::zeros({B, T}, torch::kBool);
   const int64_t len = c_.mask_time_length;
@@ -303,7 +318,7 @@ Wav2Vec2Outputs Wav2Vec2ModelImpl::forward(const torch::Tensor& audio, AudioMode
   h = h + pos;
   if (!c_.do_stable_layer_norm) h = encoder_norm_->forward(h);
   h = torch::dropout(h, c_.hidden_dropout, train);
-  static thread_local std::mt19937_64 rng(std::random_device{}());
+  std::mt19937_64 rng = train && c_.layerdrop > 0 ? torch_seeded_rng() : std::mt19937_64();
   std::uniform_real_distribution<double> u(0.0, 1.0);
   for (auto& l : layers_) {
     if (train && u(rng) < c_.layerdrop) continue;  // LayerDrop

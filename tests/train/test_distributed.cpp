@@ -19,8 +19,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "codetalker/io/checkpoint.h"
 #include "codetalker/io/file.h"
 #include "codetalker/models/state_dict.h"
+#include "codetalker/models/wav2vec2.h"
 #include "codetalker/train/sampler.h"
 #include "test_support.h"
 #include "tiny_dataset.h"
@@ -151,9 +153,9 @@ int free_port() {
 // `codetalker --threads 1 -q train` of stage I on the tiny dataset (dropout left on: the
 // per-sample seeds make its masks independent of the rank a sample runs on).
 std::vector<std::string> train_args(const std::string& root, const std::string& out, std::vector<std::string> extra,
-                                    std::vector<std::string> flags = {}) {
+                                    std::vector<std::string> flags = {}, const std::string& timeout = "20") {
   std::vector<std::string> a = {test::cli_path(), "--threads", "1", "-q", "train", "--config",
-                                test::source_dir() + "/config/vocaset/stage1.yaml", "--dist-timeout", "20"};
+                                test::source_dir() + "/config/vocaset/stage1.yaml", "--dist-timeout", timeout};
   a.insert(a.end(), flags.begin(), flags.end());
   auto o = test::tiny_overrides(root, out);
   o.insert(o.end(), {"in_dim", std::to_string(test::kTinyVerts * 3), "base_lr", "0.001", "print_freq", "1",
@@ -333,6 +335,62 @@ TEST(DistributedTraining, AKilledWorkerMakesTheOtherFailWithinTheTimeout) {
   EXPECT_NE(rc2, 0) << msg2;
   EXPECT_NE(rc2, 1000) << "the launcher hung after a worker was killed";
   EXPECT_NE(msg2.find("worker rank 1 of 2 failed (killed by signal 9"), std::string::npos) << msg2;
+}
+
+TEST(DistributedTraining, AStoppedWorkerMakesTheOtherFailAfterTheTimeout) {
+  const std::string root = test::make_tiny_dataset("ddp-data-4");
+  const std::string out = test::temp_dir("ddp-stop");
+  const auto args = train_args(root, out, {"epochs", "100000"}, {}, "5");
+  const std::string port = std::to_string(free_port());
+  std::vector<Proc> ranks;
+  for (int r = 0; r < 2; ++r)
+    ranks.push_back(spawn(args, {"MASTER_ADDR=127.0.0.1", "MASTER_PORT=" + port, "RANK=" + std::to_string(r),
+                                 "WORLD_SIZE=2"},
+                          out + "/rank" + std::to_string(r) + ".log"));
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (read_log(out, "step").size() < 5 && std::chrono::steady_clock::now() < until)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ASSERT_GE(read_log(out, "step").size(), 5u) << slurp(ranks[0].log);
+  ::kill(ranks[1].pid, SIGSTOP);  // alive, connected, silent: only the timeout can tell
+  const int rc = wait_for(ranks[0], 30);
+  ::kill(ranks[1].pid, SIGKILL);
+  wait_for(ranks[1], 10);
+  const std::string msg = slurp(ranks[0].log);
+  EXPECT_NE(rc, 1000) << "rank 0 hung behind a stopped rank 1";
+  EXPECT_NE(rc, 0) << msg;
+  EXPECT_NE(msg.find("rank 0 of 2"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("--dist-timeout 5 s"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("Timed out"), std::string::npos) << msg;
+}
+
+TEST(DistributedTraining, StageTwoTwoRanksEqualOneProcessWithTwiceTheAccumulation) {
+  const std::string root = test::make_tiny_dataset("ddp-data-5");
+  const std::string base = test::temp_dir("ddp-stage2");
+  ASSERT_EQ(run_train(train_args(root, base + "/s1", {"epochs", "1"}), base + "/s1.log"), 0);
+  // A tiny wav2vec2 (its feature masking is random in training: the per-sample seeds cover it).
+  const std::string w2v = test::write_tiny_wav2vec2_config(base + "/wav2vec2");
+  Wav2Vec2Model w(Wav2Vec2Config::from_json_file(w2v + "/config.json"));
+  io::write_checkpoint(w2v + "/pytorch_model.bin", state_dict(*w), "");
+  auto stage2 = [&](const std::string& name, const std::string& accum, std::vector<std::string> flags) {
+    std::vector<std::string> a = {test::cli_path(), "--threads", "1", "-q", "train", "--config",
+                                  test::source_dir() + "/config/vocaset/stage2.yaml", "--dist-timeout", "20"};
+    a.insert(a.end(), flags.begin(), flags.end());
+    auto o = test::tiny_overrides(root, base + "/" + name);
+    o.insert(o.end(), {"in_dim", std::to_string(test::kTinyVerts * 3), "vertice_dim", std::to_string(test::kTinyVerts * 3),
+                       "feature_dim", "32", "num_layers", "1", "epochs", "2", "grad_accum", accum,
+                       "vqvae_pretrained_path", base + "/s1/model/model.pth.tar", "wav2vec2model_path", w2v});
+    a.insert(a.end(), o.begin(), o.end());
+    return run_train(a, base + "/" + name + ".log");
+  };
+  ASSERT_EQ(stage2("2x1", "1", {"--nproc", "2"}), 0);
+  ASSERT_EQ(stage2("1x2", "2", {}), 0);
+  const double d = relative_diff(weights(base + "/1x2"), weights(base + "/2x1"));
+  std::printf("stage II: max |w(1 process x 2) - w(2 ranks x 1)| / max |w|: %.3g\n", d);
+  EXPECT_LE(d, kTolerance);
+  auto v1 = read_log(base + "/1x2", "val"), v2 = read_log(base + "/2x1", "val");
+  ASSERT_FALSE(v2.empty());
+  EXPECT_EQ(v2.back()["evaluations"].get<int>(), 2 * 3);  // unseen subject: every condition, over both ranks
+  EXPECT_NEAR(v1.back()["loss"].get<double>(), v2.back()["loss"].get<double>(), 1e-6);
 }
 
 }  // namespace
