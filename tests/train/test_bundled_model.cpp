@@ -134,8 +134,10 @@ TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
     const double lve = eval::aggregate(vs_truth).lve, dev = eval::aggregate(vs_exact).lve;
     if (v.mode == EngineMode::Exact) exact_lve = lve;
     std::printf("%-12s LVE vs truth %.4e   vs exact %.4e\n", v.name, lve, dev);
-    if (v.window == 32) {
-      EXPECT_LT(dev, 0.25 * exact_lve) << v.name;
+    // Every W the docs list (models/README.md measured: deviation 0.16x / 0.08x / 0.01x / 3e-5x the
+    // model's own LVE for window W = 8/16/32/64, 0.23x / 0.12x / 0.07x / 0.05x cached).
+    if (v.mode != EngineMode::Exact) {
+      EXPECT_LT(dev, (v.window <= 8 ? 0.35 : 0.25) * exact_lve) << v.name;
       EXPECT_LT(lve, 1.25 * exact_lve) << v.name;
     }
   }
