@@ -4,7 +4,6 @@
 #include <iostream>
 #include <sstream>
 
-#include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/mesh.h"
 #include "codetalker/render/animation.h"
@@ -104,11 +103,7 @@ int run_render(const RenderArgs& a, bool quiet) {
   job.settings.msaa = a.msaa;
   if (!a.rotation.empty()) job.settings.rotation = parse_rotation(a.rotation);
   job.fps = a.fps > 0 ? a.fps : render::dataset_fps(d);
-  if (!a.wav.empty()) {
-    io::Audio audio = io::read_audio(a.wav);
-    job.audio = std::move(audio.samples);
-    job.audio_sample_rate = audio.sample_rate;
-  }
+  job.set_audio(a.wav);
   job.video_path = a.out;
   job.frames_dir = a.frames_dir;
   job.preset = a.preset;

@@ -336,6 +336,13 @@ double demo_yaw(double seconds, double turn_degrees, double turn_period) {
   return -turn_degrees * 3.14159265358979323846 / 180.0 * std::cos(2 * 3.14159265358979323846 * seconds / turn_period);
 }
 
+void RenderJob::set_audio(const std::string& wav) {
+  if (wav.empty()) return;
+  io::Audio a = io::read_audio(wav);
+  audio = std::move(a.samples);
+  audio_sample_rate = a.sample_rate;
+}
+
 RenderSummary render_demo_video(const DemoVideo& d) {
   RenderJob job;
   job.faces = d.faces;
@@ -343,11 +350,7 @@ RenderSummary render_demo_video(const DemoVideo& d) {
   job.clips = d.clips;
   job.settings = demo_look(d.size);
   job.fps = d.fps;
-  if (!d.wav.empty()) {
-    io::Audio audio = io::read_audio(d.wav);
-    job.audio = std::move(audio.samples);
-    job.audio_sample_rate = audio.sample_rate;
-  }
+  job.set_audio(d.wav);
   job.video_path = d.video_path;
   job.frames_dir = d.frames_dir;
   job.labels = true;
@@ -370,11 +373,7 @@ RenderSummary render_video(const std::vector<int32_t>& faces, int64_t num_vertic
   job.clips.push_back({frames, num_frames, ""});
   job.settings = settings_for(dataset);
   job.fps = dataset_fps(dataset);
-  if (!wav.empty()) {
-    io::Audio audio = io::read_audio(wav);
-    job.audio = std::move(audio.samples);
-    job.audio_sample_rate = audio.sample_rate;
-  }
+  job.set_audio(wav);
   job.video_path = video_path;
   job.quiet = quiet;
   return render_animation(job);

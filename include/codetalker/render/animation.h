@@ -29,6 +29,8 @@ struct RenderJob {
   int fps = 30;
   std::vector<float> audio;    // mono; empty = silent video
   int audio_sample_rate = 0;
+  // Reads the speech file into audio/audio_sample_rate ("" = silent video).
+  void set_audio(const std::string& wav);
   std::string video_path;      // "" = no video
   std::string frames_dir;      // "" = no PNGs; else frame_000000.png ... (created if needed)
   bool labels = false;         // draw Clip::label on each tile
