@@ -194,6 +194,9 @@ try {
     if (i === 0) {  // the play limit (max_plays 2) as the participant sees it
       await playToEnd(page, 'left');
       check(await page.isDisabled('#play-left'), 'play button disabled after max_plays plays');
+      // The button is disabled while the play is recorded; the count follows the server's answer.
+      await page.waitForFunction(() => document.getElementById('plays-left').textContent === 'No plays left', null,
+                                 { timeout: 5000 }).catch(() => {});
       check((await page.textContent('#plays-left')) === 'No plays left', '"No plays left" is shown');
     }
     // Question 1: CodeTalker on the first two pairs, FaceFormer on the third; question 2: always the left face.
