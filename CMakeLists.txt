@@ -26,6 +26,7 @@ find_package(nlohmann_json REQUIRED)
 pkg_check_modules(SNDFILE REQUIRED IMPORTED_TARGET sndfile)
 pkg_check_modules(SOXR REQUIRED IMPORTED_TARGET soxr)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
+pkg_check_modules(XXHASH REQUIRED IMPORTED_TARGET libxxhash)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 pkg_check_modules(LIBARCHIVE REQUIRED IMPORTED_TARGET libarchive)
 pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libswresample libavutil)
@@ -94,7 +95,7 @@ if(CODETALKER_WITH_TORCH)
   target_include_directories(codetalker PUBLIC include PRIVATE src)
   target_compile_options(codetalker PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker PUBLIC codetalker_io ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS}
-    PRIVATE nlohmann_json::nlohmann_json ZLIB::ZLIB)
+    PRIVATE nlohmann_json::nlohmann_json ZLIB::ZLIB PkgConfig::XXHASH)
   target_precompile_headers(codetalker PRIVATE src/torch_pch.h)
   # Executables reusing the library's precompiled header must compile with its flags: -fPIC
   # (CMake would give them -fPIE, which makes GCC ignore the header and take ~14 s a file).

@@ -15,6 +15,7 @@ PACKAGES=(
   libarchive-dev libavformat-dev libavcodec-dev libswresample-dev libavutil-dev  # BIWI prepare: .tgz frames, FLV audio
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
   libdeflate-dev                        # checkpoint CRC-32 with carry-less multiplication (3x zlib's)
+  libxxhash-dev                         # content keys of the on-disk folded-feedback cache (XXH3-128)
   libgtest-dev libgmock-dev
   libegl-dev libgles-dev libegl-mesa0 libgl1-mesa-dri libpng-dev  # headless OpenGL (EGL surfaceless, llvmpipe) + PNG
   libavformat-dev libavcodec-dev libswscale-dev libavutil-dev      # in-process H.264 (libx264) + AAC video encoding

@@ -4,10 +4,13 @@
 #include <filesystem>
 #include <thread>
 
+#include <poll.h>
+
 #include "codetalker/codetalker.h"
 #include "codetalker/models/load.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
+#include "codetalker/runtime.h"
 #include "command.h"
 #include "config_args.h"
 #include "template_args.h"
@@ -119,8 +122,10 @@ Command stream_command() {
               int64_t fed = 0;
               auto pace = [&](size_t n) {
                 fed += static_cast<int64_t>(n);
-                if (a->realtime)
+                if (a->realtime) {
+                  park_blas_threads();  // asleep while the speech is "spoken", not spinning
                   std::this_thread::sleep_until(start + std::chrono::microseconds(fed * 1000000 / 16000));
+                }
               };
               try {
                 if (!a->wav.empty()) {
@@ -138,7 +143,13 @@ Command stream_command() {
                   unsigned char odd = 0;
                   bool have_odd = false;
                   size_t n;
-                  while ((n = std::fread(pcm.data(), 2, block, in)) > 0) {
+                  auto wait_for_input = [&] {
+                    pollfd p{fileno(in), POLLIN, 0};
+                    if (poll(&p, 1, 0) == 0) park_blas_threads();  // no audio yet: a live source
+                  };
+                  for (;;) {
+                    wait_for_input();
+                    if ((n = std::fread(pcm.data(), 2, block, in)) == 0) break;
                     for (size_t i = 0; i < n; ++i) x[i] = static_cast<float>(pcm[i]) / 32768.0f;
                     pace(n);
                     emit(st.push(x.data(), n));

@@ -28,6 +28,17 @@ void configure_runtime(int threads = 0);
 // else 0 = the BLAS library's own default. A malformed variable is an Error naming it.
 int requested_threads(int threads);
 
+// Threads a parallel kernel of our own should use (the cached mode's half-precision products):
+// the BLAS pool's size (OpenBLAS), else LibTorch's intra-op thread count.
+int compute_threads();
+
+// Puts the BLAS pool's threads to sleep now. The pthread OpenBLAS's threads otherwise spin
+// (sched_yield) for ~0.13 s after every product, so a stream waiting for its next 0.1 s of
+// audio keeps a second core busy all the time. The next product restarts the pool (~0.1 ms).
+// Only while no other thread of the process is inside a BLAS call (the `stream` command's
+// single session; not a server's concurrent sessions). A no-op for other BLAS libraries.
+void park_blas_threads();
+
 RuntimeInfo runtime_info();
 std::string format_runtime_info(const RuntimeInfo& info);
 // This process's peak resident set so far (VmHWM of /proc/self/status), MB; 0 where unknown.

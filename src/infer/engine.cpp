@@ -15,6 +15,7 @@
 #include <limits>
 #include <tuple>
 
+#include "codetalker/infer/fold_cache.h"
 #include "codetalker/io/error.h"
 #include "half_gemv.h"
 
@@ -211,7 +212,7 @@ std::shared_ptr<const EngineWeights> EngineWeights::prepare(CodeTalker& m, bool 
   w->model_id = m->feat_map->weight.data_ptr();
   w->model_ = m;
   if (!engine_supports(m->config())) return w;  // the reference path needs nothing
-  std::tie(w->fold_w, w->fold_b) = folded_feedback(m);
+  std::tie(w->fold_w, w->fold_b) = cached_folded_feedback(m, default_cache_dir());
   if (half) w->halves();
   return w;
 }

@@ -1,5 +1,7 @@
 #include "half_gemv.h"
 
+#include "codetalker/runtime.h"
+
 #include <immintrin.h>
 
 #include <cstring>
@@ -134,7 +136,12 @@ void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, i
   const RowsFn fn = kRows ? kRows : rows_scalar;
   // Split at a multiple of 4 rows so both halves keep the 4-row kernel.
   const int64_t mid = rows < 64 ? rows : (rows / 2) & ~int64_t(3);
-#pragma omp parallel sections num_threads(2) if (mid < rows)
+  // Two halves on two threads unless the process was asked for one (--threads 1) or the
+  // product is too small to pay for waking a second thread (a 64-wide model's 64×64: its
+  // threads then only spin against the BLAS pool's; measured: the bundled model streaming a
+  // 13 s clip in real time took 49 s instead of 13.6 s).
+  const bool split = mid < rows && rows * cols >= (int64_t(1) << 18) && codetalker::compute_threads() > 1;
+#pragma omp parallel sections num_threads(2) if (split)
   {
 #pragma omp section
     fn(w, x, y, 0, mid, cols);

@@ -6,6 +6,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <future>
 
 #include "codetalker/io/error.h"
 #include "codetalker/nn/skip_init.h"
@@ -169,17 +170,31 @@ ResolvedPaths resolve_stage2_paths(const io::Config& cfg, const StageIIPaths& pa
   return r;
 }
 
+// The checkpoints, mapped, CRC-checked and parsed on threads of their own while the model is
+// constructed (VOCASET: stage I ~0.3 s, stage II ~0.4 s, construction ~0.25 s, each on one core).
+struct Stage2Files {
+  std::future<NamedArrays> vq, stage2;
+};
+
+Stage2Files start_reading(const ResolvedPaths& r, const StageIIPaths& paths) {
+  Stage2Files f;
+  f.vq = std::async(std::launch::async, [p = r.vq] { return read_state_dict_file(p); });
+  if (!paths.stage2.empty())
+    f.stage2 = std::async(std::launch::async, [p = paths.stage2] { return read_state_dict_file(p); });
+  return f;
+}
+
 // Either decoder: the stage-I weights into `autoencoder.*`, then the stage-II checkpoint
 // (without autoencoder.*) or the wav2vec2 folder's weights.
 void load_stage2_weights(torch::nn::Module& model, VQAutoEncoder& autoencoder, Wav2Vec2Model& audio_encoder,
-                         const io::Config& cfg, const ResolvedPaths& r, const StageIIPaths& paths) {
+                         const io::Config& cfg, const ResolvedPaths& r, const StageIIPaths& paths, Stage2Files& files) {
   const std::string& w2v = r.w2v;
-  load_state_dict(*autoencoder, read_state_dict_file(r.vq), r.vq, sharing_load());
+  load_state_dict(*autoencoder, files.vq.get(), r.vq, sharing_load());
   if (!paths.stage2.empty()) {
     // The released save omits autoencoder.*: every other key must be there.
     NamedArrays arrays;
     NamedArrays audio;
-    for (auto& kv : read_state_dict_file(paths.stage2)) {
+    for (auto& kv : files.stage2.get()) {
       if (kv.first.rfind("autoencoder.", 0) == 0) continue;
       if (kv.first.rfind("audio_encoder.", 0) == 0) audio.emplace_back(kv.first.substr(14), kv.second);
       else arrays.emplace_back(kv.first, kv.second);
@@ -217,8 +232,9 @@ CodeTalker load_codetalker(const io::Config& cfg, const StageIIPaths& paths) {
   const CodeTalkerConfig c = codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string());
   // With a stage-II checkpoint every key is loaded (strictly): no random initialisation to
   // overwrite. Without one (training from the wav2vec2 weights) the decoder starts random.
+  Stage2Files files = start_reading(r, paths);
   CodeTalker m = building_from(cfg.source(), [&] { return paths.stage2.empty() ? CodeTalker(c) : construct_for_load<CodeTalker>(c); });
-  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
+  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths, files);
   return m;
 }
 
@@ -229,8 +245,9 @@ CodeTalkerCE load_codetalker_ce(const io::Config& cfg, const StageIIPaths& paths
   const CodeTalkerConfig c = codetalker_config_from(cfg, fs::is_directory(r.w2v) ? r.w2v : std::string());
   // With a stage-II checkpoint every key is loaded (strictly): no random initialisation to
   // overwrite. Without one (training from the wav2vec2 weights) the decoder starts random.
+  Stage2Files files = start_reading(r, paths);
   CodeTalkerCE m = building_from(cfg.source(), [&] { return paths.stage2.empty() ? CodeTalkerCE(c) : construct_for_load<CodeTalkerCE>(c); });
-  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths);
+  load_stage2_weights(*m, m->autoencoder, m->audio_encoder, cfg, r, paths, files);
   return m;
 }
 }  // namespace codetalker

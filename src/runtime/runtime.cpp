@@ -71,6 +71,18 @@ void configure_runtime(int threads) {
     if (auto set = blas_symbol<SetInt>("openblas_set_num_threads")) set(threads);
 }
 
+int compute_threads() {
+  static const auto get = blas_symbol<GetInt>("openblas_get_num_threads");
+  const int n = get ? get() : at::get_num_threads();
+  return n > 0 ? n : 1;
+}
+
+void park_blas_threads() {
+  // OpenBLAS's own fork handler: joins the pool; exec_blas starts it again when needed.
+  static const auto shutdown = blas_symbol<GetInt>("blas_thread_shutdown_");
+  if (shutdown) shutdown();
+}
+
 RuntimeInfo runtime_info() {
   RuntimeInfo info;
   info.version = CODETALKER_VERSION;
