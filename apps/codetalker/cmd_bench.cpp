@@ -93,16 +93,25 @@ Command bench_command() {
             sub.add_option("--stream-mode", *stream_mode, "--stream: engine inside the loop")
                 ->check(CLI::IsMember({"window", "cached"}))
                 ->capture_default_str();
+            auto stream_encoders = std::make_shared<std::string>("incremental");
+            sub.add_option("--stream-encoder", *stream_encoders,
+                           "--stream: speech encoders, comma-separated (incremental, window): one row each")
+                ->capture_default_str();
+            sub.add_flag("--no-stream-deviation", [sb](int64_t) { sb->deviation = false; },
+                         "--stream: skip the offline cached run each clip's deviation is measured against");
             auto serve_bench = std::make_shared<ServeBenchArgs>();
             serve_bench->add_to(sub);
             return [o, clips, modes, dev, json, components, wp, whole, save_dir, serve_bench, sb, stream, stream_mode,
-                    &sub, &g]() {
+                    stream_encoders, &sub, &g]() {
               if (serve_bench->enabled) return serve_bench->run(g.quiet);
               if (*stream) {
                 sb->configs = o->configs;
                 if (sub.count("--clips")) sb->clips = parse_list<double>(*clips, "--clips");
                 sb->stream.window = o->window;
                 sb->stream.mode = infer::parse_mode(*stream_mode);
+                sb->encoders.clear();
+                std::stringstream es(*stream_encoders);
+                for (std::string e; std::getline(es, e, ',');) sb->encoders.push_back(infer::parse_stream_encoder(e));
                 sb->quiet = g.quiet;
                 sb->seed = o->seed;
                 std::cout << format_runtime_info(runtime_info());

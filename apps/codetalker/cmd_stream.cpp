@@ -18,7 +18,8 @@ namespace {
 
 struct StreamArgs {
   ConfigArgs cfg;
-  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "cached";
+  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "cached",
+              encoder = "incremental";
   bool realtime = false;
   TemplateArgs face;
   StreamSettings opts;
@@ -72,6 +73,11 @@ Command stream_command() {
             sub.add_option("--chunk", a->opts.chunk_s, "Audio per encoder call (s)")->capture_default_str();
             sub.add_option("--lookahead", a->opts.lookahead_s, "Future audio the encoder sees (s)")->capture_default_str();
             sub.add_option("--context", a->opts.context_s, "Past audio the encoder sees (s)")->capture_default_str();
+            sub.add_option("--encoder", a->encoder,
+                           "Speech encoder: incremental (each sample encoded once) or window (re-encodes context + chunk "
+                           "+ look-ahead every chunk)")
+                ->check(CLI::IsMember({"incremental", "window"}))
+                ->capture_default_str();
             return [a, &g]() {
               io::Config cfg = a->cfg.load();
               if (a->checkpoint.empty() && cfg.has("model_path") && !cfg.is_null("model_path"))
@@ -84,6 +90,7 @@ Command stream_command() {
               ao.mode = EngineMode::Cached;  // prepares the half-precision weights the stream reads
               const Animator model(ao);
               a->opts.mode = parse_engine_mode(a->mode);
+              a->opts.window_encoder = a->encoder == "window";
               const auto tmpl = a->face.load(model.vertex_dim() / 3);
               Stream st = model.stream(tmpl.data(), tmpl.size(), {a->condition}, a->opts);
               if (!g.quiet)

@@ -85,6 +85,9 @@ struct StreamSettings {
   double lookahead_s = 0.19;            // future audio each call sees
   double context_s = 1.0;               // past audio each call sees
   EngineMode mode = EngineMode::Cached;  // Cached or Window
+  // The speech encoder: false = incremental (each sample encoded once; the default), true = the
+  // earlier encoder that re-runs wav2vec2 over context + chunk + look-ahead for every chunk.
+  bool window_encoder = false;
 };
 
 class Animator;

@@ -195,6 +195,7 @@ Stream Animator::stream(const float* tmpl, size_t tmpl_n, const StyleChoice& s, 
   so.lookahead_s = settings.lookahead_s;
   so.context_s = settings.context_s;
   so.mode = settings.mode;
+  so.encoder = settings.window_encoder ? infer::StreamEncoder::Window : infer::StreamEncoder::Incremental;
   so.weights = m.engine.weights;  // null for a reference-mode Animator: the stream prepares its own
   auto impl = std::make_unique<Stream::Impl>();
   impl->model = impl_;

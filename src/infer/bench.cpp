@@ -519,10 +519,13 @@ LagSummary realtime_lag(const std::vector<double>& arrival_s, const std::vector<
 
 std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::ostream& out) {
   if (o.configs.empty()) throw Error("bench --stream: no config");
+  if (o.encoders.empty()) throw Error("bench --stream: no encoder");
   torch::NoGradGuard ng;
   std::vector<StreamBenchRow> rows;
-  out << "config   mode    audio  frames  latency  ms/frame    RTF  lag first   last    max  growth\n"
-         "                    s             ms                          s      s      s       s\n";
+  out << "config   mode   encoder      audio  frames  chunk  ahead  latency  ms/frame    RTF  lag first   last    max  "
+         "growth  dev max   dev mean\n"
+         "                                 s             s      s       ms                          s      s      s       "
+         "s  (squared L2 vs offline cached)\n";
   for (const auto& path : o.configs) {
     CodeTalker model = random_model(path, o.seed);
     StreamOptions so = o.stream;
@@ -532,9 +535,10 @@ std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::o
     std::vector<float> tmpl(static_cast<size_t>(model->config().vertice_dim));
     for (float& v : tmpl) v = noise(rng);
     const Style style{0, std::nullopt, 1.0};
-    {  // warm-up (first-touch of the weights, allocator growth): a 1 s stream, not timed
+    for (StreamEncoder enc : o.encoders) {  // warm-up (first-touch of the weights, allocator growth): 1 s, not timed
       std::vector<float> second(16000);
       for (float& v : second) v = noise(rng);
+      so.encoder = enc;
       Streamer warm(model, tmpl, style, so);
       warm.push(second.data(), second.size());
     }
@@ -542,39 +546,71 @@ std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::o
       std::vector<float> audio(static_cast<size_t>(secs * 16000));
       for (size_t i = 0; i < audio.size(); ++i)  // speech-like: a voiced tone with a syllable envelope, plus noise
         audio[i] = 0.3f * std::sin(0.06f * float(i)) * std::abs(std::sin(float(i) * 3.1416f * 4.f / 16000.f)) + noise(rng);
-      Streamer st(model, tmpl, style, so);
-      const size_t chunk = std::max<size_t>(1, static_cast<size_t>(std::lround(so.chunk_s * 16000)));
-      std::vector<double> arrival, compute;
-      std::vector<int64_t> frames;
-      Progress progress("stream " + label(path), static_cast<int64_t>((audio.size() + chunk - 1) / chunk), "chunks",
-                        o.quiet);
-      for (size_t at = 0; at < audio.size(); at += chunk) {
-        const size_t n = std::min(chunk, audio.size() - at);
-        const double t0 = now_s();
-        const auto got = st.push(audio.data() + at, n);
-        compute.push_back(now_s() - t0);
-        arrival.push_back(static_cast<double>(at + n) / 16000.0);
-        frames.push_back(static_cast<int64_t>(got.size()) / st.vertex_dim());
-        progress.step();
+      torch::Tensor offline;  // the offline cached engine on the same clip, for the deviation
+      if (o.deviation) {
+        const auto norm = io::normalize_speech(audio);
+        auto a = torch::from_blob(const_cast<float*>(norm.data()), {1, static_cast<int64_t>(norm.size())});
+        offline = predict(model, a, torch::tensor(tmpl).unsqueeze(0), style, {Mode::Cached, so.window, true, so.weights});
       }
-      progress.finish();
-      StreamBenchRow r;
-      r.config = label(path);
-      r.mode = mode_name(so.mode);
-      r.audio_s = secs;
-      for (int64_t k : frames) r.frames += k;
-      r.latency_s = st.latency_s();
-      double total = 0;
-      for (double c : compute) total += c;
-      r.compute_per_frame_ms = r.frames ? 1000.0 * total / static_cast<double>(r.frames) : 0;
-      r.rtf = total / secs;
-      r.lag = realtime_lag(arrival, compute, frames, st.fps());
-      char line[256];
-      std::snprintf(line, sizeof line, "%-8s %-6s %6.1f %7lld %8.0f %9.1f %6.2f %9.2f %6.2f %6.2f %7.2f\n",
-                    r.config.c_str(), r.mode.c_str(), r.audio_s, static_cast<long long>(r.frames), 1000 * r.latency_s,
-                    r.compute_per_frame_ms, r.rtf, r.lag.first, r.lag.last, r.lag.max, r.lag.growth());
-      out << line << std::flush;
-      rows.push_back(r);
+      for (StreamEncoder enc : o.encoders) {
+        so.encoder = enc;
+        Streamer st(model, tmpl, style, so);
+        const size_t chunk = std::max<size_t>(1, static_cast<size_t>(std::lround(so.chunk_s * 16000)));
+        std::vector<double> arrival, compute;
+        std::vector<int64_t> frames;
+        std::vector<float> all;
+        Progress progress("stream " + label(path) + " " + stream_encoder_name(enc),
+                          static_cast<int64_t>((audio.size() + chunk - 1) / chunk), "chunks", o.quiet);
+        for (size_t at = 0; at < audio.size(); at += chunk) {
+          const size_t n = std::min(chunk, audio.size() - at);
+          const double t0 = now_s();
+          const auto got = st.push(audio.data() + at, n);
+          compute.push_back(now_s() - t0);
+          arrival.push_back(static_cast<double>(at + n) / 16000.0);
+          frames.push_back(static_cast<int64_t>(got.size()) / st.vertex_dim());
+          all.insert(all.end(), got.begin(), got.end());
+          progress.step();
+        }
+        progress.finish();
+        const auto rest = st.finish();
+        all.insert(all.end(), rest.begin(), rest.end());
+        StreamBenchRow r;
+        r.config = label(path);
+        r.mode = mode_name(so.mode);
+        r.encoder = stream_encoder_name(enc);
+        r.audio_s = secs;
+        for (int64_t k : frames) r.frames += k;
+        r.latency_s = st.latency_s();
+        r.chunk_s = st.chunk_s();
+        r.lookahead_s = st.lookahead_s();
+        r.context_s = st.context_s();
+        double total = 0;
+        for (double c : compute) total += c;
+        r.compute_per_frame_ms = r.frames ? 1000.0 * total / static_cast<double>(r.frames) : 0;
+        r.rtf = total / secs;
+        r.lag = realtime_lag(arrival, compute, frames, st.fps());
+        if (offline.defined()) {
+          const int64_t V = st.vertex_dim(), T = static_cast<int64_t>(all.size()) / V;
+          if (T != offline.size(0))
+            throw Error("bench --stream: the stream gave " + std::to_string(T) + " frames, offline " +
+                        std::to_string(offline.size(0)));
+          r.deviation = lip_deviation(offline, torch::from_blob(all.data(), {T, V}), {});
+          r.has_deviation = true;
+        }
+        char line[320];
+        std::snprintf(line, sizeof line,
+                      "%-8s %-6s %-11s %6.1f %7lld %6.2f %6.2f %8.0f %9.1f %6.2f %9.2f %6.2f %6.2f %7.2f",
+                      r.config.c_str(), r.mode.c_str(), r.encoder.c_str(), r.audio_s, static_cast<long long>(r.frames),
+                      r.chunk_s, r.lookahead_s, 1000 * r.latency_s, r.compute_per_frame_ms, r.rtf, r.lag.first,
+                      r.lag.last, r.lag.max, r.lag.growth());
+        out << line;
+        if (r.has_deviation) {
+          std::snprintf(line, sizeof line, "  %.3e  %.3e", r.deviation.max_sq, r.deviation.mean_sq);
+          out << line;
+        }
+        out << "\n" << std::flush;
+        rows.push_back(r);
+      }
     }
   }
   return rows;

@@ -240,6 +240,14 @@ const EngineWeights::Halves* EngineWeights::halves() const {
   return halves_.get();
 }
 
+const torch::Tensor& EngineWeights::stream_pos_kernel() const {
+  std::call_once(pos_once_, [this] {
+    torch::NoGradGuard ng;
+    pos_kernel_ = model_->audio_encoder->positional_kernel();
+  });
+  return pos_kernel_;
+}
+
 struct DecoderState::Impl {
   CodeTalker model{nullptr};
   EngineOptions opts;

@@ -6,8 +6,17 @@
 
 #include "codetalker/infer/engine.h"
 #include "codetalker/io/error.h"
+#include "codetalker/models/wav2vec2_stream.h"
 
 namespace codetalker::infer {
+
+StreamEncoder parse_stream_encoder(const std::string& name) {
+  if (name == "incremental") return StreamEncoder::Incremental;
+  if (name == "window") return StreamEncoder::Window;
+  throw Error("unknown stream encoder '" + name + "' (incremental or window)");
+}
+
+const char* stream_encoder_name(StreamEncoder e) { return e == StreamEncoder::Window ? "window" : "incremental"; }
 
 struct Streamer::Impl {
   CodeTalker model{nullptr};
@@ -16,8 +25,10 @@ struct Streamer::Impl {
   int64_t chunk_u = 1, la_u = 2, ctx_u = 10;
   torch::Tensor tmpl;
   std::unique_ptr<DecoderState> state;
+  std::unique_ptr<Wav2Vec2Stream> enc;  // the incremental encoder (null: the window encoder)
   std::vector<float> audio;  // samples from `base` on
   int64_t base = 0, received = 0;
+  int64_t fed = 0;  // samples given to the incremental encoder
   // Mean/variance of samples [0, stat_end), summed in sample order: each call normalises with
   // the statistics of the audio up to the end of what it encodes, so the frames do not depend
   // on how the audio was cut into push() calls.
@@ -47,19 +58,29 @@ struct Streamer::Impl {
   std::vector<float> encode(int64_t u0, int64_t u1, bool last) {
     torch::NoGradGuard ng;
     const int64_t total = last ? model->frames_for_samples(received) : 0;
-    const auto k = units.call(u0, u1, ctx_u, la_u, last, received, total);
-    std::vector<float> out;
-    if (k.r1 <= k.r0) return out;
-    auto mem = model->audio_memory(chunk(k.a0, k.a1), k.frame_num, nullptr).squeeze(0);
-    const int64_t r1 = std::min(mem.size(0), k.r1);
-    if (r1 > k.r0) state->add_memory(mem.slice(0, k.r0, r1));
-    encoded_u = u1;
-    // Drop audio no later call needs (the context of the next block).
-    const int64_t need_from = std::max<int64_t>(0, (encoded_u - ctx_u) * units.samples);
-    if (need_from > base) {
-      audio.erase(audio.begin(), audio.begin() + (need_from - base));
-      base = need_from;
+    torch::Tensor mem;  // the block's decoder-memory rows
+    if (enc) {
+      // Samples up to the end of the block's look-ahead (the same positions however the audio
+      // was pushed), then the rows not yet committed; the block's become memory.
+      const int64_t a1 = last ? received : (u1 + la_u) * units.samples + units.tail;
+      enc->feed(audio.data() + (fed - base), a1 - fed);
+      fed = a1;
+      auto hidden =
+          last ? enc->finish(total * units.rows_per_frame) : enc->encode((u1 - u0) * units.frames * units.rows_per_frame);
+      if (hidden.size(0) > 0) mem = model->audio_feature_map->forward(hidden);
+      drop_audio_before(fed);
+    } else {
+      const auto k = units.call(u0, u1, ctx_u, la_u, last, received, total);
+      if (k.r1 > k.r0) {
+        auto all = model->audio_memory(chunk(k.a0, k.a1), k.frame_num, nullptr).squeeze(0);
+        if (std::min(all.size(0), k.r1) > k.r0) mem = all.slice(0, k.r0, std::min(all.size(0), k.r1));
+      }
+      // Drop audio no later call needs (the context of the next block).
+      drop_audio_before(std::max<int64_t>(0, (u1 - ctx_u) * units.samples));
     }
+    encoded_u = u1;
+    if (mem.defined()) state->add_memory(mem);
+    std::vector<float> out;
     const int64_t V = tmpl.numel();
     while (state->frames_done() < state->frames_ready()) {
       auto v = (state->step(true) + tmpl).contiguous();
@@ -67,6 +88,14 @@ struct Streamer::Impl {
       ++emitted;
     }
     return out;
+  }
+
+  AudioMode audio_mode() const { return model->config().dataset == Variant::BIWI ? AudioMode::BIWI : AudioMode::Vocaset; }
+
+  void drop_audio_before(int64_t need_from) {
+    if (need_from <= base) return;
+    audio.erase(audio.begin(), audio.begin() + (need_from - base));
+    base = need_from;
   }
 
   explicit Impl(const CodeTalkerConfig& c) : units(c) {}
@@ -92,6 +121,13 @@ Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style
   if (o.mode != Mode::Window && o.mode != Mode::Cached) throw Error("stream: the engine mode must be window or cached");
   s.tmpl = torch::tensor(tmpl);
   s.state = std::make_unique<DecoderState>(model, style, EngineOptions{o.mode, o.window, true, o.weights});
+  if (o.encoder == StreamEncoder::Incremental) {
+    Wav2Vec2Stream::Options eo;
+    eo.mode = s.audio_mode();
+    eo.context_rows = s.ctx_u * s.units.frames * s.units.rows_per_frame;
+    if (o.weights) eo.pos_kernel = o.weights->stream_pos_kernel();
+    s.enc = std::make_unique<Wav2Vec2Stream>(model->audio_encoder, eo);
+  }
 }
 
 Streamer::~Streamer() = default;
@@ -133,6 +169,9 @@ double Streamer::latency_s() const {
   const auto& s = *impl_;
   return static_cast<double>((s.chunk_u + s.la_u) * s.units.samples + s.units.tail) / 16000.0;
 }
+double Streamer::chunk_s() const { return static_cast<double>(impl_->chunk_u * impl_->units.samples) / 16000.0; }
+double Streamer::lookahead_s() const { return static_cast<double>(impl_->la_u * impl_->units.samples) / 16000.0; }
+double Streamer::context_s() const { return static_cast<double>(impl_->ctx_u * impl_->units.samples) / 16000.0; }
 int64_t Streamer::samples_needed_for(int64_t frame) const {
   const auto& s = *impl_;
   const int64_t block = frame / s.units.frames / s.chunk_u;  // the block holding the frame

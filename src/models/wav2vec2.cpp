@@ -221,13 +221,16 @@ torch::Tensor Wav2Vec2ModelImpl::conv_features(const torch::Tensor& audio) {
     throw Error("audio too short: " + std::to_string(audio.size(1)) + " samples, wav2vec2 needs at least " +
                 std::to_string(c_.receptive_field()) + " (" + std::to_string(c_.receptive_field() / 16) + " ms at 16 kHz)");
   auto h = audio.unsqueeze(1);
-  for (auto& cl : conv_layers_) {
-    h = cl.conv->forward(h);
-    if (cl.group_norm) h = cl.group_norm->forward(h);
-    if (cl.layer_norm) h = cl.layer_norm->forward(h.transpose(-2, -1)).transpose(-2, -1);
-    h = activation(h, c_.feat_extract_activation);
-  }
+  for (size_t i = 0; i < conv_layers_.size(); ++i) h = conv_block(i, h);
   return h;
+}
+
+torch::Tensor Wav2Vec2ModelImpl::conv_block(size_t i, const torch::Tensor& x) {
+  auto& cl = conv_layers_[i];
+  auto h = cl.conv->forward(x);
+  if (cl.group_norm) h = cl.group_norm->forward(h);
+  if (cl.layer_norm) h = cl.layer_norm->forward(h.transpose(-2, -1)).transpose(-2, -1);
+  return activation(h, c_.feat_extract_activation);
 }
 
 namespace {
@@ -268,13 +271,22 @@ torch::Tensor Wav2Vec2ModelImpl::spec_augment(torch::Tensor h) {
   return torch::where(m, masked_spec_embed.to(h.dtype()).expand_as(h), h);
 }
 
-torch::Tensor Wav2Vec2ModelImpl::encoder_layer(EncoderLayer& l, torch::Tensor h) {
+torch::Tensor Wav2Vec2ModelImpl::encoder_layer(EncoderLayer& l, torch::Tensor h, const torch::Tensor& past_k,
+                                               const torch::Tensor& past_v, torch::Tensor* k_out, torch::Tensor* v_out) {
   const int64_t B = h.size(0), T = h.size(1), H = c_.hidden_size, nh = c_.num_attention_heads, hd = H / nh;
   const bool train = is_training();
   auto attend = [&](const torch::Tensor& x) {
     auto q = (l.q->forward(x) * std::pow(static_cast<double>(hd), -0.5)).view({B, T, nh, hd}).transpose(1, 2);
-    auto k = l.k->forward(x).view({B, T, nh, hd}).transpose(1, 2);
-    auto v = l.v->forward(x).view({B, T, nh, hd}).transpose(1, 2);
+    auto kx = l.k->forward(x), vx = l.v->forward(x);
+    if (k_out) *k_out = kx;
+    if (v_out) *v_out = vx;
+    if (past_k.defined() && past_k.size(1) > 0) {
+      kx = torch::cat({past_k, kx}, 1);
+      vx = torch::cat({past_v, vx}, 1);
+    }
+    const int64_t S = kx.size(1);
+    auto k = kx.view({B, S, nh, hd}).transpose(1, 2);
+    auto v = vx.view({B, S, nh, hd}).transpose(1, 2);
     auto w = torch::softmax(torch::matmul(q, k.transpose(-1, -2)), -1);
     w = torch::dropout(w, c_.attention_dropout, train);
     auto o = torch::matmul(w, v).transpose(1, 2).reshape({B, T, H});
@@ -290,6 +302,16 @@ torch::Tensor Wav2Vec2ModelImpl::encoder_layer(EncoderLayer& l, torch::Tensor h)
   }
   h = l.norm->forward(h + attend(h));  // post-norm (base models)
   return l.final_norm->forward(h + feed_forward(h));
+}
+
+torch::Tensor Wav2Vec2ModelImpl::positional_kernel() const { return weight_norm_dim2(pos_weight_g_, pos_weight_v_); }
+
+torch::Tensor Wav2Vec2ModelImpl::positional(const torch::Tensor& h, const torch::Tensor& w, int64_t pad) const {
+  // Grouped conv, GELU; "same" padding minus the last step for even K.
+  const int64_t K = c_.num_conv_pos_embeddings;
+  auto pos = torch::conv1d(h.transpose(1, 2), w, pos_bias_, 1, pad, 1, c_.num_conv_pos_embedding_groups);
+  if (pad > 0 && K % 2 == 0) pos = pos.slice(2, 0, pos.size(2) - 1);
+  return activation(pos, c_.feat_extract_activation).transpose(1, 2);
 }
 
 Wav2Vec2Outputs Wav2Vec2ModelImpl::forward(const torch::Tensor& audio, AudioMode mode, int64_t frame_num) {
@@ -309,13 +331,7 @@ Wav2Vec2Outputs Wav2Vec2ModelImpl::forward(const torch::Tensor& audio, AudioMode
   if (train && c_.apply_spec_augment && c_.mask_time_prob > 0) h = spec_augment(h);
   out.projection_out = h;
 
-  // Positional conv embedding: grouped conv, "same" padding minus the last step for even K, GELU.
-  const int64_t K = c_.num_conv_pos_embeddings;
-  auto w = weight_norm_dim2(pos_weight_g_, pos_weight_v_);
-  auto pos = torch::conv1d(h.transpose(1, 2), w, pos_bias_, 1, K / 2, 1, c_.num_conv_pos_embedding_groups);
-  if (K % 2 == 0) pos = pos.slice(2, 0, pos.size(2) - 1);
-  pos = activation(pos, c_.feat_extract_activation).transpose(1, 2);
-  h = h + pos;
+  h = h + positional(h, positional_kernel(), c_.num_conv_pos_embeddings / 2);
   if (!c_.do_stable_layer_norm) h = encoder_norm_->forward(h);
   h = torch::dropout(h, c_.hidden_dropout, train);
   std::mt19937_64 rng = train && c_.layerdrop > 0 ? torch_seeded_rng() : std::mt19937_64();

@@ -85,10 +85,18 @@ TEST(StreamBench, RealtimeLagQueuesPushesBehindSlowOnes) {
 TEST(CliBench, StreamRowsOnTheSynthConfig) {
   std::string out;
   ASSERT_EQ(test::run_command(test::cli_path() + " -q bench --stream --configs " + test::source_dir() +
-                                  "/config/synth/stage2.yaml --clips 2",
+                                  "/config/synth/stage2.yaml --clips 2 --stream-encoder incremental,window",
                               &out),
             0)
       << out;
-  EXPECT_NE(out.find("\nsynth    cached    2.0 "), std::string::npos) << out;
+  EXPECT_NE(out.find("\nsynth    cached incremental    2.0 "), std::string::npos) << out;
+  EXPECT_NE(out.find("\nsynth    cached window         2.0 "), std::string::npos) << out;
   EXPECT_NE(out.find("growth"), std::string::npos) << out;
+  EXPECT_NE(out.find("vs offline cached"), std::string::npos) << out;
+  std::string bad;
+  EXPECT_NE(test::run_command(test::cli_path() + " -q bench --stream --configs " + test::source_dir() +
+                                  "/config/synth/stage2.yaml --clips 2 --stream-encoder nope",
+                              &bad),
+            0);
+  EXPECT_NE(bad.find("unknown stream encoder 'nope'"), std::string::npos) << bad;
 }

@@ -54,14 +54,16 @@ class EngineStream : public ::testing::TestWithParam<StreamCase> {
   torch::Tensor input_;
 };
 
+// Both encoders (incremental: everything is encoded in finish(), with the clip's statistics).
 TEST_P(EngineStream, UnboundedContextReproducesTheOfflineEngine) {
   torch::NoGradGuard ng;
   const int64_t W = 8;
+  for (auto enc : {infer::StreamEncoder::Incremental, infer::StreamEncoder::Window})
   for (infer::Mode mode : {infer::Mode::Window, infer::Mode::Cached}) {
-    SCOPED_TRACE(infer::mode_name(mode));
+    SCOPED_TRACE(std::string(infer::mode_name(mode)) + " " + infer::stream_encoder_name(enc));
     PredictTrace trace;
     infer::predict(model_, input_, torch::tensor(tmpl_).unsqueeze(0), style_, {mode, W}, &trace);
-    infer::Streamer st(model_, tmpl_, style_, {W, 0.1, 1000.0, 1000.0, mode});
+    infer::Streamer st(model_, tmpl_, style_, {W, 0.1, 1000.0, 1000.0, mode, enc});
     std::vector<float> frames;
     for (size_t i = 0; i < raw_.size(); i += 1000) {
       auto f = st.push(raw_.data() + i, std::min<size_t>(1000, raw_.size() - i));
@@ -105,6 +107,34 @@ TEST_P(EngineStream, EmitsFramesWithinTheStatedLatency) {
   EXPECT_GT(before_finish, 0);
   EXPECT_EQ(st.frames_emitted(), total);
   EXPECT_THROW(st.push(raw_.data(), 10), Error);
+}
+
+// The frames do not depend on how the audio is cut into pushes (both encoders; the defaults).
+TEST_P(EngineStream, FramesDoNotDependOnThePushSizes) {
+  torch::NoGradGuard ng;
+  for (auto enc : {infer::StreamEncoder::Incremental, infer::StreamEncoder::Window}) {
+    SCOPED_TRACE(infer::stream_encoder_name(enc));
+    infer::StreamOptions so;
+    so.window = 8;
+    so.encoder = enc;
+    auto run = [&](size_t piece) {
+      infer::Streamer st(model_, tmpl_, style_, so);
+      std::vector<float> frames;
+      for (size_t i = 0; i < raw_.size(); i += piece) {
+        auto f = st.push(raw_.data() + i, std::min(piece, raw_.size() - i));
+        frames.insert(frames.end(), f.begin(), f.end());
+      }
+      auto f = st.finish();
+      frames.insert(frames.end(), f.begin(), f.end());
+      return frames;
+    };
+    const auto ref = run(320);
+    EXPECT_EQ(static_cast<int64_t>(ref.size()),
+              model_->frames_for_samples(static_cast<int64_t>(raw_.size())) * static_cast<int64_t>(tmpl_.size()));
+    EXPECT_EQ(run(17), ref);
+    EXPECT_EQ(run(1601), ref);
+    EXPECT_EQ(run(raw_.size()), ref);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Golden, EngineStream,

@@ -142,3 +142,53 @@ TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
     }
   }
 }
+
+// Streaming (issue 21) on the same held-out clips, at the default settings: the stream's frames
+// (the loop's causal decodes, incremental or window speech encoder) against the truth and
+// against offline cached mode. The deviation from offline is stated in docs/INFERENCE.md.
+TEST(BundledModel, StreamsStayNextToOfflineCachedOnHeldOutSentences) {
+  const std::string root = test::source_dir();
+  if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
+  const std::string data = held_out_dataset("bundled-stream");
+  auto templates = io::pickle::load_array_dict(data + "/templates.pkl");
+  Animator anim(bundled_model(EngineMode::Cached));
+  const auto lips = eval::read_region(data + "/regions/lve.txt", false, anim.vertex_dim() / 3);
+  double lve[3] = {0, 0, 0}, dev[2] = {0, 0};  // offline cached, incremental, window
+  for (int enc = 0; enc < 2; ++enc) {
+    std::vector<eval::SequenceMetrics> vs_truth, vs_offline, offline_truth;
+    for (int s = 1; s <= 6; ++s)
+      for (int n = 41; n <= 44; ++n) {
+        char stem[64];
+        std::snprintf(stem, sizeof stem, "SynthFace_%02d_sentence%02d", s, n);
+        const std::string subject = data::subject_of(stem);
+        eval::Motion gt = eval::load_motion(data + "/vertices_npy/" + stem + ".npy", 0, 2);
+        auto tmpl = templates.at(subject).to_floats();
+        const auto speech = load_audio(data + "/wav/" + stem + ".wav");
+        Animation off = anim.animate(speech, tmpl, {subject, "", 1.0});
+        StreamSettings ss;
+        ss.window_encoder = enc == 1;
+        Stream st = anim.stream(tmpl.data(), tmpl.size(), {subject, "", 1.0}, ss);
+        std::vector<float> frames;
+        for (size_t i = 0; i < speech.size(); i += 320) {
+          auto f = st.push(speech.data() + i, std::min<size_t>(320, speech.size() - i));
+          frames.insert(frames.end(), f.begin(), f.end());
+        }
+        auto f = st.finish();
+        frames.insert(frames.end(), f.begin(), f.end());
+        ASSERT_EQ(frames.size(), off.vertices.size());
+        eval::Motion pred{off.frames, off.vertex_dim / 3, frames}, ref{off.frames, off.vertex_dim / 3, off.vertices};
+        if (pred.frames < gt.frames) gt.frames = pred.frames, gt.data.resize(gt.frames * gt.vertices * 3);
+        vs_truth.push_back(eval::evaluate_sequence(gt, pred, tmpl, lips, lips));
+        vs_offline.push_back(eval::evaluate_sequence(ref, pred, tmpl, lips, lips));
+        if (enc == 0) offline_truth.push_back(eval::evaluate_sequence(gt, ref, tmpl, lips, lips));
+      }
+    if (enc == 0) lve[0] = eval::aggregate(offline_truth).lve;
+    lve[enc + 1] = eval::aggregate(vs_truth).lve;
+    dev[enc] = eval::aggregate(vs_offline).lve;
+  }
+  std::printf("offline cached LVE vs truth %.4e; stream incremental: vs truth %.4e, vs offline %.4e; "
+              "stream window encoder: vs truth %.4e, vs offline %.4e\n",
+              lve[0], lve[1], dev[0], lve[2], dev[1]);
+  EXPECT_LT(dev[0], 0.6 * lve[0]);
+  EXPECT_LT(lve[1], 1.5 * lve[0]);
+}

@@ -111,10 +111,14 @@ std::string whole_process_json(const std::vector<WholeProcessRow>& rows);
 // push is done. A frame's lag is when it is out minus its instant in the speech (f / fps), so
 // the lags are what a live stream on this machine would see, without speaking the clip.
 // A 1 s stream runs first, untimed (the weights' first touch), so rows are the steady state.
+// Each row also states the deviation of the stream's frames from the offline cached engine's
+// output on the same clip (lip_deviation over all vertices), unless `deviation` is off.
 struct StreamBenchOptions {
   std::vector<std::string> configs;
   std::vector<double> clips = {12, 60};
   StreamOptions stream;
+  std::vector<StreamEncoder> encoders = {StreamEncoder::Incremental};  // one row per encoder and clip
+  bool deviation = true;
   bool quiet = false;
   uint64_t seed = 1;
 };
@@ -127,13 +131,16 @@ struct LagSummary {
 LagSummary realtime_lag(const std::vector<double>& arrival_s, const std::vector<double>& compute_s,
                         const std::vector<int64_t>& frames, double fps);
 struct StreamBenchRow {
-  std::string config, mode;
+  std::string config, mode, encoder;
   double audio_s = 0;
   int64_t frames = 0;                // emitted by the pushes (finish() excluded)
   double latency_s = 0;              // algorithmic (Streamer::latency_s)
   double compute_per_frame_ms = 0;   // the pushes' compute / frames
   double rtf = 0;                    // the pushes' compute / audio
   LagSummary lag;
+  double chunk_s = 0, lookahead_s = 0, context_s = 0;  // as the stream rounded them
+  bool has_deviation = false;
+  Deviation deviation;  // frames (pushes and finish) against offline cached mode
 };
 std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& opts, std::ostream& out);
 

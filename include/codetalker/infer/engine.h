@@ -89,12 +89,16 @@ class EngineWeights {
   // The half copies, made once (thread-safe); null where the kernel or the weights do not suit
   // them (no AVX-512F/AVX2+F16C, not float32 on the CPU).
   const Halves* halves() const;
+  // The speech encoder's positional conv kernel (weight norm applied) for incremental
+  // streaming encoders (models/wav2vec2_stream.h), made once on first use (thread-safe).
+  const torch::Tensor& stream_pos_kernel() const;
   const void* model_id = nullptr;  // the model's feat_map weight storage: a state of another model is refused
 
  private:
   CodeTalker model_{nullptr};
-  mutable std::once_flag halves_once_;
+  mutable std::once_flag halves_once_, pos_once_;
   mutable std::unique_ptr<Halves> halves_;
+  mutable torch::Tensor pos_kernel_;
 };
 
 struct EngineStats {

@@ -1,27 +1,36 @@
-// Streaming inference (issue 6): audio chunks in, animation frames out as soon
-// as they are determined.
+// Streaming inference (issues 6, 21): audio chunks in, animation frames out as soon as they
+// are determined.
 //
-// Audio is encoded in blocks of `chunk_s`; each wav2vec2 call sees the block
-// plus `context_s` of past and `lookahead_s` of future audio (wav2vec2 is
-// bidirectional), and its rows for the block become decoder memory. The
-// decoder is the window engine (codetalker/infer/engine.h). A frame is emitted
-// right after its step: it is the frame the loop feeds back (the stage-I decode
-// whose last row it is), plus the template.
+// Audio is encoded in blocks of `chunk_s`: a block is encoded once `lookahead_s` of audio
+// beyond it is there (wav2vec2 is bidirectional), and its rows become decoder memory. The
+// decoder is the cached (or window) engine (codetalker/infer/engine.h). A frame is emitted
+// right after its step: it is the frame the loop feeds back (the stage-I decode whose last row
+// it is), plus the template.
 //
-// Algorithmic latency (audio in → frame out, before compute) ≤ chunk_s +
-// lookahead_s + 5 ms (the wav2vec2 receptive field beyond a hop); 0.1 + 0.2 s by
-// default. How the output differs from offline (`predict --mode window`):
-//  * audio normalisation uses the mean/variance of the audio up to the end of each encoder
-//    call's input (so the frames do not depend on how the audio is cut into push() calls);
-//  * wav2vec2 sees a bounded context (its GroupNorm and attention span one call);
-//  * VOCASET's 50→30 fps interpolation runs per call (block-aligned, 0.1 s units);
+// Encoders (StreamOptions::encoder):
+//  * Incremental (default): models/wav2vec2_stream.h — each sample runs through the conv stack
+//    once, each row through the transformer once per call it is in (its block's call, and as
+//    look-ahead of earlier calls); the layers attend to cached keys/values of the last
+//    `context_s` of committed rows. Cost per block ≈ (chunk + look-ahead) rows per layer.
+//  * Window (issue 6's): every block re-runs the whole wav2vec2 over `context_s` of past
+//    audio, the block and its look-ahead (≈ 13× the offline encoder's work at the defaults).
+//
+// Algorithmic latency (audio in → frame out, before compute) ≤ chunk_s + lookahead_s + 5 ms
+// (the wav2vec2 receptive field beyond a hop). How the output differs from offline
+// (`predict --mode cached` / `window`):
+//  * audio normalisation (and, incremental, the first conv layer's GroupNorm) uses the
+//    statistics of the audio up to the end of each block's look-ahead, so the frames do not
+//    depend on how the audio is cut into push() calls;
+//  * wav2vec2 sees a bounded past and look-ahead (attention, positional conv);
+//  * VOCASET's 50→30 fps interpolation: incremental at the nominal ratio 5/3; window per call;
 //  * the frames are the causal decodes of the loop, not the final decode over
 //    windows centred on each frame (the offline output uses future codes).
-// With context and look-ahead longer than the clip, pushing the whole clip and
-// calling finish() reproduces the offline window engine's fed-back frames.
+// With context and look-ahead longer than the clip, pushing the whole clip and calling
+// finish() reproduces the offline engine's fed-back frames (both encoders).
 #pragma once
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "codetalker/infer/engine.h"
@@ -29,12 +38,17 @@
 
 namespace codetalker::infer {
 
+enum class StreamEncoder { Incremental, Window };
+StreamEncoder parse_stream_encoder(const std::string& name);  // "incremental" | "window"
+const char* stream_encoder_name(StreamEncoder e);
+
 struct StreamOptions {
   int64_t window = 32;       // stage-I frames seen inside the loop
   double chunk_s = 0.1;      // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI units)
   double lookahead_s = 0.19;  // future audio each call sees (rounded down to units: 0.1 s VOCASET, 0.16 s BIWI)
   double context_s = 1.0;    // past audio each call sees
   Mode mode = Mode::Cached;  // engine inside the loop: Cached (constant work per frame) or Window
+  StreamEncoder encoder = StreamEncoder::Incremental;
   std::shared_ptr<const EngineWeights> weights = nullptr;  // the model's prepared weights (null = prepared here)
 };
 
@@ -55,6 +69,10 @@ class Streamer {
   int64_t vertex_dim() const;
   double fps() const;
   double latency_s() const;  // algorithmic latency, as above
+  // The chunk, look-ahead and context as rounded to whole audio units (seconds).
+  double chunk_s() const;
+  double lookahead_s() const;
+  double context_s() const;
   // Samples that must have arrived before frame f can be emitted (finish() aside).
   int64_t samples_needed_for(int64_t frame) const;
 

@@ -72,10 +72,13 @@ class Wav2Vec2ModelImpl : public torch::nn::Module {
   // Stops gradients into the conv feature extractor (stage II freezes it).
   void freeze_feature_extractor();
   const Wav2Vec2Config& config() const { return c_; }
+  // The positional conv's kernel, weight norm applied (what forward() derives at every call).
+  torch::Tensor positional_kernel() const;
 
   torch::Tensor masked_spec_embed;
 
  private:
+  friend class Wav2Vec2Stream;  // the incremental encoder (wav2vec2_stream.h) runs these layers
   struct ConvLayer {
     torch::nn::Conv1d conv{nullptr};
     torch::nn::GroupNorm group_norm{nullptr};
@@ -86,9 +89,19 @@ class Wav2Vec2ModelImpl : public torch::nn::Module {
     torch::nn::LayerNorm norm{nullptr}, final_norm{nullptr};
     torch::nn::Linear ff_in{nullptr}, ff_out{nullptr};
   };
-  torch::Tensor encoder_layer(EncoderLayer& l, torch::Tensor h);
+  // One transformer layer over h (B, T, H). With past_k/past_v (B, P, H): the keys/values of P
+  // earlier rows the queries also attend to (streaming); *k_out/*v_out get h's own keys/values.
+  torch::Tensor encoder_layer(EncoderLayer& l, torch::Tensor h, const torch::Tensor& past_k = {},
+                              const torch::Tensor& past_v = {}, torch::Tensor* k_out = nullptr,
+                              torch::Tensor* v_out = nullptr);
+  // Positional conv embedding of h (B, T, H) with kernel w: `pad` zero rows either side and,
+  // for an even kernel with pad > 0, the last output dropped (the model's "same" output); a
+  // window that already holds its neighbours (K/2 rows before, K-1-K/2 after) uses pad 0.
+  torch::Tensor positional(const torch::Tensor& h, const torch::Tensor& w, int64_t pad) const;
   torch::Tensor spec_augment(torch::Tensor h);
   torch::Tensor activation(const torch::Tensor& x, const std::string& kind) const;
+  // Conv layer i of the feature extractor over h (B, C, L): conv, its norm, activation.
+  torch::Tensor conv_block(size_t i, const torch::Tensor& h);
 
   Wav2Vec2Config c_;
   std::vector<ConvLayer> conv_layers_;
