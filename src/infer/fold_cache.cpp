@@ -77,6 +77,18 @@ struct Header {
   uint64_t payload_hash;
 };
 
+// XXH3-64 of the payload: the (F, D) matrix's bytes, then the bias's.
+uint64_t payload_hash(const torch::Tensor& w, const torch::Tensor& b) {
+  XXH3_state_t* st = XXH3_createState();
+  if (!st) throw std::bad_alloc();
+  XXH3_64bits_reset(st);
+  XXH3_64bits_update(st, w.data_ptr(), static_cast<size_t>(w.numel()) * sizeof(float));
+  XXH3_64bits_update(st, b.data_ptr(), static_cast<size_t>(b.numel()) * sizeof(float));
+  const uint64_t h = XXH3_64bits_digest(st);
+  XXH3_freeState(st);
+  return h;
+}
+
 bool read_entry(const std::string& path, const std::string& key, int64_t F, int64_t D, torch::Tensor& w,
                 torch::Tensor& b) {
   std::ifstream f(path, std::ios::binary);
@@ -93,14 +105,7 @@ bool read_entry(const std::string& path, const std::string& key, int64_t F, int6
   if (!f.read(static_cast<char*>(w.data_ptr()), wbytes) || !f.read(static_cast<char*>(b.data_ptr()), bbytes))
     return false;
   if (f.peek() != std::char_traits<char>::eof()) return false;  // longer than an entry: not ours
-  XXH3_state_t* st = XXH3_createState();
-  if (!st) return false;
-  XXH3_64bits_reset(st);
-  XXH3_64bits_update(st, w.data_ptr(), static_cast<size_t>(wbytes));
-  XXH3_64bits_update(st, b.data_ptr(), static_cast<size_t>(bbytes));
-  const bool ok = XXH3_64bits_digest(st) == h.payload_hash;
-  XXH3_freeState(st);
-  return ok;
+  return payload_hash(w, b) == h.payload_hash;
 }
 
 void write_entry(const std::string& dir, const std::string& path, const std::string& key, const torch::Tensor& w,
@@ -114,13 +119,7 @@ void write_entry(const std::string& dir, const std::string& path, const std::str
   h.rows = w.size(0);
   h.cols = w.size(1);
   const size_t wbytes = static_cast<size_t>(w.numel()) * sizeof(float), bbytes = static_cast<size_t>(b.numel()) * sizeof(float);
-  XXH3_state_t* st = XXH3_createState();
-  if (!st) return;
-  XXH3_64bits_reset(st);
-  XXH3_64bits_update(st, w.data_ptr(), wbytes);
-  XXH3_64bits_update(st, b.data_ptr(), bbytes);
-  h.payload_hash = XXH3_64bits_digest(st);
-  XXH3_freeState(st);
+  h.payload_hash = payload_hash(w, b);
   try {
     io::write_file_atomic(path, [&](std::FILE* f) {
       std::fwrite(&h, sizeof h, 1, f);
