@@ -104,12 +104,9 @@ if(CODETALKER_WITH_TORCH)
     target_compile_options(${target} PRIVATE -fPIC)
     target_precompile_headers(${target} REUSE_FROM codetalker)
   endfunction()
-  # The half-precision matrix-vector kernel of the cached engine mode: two OpenMP threads,
-  # no LibTorch headers (so no precompiled header, and -fopenmp for this file only).
-  find_package(OpenMP REQUIRED COMPONENTS CXX)
-  set_source_files_properties(src/infer/half_gemv.cpp PROPERTIES
-    COMPILE_OPTIONS "${OpenMP_CXX_FLAGS}" SKIP_PRECOMPILE_HEADERS ON)
-  target_link_libraries(codetalker PRIVATE ${OpenMP_CXX_LIBRARIES})
+  # The cached engine mode's matrix-vector kernels and their two-thread split: no LibTorch
+  # headers, so no precompiled header.
+  set_source_files_properties(src/infer/gemv.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
   # ---- codetalker_export: glTF 2.0 (.glb) export, PCA morph targets (LibTorch inside, none in its header) ----
   file(GLOB CODETALKER_EXPORT_SOURCES CONFIGURE_DEPENDS src/export/*.cpp)

@@ -7,6 +7,7 @@
 #include "codetalker/runtime.h"
 #include "bench_serve.h"
 #include "command.h"
+#include "precision_args.h"
 
 namespace codetalker::cli {
 
@@ -55,6 +56,8 @@ Command bench_command() {
                 ->capture_default_str();
             sub.add_option("--deviation", *dev, "Also report window- and cached-vs-exact deviation for these W, e.g. 8,16,32,64");
             sub.add_flag("--no-gpu", [o](int64_t) { o->gpu = false; }, "No CUDA rows even when a GPU is available");
+            sub.add_flag("--no-bf16", [o](int64_t) { o->bf16 = false; }, kNoBf16Help);
+            sub.add_flag("--int8", o->int8, kInt8Help);
             sub.add_option("--json", *json, "Also write the table as JSON");
             auto components = std::make_shared<bool>(false);
             sub.add_flag("--components", *components,
@@ -108,6 +111,8 @@ Command bench_command() {
                 sb->configs = o->configs;
                 if (sub.count("--clips")) sb->clips = parse_list<double>(*clips, "--clips");
                 sb->stream.window = o->window;
+                sb->stream.bf16_products = o->bf16;
+                sb->stream.int8_weights = o->int8;
                 sb->stream.mode = infer::parse_mode(*stream_mode);
                 sb->encoders.clear();
                 std::stringstream es(*stream_encoders);

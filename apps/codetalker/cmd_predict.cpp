@@ -12,6 +12,7 @@
 #include "codetalker/runtime.h"
 #include "command.h"
 #include "glb_output.h"
+#include "precision_args.h"
 #include "template_args.h"
 
 namespace fs = std::filesystem;
@@ -29,6 +30,7 @@ struct PredictArgs {
   uint64_t seed = 0;
   bool timings = false;
   TemplateArgs face;
+  PrecisionArgs precision;
   std::vector<std::string> overrides;
 };
 
@@ -88,6 +90,7 @@ Command predict_command() {
             sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
             sub.add_option("--glb", a->glb,
                            "Also write glTF 2.0 (.glb): morph targets + animation, the speech copied beside it");
+            a->precision.add_to(sub);
             sub.add_flag("--timings", a->timings,
                          "Print to stderr: timings: load X s (models, derived weights), predict Y s (speech file and "
                          "inference), write Z s, peak RSS M MB");
@@ -105,6 +108,7 @@ Command predict_command() {
               ao.temperature = a->temperature;
               ao.top_p = a->top_p;
               ao.seed = a->seed;
+              a->precision.apply(ao);
               const auto t_load = std::chrono::steady_clock::now();
               Animator anim(ao);
               const auto t_predict = std::chrono::steady_clock::now();

@@ -9,6 +9,7 @@
 #include "codetalker/serve/animation_server.h"
 #include "checkout.h"
 #include "command.h"
+#include "precision_args.h"
 #include "template_args.h"
 
 namespace codetalker::cli {
@@ -19,6 +20,7 @@ struct ServeArgs {
   std::string config, checkpoint, vqvae, wav2vec2, mode = "exact", access_log = "-";
   std::vector<std::string> overrides;
   TemplateArgs face;
+  PrecisionArgs precision;
   serve::AnimationServerOptions server;
   double max_body_mb = 20;
 };
@@ -40,6 +42,7 @@ Command serve_command() {
             sub.add_option("--vqvae", a->vqvae, "Stage-I checkpoint (default: vqvae_pretrained_path)");
             sub.add_option("--wav2vec2", a->wav2vec2, "Hugging Face wav2vec2 folder (architecture only)");
             a->face.add_to(sub);
+            a->precision.add_to(sub);
             sub.add_option("--mode", a->mode, "Default engine mode (a request may ask for another with mode=)")
                 ->check(CLI::IsMember({"exact", "cached", "window", "reference"}))
                 ->capture_default_str();
@@ -88,6 +91,7 @@ Command serve_command() {
               ao.overrides = a->overrides;
               ao.mode = parse_engine_mode(a->mode);
               ao.threads = g.threads;
+              a->precision.apply(ao);
               Animator model(ao);
 
               std::shared_ptr<std::ostream> log_file;

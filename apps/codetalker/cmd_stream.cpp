@@ -13,6 +13,7 @@
 #include "codetalker/runtime.h"
 #include "command.h"
 #include "config_args.h"
+#include "precision_args.h"
 #include "template_args.h"
 
 namespace codetalker::cli {
@@ -25,6 +26,7 @@ struct StreamArgs {
               encoder = "incremental";
   bool realtime = false;
   TemplateArgs face;
+  PrecisionArgs precision;
   StreamSettings opts;
 };
 
@@ -59,6 +61,7 @@ Command stream_command() {
             sub.add_option("--input", a->input, "Raw signed 16-bit little-endian mono 16 kHz PCM ('-' = stdin)")
                 ->capture_default_str();
             sub.add_option("--wav", a->wav, "Read a clip instead of raw PCM (WAV, FLAC, MP3, OGG, M4A, Opus, or a video's audio track)");
+            a->precision.add_to(sub);
             sub.add_flag("--realtime", a->realtime, "Feed --input/--wav at the speed of speech (for latency tests)");
             sub.add_option("--out", a->out, "Output ('-' = stdout; a file is written to a temporary and renamed)")
                 ->capture_default_str();
@@ -90,7 +93,8 @@ Command stream_command() {
                 throw Error("stream does not support decoder ce (" + a->cfg.path +
                             "): its frames come from the non-causal stage-I decode of all codes; use predict");
               AnimatorOptions ao{a->cfg.path, a->checkpoint, a->vqvae, a->wav2vec2, a->cfg.overrides};
-              ao.mode = EngineMode::Cached;  // prepares the half-precision weights the stream reads
+              ao.mode = EngineMode::Cached;  // prepares the reduced-precision copies the stream reads
+              a->precision.apply(ao);
               const Animator model(ao);
               a->opts.mode = parse_engine_mode(a->mode);
               a->opts.window_encoder = a->encoder == "window";

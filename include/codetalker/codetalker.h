@@ -43,6 +43,12 @@ struct AnimatorOptions {
   std::vector<std::string> overrides;  // KEY VALUE pairs applied to the config
   EngineMode mode = EngineMode::Exact;
   int64_t window = 32;  // EngineMode::Window / Cached: stage-I frames seen inside the loop
+  // EngineMode::Cached (and streams): the speech encoder's and the final decode's matrix
+  // products in bfloat16 where the CPU has AVX512-BF16 (false: float32); the loop's weights
+  // read as int8 with a scale per row instead of half precision (docs/INFERENCE.md states both
+  // deviations).
+  bool bf16_products = true;
+  bool int8_weights = false;
   // Configs with `decoder ce` (Table 3's classifier, docs/CE_DECODER.md): Exact and Reference both
   // run its KV-cached decoding (Window/Cached → Error). temperature 0 = greedy; > 0 samples
   // from the tempered top-p nucleus with a generator seeded by `seed`. Regression models: Error

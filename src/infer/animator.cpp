@@ -78,6 +78,8 @@ Animator::Animator(const AnimatorOptions& o) {
   impl->sampling.validate();
   impl->check_mode(o.mode, o.window, stage2_decoder(impl->cfg) == StageIIDecoder::CE);
   impl->engine.window = o.window;
+  impl->engine.bf16_products = o.bf16_products;
+  impl->engine.int8_weights = o.int8_weights;
   if (stage2_decoder(impl->cfg) == StageIIDecoder::CE) {
     impl->ce = load_codetalker_ce(impl->cfg, paths);
     impl->ce->eval();
@@ -89,10 +91,11 @@ Animator::Animator(const AnimatorOptions& o) {
     impl->model = load_codetalker(impl->cfg, paths);
     impl->model->eval();
     impl->config = impl->model->config();
-    // Derived once here, shared by every clip and stream; the half copies (cached mode, streams)
-    // now only for cached mode, else when a stream first needs them.
+    // Derived once here, shared by every clip and stream; cached mode's copies (cached mode,
+    // streams) now only for cached mode, else when a stream first needs them.
     if (o.mode != EngineMode::Reference)
-      impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*half=*/o.mode == EngineMode::Cached);
+      impl->engine.weights =
+          infer::EngineWeights::prepare(impl->model, /*cached=*/o.mode == EngineMode::Cached, impl->engine);
   }
   impl->traits = &infer::dataset_traits(impl->config);
   impl->subjects = impl->cfg.get_string_list("train_subjects");
@@ -108,7 +111,7 @@ Animator Animator::with_mode(EngineMode mode, int64_t window) const {
   impl->engine.mode = mode;
   if (window != 0) impl->engine.window = window;
   if (impl->model && mode != EngineMode::Reference && !impl->engine.weights)
-    impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*half=*/true);
+    impl->engine.weights = infer::EngineWeights::prepare(impl->model, /*cached=*/true, impl->engine);
   return Animator(std::shared_ptr<const Impl>(std::move(impl)));
 }
 
@@ -197,6 +200,8 @@ Stream Animator::stream(const float* tmpl, size_t tmpl_n, const StyleChoice& s, 
   so.mode = settings.mode;
   so.encoder = settings.window_encoder ? infer::StreamEncoder::Window : infer::StreamEncoder::Incremental;
   so.weights = m.engine.weights;  // null for a reference-mode Animator: the stream prepares its own
+  so.bf16_products = m.engine.bf16_products;
+  so.int8_weights = m.engine.int8_weights;
   auto impl = std::make_unique<Stream::Impl>();
   impl->model = impl_;
   impl->streamer = std::make_unique<infer::Streamer>(m.model, std::vector<float>(tmpl, tmpl + tmpl_n), m.style_of(s), so);

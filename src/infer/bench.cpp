@@ -129,7 +129,10 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
       model->to(dev);
       const char* dname = dev.is_cuda() ? "cuda" : "cpu";
       double t_prep = now_s();
-      const auto weights = EngineWeights::prepare(model);  // once per model and device, as a loaded Animator
+      EngineOptions cached_copies;
+      cached_copies.bf16_products = o.bf16;
+      cached_copies.int8_weights = o.int8;
+      const auto weights = EngineWeights::prepare(model, true, cached_copies);  // once per model and device, as a loaded Animator
       t_prep = now_s() - t_prep;
       out << label(path) << " " << dname << ": engine weights (folded feedback matrix, half copies) " << t_prep << " s\n";
       if (rep.products.empty() || dev.is_cuda()) {
@@ -165,7 +168,10 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
           EngineStats st;
           sync(dev);
           const double t0 = now_s();
-          auto res = predict(model, audio, tmpl, style, {m, o.window, true, weights}, nullptr,
+          EngineOptions eo{m, o.window, true, weights};
+          eo.bf16_products = o.bf16;
+          eo.int8_weights = o.int8;
+          auto res = predict(model, audio, tmpl, style, eo, nullptr,
                   [&](int64_t done, int64_t total) {
                     progress.set_total(total);
                     progress.update(done);
@@ -529,7 +535,10 @@ std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::o
   for (const auto& path : o.configs) {
     CodeTalker model = random_model(path, o.seed);
     StreamOptions so = o.stream;
-    so.weights = EngineWeights::prepare(model);  // once, as a loaded Animator holds them
+    EngineOptions cached_copies;
+    cached_copies.bf16_products = so.bf16_products;
+    cached_copies.int8_weights = so.int8_weights;
+    so.weights = EngineWeights::prepare(model, true, cached_copies);  // once, as a loaded Animator holds them
     std::mt19937 rng(static_cast<uint32_t>(o.seed));
     std::normal_distribution<float> noise(0.f, 0.05f);
     std::vector<float> tmpl(static_cast<size_t>(model->config().vertice_dim));
@@ -550,7 +559,10 @@ std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::o
       if (o.deviation) {
         const auto norm = io::normalize_speech(audio);
         auto a = torch::from_blob(const_cast<float*>(norm.data()), {1, static_cast<int64_t>(norm.size())});
-        offline = predict(model, a, torch::tensor(tmpl).unsqueeze(0), style, {Mode::Cached, so.window, true, so.weights});
+        EngineOptions eo{Mode::Cached, so.window, true, so.weights};
+        eo.bf16_products = so.bf16_products;
+        eo.int8_weights = so.int8_weights;
+        offline = predict(model, a, torch::tensor(tmpl).unsqueeze(0), style, eo);
       }
       for (StreamEncoder enc : o.encoders) {
         so.encoder = enc;

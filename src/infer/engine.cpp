@@ -17,7 +17,7 @@
 
 #include "codetalker/infer/fold_cache.h"
 #include "codetalker/io/error.h"
-#include "half_gemv.h"
+#include "gemv.h"
 
 namespace codetalker::infer {
 
@@ -140,9 +140,11 @@ struct LN {
 // so time and memory per frame stay bounded on long clips.
 constexpr int64_t kCrossContext = 600;
 
+using LoopMatrix = EngineWeights::LoopMatrix;
+
 struct CrossLayer {
   Tensor w_qkv, b_qkv, w_o, b_o;         // self-attention
-  Tensor h_qkv, h_o, h1, h2;             // cached mode: half-precision copies (else undefined)
+  LoopMatrix h_qkv, h_o, h1, h2;         // cached mode: half-precision or int8 copies (else undefined)
   Tensor w_cq, b_cq, w_ckv, b_ckv, w_co, b_co;  // cross-attention
   Tensor w1, b1, w2, b2;
   LN n1, n2, n3;
@@ -156,7 +158,7 @@ struct CrossLayer {
 struct S1Layer {
   LN n_attn, n_mlp;
   Tensor w_qkv, w_o, b_o, w1, b1, w2, b2;
-  Tensor h_qkv, h_o, h1, h2;  // cached mode: half-precision copies (else undefined)
+  LoopMatrix h_qkv, h_o, h1, h2;  // cached mode: half-precision or int8 copies (else undefined)
   int64_t heads = 1;
   double scale = 1;
   WindowCache cache;  // cached mode: keys/values of the last W frames
@@ -202,43 +204,76 @@ torch::nn::Conv1d expander_conv(CodeTalker& m) {
   return torch::nn::Conv1d(conv);
 }
 
-Tensor half_copy(const Tensor& w) { return w.to(torch::kHalf).contiguous(); }
+LoopMatrix loop_matrix(const Tensor& w, bool int8) {
+  if (!int8) return {w.to(torch::kHalf).contiguous(), {}};
+  auto wc = w.contiguous();
+  LoopMatrix m{torch::empty(w.sizes(), w.options().dtype(torch::kChar)), torch::empty({w.size(0)}, w.options())};
+  quantize_rows_int8(wc.data_ptr<float>(), w.size(0), w.size(1), m.data.data_ptr<int8_t>(), m.scale.data_ptr<float>());
+  return m;
+}
 
 }  // namespace
 
-std::shared_ptr<const EngineWeights> EngineWeights::prepare(CodeTalker& m, bool half) {
+std::shared_ptr<const EngineWeights> EngineWeights::prepare(CodeTalker& m, bool cached, const EngineOptions& opts) {
   torch::NoGradGuard ng;
   auto w = std::make_shared<EngineWeights>();
   w->model_id = m->feat_map->weight.data_ptr();
   w->model_ = m;
   if (!engine_supports(m->config())) return w;  // the reference path needs nothing
   std::tie(w->fold_w, w->fold_b) = cached_folded_feedback(m, default_cache_dir());
-  if (half) w->halves();
+  if (cached) {
+    if (opts.half_weights) w->loop_copies(opts.int8_weights);
+    if (opts.bf16_products) w->bf16();
+  }
   return w;
 }
 
-const EngineWeights::Halves* EngineWeights::halves() const {
-  std::call_once(halves_once_, [this] {
+const EngineWeights::LoopCopies* EngineWeights::loop_copies(bool int8) const {
+  std::call_once(copies_once_[int8], [this, int8] {
     if (!fold_w.defined()) return;
     const auto o = fold_w.options();
-    if (!o.device().is_cpu() || o.dtype() != torch::kFloat || !half_gemv_available()) return;
+    if (!o.device().is_cpu() || o.dtype() != torch::kFloat || !gemv_kernels_available()) return;
     torch::NoGradGuard ng;
     CodeTalker m = model_;
-    auto h = std::make_unique<Halves>();
+    auto copy = [int8](const Tensor& t) { return loop_matrix(t, int8); };
+    auto h = std::make_unique<LoopCopies>();
     for (auto& l : m->decoder_layers())
-      h->cross.push_back({half_copy(l->self_attn->in_proj_weight), half_copy(l->self_attn->out_proj->weight),
-                          half_copy(l->linear1->weight), half_copy(l->linear2->weight)});
+      h->cross.push_back({copy(l->self_attn->in_proj_weight), copy(l->self_attn->out_proj->weight),
+                          copy(l->linear1->weight), copy(l->linear2->weight)});
     auto& dec = m->autoencoder->decoder;
     for (auto& p : dec->transformer()->layer_parts())
-      h->s1.push_back({half_copy(p.attn->to_qkv->weight), half_copy(p.attn->to_out->weight),
-                       half_copy(p.mlp->l1->weight), half_copy(p.mlp->l2->weight)});
-    h->feat = half_copy(m->feat_map->weight);
-    h->conv = half_copy(conv_taps(expander_conv(m), m->config().vq.hidden_size));
-    h->emb = half_copy(dec->embedding()->weight);
-    h->fold = half_copy(fold_w);
-    halves_ = std::move(h);
+      h->s1.push_back({copy(p.attn->to_qkv->weight), copy(p.attn->to_out->weight), copy(p.mlp->l1->weight),
+                       copy(p.mlp->l2->weight)});
+    h->feat = copy(m->feat_map->weight);
+    h->conv = copy(conv_taps(expander_conv(m), m->config().vq.hidden_size));
+    h->emb = copy(dec->embedding()->weight);
+    h->fold = copy(fold_w);
+    copies_[int8] = std::move(h);
   });
-  return halves_.get();
+  return copies_[int8].get();
+}
+
+const nn::Bf16Weights* EngineWeights::bf16() const {
+  std::call_once(bf16_once_, [this] {
+    if (!fold_w.defined() || !nn::bf16_products_available()) return;
+    const auto o = fold_w.options();
+    if (!o.device().is_cpu() || o.dtype() != torch::kFloat) return;
+    torch::NoGradGuard ng;
+    auto w = std::make_unique<nn::Bf16Weights>();
+    auto add_linears = [&](const torch::nn::Module& m) {
+      for (const auto& sub : m.modules(/*include_self=*/true))
+        if (auto* l = dynamic_cast<const torch::nn::LinearImpl*>(sub.get())) w->add(l->weight);
+    };
+    add_linears(*model_->audio_encoder);
+    add_linears(*model_->audio_feature_map);
+    add_linears(*model_->autoencoder->decoder);
+    bf16_ = std::move(w);
+  });
+  return bf16_.get();
+}
+
+bool uses_bf16_products(const EngineOptions& opts) {
+  return opts.mode == Mode::Cached && opts.bf16_products && nn::bf16_products_available();
 }
 
 const torch::Tensor& EngineWeights::stream_pos_kernel() const {
@@ -274,7 +309,7 @@ struct DecoderState::Impl {
   Tensor emb_w, emb_b, pe0;  // linear_embedding, positional row 0
   std::vector<S1Layer> s1;
   Tensor fold_w, fold_b;     // vertice_map ∘ vertice_map_reverse
-  Tensor feat_h, conv_h, emb_h, fold_h;  // cached mode: half-precision copies
+  LoopMatrix feat_h, conv_h, emb_h, fold_h;  // cached mode: half-precision or int8 copies
   Tensor out_w, out_b;       // vertice_map_reverse
   RowBuffer memory;          // audio memory rows (S, F)
   RowBuffer taps, A;         // per stage-I input row its 5 tap products (5·D); activations after conv+LeakyReLU
@@ -283,15 +318,20 @@ struct DecoderState::Impl {
   torch::Tensor sum1, sum2;  // double running sums of the final activation rows
   int64_t final_rows = 0;
 
-  // x·wᵀ (+ b); wh: w in half precision (cached mode on CPU), used for a single row.
-  Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}, const Tensor& wh = {}) {
+  // x·wᵀ (+ b); wh: w in half precision or int8 (cached mode on CPU), used for a single row.
+  Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}, const LoopMatrix& wh = {}) {
     flops += 2.0 * static_cast<double>(x.numel() / x.size(-1)) * static_cast<double>(w.size(0) * w.size(1));
     if (wh.defined() && x.size(0) == 1) {
       auto xc = x.contiguous();
       auto bc = b.defined() ? b.contiguous() : Tensor();
       auto y = torch::empty({1, w.size(0)}, x.options());
-      half_gemv(reinterpret_cast<const uint16_t*>(wh.data_ptr<at::Half>()), xc.data_ptr<float>(),
-                bc.defined() ? bc.data_ptr<float>() : nullptr, y.data_ptr<float>(), w.size(0), w.size(1));
+      const float* bias = bc.defined() ? bc.data_ptr<float>() : nullptr;
+      if (wh.scale.defined())
+        int8_gemv(wh.data.data_ptr<int8_t>(), wh.scale.data_ptr<float>(), xc.data_ptr<float>(), bias,
+                  y.data_ptr<float>(), w.size(0), w.size(1));
+      else
+        half_gemv(reinterpret_cast<const uint16_t*>(wh.data.data_ptr<at::Half>()), xc.data_ptr<float>(), bias,
+                  y.data_ptr<float>(), w.size(0), w.size(1));
       return y;
     }
     if (x.size(0) == 1) {  // one row: a matrix-vector product (BLAS gemv streams w ~2.5x faster than gemm)
@@ -387,12 +427,12 @@ struct DecoderState::Impl {
     out_w = dec->output()->weight;
     out_b = dec->output()->bias;
     const bool want_halves = eo.mode == Mode::Cached && eo.half_weights;
-    weights = eo.weights ? eo.weights : EngineWeights::prepare(m, want_halves);
+    weights = eo.weights ? eo.weights : EngineWeights::prepare(m, eo.mode == Mode::Cached, eo);
     if (weights->model_id != m->feat_map->weight.data_ptr() || !weights->fold_w.defined())
       throw Error("inference engine: the prepared weights belong to another model (prepare them again)");
     fold_w = weights->fold_w;
     fold_b = weights->fold_b;
-    if (const EngineWeights::Halves* hw = want_halves ? weights->halves() : nullptr) {
+    if (const EngineWeights::LoopCopies* hw = want_halves ? weights->loop_copies(eo.int8_weights) : nullptr) {
       for (size_t i = 0; i < cross.size(); ++i) {
         const auto& h = hw->cross.at(i);
         std::tie(cross[i].h_qkv, cross[i].h_o, cross[i].h1, cross[i].h2) = std::tie(h.qkv, h.o, h.w1, h.w2);
@@ -661,7 +701,7 @@ torch::Tensor decode_codes(CodeTalker& model, const torch::Tensor& codes, const 
     wsum.slice(0, s0, e).add_(w);
     if (e == T) break;
   }
-  return output->forward(out / wsum);
+  return nn::linear(output, out / wsum);
 }
 
 // ---------------------------------------------------------------- predict
@@ -714,13 +754,16 @@ torch::Tensor predict(CodeTalker& model, const torch::Tensor& audio, const torch
   if (t.size(1) != c.vertice_dim)
     throw Error("template has " + std::to_string(t.size(1) / 3) + " vertices, the model expects " +
                 std::to_string(c.vertice_dim / 3));
+  EngineOptions eo = opts;
+  if (!eo.weights) eo.weights = EngineWeights::prepare(model, eo.mode == Mode::Cached, eo);
+  const nn::Bf16Scope bf16(uses_bf16_products(eo) ? eo.weights->bf16() : nullptr);
   int64_t frames = 0;
-  auto memory = opts.mode == Mode::Exact ? model->audio_memory(audio, 0, &frames) : blocked_audio_memory(model, audio, &frames);
+  auto memory = eo.mode == Mode::Exact ? model->audio_memory(audio, 0, &frames) : blocked_audio_memory(model, audio, &frames);
   if (frames <= 0) throw Error("audio too short for one animation frame");
   if (trace) trace->audio_features = memory;
   const double t1 = now_s();
   st.wav2vec2_s = t1 - t0;
-  DecoderState ds(model, style, opts);
+  DecoderState ds(model, style, eo);
   ds.add_memory(memory);
   std::vector<Tensor> fed;
   for (int64_t i = 0; i < frames; ++i) {
@@ -732,7 +775,7 @@ torch::Tensor predict(CodeTalker& model, const torch::Tensor& audio, const torch
   st.loop_s = t2 - t1;
   st.loop_flops = ds.flops();
   auto codes = ds.codes();
-  auto out = decode_codes(model, codes, opts) + t;
+  auto out = decode_codes(model, codes, eo) + t;
   st.decode_s = now_s() - t2;
   st.frames = frames;
   if (trace) {

@@ -7,6 +7,7 @@
 #include "codetalker/infer/engine.h"
 #include "codetalker/io/error.h"
 #include "codetalker/models/wav2vec2_stream.h"
+#include "codetalker/nn/bf16.h"
 
 namespace codetalker::infer {
 
@@ -26,6 +27,7 @@ struct Streamer::Impl {
   torch::Tensor tmpl;
   std::unique_ptr<DecoderState> state;
   std::unique_ptr<Wav2Vec2Stream> enc;  // the incremental encoder (null: the window encoder)
+  const nn::Bf16Weights* bf16_weights = nullptr;  // the encoder's bfloat16 products (cached mode)
   std::vector<float> audio;  // samples from `base` on
   int64_t base = 0, received = 0;
   int64_t fed = 0;  // samples given to the incremental encoder
@@ -57,6 +59,7 @@ struct Streamer::Impl {
   // Encodes units [u0, u1) (final: up to the end of the audio) and runs the decoder.
   std::vector<float> encode(int64_t u0, int64_t u1, bool last) {
     torch::NoGradGuard ng;
+    const nn::Bf16Scope bf16(bf16_weights);
     const int64_t total = last ? model->frames_for_samples(received) : 0;
     torch::Tensor mem;  // the block's decoder-memory rows
     if (enc) {
@@ -67,7 +70,7 @@ struct Streamer::Impl {
       fed = a1;
       auto hidden =
           last ? enc->finish(total * units.rows_per_frame) : enc->encode((u1 - u0) * units.frames * units.rows_per_frame);
-      if (hidden.size(0) > 0) mem = model->audio_feature_map->forward(hidden);
+      if (hidden.size(0) > 0) mem = nn::linear(model->audio_feature_map, hidden);
       drop_audio_before(fed);
     } else {
       const auto k = units.call(u0, u1, ctx_u, la_u, last, received, total);
@@ -120,12 +123,18 @@ Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style
   s.ctx_u = to_units(o.context_s);
   if (o.mode != Mode::Window && o.mode != Mode::Cached) throw Error("stream: the engine mode must be window or cached");
   s.tmpl = torch::tensor(tmpl);
-  s.state = std::make_unique<DecoderState>(model, style, EngineOptions{o.mode, o.window, true, o.weights});
+  EngineOptions engine{o.mode, o.window, true, o.weights};
+  engine.bf16_products = o.bf16_products;
+  engine.int8_weights = o.int8_weights;
+  if (!engine.weights) engine.weights = EngineWeights::prepare(model, o.mode == Mode::Cached, engine);
+  s.o.weights = engine.weights;
+  if (uses_bf16_products(engine)) s.bf16_weights = engine.weights->bf16();
+  s.state = std::make_unique<DecoderState>(model, style, engine);
   if (o.encoder == StreamEncoder::Incremental) {
     Wav2Vec2Stream::Options eo;
     eo.mode = s.audio_mode();
     eo.context_rows = s.ctx_u * s.units.frames * s.units.rows_per_frame;
-    if (o.weights) eo.pos_kernel = o.weights->stream_pos_kernel();
+    eo.pos_kernel = s.o.weights->stream_pos_kernel();
     s.enc = std::make_unique<Wav2Vec2Stream>(model->audio_encoder, eo);
   }
 }

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "codetalker/io/error.h"
+#include "codetalker/nn/bf16.h"
 #include "codetalker/nn/transformer.h"
 
 namespace codetalker {
@@ -200,7 +201,7 @@ torch::Tensor speech_memory(Wav2Vec2Model& encoder, tnn::Linear& map, Variant da
   const AudioMode mode = dataset == Variant::BIWI ? AudioMode::BIWI : AudioMode::Vocaset;
   auto hidden = encoder->forward(audio, mode, frame_num).last_hidden_state;
   if (frames) *frames = dataset == Variant::BIWI ? hidden.size(1) / 2 : hidden.size(1);
-  return map->forward(hidden);
+  return nn::linear(map, hidden);
 }
 
 int64_t stage2_frames_for_samples(const CodeTalkerConfig& c, int64_t samples) {

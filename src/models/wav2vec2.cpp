@@ -1,4 +1,5 @@
 #include "codetalker/models/wav2vec2.h"
+#include "codetalker/nn/bf16.h"
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
@@ -276,8 +277,8 @@ torch::Tensor Wav2Vec2ModelImpl::encoder_layer(EncoderLayer& l, torch::Tensor h,
   const int64_t B = h.size(0), T = h.size(1), H = c_.hidden_size, nh = c_.num_attention_heads, hd = H / nh;
   const bool train = is_training();
   auto attend = [&](const torch::Tensor& x) {
-    auto q = (l.q->forward(x) * std::pow(static_cast<double>(hd), -0.5)).view({B, T, nh, hd}).transpose(1, 2);
-    auto kx = l.k->forward(x), vx = l.v->forward(x);
+    auto q = (nn::linear(l.q, x) * std::pow(static_cast<double>(hd), -0.5)).view({B, T, nh, hd}).transpose(1, 2);
+    auto kx = nn::linear(l.k, x), vx = nn::linear(l.v, x);
     if (k_out) *k_out = kx;
     if (v_out) *v_out = vx;
     if (past_k.defined() && past_k.size(1) > 0) {
@@ -290,11 +291,11 @@ torch::Tensor Wav2Vec2ModelImpl::encoder_layer(EncoderLayer& l, torch::Tensor h,
     auto w = torch::softmax(torch::matmul(q, k.transpose(-1, -2)), -1);
     w = torch::dropout(w, c_.attention_dropout, train);
     auto o = torch::matmul(w, v).transpose(1, 2).reshape({B, T, H});
-    return torch::dropout(l.out->forward(o), c_.hidden_dropout, train);
+    return torch::dropout(nn::linear(l.out, o), c_.hidden_dropout, train);
   };
   auto feed_forward = [&](const torch::Tensor& x) {
-    auto y = torch::dropout(activation(l.ff_in->forward(x), c_.hidden_act), c_.activation_dropout, train);
-    return torch::dropout(l.ff_out->forward(y), c_.hidden_dropout, train);
+    auto y = torch::dropout(activation(nn::linear(l.ff_in, x), c_.hidden_act), c_.activation_dropout, train);
+    return torch::dropout(nn::linear(l.ff_out, y), c_.hidden_dropout, train);
   };
   if (c_.do_stable_layer_norm) {  // pre-norm
     h = h + attend(l.norm->forward(h));
@@ -327,7 +328,7 @@ Wav2Vec2Outputs Wav2Vec2ModelImpl::forward(const torch::Tensor& audio, AudioMode
   }
   out.projection_in = h;
   const bool train = is_training();
-  h = torch::dropout(projection_->forward(proj_norm_->forward(h)), c_.feat_proj_dropout, train);
+  h = torch::dropout(nn::linear(projection_, proj_norm_->forward(h)), c_.feat_proj_dropout, train);
   if (train && c_.apply_spec_augment && c_.mask_time_prob > 0) h = spec_augment(h);
   out.projection_out = h;
 

@@ -3,6 +3,7 @@
 // here is the bookkeeping of a stream: conv input tails, running GroupNorm statistics, the
 // incremental interpolation, the rows kept for the positional conv and the key/value caches.
 #include "codetalker/models/wav2vec2_stream.h"
+#include "codetalker/nn/bf16.h"
 
 #include <torch/torch.h>
 
@@ -92,7 +93,7 @@ struct Wav2Vec2Stream::Impl {
   }
 
   void add_projected(const Tensor& x) {  // (n, C) → (n, H)
-    auto p = m().projection_->forward(m().proj_norm_->forward(x.unsqueeze(0))).squeeze(0);
+    auto p = nn::linear(m().projection_, m().proj_norm_->forward(x.unsqueeze(0))).squeeze(0);
     proj = proj.defined() && proj.size(0) > 0 ? torch::cat({proj, p}, 0) : p;
     proj_total += p.size(0);
   }

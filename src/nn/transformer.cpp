@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "codetalker/nn/bf16.h"
 #include "codetalker/nn/skip_init.h"
 
 namespace codetalker::nn {
@@ -39,11 +40,11 @@ AttentionImpl::AttentionImpl(int64_t dim, int64_t heads_) : heads(heads_), scale
 torch::Tensor AttentionImpl::forward(const torch::Tensor& x) {
   const int64_t B = x.size(0), T = x.size(1), D = x.size(2);
   // "... n (qkv h d) -> qkv ... h n d"
-  auto qkv = to_qkv->forward(x).view({B, T, 3, heads, D / heads}).permute({2, 0, 3, 1, 4});
+  auto qkv = linear(to_qkv, x).view({B, T, 3, heads, D / heads}).permute({2, 0, 3, 1, 4});
   auto q = qkv[0], k = qkv[1], v = qkv[2];
   auto attn = torch::softmax(torch::matmul(q, k.transpose(-1, -2)) * scale, -1);
   auto out = torch::matmul(attn, v).permute({0, 2, 1, 3}).reshape({B, T, D});
-  return to_out->forward(out);
+  return linear(to_out, out);
 }
 
 MLPImpl::MLPImpl(int64_t dim, int64_t hidden) {
@@ -52,7 +53,7 @@ MLPImpl::MLPImpl(int64_t dim, int64_t hidden) {
 }
 
 torch::Tensor MLPImpl::forward(const torch::Tensor& x) {
-  return l2->forward(torch::gelu(l1->forward(x), "tanh"));
+  return linear(l2, torch::gelu(linear(l1, x), "tanh"));
 }
 
 template <typename Inner>

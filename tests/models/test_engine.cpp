@@ -12,6 +12,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/train/stage2.h"
+#include "infer/gemv.h"
 #include "golden_cases.h"
 #include "test_support.h"
 #include "tiny_dataset.h"
@@ -89,7 +90,8 @@ TEST_P(EngineParity, CachedModeWithAOneFrameWindowEqualsWindowModeWithOne) {
   PredictTrace tw, tc;
   auto win = infer::predict(model_, audio_, template_, style_, {infer::Mode::Window, 1}, &tw);
   infer::EngineOptions full{infer::Mode::Cached, 1};
-  full.half_weights = false;  // the algorithm alone; half-precision weights are checked below
+  full.half_weights = false;  // the algorithm alone; reduced-precision products are checked below
+  full.bf16_products = false;
   auto cached = infer::predict(model_, audio_, template_, style_, full, &tc);
   ASSERT_EQ(cached.sizes(), win.sizes());
   EXPECT_TRUE(torch::equal(tc.indices, tw.indices));
@@ -100,9 +102,35 @@ TEST_P(EngineParity, CachedModeWithAOneFrameWindowEqualsWindowModeWithOne) {
   full.window = 8;
   auto c8 = infer::predict(model_, audio_, template_, style_, full, &t8);
   EXPECT_GT(max_abs(t8.step_frames - tw.step_frames), 1e-3 * max_abs(tw.step_frames));
-  // Half-precision weights (the default where the CPU has the kernel): close to float32.
-  auto c8h = infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 8});
-  EXPECT_LE(max_abs(c8h - c8), 2e-2 * max_abs(c8 - template_));
+  // Half-precision loop weights and bfloat16 encoder/decode products (the defaults where the CPU
+  // has the kernels), each alone and together, and int8 loop weights: close to float32.
+  const double motion = max_abs(c8 - template_);
+  infer::EngineOptions half_only{infer::Mode::Cached, 8}, bf16_only{infer::Mode::Cached, 8}, int8{infer::Mode::Cached, 8};
+  half_only.bf16_products = false;
+  bf16_only.half_weights = false;
+  int8.int8_weights = true;
+  auto c8h = infer::predict(model_, audio_, template_, style_, half_only);
+  auto c8b = infer::predict(model_, audio_, template_, style_, bf16_only);
+  auto c8d = infer::predict(model_, audio_, template_, style_, {infer::Mode::Cached, 8});
+  PredictTrace tq;
+  auto c8q = infer::predict(model_, audio_, template_, style_, int8, &tq);
+  const double same_codes = tq.indices.eq(t8.indices).to(torch::kDouble).mean().item<double>();
+  std::printf("cached W=8 vs float32, max |diff| / max motion: half %.3g, bf16 %.3g, both %.3g, bf16 + int8 %.3g "
+              "(codes as float32's: %.4f)\n",
+              max_abs(c8h - c8) / motion, max_abs(c8b - c8) / motion, max_abs(c8d - c8) / motion,
+              max_abs(c8q - c8) / motion, same_codes);
+  EXPECT_LE(max_abs(c8h - c8), 2e-2 * motion);
+  EXPECT_LE(max_abs(c8b - c8), 2e-2 * motion);
+  EXPECT_LE(max_abs(c8d - c8), 2e-2 * motion);
+  // int8 loop weights move the quantizer's input by ~1%: a few codes flip (measured 95.8% /
+  // 99.5% / 100% kept on the three golden models), each flip a step of the codebook.
+  EXPECT_GE(same_codes, 0.9);
+  if (infer::gemv_kernels_available() && nn::bf16_products_available()) {
+    // Where the kernels exist each option really changes the products (none is silently ignored).
+    EXPECT_GT(max_abs(c8h - c8), 0.0);
+    EXPECT_GT(max_abs(c8b - c8), 0.0);
+    EXPECT_GT(max_abs(c8q - c8d), 0.0);
+  }
 }
 
 TEST_P(EngineParity, ReferenceModeIsTheReleasedPredict) {

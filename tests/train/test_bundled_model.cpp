@@ -103,16 +103,22 @@ TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
     EngineMode mode;
     int64_t window;
     const char* name;
+    bool bf16 = true, int8 = false;  // cached mode's reduced-precision products (AnimatorOptions)
   };
   const Variant variants[] = {{EngineMode::Exact, 32, "exact"},        {EngineMode::Window, 8, "window W=8"},
                               {EngineMode::Window, 16, "window W=16"}, {EngineMode::Window, 32, "window W=32"},
                               {EngineMode::Window, 64, "window W=64"}, {EngineMode::Cached, 8, "cached W=8"},
                               {EngineMode::Cached, 16, "cached W=16"}, {EngineMode::Cached, 32, "cached W=32"},
-                              {EngineMode::Cached, 64, "cached W=64"}};
+                              {EngineMode::Cached, 64, "cached W=64"},
+                              {EngineMode::Cached, 32, "cached W=32 float32 encoder", false, false},
+                              {EngineMode::Cached, 32, "cached W=32 int8 loop", true, true}};
   std::vector<std::vector<float>> exact_out;
   double exact_lve = 0;
   for (const Variant& v : variants) {
-    Animator anim(bundled_model(v.mode, v.window));
+    AnimatorOptions ao = bundled_model(v.mode, v.window);
+    ao.bf16_products = v.bf16;
+    ao.int8_weights = v.int8;
+    Animator anim(ao);
     const auto lips = eval::read_region(data + "/regions/lve.txt", false, anim.vertex_dim() / 3);
     std::vector<eval::SequenceMetrics> vs_truth, vs_exact;
     size_t k = 0;
@@ -133,7 +139,7 @@ TEST(BundledModel, WindowAndCachedModesStayNextToExactOnHeldOutSentences) {
       }
     const double lve = eval::aggregate(vs_truth).lve, dev = eval::aggregate(vs_exact).lve;
     if (v.mode == EngineMode::Exact) exact_lve = lve;
-    std::printf("%-12s LVE vs truth %.4e   vs exact %.4e\n", v.name, lve, dev);
+    std::printf("%-28s LVE vs truth %.4e   vs exact %.4e\n", v.name, lve, dev);
     // Every W the docs list (models/README.md measured: deviation 0.16x / 0.08x / 0.01x / 3e-5x the
     // model's own LVE for window W = 8/16/32/64, 0.23x / 0.12x / 0.07x / 0.05x cached).
     if (v.mode != EngineMode::Exact) {

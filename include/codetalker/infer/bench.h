@@ -19,6 +19,8 @@ struct BenchOptions {
   double exact_max_s = 16;     // exact mode only up to this length
   int64_t window = 32;
   bool gpu = true;             // add CUDA rows when a GPU is available
+  bool bf16 = true;            // cached mode: EngineOptions::bf16_products
+  bool int8 = false;           // cached mode: EngineOptions::int8_weights
   bool quiet = false;
   uint64_t seed = 1;
   // Window sizes whose deviation from exact mode is reported for every clip exact mode runs on.

@@ -34,6 +34,7 @@
 #include "codetalker/data/traits.h"
 #include "codetalker/engine_mode.h"
 #include "codetalker/models/codetalker.h"
+#include "codetalker/nn/bf16.h"
 
 namespace codetalker::infer {
 
@@ -52,12 +53,22 @@ struct EngineOptions {
   Mode mode = Mode::Exact;
   int64_t window = 32;  // window/cached modes: stage-I frames seen inside the loop (final windows: 2W)
   // Cached mode on CPUs with AVX-512F or AVX2+F16C: the per-frame matrix-vector products read
-  // half-precision copies of the weights (float32 accumulation): half the bytes per frame.
+  // half-precision copies of the weights (float32 accumulation): half the bytes per frame;
+  // with int8_weights int8 copies with one scale per row instead: a quarter of the bytes
+  // (deviation in docs/INFERENCE.md).
   bool half_weights = true;
   // The model's derived weights (EngineWeights::prepare), shared by every clip of a loaded
   // model; null = derived anew for this clip (once per process for one-clip commands).
   std::shared_ptr<const EngineWeights> weights = nullptr;
+  // Cached mode on CPUs with AVX512-BF16: the speech encoder's, audio_feature_map's and the
+  // final stage-I decode's matrix products in bfloat16 with float accumulation (nn/bf16.h;
+  // deviation in docs/INFERENCE.md). The per-frame loop is unaffected (half_weights).
+  bool bf16_products = true;
+  bool int8_weights = false;
 };
+
+// Whether opts use the bfloat16 products (cached mode, asked for, and this CPU has them).
+bool uses_bf16_products(const EngineOptions& opts);
 
 // What the engine derives from a model's weights once: the folded feedback matrix
 // vertice_map ∘ vertice_map_reverse and, for cached mode, half-precision copies of the
@@ -72,32 +83,45 @@ std::pair<torch::Tensor, torch::Tensor> folded_feedback(CodeTalker& model);
 
 class EngineWeights {
  public:
-  // half: make the half-precision copies now (when this CPU has the kernel for them); without
-  // it they are made on first use (halves()), so a model that only runs exact mode never pays
-  // for them.
-  static std::shared_ptr<const EngineWeights> prepare(CodeTalker& model, bool half = true);
+  // cached: make cached mode's copies now (those `opts` ask for: the loop's in half precision
+  // or int8, bfloat16, where this CPU has the kernels for them); without it they are made on
+  // first use (loop_copies(), bf16()), so a model that only runs exact mode never pays for them.
+  static std::shared_ptr<const EngineWeights> prepare(CodeTalker& model, bool cached = true,
+                                                      const EngineOptions& opts = {});
   torch::Tensor fold_w, fold_b;  // (F, D), (F), in the model's dtype (folded_feedback)
-  // Half copies: per cross-decoder and stage-I layer the qkv, out, and two MLP matrices;
-  // feat_map, the stage-I conv taps (5·D, D), linear_embedding, fold_w.
-  struct LayerHalves {
-    torch::Tensor qkv, o, w1, w2;
+  // A matrix as the cached loop's matrix-vector products read it (infer/gemv.h): half precision
+  // (data kHalf), or int8 (data kChar) with one float scale per row (scale).
+  struct LoopMatrix {
+    torch::Tensor data, scale;
+    bool defined() const { return data.defined(); }
   };
-  struct Halves {
-    std::vector<LayerHalves> cross, s1;
-    torch::Tensor feat, conv, emb, fold;
+  // Per cross-decoder and stage-I layer the qkv, out, and two MLP matrices; feat_map, the
+  // stage-I conv taps (5·D, D), linear_embedding, fold_w.
+  struct LayerCopies {
+    LoopMatrix qkv, o, w1, w2;
   };
-  // The half copies, made once (thread-safe); null where the kernel or the weights do not suit
-  // them (no AVX-512F/AVX2+F16C, not float32 on the CPU).
-  const Halves* halves() const;
+  struct LoopCopies {
+    std::vector<LayerCopies> cross, s1;
+    LoopMatrix feat, conv, emb, fold;
+  };
+  // The loop's copies in half precision (int8 = false) or int8, each made once (thread-safe);
+  // null where the kernels or the weights do not suit them (no AVX-512F/AVX2+F16C, not float32
+  // on the CPU).
+  const LoopCopies* loop_copies(bool int8) const;
   // The speech encoder's positional conv kernel (weight norm applied) for incremental
   // streaming encoders (models/wav2vec2_stream.h), made once on first use (thread-safe).
   const torch::Tensor& stream_pos_kernel() const;
+  // bfloat16 copies of the speech encoder's, audio_feature_map's and the stage-I decoder's
+  // Linear weights (EngineOptions::bf16_products), made once on first use (thread-safe); null
+  // where this CPU has no AVX512-BF16 or the model is not float32 on the CPU.
+  const nn::Bf16Weights* bf16() const;
   const void* model_id = nullptr;  // the model's feat_map weight storage: a state of another model is refused
 
  private:
   CodeTalker model_{nullptr};
-  mutable std::once_flag halves_once_, pos_once_;
-  mutable std::unique_ptr<Halves> halves_;
+  mutable std::once_flag copies_once_[2], pos_once_, bf16_once_;
+  mutable std::unique_ptr<nn::Bf16Weights> bf16_;
+  mutable std::unique_ptr<LoopCopies> copies_[2];  // half, int8
   mutable torch::Tensor pos_kernel_;
 };
 

@@ -50,6 +50,8 @@ struct StreamOptions {
   Mode mode = Mode::Cached;  // engine inside the loop: Cached (constant work per frame) or Window
   StreamEncoder encoder = StreamEncoder::Incremental;
   std::shared_ptr<const EngineWeights> weights = nullptr;  // the model's prepared weights (null = prepared here)
+  bool bf16_products = true;  // cached mode: EngineOptions::bf16_products for the speech encoder
+  bool int8_weights = false;  // cached mode: EngineOptions::int8_weights
 };
 
 class Streamer {

@@ -1,0 +1,31 @@
+// --no-bf16 / --int8: cached mode's reduced-precision products (AnimatorOptions::bf16_products,
+// int8_weights; docs/INFERENCE.md states what each costs in accuracy), for every command that
+// runs the cached engine.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include "codetalker/codetalker.h"
+
+namespace codetalker::cli {
+
+inline constexpr const char* kNoBf16Help =
+    "Cached mode and streams: float32 speech-encoder and final-decode products (default: bfloat16 where the CPU "
+    "has AVX512-BF16)";
+inline constexpr const char* kInt8Help =
+    "Cached mode and streams: the per-frame loop reads its weights as int8 with a scale per row (a quarter of "
+    "float32's bytes) instead of half precision";
+
+struct PrecisionArgs {
+  bool no_bf16 = false, int8 = false;
+  void add_to(CLI::App& sub) {
+    sub.add_flag("--no-bf16", no_bf16, kNoBf16Help);
+    sub.add_flag("--int8", int8, kInt8Help);
+  }
+  void apply(AnimatorOptions& o) const {
+    o.bf16_products = !no_bf16;
+    o.int8_weights = int8;
+  }
+};
+
+}  // namespace codetalker::cli

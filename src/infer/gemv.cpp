@@ -1,0 +1,378 @@
+#include "gemv.h"
+
+#include <immintrin.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstring>
+#include <mutex>
+#include <thread>
+
+#include "codetalker/runtime.h"
+
+namespace codetalker::infer {
+
+namespace {
+
+float half_to_float(uint16_t h) {
+  const uint32_t sign = uint32_t(h & 0x8000) << 16, exp = (h >> 10) & 0x1f, man = h & 0x3ff;
+  uint32_t bits;
+  if (exp == 0) {
+    if (man == 0) {
+      bits = sign;
+    } else {  // subnormal: normalise
+      int e = -1;
+      uint32_t m = man;
+      do {
+        ++e;
+        m <<= 1;
+      } while (!(m & 0x400));
+      bits = sign | uint32_t(127 - 15 - e) << 23 | (m & 0x3ff) << 13;
+    }
+  } else if (exp == 31) {
+    bits = sign | 0x7f800000u | man << 13;
+  } else {
+    bits = sign | (exp + 127 - 15) << 23 | man << 13;
+  }
+  float f;
+  std::memcpy(&f, &bits, sizeof f);
+  return f;
+}
+
+void rows_scalar(const uint16_t* w, const float* x, float* y, int64_t r0, int64_t r1, int64_t cols) {
+  for (int64_t r = r0; r < r1; ++r) {
+    float acc = 0;
+    for (int64_t c = 0; c < cols; ++c) acc += half_to_float(w[r * cols + c]) * x[c];
+    y[r] = acc;
+  }
+}
+
+// 16 halves → floats (the maskz form: GCC 12 warns on the plain one's undefined source).
+__attribute__((target("avx512f"))) inline __m512 load16(const uint16_t* p) {
+  return _mm512_maskz_cvtph_ps(0xFFFF, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)));
+}
+
+__attribute__((target("avx512f"))) inline float sum16(__m512 v) {
+  alignas(64) float t[16];
+  _mm512_store_ps(t, v);
+  float s = 0;
+  for (float x : t) s += x;
+  return s;
+}
+
+__attribute__((target("avx512f"))) void rows_avx512(const uint16_t* w, const float* x, float* y, int64_t r0,
+                                                     int64_t r1, int64_t cols) {
+  const int64_t body = cols & ~int64_t(15);
+  int64_t r = r0;
+  // Four rows at a time share each load of x.
+  for (; r + 4 <= r1; r += 4) {
+    const uint16_t* w0 = w + r * cols;
+    __m512 a0 = _mm512_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
+    for (int64_t c = 0; c < body; c += 16) {
+      const __m512 xv = _mm512_loadu_ps(x + c);
+      a0 = _mm512_fmadd_ps(load16(w0 + c), xv, a0);
+      a1 = _mm512_fmadd_ps(load16(w0 + cols + c), xv, a1);
+      a2 = _mm512_fmadd_ps(load16(w0 + 2 * cols + c), xv, a2);
+      a3 = _mm512_fmadd_ps(load16(w0 + 3 * cols + c), xv, a3);
+    }
+    float s[4] = {sum16(a0), sum16(a1), sum16(a2), sum16(a3)};
+    for (int64_t c = body; c < cols; ++c)
+      for (int k = 0; k < 4; ++k) s[k] += half_to_float(w0[k * cols + c]) * x[c];
+    std::memcpy(y + r, s, sizeof s);
+  }
+  for (; r < r1; ++r) {
+    const uint16_t* wr = w + r * cols;
+    __m512 a = _mm512_setzero_ps();
+    for (int64_t c = 0; c < body; c += 16)
+      a = _mm512_fmadd_ps(load16(wr + c),
+                          _mm512_loadu_ps(x + c), a);
+    float s = sum16(a);
+    for (int64_t c = body; c < cols; ++c) s += half_to_float(wr[c]) * x[c];
+    y[r] = s;
+  }
+}
+
+__attribute__((target("avx2,fma,f16c"))) float sum8(__m256 v) {
+  alignas(32) float t[8];
+  _mm256_store_ps(t, v);
+  return ((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]));
+}
+
+__attribute__((target("avx2,fma,f16c"))) void rows_avx2(const uint16_t* w, const float* x, float* y, int64_t r0,
+                                                         int64_t r1, int64_t cols) {
+  const int64_t body = cols & ~int64_t(7);
+  for (int64_t r = r0; r < r1; ++r) {
+    const uint16_t* wr = w + r * cols;
+    __m256 a0 = _mm256_setzero_ps(), a1 = a0;
+    int64_t c = 0;
+    for (; c + 16 <= body; c += 16) {
+      a0 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wr + c))),
+                           _mm256_loadu_ps(x + c), a0);
+      a1 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wr + c + 8))),
+                           _mm256_loadu_ps(x + c + 8), a1);
+    }
+    for (; c < body; c += 8)
+      a0 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wr + c))),
+                           _mm256_loadu_ps(x + c), a0);
+    float s = sum8(_mm256_add_ps(a0, a1));
+    for (; c < cols; ++c) s += half_to_float(wr[c]) * x[c];
+    y[r] = s;
+  }
+}
+
+
+// ---- int8 rows: row r = scale[r] · q[r][·]; the int8 → float widening is exact.
+
+void int8_rows_scalar(const int8_t* w, const float* scale, const float* x, float* y, int64_t r0, int64_t r1,
+                      int64_t cols) {
+  for (int64_t r = r0; r < r1; ++r) {
+    float acc = 0;
+    for (int64_t c = 0; c < cols; ++c) acc += float(w[r * cols + c]) * x[c];
+    y[r] = acc * scale[r];
+  }
+}
+
+// 16 int8 → floats (maskz forms, as load16).
+__attribute__((target("avx512f"))) inline __m512 load16_i8(const int8_t* p) {
+  const __m512i i = _mm512_maskz_cvtepi8_epi32(0xFFFF, _mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+  return _mm512_maskz_cvtepi32_ps(0xFFFF, i);
+}
+
+__attribute__((target("avx512f"))) void int8_rows_avx512(const int8_t* w, const float* scale, const float* x,
+                                                          float* y, int64_t r0, int64_t r1, int64_t cols) {
+  const int64_t body = cols & ~int64_t(15);
+  int64_t r = r0;
+  for (; r + 4 <= r1; r += 4) {  // four rows share each load of x
+    const int8_t* w0 = w + r * cols;
+    __m512 a0 = _mm512_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
+    for (int64_t c = 0; c < body; c += 16) {
+      const __m512 xv = _mm512_loadu_ps(x + c);
+      a0 = _mm512_fmadd_ps(load16_i8(w0 + c), xv, a0);
+      a1 = _mm512_fmadd_ps(load16_i8(w0 + cols + c), xv, a1);
+      a2 = _mm512_fmadd_ps(load16_i8(w0 + 2 * cols + c), xv, a2);
+      a3 = _mm512_fmadd_ps(load16_i8(w0 + 3 * cols + c), xv, a3);
+    }
+    float s[4] = {sum16(a0), sum16(a1), sum16(a2), sum16(a3)};
+    for (int64_t c = body; c < cols; ++c)
+      for (int k = 0; k < 4; ++k) s[k] += float(w0[k * cols + c]) * x[c];
+    for (int k = 0; k < 4; ++k) y[r + k] = s[k] * scale[r + k];
+  }
+  for (; r < r1; ++r) {
+    const int8_t* wr = w + r * cols;
+    __m512 a = _mm512_setzero_ps();
+    for (int64_t c = 0; c < body; c += 16) a = _mm512_fmadd_ps(load16_i8(wr + c), _mm512_loadu_ps(x + c), a);
+    float s = sum16(a);
+    for (int64_t c = body; c < cols; ++c) s += float(wr[c]) * x[c];
+    y[r] = s * scale[r];
+  }
+}
+
+__attribute__((target("avx2,fma,f16c"))) void int8_rows_avx2(const int8_t* w, const float* scale, const float* x,
+                                                         float* y, int64_t r0, int64_t r1, int64_t cols) {
+  const int64_t body = cols & ~int64_t(7);
+  for (int64_t r = r0; r < r1; ++r) {
+    const int8_t* wr = w + r * cols;
+    __m256 a = _mm256_setzero_ps();
+    int64_t c = 0;
+    for (; c < body; c += 8) {
+      const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(wr + c));
+      a = _mm256_fmadd_ps(_mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(q)), _mm256_loadu_ps(x + c), a);
+    }
+    float s = sum8(a);
+    for (; c < cols; ++c) s += float(wr[c]) * x[c];
+    y[r] = s * scale[r];
+  }
+}
+
+using HalfRowsFn = void (*)(const uint16_t*, const float*, float*, int64_t, int64_t, int64_t);
+using Int8RowsFn = void (*)(const int8_t*, const float*, const float*, float*, int64_t, int64_t, int64_t);
+
+struct Kernels {
+  HalfRowsFn half = nullptr;
+  Int8RowsFn int8 = nullptr;
+};
+
+Kernels pick() {
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f")) return {rows_avx512, int8_rows_avx512};
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c"))
+    return {rows_avx2, int8_rows_avx2};
+  return {};
+}
+
+const Kernels kKernels = pick();
+
+// ---- two threads over the rows of one product
+
+// The calling thread and one helper thread claim chunks of rows from a shared counter; the
+// caller never waits for the helper to *start* (a helper that is not running, e.g. on a machine
+// busy with other work, simply claims nothing and the caller does every chunk), only for the
+// chunks the helper has claimed to finish. (An OpenMP region's closing barrier waits for every
+// thread of the team: on a 2-core machine with one other busy process that made the cached
+// loop 5x slower than one thread.) Between products the helper spins for kSpin, then sleeps.
+using ChunkFn = void (*)(const void* ctx, int64_t r0, int64_t r1);
+
+class RowPool {
+ public:
+  // Never destroyed, its helper detached: nothing to join at exit or in a forked child (where
+  // the helper does not exist, and the caller, never waiting for unclaimed chunks, does all).
+  static RowPool& instance() {
+    static RowPool* pool = new RowPool;
+    return *pool;
+  }
+
+  // Runs fn over rows [0, rows) in chunks of `chunk` rows (a multiple of 4).
+  void run(ChunkFn fn, const void* ctx, int64_t rows, int64_t chunk) {
+    std::unique_lock<std::mutex> own(run_mutex_, std::try_to_lock);
+    if (!own) {  // another thread's product holds the helper: this one runs alone
+      fn(ctx, 0, rows);
+      return;
+    }
+    start_helper();
+    const uint64_t chunks = static_cast<uint64_t>((rows + chunk - 1) / chunk);
+    job_ = {fn, ctx, rows, chunk};
+    done_.store(0, std::memory_order_relaxed);
+    ++gen_;
+    state_.store(uint64_t(gen_) << 32 | chunks << 16);  // seq_cst: pairs with the helper's sleeping_ store
+    if (sleeping_.load()) {
+      std::lock_guard<std::mutex> g(sleep_mutex_);
+      wake_.notify_one();
+    }
+    work();
+    for (int spins = 0; done_.load(std::memory_order_acquire) < chunks; ++spins) {
+      if (spins < 4096) _mm_pause();
+      else std::this_thread::yield();  // the helper shares our core with someone: let it finish
+    }
+  }
+
+ private:
+  struct Job {
+    ChunkFn fn = nullptr;
+    const void* ctx = nullptr;
+    int64_t rows = 0, chunk = 1;
+  };
+  static constexpr auto kSpin = std::chrono::microseconds(50);
+
+  void start_helper() {
+    if (started_) return;
+    std::thread([this] { helper_loop(); }).detach();
+    started_ = true;
+  }
+
+  // Claims and runs chunks until none is left. A helper's claim may land in a job newer than
+  // the one it woke for (published after the old one's last chunk): a valid claim of that job.
+  void work() {
+    for (;;) {
+      const uint64_t s = state_.fetch_add(1, std::memory_order_acq_rel);
+      const uint64_t n = s & 0xffff, chunks = (s >> 16) & 0xffff;
+      if (n >= chunks) return;
+      // The job's fields are those of the claimed chunk's job: the publisher rewrites them only
+      // after every chunk of the previous job is done, and this chunk is not.
+      const Job j = job_;
+      const int64_t r0 = static_cast<int64_t>(n) * j.chunk;
+      j.fn(j.ctx, r0, std::min(j.rows, r0 + j.chunk));
+      done_.fetch_add(1, std::memory_order_release);
+    }
+  }
+
+  void helper_loop() {
+    uint32_t seen = 0;
+    for (;;) {
+      auto t0 = std::chrono::steady_clock::now();
+      for (int i = 0; uint32_t(state_.load(std::memory_order_acquire) >> 32) == seen; ++i) {
+        _mm_pause();
+        if ((i & 63) == 63 && std::chrono::steady_clock::now() - t0 > kSpin) {
+          std::unique_lock<std::mutex> lk(sleep_mutex_);
+          sleeping_.store(1);  // seq_cst: pairs with run()'s state_ store
+          wake_.wait(lk, [&] { return uint32_t(state_.load() >> 32) != seen; });
+          sleeping_.store(0);
+          t0 = std::chrono::steady_clock::now();
+        }
+      }
+      seen = uint32_t(state_.load(std::memory_order_acquire) >> 32);
+      work();
+    }
+  }
+
+  Job job_;
+  uint32_t gen_ = 0;
+  std::atomic<uint64_t> state_{0};  // generation (32 bits) | chunks (16) | next chunk to claim (16)
+  std::atomic<uint64_t> done_{0};   // chunks of the current job finished
+  std::atomic<int> sleeping_{0};
+  bool started_ = false;  // under run_mutex_
+  std::mutex run_mutex_, sleep_mutex_;
+  std::condition_variable wake_;
+};
+
+// Splits rows over two threads when the product is large enough and two threads are allowed.
+void for_rows(ChunkFn fn, const void* ctx, int64_t rows, int64_t cols) {
+  if (rows < 64 || rows * cols < kGemvSplitWeights || codetalker::compute_threads() < 2) {
+    fn(ctx, 0, rows);
+    return;
+  }
+  // About 16 chunks of a multiple of 4 rows (the 4-row kernel), at least 16 rows each.
+  const int64_t chunk = std::max<int64_t>(16, ((rows + 15) / 16 + 3) & ~int64_t(3));
+  RowPool::instance().run(fn, ctx, rows, chunk);
+}
+
+struct HalfJob {
+  HalfRowsFn fn;
+  const uint16_t* w;
+  const float* x;
+  float* y;
+  int64_t cols;
+};
+struct Int8Job {
+  Int8RowsFn fn;
+  const int8_t* w;
+  const float* scale;
+  const float* x;
+  float* y;
+  int64_t cols;
+};
+
+}  // namespace
+
+bool gemv_kernels_available() { return kKernels.half != nullptr; }
+
+void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, int64_t rows, int64_t cols) {
+  const HalfJob job{kKernels.half ? kKernels.half : rows_scalar, w, x, y, cols};
+  for_rows(
+      [](const void* c, int64_t r0, int64_t r1) {
+        const auto& j = *static_cast<const HalfJob*>(c);
+        j.fn(j.w, j.x, j.y, r0, r1, j.cols);
+      },
+      &job, rows, cols);
+  if (bias)
+    for (int64_t r = 0; r < rows; ++r) y[r] += bias[r];
+}
+
+void int8_gemv(const int8_t* w, const float* scale, const float* x, const float* bias, float* y, int64_t rows,
+               int64_t cols) {
+  const Int8Job job{kKernels.int8 ? kKernels.int8 : int8_rows_scalar, w, scale, x, y, cols};
+  for_rows(
+      [](const void* c, int64_t r0, int64_t r1) {
+        const auto& j = *static_cast<const Int8Job*>(c);
+        j.fn(j.w, j.scale, j.x, j.y, r0, r1, j.cols);
+      },
+      &job, rows, cols);
+  if (bias)
+    for (int64_t r = 0; r < rows; ++r) y[r] += bias[r];
+}
+
+void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale) {
+  for (int64_t r = 0; r < rows; ++r) {
+    const float* wr = w + r * cols;
+    float m = 0;
+    for (int64_t c = 0; c < cols; ++c) m = std::max(m, std::fabs(wr[c]));
+    const float s = m > 0 ? m / 127.0f : 1.0f;
+    scale[r] = s;
+    for (int64_t c = 0; c < cols; ++c)
+      q[r * cols + c] = static_cast<int8_t>(std::clamp(std::lround(wr[c] / s), -127L, 127L));
+  }
+}
+
+}  // namespace codetalker::infer

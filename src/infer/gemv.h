@@ -1,0 +1,31 @@
+// y = W·x (+ b) for the cached engine mode's per-frame matrix-vector products, with W stored
+// in half precision or as int8 with one float scale per row (float32 accumulation). These
+// products stream every weight once per frame (~200 MB a frame for full-size VOCASET), so the
+// bytes read per weight are what sets their speed: half precision reads half the bytes of
+// float32, int8 a quarter.
+#pragma once
+
+#include <cstdint>
+
+namespace codetalker::infer {
+
+// Whether this CPU has the vectorised kernels (AVX-512F, or AVX2 + FMA + F16C); without them
+// a scalar loop runs.
+bool gemv_kernels_available();
+
+// W: rows × cols halves (IEEE binary16 bits), row-major; x: cols floats; y: rows floats;
+// bias may be null.
+void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, int64_t rows, int64_t cols);
+
+// W: rows × cols int8, row-major, row r standing for scale[r] · w[r][·].
+void int8_gemv(const int8_t* w, const float* scale, const float* x, const float* bias, float* y, int64_t rows,
+               int64_t cols);
+// Row-wise symmetric quantisation of a float matrix for int8_gemv: scale[r] = max|w[r][·]| / 127
+// (1 for an all-zero row), q = round(w / scale).
+void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale);
+
+// Products of at least this many weights are split between two threads when the process
+// may use two (codetalker::compute_threads()); smaller ones run on the calling thread.
+constexpr int64_t kGemvSplitWeights = int64_t(1) << 18;
+
+}  // namespace codetalker::infer

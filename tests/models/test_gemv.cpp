@@ -1,0 +1,160 @@
+// The cached engine mode's matrix-vector kernels (half precision; int8 with a scale per row)
+// against float32 products of the same rounded weights, on every shape path (4-row blocks, row
+// and column remainders, products below the two-thread split), and the two-thread split
+// against one thread.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <thread>
+
+#include "codetalker/runtime.h"
+#include "infer/gemv.h"
+
+using namespace codetalker;
+
+namespace {
+
+const std::vector<std::pair<int64_t, int64_t>> kShapes = {{3072, 1024}, {1024, 5120}, {37, 100}, {66, 17}, {5, 8}, {1, 3}};
+
+struct Int8Matrix {
+  torch::Tensor q, scale;
+};
+
+Int8Matrix quantize(const torch::Tensor& w) {
+  Int8Matrix m{torch::empty(w.sizes(), torch::kChar), torch::empty({w.size(0)})};
+  infer::quantize_rows_int8(w.data_ptr<float>(), w.size(0), w.size(1), m.q.data_ptr<int8_t>(), m.scale.data_ptr<float>());
+  return m;
+}
+
+torch::Tensor int8_product(const Int8Matrix& m, const torch::Tensor& x, const float* bias) {
+  auto y = torch::empty({m.q.size(0)});
+  infer::int8_gemv(m.q.data_ptr<int8_t>(), m.scale.data_ptr<float>(), x.data_ptr<float>(), bias, y.data_ptr<float>(),
+                   m.q.size(0), m.q.size(1));
+  return y;
+}
+
+torch::Tensor half_product(const torch::Tensor& half, const torch::Tensor& x, const float* bias) {
+  auto y = torch::empty({half.size(0)});
+  infer::half_gemv(reinterpret_cast<const uint16_t*>(half.data_ptr<at::Half>()), x.data_ptr<float>(), bias,
+                   y.data_ptr<float>(), half.size(0), half.size(1));
+  return y;
+}
+
+// Sets the process's compute threads for a scope (the two-thread split follows them).
+class Threads {
+ public:
+  explicit Threads(int n) : before_(compute_threads()) { configure_runtime(n); }
+  ~Threads() { configure_runtime(before_); }
+
+ private:
+  int before_;
+};
+
+}  // namespace
+
+TEST(Gemv, HalfMatchesAFloatProductOfTheRoundedWeights) {
+  if (!infer::gemv_kernels_available()) GTEST_SKIP() << "no AVX-512F or AVX2+F16C on this CPU: the scalar path runs";
+  torch::manual_seed(2);
+  for (auto [rows, cols] : kShapes) {
+    auto w = torch::randn({rows, cols}) * 0.05;
+    auto half = w.to(torch::kHalf).contiguous();
+    auto x = torch::randn({cols});
+    auto b = torch::randn({rows});
+    auto want = torch::mv(half.to(torch::kFloat), x) + b;
+    auto got = half_product(half, x, b.data_ptr<float>());
+    const double scale = want.abs().max().item<double>();
+    EXPECT_LE((got - want).abs().max().item<double>(), 1e-5 * scale * std::sqrt(double(cols))) << rows << "x" << cols;
+    auto nobias = half_product(half, x, nullptr);
+    EXPECT_LE((nobias + b - got).abs().max().item<double>(), 1e-5 * scale) << rows << "x" << cols;
+  }
+}
+
+TEST(Gemv, Int8RowsAreWithinHalfAStepOfTheWeights) {
+  torch::manual_seed(3);
+  auto w = torch::randn({9, 300}) * 0.07;
+  w[4].zero_();                 // an all-zero row: scale 1, every q 0
+  w[6][17] = 5.0;               // one large weight sets its row's step
+  auto m = quantize(w);
+  const auto s = m.scale;
+  EXPECT_EQ(s[4].item<float>(), 1.0f);
+  EXPECT_EQ(m.q[4].abs().sum().item<int64_t>(), 0);
+  for (int64_t r = 0; r < w.size(0); ++r) {
+    if (r != 4) {
+      EXPECT_FLOAT_EQ(s[r].item<float>(), w[r].abs().max().item<float>() / 127.0f) << r;
+    }
+    EXPECT_EQ(m.q[r].abs().max().item<int64_t>(), r == 4 ? 0 : 127) << r;  // the largest weight maps to ±127
+    auto err = (m.q[r].to(torch::kFloat) * s[r] - w[r]).abs().max().item<double>();
+    EXPECT_LE(err, 0.5 * s[r].item<double>() * (1 + 1e-6)) << r;
+  }
+}
+
+TEST(Gemv, Int8MatchesAFloatProductOfTheDequantisedWeights) {
+  torch::manual_seed(4);
+  for (auto [rows, cols] : kShapes) {
+    auto w = torch::randn({rows, cols}) * 0.05;
+    auto m = quantize(w);
+    auto deq = m.q.to(torch::kFloat) * m.scale.unsqueeze(1);
+    auto x = torch::randn({cols});
+    auto b = torch::randn({rows});
+    auto want = torch::mv(deq, x) + b;
+    auto got = int8_product(m, x, b.data_ptr<float>());
+    const double scale = want.abs().max().item<double>();
+    EXPECT_LE((got - want).abs().max().item<double>(), 1e-5 * scale * std::sqrt(double(cols))) << rows << "x" << cols;
+    // And the quantisation's own error against the float weights stays at the ~1% its step implies.
+    auto exact = torch::mv(w, x) + b;
+    EXPECT_LE((got - exact).norm().item<double>(), 0.02 * (exact - b).norm().item<double>()) << rows << "x" << cols;
+  }
+}
+
+TEST(Gemv, TwoThreadsComputeEveryRowAsOneThreadDoes) {
+  torch::manual_seed(5);
+  // 3072 x 1024 and 1024 x 5120 are split (≥ kGemvSplitWeights); rows land in chunks of a
+  // multiple of 4, so each row runs the same kernel path as on one thread: bit-identical.
+  for (auto [rows, cols] : {std::pair<int64_t, int64_t>{3072, 1024}, {1024, 5120}, {1030, 300}}) {
+    ASSERT_GE(rows * cols, infer::kGemvSplitWeights);
+    auto w = torch::randn({rows, cols}) * 0.05;
+    auto half = w.to(torch::kHalf).contiguous();
+    auto m = quantize(w);
+    auto x = torch::randn({cols});
+    torch::Tensor h1, q1, h2, q2;
+    {
+      Threads one(1);
+      h1 = half_product(half, x, nullptr);
+      q1 = int8_product(m, x, nullptr);
+    }
+    {
+      Threads two(2);
+      for (int rep = 0; rep < 50; ++rep) {  // many jobs in a row: the helper spinning, claiming, sleeping
+        h2 = half_product(half, x, nullptr);
+        q2 = int8_product(m, x, nullptr);
+        ASSERT_TRUE(torch::equal(h1, h2)) << rows << "x" << cols << " rep " << rep;
+        ASSERT_TRUE(torch::equal(q1, q2)) << rows << "x" << cols << " rep " << rep;
+        if (rep == 25) std::this_thread::sleep_for(std::chrono::milliseconds(2));  // past the helper's spin: it sleeps
+      }
+    }
+  }
+}
+
+TEST(Gemv, ConcurrentCallersEachGetTheirOwnProduct) {
+  // A server's sessions on several threads: one holds the helper, the others run alone.
+  torch::manual_seed(6);
+  Threads two(2);
+  auto w = torch::randn({2048, 512}) * 0.05;
+  auto half = w.to(torch::kHalf).contiguous();
+  std::vector<torch::Tensor> xs, want, got(4);
+  for (int t = 0; t < 4; ++t) {
+    xs.push_back(torch::randn({512}));
+    want.push_back(torch::mv(half.to(torch::kFloat), xs.back()));
+  }
+  std::vector<std::thread> threads;
+  std::atomic<int> bad{0};
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      for (int rep = 0; rep < 40; ++rep) {
+        auto y = half_product(half, xs[t], nullptr);
+        if ((y - want[t]).abs().max().item<double>() > 1e-3) ++bad;
+      }
+    });
+  for (auto& th : threads) th.join();
+  EXPECT_EQ(bad.load(), 0);
+}
