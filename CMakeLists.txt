@@ -49,7 +49,7 @@ file(GLOB CODETALKER_RENDER_SOURCES CONFIGURE_DEPENDS src/render/*.cpp)
 add_library(codetalker_render STATIC ${CODETALKER_RENDER_SOURCES})
 target_include_directories(codetalker_render PUBLIC include PRIVATE src)
 target_compile_options(codetalker_render PRIVATE ${CODETALKER_WARNINGS})
-target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::RENDER_DEPS)
+target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::RENDER_DEPS PkgConfig::CAIRO)
 
 # ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)

@@ -8,7 +8,8 @@ PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libtorch-dev libopenblas-dev          # tensors/autograd; OpenBLAS, not the 30x slower reference BLAS
   libsndfile1-dev libsoxr-dev           # audio decode + resampling
-  libcairo2-dev                         # PNG/SVG plots (eval, lipdist, codebook usage)
+  libcairo2-dev                         # PNG/SVG plots (eval, lipdist, codebook usage); video labels' text
+  fonts-dejavu-core                     # the sans-serif face cairo finds through fontconfig for those labels
   libarchive-dev libavformat-dev libavcodec-dev libswresample-dev libavutil-dev  # BIWI prepare: .tgz frames, FLV audio
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev zlib1g-dev
   libdeflate-dev                        # checkpoint CRC-32 with carry-less multiplication (3x zlib's)

@@ -1,3 +1,4 @@
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 
@@ -20,7 +21,7 @@ namespace codetalker::cli {
 Command demo_command() {
   struct Args {
     std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
-                out = "demo", condition = "SynthFace_01";
+                out = "demo", condition = "SynthFace_01", styles;
     bool no_video = false;
   };
   return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
@@ -31,6 +32,10 @@ Command demo_command() {
             sub.add_option("--text", a->text, "Sentence to synthesise with eSpeak NG when no --wav is given");
             sub.add_option("--voice", a->voice, "eSpeak NG voice for --text (e.g. en+f3, en-us+m3)");
             sub.add_option("--condition", a->condition, "Speaking style: one of the bundled model's training subjects");
+            sub.add_option("--styles", a->styles,
+                           "Several speaking styles of the same clip side by side, comma-separated "
+                           "(e.g. SynthFace_01,SynthFace_04); the first is written as out.npy/out.glb")
+                ->excludes(sub.get_option("--condition"));
             sub.add_option("--out", a->out, "Output folder (out.npy, out.glb, out.mp4, speech.wav)");
             sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
             return [a, &g]() {
@@ -56,13 +61,24 @@ Command demo_command() {
               ao.wav2vec2 = bundled.wav2vec2;
               Animator anim(ao);
               io::Mesh face = io::read_mesh(bundled.face);
-              Progress progress("animate", 0, "frames", g.quiet);
-              Animation res = anim.animate(speech, face.vertices, {a->condition, "", 1.0}, [&](int64_t d, int64_t t) {
-                progress.set_total(t);
-                progress.update(d);
-                return true;
-              });
-              progress.finish();
+              std::vector<std::string> styles;
+              for (size_t p = 0; !a->styles.empty() && p <= a->styles.size();) {
+                const size_t q = std::min(a->styles.find(',', p), a->styles.size());
+                if (q > p) styles.push_back(a->styles.substr(p, q - p));
+                p = q + 1;
+              }
+              if (styles.empty()) styles.push_back(a->condition);
+              std::vector<Animation> results;
+              for (const std::string& style : styles) {
+                Progress progress("animate " + style, 0, "frames", g.quiet);
+                results.push_back(anim.animate(speech, face.vertices, {style, "", 1.0}, [&](int64_t d, int64_t t) {
+                  progress.set_total(t);
+                  progress.update(d);
+                  return true;
+                }));
+                progress.finish();
+              }
+              const Animation& res = results.front();
               const std::string npy = (out / "out.npy").string(), mp4 = (out / "out.mp4").string();
               io::write_npy(npy, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
               // The glTF scene: speech.wav is already beside it; a --wav clip is copied as out.<ext>.
@@ -71,9 +87,21 @@ Command demo_command() {
               if (a->wav.empty()) glb.audio_uri = "speech.wav";
               const std::string glb_path = (out / "out.glb").string();
               const exporter::GlbStats gs = write_glb_file(glb, glb_path, a->wav, true);
-              if (!a->no_video)
-                render::render_video(face.faces, face.num_vertices(), res.vertices.data(), res.frames,
-                                     render::Dataset::Vocaset, wav, mp4, g.quiet);
+              for (size_t i = 1; i < results.size(); ++i)
+                io::write_npy((out / ("out_" + styles[i] + ".npy")).string(),
+                              io::Array::from_floats(results[i].vertices, {results[i].frames, results[i].vertex_dim}));
+              if (!a->no_video) {
+                render::DemoVideo dv;
+                dv.faces = face.faces;
+                dv.num_vertices = face.num_vertices();
+                for (size_t i = 0; i < results.size(); ++i)
+                  dv.clips.push_back({results[i].vertices.data(), results[i].frames, "speaking style " + styles[i]});
+                dv.wav = wav;
+                dv.video_path = mp4;
+                dv.fps = static_cast<int>(std::lround(res.fps));
+                dv.quiet = g.quiet;
+                render::render_demo_video(dv);
+              }
               std::printf("animated %.1f s of speech: %lld frames at %.0f fps\n", speech.size() / 16000.0,
                           static_cast<long long>(res.frames), res.fps);
               std::printf("  vertices: %s  (T, V*3) float32\n", npy.c_str());
@@ -81,7 +109,9 @@ Command demo_command() {
                           "exported in %.2f s)\n",
                           glb_path.c_str(), static_cast<long long>(gs.targets), gs.max_error_relative(),
                           double(gs.bytes) / 1e6, gs.seconds);
-              if (!a->no_video) std::printf("  video:    %s  (H.264 + AAC)\n", mp4.c_str());
+              if (!a->no_video)
+                std::printf("  video:    %s  (H.264 + AAC, %zu x 800x800, the head turning between three-quarter views)\n",
+                            mp4.c_str(), results.size());
               std::printf("animate your own speech:  codetalker demo --wav my.wav\n"
                           "the bundled model is trained on synthetic speech and faces (see models/README.md);\n"
                           "for VOCASET/BIWI checkpoints use `codetalker predict` (README.md).\n");

@@ -14,10 +14,14 @@ DATA:
 
 LOSS:
   quant_loss_weight: 1.0
+  # Not in the released recipe (default 0): keeps the decoded displacement smooth over the skin
+  # (models/README.md).
+  laplacian_weight: 4
+  laplacian_mesh: data/synth/synth_face.ply
 
 NETWORK:
   arch: stage1_vocaset
-  in_dim: 4608
+  in_dim: 12108
   hidden_size: 64
   num_hidden_layers: 2
   num_attention_heads: 4

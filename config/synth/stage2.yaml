@@ -19,7 +19,7 @@ LOSS:
 
 NETWORK:
   arch: stage2
-  in_dim: 4608
+  in_dim: 12108
   hidden_size: 64
   num_hidden_layers: 2
   num_attention_heads: 4
@@ -38,7 +38,7 @@ VQuantizer:
 
 PREDICTOR:
   feature_dim: 64
-  vertice_dim: 4608
+  vertice_dim: 12108
   device: cpu
   period: 30
   vqvae_pretrained_path: models/synth_stage1.pth.tar

@@ -25,6 +25,7 @@ namespace {
 constexpr double kFps = 60.0;  // VOCASET capture rate; the loader keeps every 2nd frame
 constexpr int kMaxSentences = 40;
 constexpr int kMaxHeldout = 8;
+constexpr double kLaplacianWeight = 4.0;  // stage I's mesh-Laplacian term for this data (models/README.md)
 
 // Base voices of the subjects, before the per-subject pitch/rate jitter.
 const Voice kVoices[] = {
@@ -145,7 +146,10 @@ std::string config_yaml(int stage, const ConfigParams& p) {
     << "  val_subjects: " << join(p.val_subjects, " ") << "\n"
     << "  test_subjects: " << join(p.test_subjects, " ") << "\n\n";
   if (stage == 1)
-    y << "LOSS:\n  quant_loss_weight: 1.0\n\n";
+    y << "LOSS:\n  quant_loss_weight: 1.0\n"
+      << "  # Not in the released recipe (default 0): keeps the decoded displacement smooth over the skin\n"
+      << "  # (models/README.md).\n"
+      << "  laplacian_weight: " << kLaplacianWeight << "\n  laplacian_mesh: " << p.data_root << "/synth_face.ply\n\n";
   else
     y << "LOSS:\n  loss: MSE\n  motion_weight: 1.0\n  reg_weight: 1.0\n\n";
   y << "NETWORK:\n  arch: " << (stage == 1 ? "stage1_vocaset" : "stage2") << "\n  in_dim: " << p.vertex_dim
@@ -229,7 +233,7 @@ SynthReport write_synth_dataset(const SynthOptions& o) {
 
   const fs::path root(o.out);
   make_dir(root, o.out);
-  for (const char* sub : {"wav", "vertices_npy", "phonemes", "regions"}) make_dir(root / sub, o.out);
+  for (const char* sub : {"wav", "vertices_npy", "phonemes", "regions", "faces"}) make_dir(root / sub, o.out);
 
   SynthReport rep;
   rep.out = o.out;
@@ -282,6 +286,7 @@ SynthReport write_synth_dataset(const SynthOptions& o) {
   auto t0 = Clock::now();
   io::pickle::save_array_dict((root / "templates.pkl").string(), templates);
   io::write_ply((root / "synth_face.ply").string(), make_face(FaceShape{}).mesh);
+  for (size_t i = 0; i < subs.size(); ++i) io::write_ply((root / "faces" / (subs[i].name + ".ply")).string(), faces[i].mesh);
   write_text(root / "regions" / "lve.txt", region_text(faces.front().lips));
   write_text(root / "regions" / "fdd.txt", region_text(faces.front().upper_face));
   ConfigParams p;

@@ -66,10 +66,10 @@ Viseme viseme_of(const std::string& phoneme) {
     return v;
   }
   if (p == "p" || p == "b" || p == "m") { v.close = 1.0f; return v; }
-  if (p == "f" || p == "v") { v.jaw = 0.1f; v.close = 0.5f; return v; }
+  if (p == "f" || p == "v") { v.jaw = 0.1f; v.close = 0.5f; v.lower_lip = 0.9f; v.upper_lip = 0.2f; return v; }
   if (p == "w") { v.jaw = 0.15f; v.round = 0.9f; return v; }
-  if (starts(p, "r")) { v.jaw = 0.2f; v.round = 0.4f; return v; }
-  if (p == "S" || p == "Z" || p == "tS" || p == "dZ") { v.jaw = 0.2f; v.round = 0.5f; return v; }
+  if (starts(p, "r")) { v.jaw = 0.2f; v.round = 0.4f; v.upper_lip = 0.3f; return v; }
+  if (p == "S" || p == "Z" || p == "tS" || p == "dZ") { v.jaw = 0.2f; v.round = 0.5f; v.upper_lip = 0.6f; return v; }
   if (p == "j") { v.jaw = 0.15f; v.spread = 0.5f; return v; }
   if (p == "k" || p == "g" || p == "N" || p == "h" || p == "x") { v.jaw = 0.3f; return v; }
   if (p == "s" || p == "z" || p == "t" || p == "d" || p == "n" || starts(p, "l") || p == "T" || p == "D" ||
@@ -99,7 +99,7 @@ std::vector<std::array<float, kNumChannels>> motion_curves(const std::vector<Pho
   // Targets on a 1 ms grid, looked up `lead` seconds ahead of the audio.
   const double dt = 0.001;
   const size_t n = static_cast<size_t>(std::ceil(duration / dt)) + 1;
-  std::vector<double> jaw(n, 0), rnd(n, 0), spr(n, 0), cls(n, 0);
+  std::vector<double> jaw(n, 0), rnd(n, 0), spr(n, 0), cls(n, 0), upl(n, 0), lol(n, 0);
   size_t k = 0;
   for (size_t i = 0; i < n; ++i) {
     const double t = i * dt + style.lead;
@@ -107,12 +107,15 @@ std::vector<std::array<float, kNumChannels>> motion_curves(const std::vector<Pho
     if (phonemes.empty() || t < phonemes[k].time || t >= duration) continue;
     const Viseme v = viseme_of(phonemes[k].name);
     jaw[i] = v.jaw, rnd[i] = v.round, spr[i] = v.spread, cls[i] = v.close;
+    upl[i] = v.upper_lip, lol[i] = v.lower_lip;
   }
   // Co-articulation: neighbours blend; closures are short and dominant.
   jaw = smooth(jaw, style.smoothing / dt);
   rnd = smooth(rnd, 1.3 * style.smoothing / dt);
   spr = smooth(spr, style.smoothing / dt);
   cls = smooth(cls, 0.4 * style.smoothing / dt);
+  upl = smooth(upl, style.smoothing / dt);
+  lol = smooth(lol, 0.6 * style.smoothing / dt);
 
   // Blinks (200 ms, sin^2) and slow brow motion.
   Rng rng(seed, 3);
@@ -134,6 +137,8 @@ std::vector<std::array<float, kNumChannels>> motion_curves(const std::vector<Pho
     w[kRound] = static_cast<float>(amp * rnd[i]);
     w[kSpread] = static_cast<float>(amp * spr[i] * (1.0 - 0.5 * std::min(1.0, rnd[i])));
     w[kClose] = static_cast<float>(c);
+    w[kUpperLip] = static_cast<float>(amp * upl[i]);
+    w[kLowerLip] = static_cast<float>(std::clamp(lol[i], 0.0, 1.0));
     double b = 0;
     for (double tb : blinks)
       if (t >= tb && t < tb + 0.2) b = std::max(b, std::pow(std::sin(kPi * (t - tb) / 0.2), 2.0));

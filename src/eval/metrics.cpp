@@ -137,6 +137,50 @@ double upper_face_dynamics(const Motion& m, const std::vector<float>& template_v
   return sum_std / static_cast<double>(upper.size());
 }
 
+double displacement_roughness(const Motion& m, const std::vector<float>& template_v,
+                              const std::vector<std::vector<int32_t>>& neighbours) {
+  if (static_cast<int64_t>(template_v.size()) != m.vertices * 3 || static_cast<int64_t>(neighbours.size()) != m.vertices)
+    throw Error("roughness: template / mesh of " + std::to_string(neighbours.size()) + " vertices, sequence " +
+                std::to_string(m.vertices));
+  double sum = 0;
+  int64_t n = 0;
+  for (int64_t t = 0; t < m.frames; ++t) {
+    const float* f = m.frame(t);
+    for (int64_t v = 0; v < m.vertices; ++v) {
+      const auto& nb = neighbours[static_cast<size_t>(v)];
+      if (nb.empty()) continue;
+      double acc[3] = {0, 0, 0};
+      for (int32_t u : nb)
+        for (int k = 0; k < 3; ++k) acc[k] += f[3 * u + k] - template_v[3 * static_cast<size_t>(u) + k];
+      double e = 0;
+      for (int k = 0; k < 3; ++k) {
+        const double d = f[3 * v + k] - template_v[3 * static_cast<size_t>(v) + k] - acc[k] / nb.size();
+        e += d * d;
+      }
+      sum += std::sqrt(e);
+      ++n;
+    }
+  }
+  return n ? sum / static_cast<double>(n) : 0.0;
+}
+
+double mean_acceleration(const Motion& m) {
+  if (m.frames < 3) return 0.0;
+  double sum = 0;
+  for (int64_t t = 1; t + 1 < m.frames; ++t) {
+    const float *a = m.frame(t - 1), *b = m.frame(t), *c = m.frame(t + 1);
+    for (int64_t v = 0; v < m.vertices; ++v) {
+      double e = 0;
+      for (int k = 0; k < 3; ++k) {
+        const double d = double(c[3 * v + k]) - 2.0 * b[3 * v + k] + a[3 * v + k];
+        e += d * d;
+      }
+      sum += std::sqrt(e);
+    }
+  }
+  return sum / (static_cast<double>(m.frames - 2) * static_cast<double>(m.vertices));
+}
+
 std::vector<double> mean_vertex_error(const Motion& gt, const Motion& pred) {
   check_same(gt, pred, "MVE");
   std::vector<double> out(static_cast<size_t>(gt.frames));

@@ -15,6 +15,24 @@
 
 namespace codetalker::io {
 
+std::vector<std::vector<int32_t>> vertex_neighbours(const std::vector<int32_t>& faces, int64_t num_vertices) {
+  std::vector<std::vector<int32_t>> nb(static_cast<size_t>(std::max<int64_t>(0, num_vertices)));
+  for (size_t t = 0; t + 2 < faces.size(); t += 3)
+    for (int k = 0; k < 3; ++k) {
+      const int32_t a = faces[t + k], b = faces[t + (k + 1) % 3];
+      if (a < 0 || b < 0 || a >= num_vertices || b >= num_vertices)
+        throw Error("mesh: face " + std::to_string(t / 3) + " has a vertex index outside [0, " +
+                    std::to_string(num_vertices) + ")");
+      nb[static_cast<size_t>(a)].push_back(b);
+      nb[static_cast<size_t>(b)].push_back(a);
+    }
+  for (auto& n : nb) {
+    std::sort(n.begin(), n.end());
+    n.erase(std::unique(n.begin(), n.end()), n.end());
+  }
+  return nb;
+}
+
 namespace {
 
 constexpr bool kHostLittle = __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__;

@@ -207,9 +207,10 @@ RenderSummary render_animation(const RenderJob& job) {
     const uint8_t ink[3] = {uint8_t(s.white_background ? 0 : 255),
                             uint8_t(s.white_background ? 0 : 255),
                             uint8_t(s.white_background ? 0 : 255)};
-    const int scale = std::max(1, s.height / 200);
+    const int font_px = label_font_px(s.height);
     for (int64_t t = 0; t < frames; ++t) {
       const auto r0 = Clock::now();
+      if (job.rotation_at) renderer.set_rotation(job.rotation_at(t));
       Image frame;
       if (n == 1) {
         renderer.render(job.clips[0].frames + std::min(t, job.clips[0].num_frames - 1) *
@@ -229,8 +230,8 @@ RenderSummary render_animation(const RenderJob& job) {
       if (job.labels) {
         for (int i = 0; i < n; ++i) {
           const std::string& label = job.clips[size_t(i)].label;
-          const int w = text_width(label, scale);
-          draw_text(frame, label, i * s.width + (s.width - w) / 2, 4 * scale, scale, ink);
+          const int w = text_width(label, font_px);
+          draw_text(frame, label, i * s.width + (s.width - w) / 2, font_px / 3, font_px, ink);
         }
       }
       if (!queue.push(std::move(frame))) break;
@@ -328,6 +329,35 @@ std::string format_bench_table(const std::vector<BenchRow>& rows) {
     o << line;
   }
   return o.str();
+}
+
+double demo_yaw(double seconds, double turn_degrees, double turn_period) {
+  if (!(turn_period > 0)) return 0.0;
+  return -turn_degrees * 3.14159265358979323846 / 180.0 * std::cos(2 * 3.14159265358979323846 * seconds / turn_period);
+}
+
+RenderSummary render_demo_video(const DemoVideo& d) {
+  RenderJob job;
+  job.faces = d.faces;
+  job.num_vertices = d.num_vertices;
+  job.clips = d.clips;
+  job.settings = demo_look(d.size);
+  job.fps = d.fps;
+  if (!d.wav.empty()) {
+    io::Audio audio = io::read_audio(d.wav);
+    job.audio = std::move(audio.samples);
+    job.audio_sample_rate = audio.sample_rate;
+  }
+  job.video_path = d.video_path;
+  job.labels = true;
+  job.quiet = d.quiet;
+  const double turn = d.turn_degrees, period = d.turn_period;
+  const int fps = d.fps;
+  if (turn != 0)
+    job.rotation_at = [turn, period, fps](int64_t t) {
+      return std::array<double, 3>{0.0, demo_yaw(double(t) / fps, turn, period), 0.0};
+    };
+  return render_animation(job);
 }
 
 RenderSummary render_video(const std::vector<int32_t>& faces, int64_t num_vertices, const float* frames,

@@ -356,22 +356,30 @@ struct Renderer::Impl {
     // along -z. Lights with the same direction are merged (their intensities
     // add), which is what makes the shading cost one light instead of five.
     const float five[5][3] = {{0, 0, -1}, {0, 0, -1}, {0, 0, -1}, {0, 0, -1}, {0, 0, -1}};
+    std::vector<RenderSettings::Light> lights = s.lights;
+    if (lights.empty())
+      for (const auto& d : five) lights.push_back({{d[0], d[1], d[2]}, s.light_intensity});
+    if (lights.size() > 5) throw Error("renderer: at most 5 lights");
     float dirs[15] = {}, intensities[5] = {};
     int count = 0;
-    for (const auto& d : five) {
+    for (const auto& light : lights) {
+      float d[3] = {light.direction[0], light.direction[1], light.direction[2]};
+      const float len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+      if (!(len > 0)) throw Error("renderer: a light has a zero direction");
+      for (float& x : d) x /= len;
       int j = 0;
       while (j < count && !(dirs[3 * j] == d[0] && dirs[3 * j + 1] == d[1] && dirs[3 * j + 2] == d[2])) ++j;
       if (j == count) {
         std::memcpy(dirs + 3 * j, d, sizeof d);
         ++count;
       }
-      intensities[j] += s.light_intensity;
+      intensities[j] += light.intensity;
     }
     glUniform3fv(glGetUniformLocation(program, "u_light_directions"), 5, dirs);
     glUniform1fv(glGetUniformLocation(program, "u_light_intensities"), 5, intensities);
     glUniform1i(glGetUniformLocation(program, "u_light_count"), count);
-    glUniform3f(glGetUniformLocation(program, "u_base_color"), s.base_color, s.base_color,
-                s.base_color);
+    glUniform3f(glGetUniformLocation(program, "u_base_color"), s.base_color * s.tint[0], s.base_color * s.tint[1],
+                s.base_color * s.tint[2]);
     glUniform1f(glGetUniformLocation(program, "u_metallic"), s.metallic);
     glUniform1f(glGetUniformLocation(program, "u_roughness"), s.roughness);
     glUniform1f(glGetUniformLocation(program, "u_ambient"), s.ambient);
@@ -427,6 +435,26 @@ Renderer::Renderer(std::vector<int32_t> faces, int64_t num_vertices, const Rende
 }
 
 Renderer::~Renderer() = default;
+
+void Renderer::set_rotation(const std::array<double, 3>& rotation) {
+  impl_->s.rotation = rotation;
+  impl_->rot = rodrigues(rotation);
+  impl_->rotate = rotation[0] != 0 || rotation[1] != 0 || rotation[2] != 0;
+}
+
+RenderSettings demo_look(int size) {
+  RenderSettings s = settings_for(Dataset::Vocaset, size);
+  s.base_color = 0.62f;
+  s.tint = {1.0f, 0.80f, 0.68f};
+  s.metallic = 0.0f;
+  s.roughness = 0.62f;
+  s.ambient = 0.10f;
+  s.lights = {{{0.55f, -0.40f, -0.73f}, 2.6f},   // key: from the camera's upper left
+              {{-0.70f, -0.05f, -0.71f}, 0.9f},  // fill: from the right, weaker
+              {{-0.25f, -0.55f, 0.80f}, 1.8f},   // rim: from behind and above
+              {{0.0f, 0.0f, -1.0f}, 0.35f}};     // a little light from the camera
+  return s;
+}
 
 void Renderer::render(const float* vertices, Image& out) {
   Impl& m = *impl_;

@@ -12,6 +12,7 @@
 
 #include "codetalker/data/dataset.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/models/state_dict.h"
 #include "codetalker/progress.h"
@@ -26,6 +27,7 @@ torch::Tensor Stage1Objective::loss(VQAutoEncoder& m, const torch::Tensor& verti
   VQOutput out = m->forward(vertices, tmpl);
   auto rec = torch::l1_loss(out.recon, vertices);
   auto loss = rec + out.quant.loss * quant_loss_weight;
+  if (laplacian_weight > 0) loss = loss + laplacian_weight * torch::l1_loss(laplacian(out.recon), laplacian(vertices));
   if (report) {
     report->loss = loss.item<double>();
     report->rec_loss = rec.item<double>();
@@ -33,6 +35,38 @@ torch::Tensor Stage1Objective::loss(VQAutoEncoder& m, const torch::Tensor& verti
     report->perplexity = out.quant.perplexity.item<double>();
   }
   return loss;
+}
+
+torch::Tensor Stage1Objective::laplacian(const torch::Tensor& x) const {
+  const auto s = x.sizes();
+  auto v = x.reshape({s[0], s[1], -1, 3});
+  auto sum = torch::zeros_like(v).index_add_(2, lap_dst, v.index_select(2, lap_src));
+  return (v - sum * lap_inv_degree).reshape(s);
+}
+
+Stage1Objective Stage1Objective::from_config(const io::Config& cfg, int64_t in_dim) {
+  Stage1Objective o;
+  o.quant_loss_weight = cfg.get_double("quant_loss_weight", 1.0);
+  o.laplacian_weight = cfg.get_double("laplacian_weight", 0.0);
+  if (o.laplacian_weight <= 0) return o;
+  const std::string path = cfg.get_string("laplacian_mesh", "");
+  if (path.empty()) throw FormatError(cfg.source(), "laplacian_weight > 0 needs laplacian_mesh (a .ply/.obj with faces)");
+  const io::Mesh mesh = io::read_mesh(path);
+  if (mesh.num_vertices() * 3 != in_dim)
+    throw FormatError(path, "has " + std::to_string(mesh.num_vertices()) + " vertices but in_dim is " +
+                                std::to_string(in_dim) + " (laplacian_mesh of " + cfg.source() + ")");
+  const auto nb = io::vertex_neighbours(mesh.faces, mesh.num_vertices());
+  std::vector<int64_t> src, dst;
+  std::vector<float> inv(nb.size(), 0.0f);
+  for (size_t v = 0; v < nb.size(); ++v) {
+    for (int32_t u : nb[v]) src.push_back(u), dst.push_back(static_cast<int64_t>(v));
+    if (!nb[v].empty()) inv[v] = 1.0f / static_cast<float>(nb[v].size());
+  }
+  const auto n = static_cast<int64_t>(src.size());
+  o.lap_src = torch::from_blob(src.data(), {n}, torch::kLong).clone();
+  o.lap_dst = torch::from_blob(dst.data(), {n}, torch::kLong).clone();
+  o.lap_inv_degree = torch::from_blob(inv.data(), {static_cast<int64_t>(inv.size()), 1}, torch::kFloat).clone();
+  return o;
 }
 
 namespace {
@@ -85,7 +119,7 @@ void train_stage1(const io::Config& cfg, const RunOptions& opts) {
   if (cfg.has("weight") && !cfg.is_null("weight") && !cfg.get_string("weight").empty())
     load_state_dict(*model, read_state_dict_file(cfg.get_string("weight")), cfg.get_string("weight"));
   auto optimizer = make_optimizer(cfg, *model);
-  Stage1Objective objective{cfg.get_double("quant_loss_weight", 1.0)};
+  const Stage1Objective objective = Stage1Objective::from_config(cfg, vc.in_dim);
 
   TrainLoop loop(cfg, opts.quiet);
   loop.resume_if_asked(*model, *optimizer);

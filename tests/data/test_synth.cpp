@@ -58,8 +58,8 @@ std::array<float, synth::kNumChannels> only(int channel, float w) {
 TEST(SynthFace, TopologyRegionsAndClosedLips) {
   const synth::Face f = synth::make_face({});
   const int64_t V = f.mesh.num_vertices();
-  EXPECT_GE(V, 1400);
-  EXPECT_LE(V, 3000);
+  EXPECT_GE(V, 3000);  // a whole head at about VOCASET's density on the face
+  EXPECT_LE(V, 5000);
   for (int32_t i : f.mesh.faces) ASSERT_TRUE(i >= 0 && i < V);
   ASSERT_EQ(f.fields.size(), static_cast<size_t>(synth::kNumChannels));
   for (const auto& fld : f.fields) ASSERT_EQ(fld.size(), f.mesh.vertices.size());
@@ -76,18 +76,27 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
     EXPECT_TRUE(lips.count(a) && lips.count(b));
     for (int k = 0; k < 3; ++k) EXPECT_EQ(f.mesh.vertices[3 * a + k], f.mesh.vertices[3 * b + k]);  // closed
   }
-  // Every triangle has area and faces the camera (+z) at rest.
-  int64_t front = 0;
+  // Every triangle has area; the skin's triangles face outwards (away from the head's centre),
+  // and the whole face region (in front of the ears) faces the camera.
+  int64_t outward = 0, skin = 0;
   const auto& v = f.mesh.vertices;
   for (int64_t t = 0; t < f.mesh.num_faces(); ++t) {
     const int32_t* q = &f.mesh.faces[3 * t];
     float e1[3], e2[3];
     for (int k = 0; k < 3; ++k) e1[k] = v[3 * q[1] + k] - v[3 * q[0] + k], e2[k] = v[3 * q[2] + k] - v[3 * q[0] + k];
     const double nx = e1[1] * e2[2] - e1[2] * e2[1], ny = e1[2] * e2[0] - e1[0] * e2[2], nz = e1[0] * e2[1] - e1[1] * e2[0];
-    ASSERT_GT(std::sqrt(nx * nx + ny * ny + nz * nz), 1e-9) << "degenerate triangle " << t;
-    front += nz > 0;
+    ASSERT_GT(std::sqrt(nx * nx + ny * ny + nz * nz), 1e-10) << "degenerate triangle " << t;
+    double c[3];
+    for (int k = 0; k < 3; ++k) c[k] = (v[3 * q[0] + k] + v[3 * q[1] + k] + v[3 * q[2] + k]) / 3.0;
+    const double r = std::sqrt(c[0] * c[0] + c[2] * c[2]);
+    if (r < 0.045) continue;  // eyeballs and the mouth cavity sit inside the face
+    ++skin;
+    outward += nx * c[0] + nz * c[2] > 0;
   }
-  EXPECT_GT(front, f.mesh.num_faces() * 95 / 100);
+  EXPECT_GT(outward, skin * 97 / 100);
+  // A closed head: every skin edge (away from the neck's open end) is shared by two triangles.
+  const auto nb = io::vertex_neighbours(f.mesh.faces, V);
+  for (int64_t i = 0; i < V; ++i) ASSERT_GE(nb[static_cast<size_t>(i)].size(), 3u) << i;
 
   // Jaw weight 1 opens the mouth by about two centimetres at the centre; the upper lip stays.
   std::vector<float> out(v.size());
@@ -107,6 +116,13 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
   EXPECT_LT(out[3 * corner], v[3 * corner]);
   synth::deform(f, only(synth::kSpread, 1.0f), out.data());
   EXPECT_GT(out[3 * corner], v[3 * corner]);
+  // The upper and lower lips move on their own.
+  synth::deform(f, only(synth::kUpperLip, 1.0f), out.data());
+  EXPECT_GT(out[3 * f.upper_lip_mid + 1] - v[3 * f.upper_lip_mid + 1], 0.001);
+  EXPECT_NEAR(out[3 * f.lower_lip_mid + 1], v[3 * f.lower_lip_mid + 1], 1e-7);
+  synth::deform(f, only(synth::kLowerLip, 1.0f), out.data());
+  EXPECT_LT(out[3 * f.lower_lip_mid + 2] - v[3 * f.lower_lip_mid + 2], -0.001);
+  EXPECT_NEAR(out[3 * f.upper_lip_mid + 2], v[3 * f.upper_lip_mid + 2], 1e-7);
   synth::deform(f, only(synth::kBlink, 1.0f), out.data());
   double lip_move = 0, upper_move = 0;
   for (int64_t i : f.lips) lip_move = std::max(lip_move, std::abs(double(out[3 * i + 1]) - v[3 * i + 1]));
@@ -318,10 +334,13 @@ TEST_F(SynthDataset, ConfigsHaveTheReleasedKeysAndThisDataset) {
     const std::string st = std::to_string(stage);
     const io::Config c = io::Config::load(dir_ + "/stage" + st + ".yaml");
     const io::Config ref = io::Config::load(test::source_dir() + "/config/vocaset/stage" + st + ".yaml");
-    auto k = c.keys(), rk = ref.keys();
+    auto k = c.keys(), rk = ref.keys(), expected = rk;
+    // Stage I adds the (optional, not released) mesh-Laplacian term.
+    if (stage == 1) expected.insert(expected.end(), {"laplacian_weight", "laplacian_mesh"});
     std::sort(k.begin(), k.end());
-    std::sort(rk.begin(), rk.end());
-    EXPECT_EQ(k, rk) << "stage " << stage;
+    std::sort(expected.begin(), expected.end());
+    EXPECT_EQ(k, expected) << "stage " << stage;
+    if (stage == 1) EXPECT_EQ(c.section_of("laplacian_weight"), "LOSS");
     for (const auto& key : rk) EXPECT_EQ(c.section_of(key), ref.section_of(key)) << key;
     EXPECT_EQ(c.get_string("dataset"), "vocaset");
     EXPECT_EQ(c.get_string("data_root"), dir_);

@@ -369,24 +369,45 @@ TEST(RenderFxaa, FlameRenderDiffersFromTheAliasedOneOnlyAlongEdges) {
   EXPECT_TRUE(is_background(smooth.pixel(0, 0), 0));
 }
 
-TEST(RenderText, WidthAndInk) {
-  EXPECT_EQ(text_width("", 4), 0);
-  EXPECT_EQ(text_width("GT", 1), 11);
-  EXPECT_EQ(text_width("Ours", 3), 69);
+TEST(RenderText, CairoLabelsWidthAndInk) {
+  EXPECT_EQ(text_width("", 20), 0);
+  // Wider for more text and for a larger size; a proportional face ("W" wider than "i").
+  EXPECT_GT(text_width("Ours", 20), text_width("GT", 20));
+  EXPECT_GT(text_width("GT", 40), text_width("GT", 20) * 3 / 2);
+  EXPECT_GT(text_width("WWW", 20), text_width("iii", 20));
+  const TextMetrics m = text_metrics("GT", 20);
+  EXPECT_GE(m.height, 20);
+  EXPECT_LE(m.height, 30);
+  EXPECT_GT(m.ascent, 10);
   Image img;
-  img.width = 40, img.height = 20;
-  img.rgb.assign(40 * 20 * 3, 0);
+  img.width = 80, img.height = 40;
+  img.rgb.assign(80 * 40 * 3, 0);
   const uint8_t white[3] = {255, 255, 255};
-  draw_text(img, "I", 0, 0, 2, white);  // 'I' has 3+1*5+3 = 11 ink cells
-  int64_t ink = 0;
-  for (size_t i = 0; i < img.rgb.size(); i += 3) ink += img.rgb[i] == 255;
-  EXPECT_EQ(ink, 11 * 4);
-  // Lower case is drawn as upper case.
+  const int w = draw_text(img, "Hi", 10, 5, 20, white);
+  EXPECT_EQ(w, text_width("Hi", 20));
+  // Ink: fully covered pixels (the H's stems), anti-aliased edges in between, and nothing
+  // outside the line box (a few pixels of slack for overhangs).
+  int64_t full = 0, partial = 0, outside = 0;
+  for (int y = 0; y < 40; ++y)
+    for (int x = 0; x < 80; ++x) {
+      const uint8_t v = img.pixel(x, y)[0];
+      EXPECT_EQ(v, img.pixel(x, y)[1]);
+      full += v == 255;
+      partial += v > 0 && v < 255;
+      if (v && (x < 8 || x > 10 + w + 2 || y < 3 || y > 5 + m.height + 2)) ++outside;
+    }
+  EXPECT_GT(full, 40);
+  EXPECT_GT(partial, 10);
+  EXPECT_EQ(outside, 0);
+  // Blended over a background in the ink colour; upper and lower case differ.
   Image a = img, b = img;
   a.rgb.assign(a.rgb.size(), 0), b.rgb.assign(b.rgb.size(), 0);
-  draw_text(a, "ab", 1, 1, 1, white);
-  draw_text(b, "AB", 1, 1, 1, white);
-  EXPECT_EQ(a.rgb, b.rgb);
+  draw_text(a, "ab", 1, 1, 12, white);
+  draw_text(b, "AB", 1, 1, 12, white);
+  EXPECT_NE(a.rgb, b.rgb);
+  // Clipped at the image's edges without error.
+  draw_text(img, "clipped", 70, 35, 20, white);
+  draw_text(img, "clipped", -30, -10, 20, white);
 }
 
 TEST(RenderPng, RoundTripAndBadFile) {
@@ -545,7 +566,8 @@ TEST(RenderVideo, ShortAudioIsPaddedAndSideBySideHasLabels) {
   Renderer r(mesh.faces, mesh.num_vertices(), s);
   Image left = r.render(a.data() + size_t(24) * mesh.vertices.size());
   Image right = r.render(b.data() + size_t(19) * mesh.vertices.size());
-  const int label_rows = 4 * 1 + 7 * 1 + 2;  // scale 1 at 200 px: labels in rows 4..10
+  const int font_px = label_font_px(200);
+  const int label_rows = font_px / 3 + text_metrics("GT", font_px).height + 3;  // the labels' line boxes
   int64_t diff_left = 0, diff_right = 0, ink = 0;
   for (int y = 0; y < 200; ++y)
     for (int x = 0; x < 200; ++x) {
@@ -560,13 +582,13 @@ TEST(RenderVideo, ShortAudioIsPaddedAndSideBySideHasLabels) {
     }
   EXPECT_EQ(diff_left, 0);
   EXPECT_EQ(diff_right, 0);
-  // "GT" = 11+... ink cells: G has 16? count from the font instead of guessing.
+  // The labels' ink, counted from the same text drawn alone (fully covered pixels).
   Image g;
-  g.width = 200, g.height = 20;
-  g.rgb.assign(size_t(200) * 20 * 3, 0);
+  g.width = 200, g.height = 40;
+  g.rgb.assign(size_t(200) * 40 * 3, 0);
   const uint8_t white[3] = {255, 255, 255};
-  draw_text(g, "GT", 0, 0, 1, white);
-  draw_text(g, "Ours", 50, 0, 1, white);
+  draw_text(g, "GT", 10, 0, font_px, white);
+  draw_text(g, "Ours", 100, 0, font_px, white);
   int64_t expect_ink = 0;
   for (size_t i = 0; i < g.rgb.size(); i += 3) expect_ink += g.rgb[i] == 255;
   EXPECT_EQ(ink, expect_ink);

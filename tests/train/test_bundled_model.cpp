@@ -14,6 +14,7 @@
 #include "codetalker/eval/metrics.h"
 #include "codetalker/eval/region.h"
 #include "codetalker/io/audio.h"
+#include "codetalker/io/mesh.h"
 #include "codetalker/io/pickle.h"
 #include "test_support.h"
 
@@ -89,6 +90,60 @@ TEST(BundledModel, MeetsTheQualityGateOnHeldOutSentences) {
   EXPECT_LT(3 * am.lve, as.lve);
   EXPECT_LT(am.lve, amean.lve);
   EXPECT_LT(am.mve, as.mve);
+}
+
+// Smoothness on the unseen test subject (SynthFace_08, sentences 21-30 of the VOCASET test
+// split, made in memory): the predicted displacement is at most twice as rough over the skin
+// as the ground truth's (roughness: mean |d_v - mean of its neighbours' d|), its mean
+// frame-to-frame acceleration is no larger than the truth's, and the lips stay 3x closer
+// than the static template's (issue 20).
+TEST(BundledModel, AsSmoothAsTheTruthOnTheTestSubject) {
+  const std::string root = test::source_dir();
+  if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
+  data::synth::SynthOptions o;
+  const auto subjects = data::synth::plan_subjects(o);
+  const data::synth::SubjectInfo& test_subject = subjects.back();
+  ASSERT_EQ(test_subject.split, "test");
+  const data::synth::Face face = data::synth::make_face(test_subject.shape);
+  const std::vector<float>& tmpl = face.mesh.vertices;
+  const int64_t V = face.mesh.num_vertices();
+  const auto nb = io::vertex_neighbours(face.mesh.faces, V);
+  Animator anim(bundled_model());
+  ASSERT_EQ(anim.vertex_dim(), 3 * V);
+  std::vector<eval::SequenceMetrics> model, still;
+  double rough_gt = 0, rough_pred = 0, acc_gt = 0, acc_pred = 0;
+  int n = 0;
+  for (int k = 21; k <= 30; ++k, ++n) {
+    const auto sp = data::synth::synthesize(data::synth::sentence_texts()[static_cast<size_t>(k - 1)], test_subject.voice);
+    const io::Array m60 = data::synth::animate(
+        face, data::synth::motion_curves(sp.phonemes, sp.duration(), 60.0, test_subject.style, 7000 + k));
+    const float* src = reinterpret_cast<const float*>(m60.bytes());
+    eval::Motion gt{0, V, {}};
+    for (int64_t t = 0; t < m60.shape[0]; t += 2, ++gt.frames)  // 60 -> 30 fps, as the loader
+      gt.data.insert(gt.data.end(), src + t * 3 * V, src + (t + 1) * 3 * V);
+    Animation a = anim.animate(sp.samples, tmpl, {anim.conditions().front(), "", 1.0});
+    eval::Motion pred{a.frames, V, a.vertices};
+    const int64_t T = std::min(pred.frames, gt.frames);
+    gt.frames = pred.frames = T;
+    gt.data.resize(T * V * 3);
+    pred.data.resize(T * V * 3);
+    eval::Motion flat{T, V, {}};
+    for (int64_t t = 0; t < T; ++t) flat.data.insert(flat.data.end(), tmpl.begin(), tmpl.end());
+    model.push_back(eval::evaluate_sequence(gt, pred, tmpl, face.lips, face.upper_face));
+    still.push_back(eval::evaluate_sequence(gt, flat, tmpl, face.lips, face.upper_face));
+    rough_gt += eval::displacement_roughness(gt, tmpl, nb);
+    rough_pred += eval::displacement_roughness(pred, tmpl, nb);
+    acc_gt += eval::mean_acceleration(gt);
+    acc_pred += eval::mean_acceleration(pred);
+  }
+  const auto am = eval::aggregate(model), as = eval::aggregate(still);
+  std::printf("test subject %s, sentences 21-30 (%lld frames): LVE model %.4e, static template %.4e (%.1fx); "
+              "roughness model %.4e, truth %.4e (%.2fx); acceleration model %.4e, truth %.4e (%.2fx)\n",
+              test_subject.name.c_str(), static_cast<long long>(am.frames), am.lve, as.lve, as.lve / am.lve,
+              rough_pred / n, rough_gt / n, rough_pred / rough_gt, acc_pred / n, acc_gt / n, acc_pred / acc_gt);
+  EXPECT_LT(3 * am.lve, as.lve);
+  EXPECT_LE(rough_pred, 2 * rough_gt);
+  EXPECT_LE(acc_pred, acc_gt);
 }
 
 // The approximate engine modes on the same held-out clips: their lip error against the

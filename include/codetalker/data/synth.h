@@ -10,6 +10,7 @@
 //   <out>/phonemes/<subject>_sentenceNN.tsv      eSpeak phoneme events (16 kHz sample, seconds, name)
 //   <out>/templates.pkl                          subject -> (V, 3) float64 (protocol-2 pickle)
 //   <out>/synth_face.ply                         template mesh (faces for rendering)
+//   <out>/faces/<subject>.ply                    each subject's rest face
 //   <out>/regions/lve.txt, regions/fdd.txt       lip / upper-face vertex indices (0-based, ", ")
 //   <out>/stage1.yaml, <out>/stage2.yaml          configs for this dataset (released key set)
 //
@@ -65,16 +66,20 @@ const std::vector<std::string>& sentence_texts();
 
 // ------------------------------------------------------------------ face ----
 
-// Per-subject shape parameters (metres). The topology never changes.
+// Per-subject shape parameters (metres; the default is the unscaled head). The
+// topology never changes.
 struct FaceShape {
-  double width = 0.140, height = 0.200, depth = 0.045;
-  double nose = 0.024, lips = 0.008, chin = 0.006, brow = 0.005, eye_depth = 0.010;
-  double jaw_taper = 0.25;  // narrowing of the lower face
-  double eye_spacing = 0.38;  // eye centre |u| in [-1, 1] face coordinates
+  double width = 0.150, height = 0.236, depth = 0.200;  // head size: scales x, y, z of the default head
+  double nose = 0.022, nose_width = 1.0;  // nose tip protrusion; bridge/tip width factor
+  double lips = 0.0070, chin = 0.006, brow = 0.004, eye_depth = 0.008, cheeks = 0.004;
+  double jaw_taper = 0.04;  // narrowing (> 0) or widening (< 0) of the lower face
 };
 
-// The motion channels of the face rig, each a per-vertex displacement field.
-enum Channel : int { kJaw = 0, kRound, kSpread, kClose, kBlink, kBrow, kNumChannels };
+// The motion channels of the face rig, each a smooth per-vertex displacement
+// field: jaw rotation, lip rounding, spreading (with the cheeks), closure
+// (lip press), blink, brow raise, and the upper lip raised / the lower lip
+// tucked up and back on their own.
+enum Channel : int { kJaw = 0, kRound, kSpread, kClose, kBlink, kBrow, kUpperLip, kLowerLip, kNumChannels };
 const char* channel_name(int c);
 
 struct Face {
@@ -97,6 +102,7 @@ FaceShape subject_shape(uint64_t seed, int index);
 
 struct Viseme {
   float jaw = 0, round = 0, spread = 0, close = 0;
+  float upper_lip = 0, lower_lip = 0;  // upper lip raised (sh, r), lower lip tucked under the teeth (f, v)
 };
 // The viseme target of an eSpeak phoneme mnemonic (pauses and unknown -> rest).
 Viseme viseme_of(const std::string& phoneme);

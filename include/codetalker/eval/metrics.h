@@ -37,6 +37,12 @@ void check_finite(const Motion& m, const std::string& name);
 std::vector<double> lip_max_sq_error(const Motion& gt, const Motion& pred, const std::vector<int64_t>& lip);
 // s = mean over `upper` of std over time (population) of ||M_t,v - template_v||^2.
 double upper_face_dynamics(const Motion& m, const std::vector<float>& template_v, const std::vector<int64_t>& upper);
+// Spatial roughness of the displacement d = M_t - template: the mean over frames
+// and vertices (those with neighbours) of ||d_v - mean of d over v's neighbours||.
+double displacement_roughness(const Motion& m, const std::vector<float>& template_v,
+                              const std::vector<std::vector<int32_t>>& neighbours);
+// Mean over frames 1..T-2 and all vertices of ||M_{t+1} - 2 M_t + M_{t-1}|| (0 when T < 3).
+double mean_acceleration(const Motion& m);
 // Per frame: mean over all vertices of ||gt - pred||.
 std::vector<double> mean_vertex_error(const Motion& gt, const Motion& pred);
 

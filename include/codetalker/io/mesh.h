@@ -18,6 +18,10 @@ struct Mesh {
   int64_t num_faces() const { return static_cast<int64_t>(faces.size() / 3); }
 };
 
+// The neighbours of every vertex (vertices sharing an edge of a triangle), sorted,
+// without duplicates; an index outside [0, num_vertices) is an Error.
+std::vector<std::vector<int32_t>> vertex_neighbours(const std::vector<int32_t>& faces, int64_t num_vertices);
+
 // PLY: vertex x/y/z (any numeric type) and face vertex_indices/vertex_index lists.
 Mesh read_ply(const std::string& path);
 // Same, from bytes in memory; `name` is used in error messages (and for fuzzing).

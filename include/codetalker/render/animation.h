@@ -3,6 +3,7 @@
 // and `predict`/`demo --render` call.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -34,6 +35,9 @@ struct RenderJob {
   std::string preset = "veryfast";  // x264 preset
   int crf = 18;
   bool quiet = false;          // no progress line
+  // Per-frame rotation (Rodrigues vector, radians, about the first frame's centroid) of
+  // every tile; unset = settings.rotation throughout.
+  std::function<std::array<double, 3>(int64_t frame)> rotation_at;
   // Receives notes such as the audio being padded/cut (default: stderr
   // unless quiet).
   std::function<void(const std::string&)> log;
@@ -46,6 +50,25 @@ struct RenderSummary {
   double seconds = 0;            // wall time
   double render_seconds = 0;     // of which rasterisation + readback
 };
+
+// The bundled demo's video (codetalker demo): each clip a 800x800 tile side by side
+// with its label on top, in demo_look()'s three-point light, the head turning slowly
+// between three-quarter views (`turn_degrees` either side of the front, one
+// left-front-right-front cycle every `turn_period` seconds; 0 = front view only),
+// with the speech of `wav` ("" = silent).
+struct DemoVideo {
+  std::vector<int32_t> faces;
+  int64_t num_vertices = 0;
+  std::vector<Clip> clips;
+  std::string wav, video_path;
+  int fps = 30, size = 800;
+  double turn_degrees = 30.0, turn_period = 8.0;
+  bool quiet = false;
+};
+RenderSummary render_demo_video(const DemoVideo& d);
+// The yaw of the demo's turn at `seconds` (radians about y): -turn at 0, the front a
+// quarter period later, +turn at half the period.
+double demo_yaw(double seconds, double turn_degrees, double turn_period);
 
 // Reads an animation .npy of shape (T, V*3) or (T, V, 3) (any float/int
 // dtype, converted to float32) for a mesh of `num_vertices` vertices.
@@ -69,12 +92,21 @@ RenderSummary render_video(const std::vector<int32_t>& faces, int64_t num_vertic
                            int64_t num_frames, Dataset dataset, const std::string& wav,
                            const std::string& video_path, bool quiet);
 
-// Draws `text` (ASCII; lower case shown as upper case) with the built-in 5x7
-// pixel font at (x, y) = top-left, each font pixel a scale x scale block.
-// Returns the text width in pixels. Characters without a glyph draw a box.
-int draw_text(Image& image, const std::string& text, int x, int y, int scale,
-              const uint8_t rgb[3]);
-int text_width(const std::string& text, int scale);
+// Labels, drawn with cairo's text rendering (a bold sans-serif face through
+// fontconfig, anti-aliased) in `rgb` blended over the image. `size_px` is the
+// font size in pixels; (x, y) is the top-left of the text's line box (its
+// ascent above the baseline). Returns the advance width in pixels.
+int draw_text(Image& image, const std::string& text, int x, int y, int size_px, const uint8_t rgb[3]);
+struct TextMetrics {
+  int width = 0;   // advance width
+  int ascent = 0;  // baseline below the top of the line box
+  int height = 0;  // ascent + descent
+};
+TextMetrics text_metrics(const std::string& text, int size_px);
+int text_width(const std::string& text, int size_px);
+// The label font size for tiles `tile_height` pixels high (800 -> 32 px, at least 10);
+// labels sit size/3 below the top.
+int label_font_px(int tile_height);
 
 // Benchmark: renders `frames` frames of a synthetic talking motion on `faces`
 // / `template_vertices` at `size` x `size`, first render-only, then

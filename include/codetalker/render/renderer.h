@@ -50,7 +50,20 @@ struct RenderSettings {
   // Material and lights (the released demo's values).
   float base_color = 0.3f, metallic = 0.8f, roughness = 0.8f, ambient = 0.2f;
   float light_intensity = 2.0f;
+  std::array<float, 3> tint{1.0f, 1.0f, 1.0f};  // multiplies base_color per channel (RGB)
+  // Directional lights: the direction each travels and its intensity. Empty = the
+  // released demo's five lights (all travelling along -z, light_intensity each). At most 5.
+  struct Light {
+    std::array<float, 3> direction{0, 0, -1};
+    float intensity = 1.0f;
+  };
+  std::vector<Light> lights;
 };
+
+// The bundled demo's look (codetalker demo): the released VOCASET camera at `size`,
+// a soft three-point light (a key light from the upper left, a weaker fill from the
+// right, a rim light from behind and above), a matte skin-toned material.
+RenderSettings demo_look(int size = 800);
 
 // The released camera for `d`, scaled to a square image of `size` pixels
 // (800 gives the demo's exact intrinsics: f = 4754.97941935/2 or /8, c = 400).
@@ -92,6 +105,8 @@ class Renderer {
   // Renders one frame: `vertices` holds num_vertices()*3 floats (x y z ...).
   void render(const float* vertices, Image& out);
   Image render(const float* vertices);
+  // Rodrigues vector (radians) about settings().rotation_center for the next renders.
+  void set_rotation(const std::array<double, 3>& rotation);
 
   int64_t num_vertices() const;
   int64_t num_faces() const;

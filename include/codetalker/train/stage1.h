@@ -20,9 +20,19 @@ struct Stage1Losses {
   double loss = 0, rec_loss = 0, quant_loss = 0, perplexity = 0;
 };
 
-// Forward + loss of one sample: L1(recon, M) + quant_loss_weight · quant_loss.
+// Forward + loss of one sample: L1(recon, M) + quant_loss_weight · quant_loss
+// [+ laplacian_weight · L1(L recon, L M), L the mesh's uniform graph Laplacian
+// (x_v minus the mean of its neighbours): an option, off in the released recipe,
+// that keeps the decoded displacement as smooth over the skin as the data's].
 struct Stage1Objective {
   double quant_loss_weight = 1.0;
+  double laplacian_weight = 0.0;
+  torch::Tensor lap_src, lap_dst, lap_inv_degree;  // edge lists (both directions) and 1/degree, (V, 1)
+  // quant_loss_weight, laplacian_weight and laplacian_mesh (the mesh whose edges define L;
+  // needed when laplacian_weight > 0, its V*3 must be in_dim) from the config.
+  static Stage1Objective from_config(const io::Config& cfg, int64_t in_dim);
+  // (B, T, V*3) -> (B, T, V*3): x_v - mean of x over v's neighbours.
+  torch::Tensor laplacian(const torch::Tensor& x) const;
   torch::Tensor loss(VQAutoEncoder& m, const torch::Tensor& vertices, const torch::Tensor& tmpl,
                      Stage1Losses* report) const;
 };
