@@ -40,7 +40,7 @@ TEST(CliBench, WholeProcessRowsAndSavedCheckpoints) {
   io::Array a = io::read_npy(d + "/wp/out-0.npy");
   ASSERT_EQ(a.shape.size(), 2u);
   EXPECT_GT(a.shape[0], 0);
-  EXPECT_EQ(a.shape[1], 4608);  // the synth face's V*3
+  EXPECT_EQ(a.shape[1], 12108);  // the synth face's V*3
 
   // --save-random: the same files (reused), and a predict on them gives the bench's frames.
   ASSERT_EQ(test::run_command(test::cli_path() + " -q bench --save-random " + d + "/wp --configs " + cfg, &out), 0)

@@ -76,8 +76,28 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
     EXPECT_TRUE(lips.count(a) && lips.count(b));
     for (int k = 0; k < 3; ++k) EXPECT_EQ(f.mesh.vertices[3 * a + k], f.mesh.vertices[3 * b + k]);  // closed
   }
-  // Every triangle has area; the skin's triangles face outwards (away from the head's centre),
-  // and the whole face region (in front of the ears) faces the camera.
+  // Every triangle has area. The skin is one connected sheet (the eyeballs and the mouth
+  // cavity are separate pieces) closed everywhere but at the neck: every skin vertex has at
+  // least three neighbours, and its triangles face outwards, away from the head's centre.
+  const auto nb = io::vertex_neighbours(f.mesh.faces, V);
+  std::vector<char> skin_v(static_cast<size_t>(V), 0);
+  std::vector<int64_t> stack{0};
+  skin_v[0] = 1;
+  while (!stack.empty()) {
+    const int64_t i = stack.back();
+    stack.pop_back();
+    for (int32_t j : nb[static_cast<size_t>(i)])
+      if (!skin_v[static_cast<size_t>(j)]) skin_v[static_cast<size_t>(j)] = 1, stack.push_back(j);
+  }
+  int64_t skin_count = 0;
+  for (int64_t i = 0; i < V; ++i)
+    if (skin_v[static_cast<size_t>(i)]) {
+      ++skin_count;
+      ASSERT_GE(nb[static_cast<size_t>(i)].size(), 3u) << i;
+    }
+  EXPECT_GT(skin_count, V * 85 / 100);
+  EXPECT_LT(skin_count, V);  // eyeballs and cavity are not part of it
+  for (const int64_t i : f.lips) EXPECT_TRUE(skin_v[static_cast<size_t>(i)]) << i;
   int64_t outward = 0, skin = 0;
   const auto& v = f.mesh.vertices;
   for (int64_t t = 0; t < f.mesh.num_faces(); ++t) {
@@ -86,17 +106,13 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
     for (int k = 0; k < 3; ++k) e1[k] = v[3 * q[1] + k] - v[3 * q[0] + k], e2[k] = v[3 * q[2] + k] - v[3 * q[0] + k];
     const double nx = e1[1] * e2[2] - e1[2] * e2[1], ny = e1[2] * e2[0] - e1[0] * e2[2], nz = e1[0] * e2[1] - e1[1] * e2[0];
     ASSERT_GT(std::sqrt(nx * nx + ny * ny + nz * nz), 1e-10) << "degenerate triangle " << t;
+    if (!skin_v[static_cast<size_t>(q[0])]) continue;
     double c[3];
     for (int k = 0; k < 3; ++k) c[k] = (v[3 * q[0] + k] + v[3 * q[1] + k] + v[3 * q[2] + k]) / 3.0;
-    const double r = std::sqrt(c[0] * c[0] + c[2] * c[2]);
-    if (r < 0.045) continue;  // eyeballs and the mouth cavity sit inside the face
     ++skin;
-    outward += nx * c[0] + nz * c[2] > 0;
+    outward += nx * c[0] + ny * c[1] + nz * (c[2] + 0.01) > 0;
   }
-  EXPECT_GT(outward, skin * 97 / 100);
-  // A closed head: every skin edge (away from the neck's open end) is shared by two triangles.
-  const auto nb = io::vertex_neighbours(f.mesh.faces, V);
-  for (int64_t i = 0; i < V; ++i) ASSERT_GE(nb[static_cast<size_t>(i)].size(), 3u) << i;
+  EXPECT_GT(outward, skin * 98 / 100);
 
   // Jaw weight 1 opens the mouth by about two centimetres at the centre; the upper lip stays.
   std::vector<float> out(v.size());

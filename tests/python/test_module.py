@@ -384,10 +384,10 @@ class Files(unittest.TestCase):
             self.assertEqual(faces.dtype, np.int32)
             self.assertTrue(np.array_equal(faces, [[0, 1, 2], [0, 2, 3]]))
         verts, faces = codetalker.load_face(SOURCE / "models/synth_face.ply")
-        self.assertEqual(verts.shape, (1536, 3))
-        self.assertEqual(faces.shape, (2880, 3))
+        self.assertEqual(verts.shape, (4036, 3))
+        self.assertEqual(faces.shape, (7888, 3))
         self.assertEqual(int(faces.min()), 0)
-        self.assertEqual(int(faces.max()), 1535)
+        self.assertEqual(int(faces.max()), 4035)
 
     def test_load_audio_reads_16_bit_wav_and_resamples(self):
         rng = np.random.default_rng(1)
@@ -431,13 +431,13 @@ class Bundled(unittest.TestCase):
                                 vqvae=SOURCE / "models/synth_stage1.pth.tar",
                                 wav2vec2=SOURCE / "config/synth/wav2vec2")
         self.assertIn("SynthFace_01", m.conditions)
-        self.assertEqual((m.fps, m.vertex_dim), (30.0, 1536 * 3))
-        self.assertRegex(repr(m), r"<codetalker.Animator vocaset, 1536 vertices, 6 conditions, mode exact>")
+        self.assertEqual((m.fps, m.vertex_dim), (30.0, 4036 * 3))
+        self.assertRegex(repr(m), r"<codetalker.Animator vocaset, 4036 vertices, 6 conditions, mode exact>")
         verts, _ = codetalker.load_face(SOURCE / "models/synth_face.ply")
         t = np.arange(16000) / 16000.0
         speech = (0.3 * np.sin(2 * np.pi * 180 * t) * (1 + np.sin(2 * np.pi * 3 * t))).astype(np.float32)
         v = m.animate(speech, verts, "SynthFace_01")
-        self.assertEqual(v.shape[1], 1536 * 3)
+        self.assertEqual(v.shape[1], 4036 * 3)
         self.assertGreaterEqual(v.shape[0], 29)  # 1 s at 30 fps
         self.assertLessEqual(v.shape[0], 30)
         self.assertTrue(np.isfinite(v).all())
