@@ -1,9 +1,11 @@
 // A synthetic talking-face dataset in the VOCASET layout (SPEC §1), made
 // entirely by the project: speech from eSpeak NG with its phoneme events, a
-// procedurally generated face mesh (closed lips that open, a jaw, eyes and
-// brows) with a different shape per subject, and vertex motion driven by
-// phoneme -> viseme targets blended with co-articulation, per-subject style,
-// blinks and brow motion. Everything is deterministic for a seed.
+// procedurally generated head (skull, jaw, neck, ears, eyelids over eyeballs,
+// nose, lips with volume around a mouth slit that the jaw opens, a mouth
+// cavity, chin, cheeks) with different proportions per subject, and vertex
+// motion driven by phoneme -> viseme targets blended with co-articulation,
+// per-subject style, blinks and brow motion, every channel a smooth field over
+// the skin. Everything is deterministic for a seed.
 //
 //   <out>/wav/<subject>_sentenceNN.wav           16 kHz mono PCM16
 //   <out>/vertices_npy/<subject>_sentenceNN.npy  (T60, V*3) float32 at 60 fps
