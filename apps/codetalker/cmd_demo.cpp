@@ -21,7 +21,7 @@ namespace codetalker::cli {
 Command demo_command() {
   struct Args {
     std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
-                out = "demo", condition = "SynthFace_01", styles;
+                out = "demo", condition = "SynthFace_01", styles, frames_dir;
     bool no_video = false;
   };
   return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
@@ -38,6 +38,7 @@ Command demo_command() {
                 ->excludes(sub.get_option("--condition"));
             sub.add_option("--out", a->out, "Output folder (out.npy, out.glb, out.mp4, speech.wav)");
             sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
+            sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...)");
             return [a, &g]() {
               const BundledModel bundled = bundled_model();
               const fs::path out(a->out);
@@ -98,6 +99,7 @@ Command demo_command() {
                   dv.clips.push_back({results[i].vertices.data(), results[i].frames, "speaking style " + styles[i]});
                 dv.wav = wav;
                 dv.video_path = mp4;
+                dv.frames_dir = a->frames_dir;
                 dv.fps = static_cast<int>(std::lround(res.fps));
                 dv.quiet = g.quiet;
                 render::render_demo_video(dv);
