@@ -1,6 +1,9 @@
 # Tiny CodeTalker config for the synthetic dataset (codetalker synth-data).
-# Same architecture as config/vocaset/stage1.yaml, small sizes; epochs give about 3000 steps
-# (240 train sequences x 13 epochs, batch 1).
+# Same architecture as config/vocaset/stage1.yaml, small sizes; epochs give about 2400 steps
+# (240 train sequences x 10 epochs, batch 1).
+# The learning rate falls x0.4 every 2 epochs: with the zero-initialised output layer
+# (TRAIN below), the final learning rate sets how much frame-to-frame noise the decoder leaves
+# on the skin (models/README.md).
 DATA:
   dataset: vocaset
   data_root: data/synth
@@ -51,13 +54,16 @@ TRAIN:
   patience: 3
   threshold: 0.0001
   poly_lr: False
-  epochs: 13
-  step_size: 6
-  gamma: 0.5
+  epochs: 10
+  step_size: 2
+  gamma: 0.4
   start_epoch: 0
   power: 0.9
   momentum: 0.9
   weight_decay: 0.002
+  # Not in the released recipe (default False): the decoder's output layer starts at zero
+  # (models/README.md).
+  zero_init_output: True
   manual_seed: 131
   print_freq: 10
   save_freq: 1
@@ -66,7 +72,7 @@ TRAIN:
   weight:
   resume:
   evaluate: True
-  eval_freq: 4
+  eval_freq: 3
 
 Distributed:
   dist_url: tcp://127.0.0.1:6701

@@ -133,12 +133,18 @@ ConfigParams config_params(const SynthOptions& o) {
 
 std::string config_yaml(int stage, const ConfigParams& p) {
   if (stage != 1 && stage != 2) throw Error("config_yaml: stage must be 1 or 2");
-  const int64_t epochs = epochs_for(stage == 1 ? 3000 : 1500, p.train_sequences);
+  const int64_t epochs = epochs_for(stage == 1 ? 2400 : 1500, p.train_sequences);
+  // Stage I: the learning rate x0.4 five times (1e-3 down to 1e-5 .. 3e-5).
+  const int64_t step = stage == 1 ? std::max<int64_t>(1, epochs / 5) : 100;
   std::ostringstream y;
   y << "# Tiny CodeTalker config for the synthetic dataset (codetalker synth-data).\n"
     << "# Same architecture as config/vocaset/stage" << stage << ".yaml, small sizes; epochs give about "
-    << (stage == 1 ? 3000 : 1500) << " steps\n# (" << p.train_sequences << " train sequences x " << epochs
+    << (stage == 1 ? 2400 : 1500) << " steps\n# (" << p.train_sequences << " train sequences x " << epochs
     << " epochs, batch 1).\n";
+  if (stage == 1)
+    y << "# The learning rate falls x0.4 every " << step << " epochs: with the zero-initialised output layer\n"
+      << "# (TRAIN below), the final learning rate sets how much frame-to-frame noise the decoder leaves\n"
+      << "# on the skin (models/README.md).\n";
   y << "DATA:\n  dataset: vocaset\n  data_root: " << p.data_root << "\n  wav_path: wav\n"
     << "  vertices_path: vertices_npy\n  template_file: templates.pkl\n"
     << "  read_audio: " << (stage == 1 ? "False" : "True") << "\n"
@@ -163,14 +169,17 @@ std::string config_yaml(int stage, const ConfigParams& p) {
     y << "PREDICTOR:\n  feature_dim: 64\n  vertice_dim: " << p.vertex_dim << "\n  device: cpu\n  period: 30\n"
       << "  vqvae_pretrained_path: models/synth_stage1.pth.tar\n"
       << "  wav2vec2model_path: config/synth/wav2vec2\n  teacher_forcing: True\n  num_layers: 2\n  n_head: 4\n\n";
-  const int64_t step = stage == 1 ? std::max<int64_t>(1, epochs / 2) : 100;
   const int64_t eval_freq = std::max<int64_t>(1, epochs / 3);
   y << "TRAIN:\n  use_sgd: False\n  sync_bn: False\n  train_gpu: [0]\n  workers: 0\n  batch_size: 1\n"
     << "  batch_size_val: 1\n  base_lr: " << (stage == 1 ? "0.001" : "0.0005") << "\n"
     << "  StepLR: " << (stage == 1 ? "True" : "False") << "\n  warmup_steps: 1\n  adaptive_lr: False\n"
     << "  factor: 0.3\n  patience: 3\n  threshold: 0.0001\n  poly_lr: False\n  epochs: " << epochs << "\n"
-    << "  step_size: " << step << "\n  gamma: 0.5\n  start_epoch: 0\n  power: 0.9\n  momentum: 0.9\n"
-    << "  weight_decay: 0.002\n  manual_seed: 131\n  print_freq: 10\n  save_freq: 1\n"
+    << "  step_size: " << step << "\n  gamma: " << (stage == 1 ? "0.4" : "0.5") << "\n  start_epoch: 0\n  power: 0.9\n  momentum: 0.9\n"
+    << "  weight_decay: 0.002\n";
+  if (stage == 1)
+    y << "  # Not in the released recipe (default False): the decoder's output layer starts at zero\n"
+      << "  # (models/README.md).\n  zero_init_output: True\n";
+  y << "  manual_seed: 131\n  print_freq: 10\n  save_freq: 1\n"
     << "  save_path: runs/synth/stage" << stage << "\n\n  weight:\n  resume:\n  evaluate: True\n"
     << "  eval_freq: " << eval_freq << "\n\n";
   y << "Distributed:\n  dist_url: tcp://127.0.0.1:6701\n  dist_backend: 'nccl'\n"

@@ -30,6 +30,7 @@ constexpr double kEyeR = 0.0122;    // eyeball radius
 constexpr double kJawRadians = 0.15;  // jaw rotation for channel weight 1
 constexpr double kMouthTheta = 0.37;  // mouth slit half-angle (radians of azimuth)
 constexpr double kEyeHalfTheta = 0.20;  // eye slit half-angle around the eye's azimuth
+constexpr double kFieldFloor = 2e-6;    // metres: a motion field fades to exactly 0 below this (per unit weight)
 
 double gauss(double x) { return std::exp(-x * x); }
 double smoothstep(double e0, double e1, double x) {
@@ -434,6 +435,15 @@ Face make_face(const FaceShape& shape) {
       for (int side : {-1, 1}) gb += gauss((X - side * 0.03) / 0.022) * gauss((Y - 0.047) / 0.012);
       field[kBrow][1] = 0.0045 * gb * front;
       field[kBrow][2] = 0.0008 * gb * front;
+
+      // Compact support: a channel's displacement fades smoothly to exactly 0 where it is weaker
+      // than a few micrometres (per unit weight), so the skull, neck and ears never move at all
+      // instead of by gaussian tails of 1e-20 m (exact zeros let stage I keep them exactly still).
+      for (auto& fc : field) {
+        const double norm = std::sqrt(fc[0] * fc[0] + fc[1] * fc[1] + fc[2] * fc[2]);
+        const double keep = smoothstep(kFieldFloor, 4 * kFieldFloor, norm);
+        for (double& x : fc) x *= keep;
+      }
 
       if (front > 0.3 && std::abs(X) <= 1.25 * mouth_corner && std::abs(Y - kMouthY) <= 0.011)
         f.lips.push_back(static_cast<int64_t>(i));

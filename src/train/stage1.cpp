@@ -116,6 +116,15 @@ void train_stage1(const io::Config& cfg, const RunOptions& opts) {
 
   torch::manual_seed(static_cast<uint64_t>(cfg.get_int("manual_seed", 131)));
   VQAutoEncoder model(vc);
+  if (cfg.get_bool("zero_init_output", false)) {
+    // Not in the released recipe (default off): the output layer starts at zero, so the decoder
+    // starts at the template, and a coordinate whose displacement is 0 in every training frame
+    // gets an L1 gradient of exactly 0 (sign(0)) and stays at the template (models/README.md).
+    torch::NoGradGuard ng;
+    const auto& out = model->decoder->output();
+    out->weight.zero_();
+    if (out->bias.defined()) out->bias.zero_();
+  }
   if (cfg.has("weight") && !cfg.is_null("weight") && !cfg.get_string("weight").empty())
     load_state_dict(*model, read_state_dict_file(cfg.get_string("weight")), cfg.get_string("weight"));
   auto optimizer = make_optimizer(cfg, *model);

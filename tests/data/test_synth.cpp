@@ -147,6 +147,32 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
   EXPECT_GT(upper_move, 0.004);
 }
 
+// Every motion field has compact support: the skull, the back of the head, the neck below the
+// jaw and the eyeballs do not move at all (exactly 0, so stage I can keep them exactly still;
+// models/README.md), while the lips do.
+TEST(SynthFace, MotionFieldsAreExactlyZeroOutsideTheirSupport) {
+  const synth::Face f = synth::make_face({});
+  const size_t V = f.mesh.vertices.size() / 3;
+  size_t still = 0, still_high = 0, high = 0;
+  for (size_t v = 0; v < V; ++v) {
+    bool moves = false;
+    for (const auto& field : f.fields)
+      for (int k = 0; k < 3; ++k) moves = moves || field[3 * v + k] != 0.0f;
+    const bool top = f.mesh.vertices[3 * v + 1] > 0.11f;  // above the forehead's brow field
+    high += top;
+    still += !moves;
+    still_high += top && !moves;
+  }
+  EXPECT_GT(high, 100u);
+  EXPECT_EQ(still_high, high);
+  EXPECT_GT(still, 1600u) << "of " << V;  // 1,684 of 4,036 (gaussian tails gave 1,098)
+  for (int64_t v : f.lips) {
+    double n = 0;
+    for (int k = 0; k < 3; ++k) n += std::abs(f.fields[synth::kJaw][3 * v + k]) + std::abs(f.fields[synth::kRound][3 * v + k]);
+    EXPECT_GT(n, 0.0) << "lip vertex " << v;
+  }
+}
+
 TEST(SynthFace, SubjectsShareTopologyButDifferInShape) {
   const auto a = synth::make_face(synth::subject_shape(1, 0)), b = synth::make_face(synth::subject_shape(1, 1));
   ASSERT_EQ(a.mesh.vertices.size(), b.mesh.vertices.size());
@@ -351,12 +377,15 @@ TEST_F(SynthDataset, ConfigsHaveTheReleasedKeysAndThisDataset) {
     const io::Config c = io::Config::load(dir_ + "/stage" + st + ".yaml");
     const io::Config ref = io::Config::load(test::source_dir() + "/config/vocaset/stage" + st + ".yaml");
     auto k = c.keys(), rk = ref.keys(), expected = rk;
-    // Stage I adds the (optional, not released) mesh-Laplacian term.
-    if (stage == 1) expected.insert(expected.end(), {"laplacian_weight", "laplacian_mesh"});
+    // Stage I adds the (optional, not released) mesh-Laplacian term and zero-initialised output layer.
+    if (stage == 1) expected.insert(expected.end(), {"laplacian_weight", "laplacian_mesh", "zero_init_output"});
     std::sort(k.begin(), k.end());
     std::sort(expected.begin(), expected.end());
     EXPECT_EQ(k, expected) << "stage " << stage;
-    if (stage == 1) EXPECT_EQ(c.section_of("laplacian_weight"), "LOSS");
+    if (stage == 1) {
+      EXPECT_EQ(c.section_of("laplacian_weight"), "LOSS");
+      EXPECT_TRUE(c.get_bool("zero_init_output"));
+    }
     for (const auto& key : rk) EXPECT_EQ(c.section_of(key), ref.section_of(key)) << key;
     EXPECT_EQ(c.get_string("dataset"), "vocaset");
     EXPECT_EQ(c.get_string("data_root"), dir_);
@@ -512,9 +541,10 @@ TEST(SynthConfig, CommittedConfigsMatchTheGenerator) {
   const io::Config s1 = io::Config::load(root + "stage1.yaml"), s2 = io::Config::load(root + "stage2.yaml");
   EXPECT_EQ(s1.get_string("data_root"), "data/synth");
   EXPECT_EQ(s1.get_string_list("train_subjects").size(), 6u);
-  // About 3000 (stage I) and 1500 (stage II) steps of batch 1.
+  // About 2400 (stage I, the learning rate x0.4 five times) and 1500 (stage II) steps of batch 1.
   const double seqs = 6.0 * 40.0;
-  EXPECT_NEAR(seqs * s1.get_int("epochs"), 3000, 150);
+  EXPECT_NEAR(seqs * s1.get_int("epochs"), 2400, 150);
+  EXPECT_EQ(s1.get_int("epochs") / s1.get_int("step_size"), 5);
   EXPECT_NEAR(seqs * s2.get_int("epochs"), 1500, 150);
   EXPECT_EQ(s2.get_string("wav2vec2model_path"), "config/synth/wav2vec2");
   EXPECT_EQ(s2.get_string("vqvae_pretrained_path"), "models/synth_stage1.pth.tar");

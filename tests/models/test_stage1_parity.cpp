@@ -66,7 +66,9 @@ TEST_P(Stage1Parity, OneTrainingStepMatchesLossesGradientsAndWeights) {
   m->train();
   auto opt = make_optimizer(cfg_, *m);
   Stage1Losses l;
-  auto loss = Stage1Objective{cfg_.get_double("quant_loss_weight", 1.0)}.loss(m, vertices_, template_, &l);
+  Stage1Objective objective;
+  objective.quant_loss_weight = cfg_.get_double("quant_loss_weight", 1.0);
+  auto loss = objective.loss(m, vertices_, template_, &l);
   opt->zero_grad();
   loss.backward();
 

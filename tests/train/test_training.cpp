@@ -100,6 +100,30 @@ TEST(Training, StageOneLearnsResumesAndTests) {
   EXPECT_GT(r.l1, 0);
 }
 
+// zero_init_output (models/README.md): the decoder's output layer starts at zero, and a
+// coordinate whose displacement is 0 in every training frame (the tiny dataset's first one:
+// its offsets are 0 x the mouth curve) keeps exactly zero weights and bias (L1 gradient
+// sign(0) = 0) while the moving ones learn; without the option its row keeps its random start.
+TEST(Training, ZeroInitialisedOutputKeepsStillCoordinatesExactlyStill) {
+  const std::string root = make_dataset("train-data-zero");
+  auto output_rows = [&](bool zero, const std::string& name) {
+    const std::string out = test::temp_dir(name);
+    io::Config cfg = stage1_config(root, out, {"epochs", "3", "dropout", "0"});
+    cfg.set_value("zero_init_output", io::ConfigValue::of_bool(zero), "TRAIN");
+    train_stage1(cfg, {true});
+    VQAutoEncoder m = load_vq_autoencoder(vq_config_from(cfg), out + "/model/model.pth.tar");
+    const auto& lin = m->decoder->output();
+    return std::make_pair(lin->weight.detach().clone(), lin->bias.detach().clone());
+  };
+  auto [w, b] = output_rows(true, "train-s1-zero");
+  ASSERT_EQ(w.size(0), kVerts * 3);
+  EXPECT_EQ(w[0].abs().max().item<float>(), 0.0f);
+  EXPECT_EQ(b[0].item<float>(), 0.0f);
+  EXPECT_GT(w[kVerts * 3 - 1].abs().max().item<float>(), 0.0f);  // the largest motion learnt something
+  auto [w0, b0] = output_rows(false, "train-s1-random");
+  EXPECT_GT(w0[0].abs().max().item<float>(), 0.0f);
+}
+
 TEST(Training, MaxStepsStopsAndACheckpointIsAlwaysComplete) {
   const std::string root = make_dataset("train-data-2");
   const std::string out = test::temp_dir("train-s1-steps");

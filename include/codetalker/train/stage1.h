@@ -51,7 +51,9 @@ struct RunOptions {
 
 // `codetalker train` for stage I: epochs, StepLR, validation every eval_freq,
 // <save_path>/model/model.pth.tar every save_freq epochs (atomic), JSON-lines log
-// in <save_path>/train_log.jsonl, resume/weight/max_steps.
+// in <save_path>/train_log.jsonl, resume/weight/max_steps. `zero_init_output: True` (not in
+// the released recipe, default False) starts the decoder's output layer (vertice_map_reverse)
+// at zero, so a coordinate that never moves in the data stays exactly at the template.
 void train_stage1(const io::Config& cfg, const RunOptions& opts);
 
 // `codetalker test` for stage I: <save_folder>/npy/<stem>.npy reconstructions of the
