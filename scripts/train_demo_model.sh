@@ -1,25 +1,33 @@
 #!/usr/bin/env bash
 # Rebuilds the bundled demo model (models/synth_stage{1,2}.pth.tar) and the bundled face
-# (models/synth_face.ply) from scratch: synthetic data, stage I (with the mesh-Laplacian term
-# of config/synth/stage1.yaml), the speech encoder's pretraining, stage II, then the quality
-# gate. About 25 minutes on 2 idle cores. See models/README.md.
+# (models/synth_face.ply): synthetic data, stage I (config/synth/stage1.yaml: zero-initialised
+# output layer, mesh-Laplacian term, learning rate decayed to 2.6e-5), stage II, then the
+# quality gate. See models/README.md.
+#
+# The speech encoder: stage II starts by default from the current bundled stage II
+# (`weight models/synth_stage2.pth.tar`: its trained speech encoder and predictor; the file is
+# only replaced once the new one is trained). FROM_SCRATCH=1 instead pretrains the speech encoder
+# first (pretrain-audio, about 20 more minutes on 2 cores; kept in runs/synth/wav2vec2) and
+# starts stage II from it, as the model was first made.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CT=./build/codetalker
-# (Re)generate the data when it is missing or was made for another face (vertex count).
-if ! [ -f data/synth/stage1.yaml ] || [ "$(grep in_dim data/synth/stage1.yaml)" != "$(grep in_dim config/synth/stage1.yaml)" ]; then
-  $CT -q synth-data --out data/synth
-fi
+# The data is deterministic; regenerated every time so that it is this checkout's head and rig.
+$CT -q synth-data --out data/synth
 # One BLAS thread: these models are small, and a second thread only adds synchronisation.
-$CT -q --threads 1 train --config config/synth/stage1.yaml epochs 20 step_size 15
+$CT -q --threads 1 train --config config/synth/stage1.yaml
 cp runs/synth/stage1/model/model.pth.tar models/synth_stage1.pth.tar
-# The speech encoder learns speech -> mouth curves on fresh synthetic clips (words of sentences
-# 1-40 only) before stage II, as the released pipeline starts from a pretrained wav2vec2. It
-# does not depend on the face, so an existing runs/synth/wav2vec2 is kept.
-[ -f runs/synth/wav2vec2/pytorch_model.bin ] || $CT --threads 1 pretrain-audio --arch config/synth/wav2vec2 \
-  --out runs/synth/wav2vec2 --clips 1200 --epochs 12 --lr 1e-3 --seed 11
-$CT -q --threads 1 train --config config/synth/stage2.yaml epochs 10 StepLR True step_size 6 gamma 0.3 \
-  wav2vec2model_path runs/synth/wav2vec2
+if [ -n "${FROM_SCRATCH:-}" ]; then
+  # The speech encoder learns speech -> mouth curves on fresh synthetic clips (words of
+  # sentences 1-40 only) before stage II, as the released pipeline starts from a pretrained
+  # wav2vec2. It does not depend on the face, so an existing runs/synth/wav2vec2 is kept.
+  [ -f runs/synth/wav2vec2/pytorch_model.bin ] || $CT --threads 1 pretrain-audio --arch config/synth/wav2vec2 \
+    --out runs/synth/wav2vec2 --clips 1200 --epochs 12 --lr 1e-3 --seed 11
+  START=(wav2vec2model_path runs/synth/wav2vec2)
+else
+  START=(weight models/synth_stage2.pth.tar)
+fi
+$CT -q --threads 1 train --config config/synth/stage2.yaml epochs 10 StepLR True step_size 6 gamma 0.3 "${START[@]}"
 cp runs/synth/stage2/model/model.pth.tar models/synth_stage2.pth.tar
 # The bundled face: the unseen test subject's (SynthFace_08), as written by synth-data.
 cp data/synth/faces/SynthFace_08.ply models/synth_face.ply
