@@ -4,10 +4,13 @@
 #include <filesystem>
 #include <thread>
 
+#include <poll.h>
+
 #include "codetalker/codetalker.h"
 #include "codetalker/models/load.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
+#include "codetalker/runtime.h"
 #include "command.h"
 #include "config_args.h"
 #include "template_args.h"
@@ -18,7 +21,8 @@ namespace {
 
 struct StreamArgs {
   ConfigArgs cfg;
-  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "cached";
+  std::string checkpoint, vqvae, wav2vec2, condition, input = "-", wav, out = "-", format = "jsonl", mode = "cached",
+              encoder = "incremental";
   bool realtime = false;
   TemplateArgs face;
   StreamSettings opts;
@@ -72,6 +76,11 @@ Command stream_command() {
             sub.add_option("--chunk", a->opts.chunk_s, "Audio per encoder call (s)")->capture_default_str();
             sub.add_option("--lookahead", a->opts.lookahead_s, "Future audio the encoder sees (s)")->capture_default_str();
             sub.add_option("--context", a->opts.context_s, "Past audio the encoder sees (s)")->capture_default_str();
+            sub.add_option("--encoder", a->encoder,
+                           "Speech encoder: incremental (each sample encoded once) or window (re-encodes context + chunk "
+                           "+ look-ahead every chunk)")
+                ->check(CLI::IsMember({"incremental", "window"}))
+                ->capture_default_str();
             return [a, &g]() {
               io::Config cfg = a->cfg.load();
               if (a->checkpoint.empty() && cfg.has("model_path") && !cfg.is_null("model_path"))
@@ -84,6 +93,7 @@ Command stream_command() {
               ao.mode = EngineMode::Cached;  // prepares the half-precision weights the stream reads
               const Animator model(ao);
               a->opts.mode = parse_engine_mode(a->mode);
+              a->opts.window_encoder = a->encoder == "window";
               const auto tmpl = a->face.load(model.vertex_dim() / 3);
               Stream st = model.stream(tmpl.data(), tmpl.size(), {a->condition}, a->opts);
               if (!g.quiet)
@@ -119,8 +129,10 @@ Command stream_command() {
               int64_t fed = 0;
               auto pace = [&](size_t n) {
                 fed += static_cast<int64_t>(n);
-                if (a->realtime)
+                if (a->realtime) {
+                  park_blas_threads();  // asleep while the speech is "spoken", not spinning
                   std::this_thread::sleep_until(start + std::chrono::microseconds(fed * 1000000 / 16000));
+                }
               };
               try {
                 if (!a->wav.empty()) {
@@ -138,7 +150,13 @@ Command stream_command() {
                   unsigned char odd = 0;
                   bool have_odd = false;
                   size_t n;
-                  while ((n = std::fread(pcm.data(), 2, block, in)) > 0) {
+                  auto wait_for_input = [&] {
+                    pollfd p{fileno(in), POLLIN, 0};
+                    if (poll(&p, 1, 0) == 0) park_blas_threads();  // no audio yet: a live source
+                  };
+                  for (;;) {
+                    wait_for_input();
+                    if ((n = std::fread(pcm.data(), 2, block, in)) == 0) break;
                     for (size_t i = 0; i < n; ++i) x[i] = static_cast<float>(pcm[i]) / 32768.0f;
                     pace(n);
                     emit(st.push(x.data(), n));
