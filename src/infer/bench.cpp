@@ -267,7 +267,7 @@ void run_component_bench(const std::vector<std::string>& stage1_configs, const s
     }
     m->train();
     auto opt = make_optimizer(cfg, *m);
-    Stage1Objective obj{1.0};
+    Stage1Objective obj;  // quant_loss_weight 1, no Laplacian term
     double step = 1e30;
     for (int rep = 0; rep < 2; ++rep) {
       const double t0 = now_s();

@@ -285,7 +285,7 @@ torch::Tensor CodeTalkerImpl::audio_memory(const torch::Tensor& audio, int64_t f
 
 torch::Tensor CodeTalkerImpl::loss(const torch::Tensor& audio, const torch::Tensor& tmpl, torch::Tensor vertices,
                                    int64_t condition, double motion_weight, double reg_weight,
-                                   StageIILosses* report) {
+                                   StageIILosses* report, double own_frames) {
   const int64_t H = c_.vq.face_quan_num;
   auto t = tmpl.unsqueeze(1);
   auto memory = audio_memory(audio, vertices.size(1), nullptr);
@@ -294,7 +294,23 @@ torch::Tensor CodeTalkerImpl::loss(const torch::Tensor& audio, const torch::Tens
   auto feat_q_gt = autoencoder->encode(vertices - t).z_q.permute({0, 2, 1}).detach();
   auto style = style_embedding({condition, std::nullopt, 1.0});
   // Teacher forcing: [template, M[:-1]] - template; the first input is vertice_map(0) incl. bias.
-  auto inputs = torch::cat({t, vertices.slice(1, 0, frame_num - 1)}, 1) - t;
+  auto previous = vertices.slice(1, 0, frame_num - 1) - t;
+  if (own_frames > 0 && frame_num > 1) {
+    // Scheduled sampling: each previous frame is, with probability own_frames, the one the
+    // model itself fed back when run as predict() does (eval mode, no gradient), so that it
+    // learns to follow the speech from its own frames rather than copy the true ones.
+    torch::Tensor own;
+    {
+      torch::NoGradGuard ng;
+      const bool was_training = is_training();
+      eval();
+      own = autoregress(memory.detach(), style.detach(), frame_num - 1).fed_back.unsqueeze(0);
+      train(was_training);
+    }
+    auto pick = torch::rand({1, frame_num - 1, 1}) < own_frames;
+    previous = torch::where(pick, own, previous);
+  }
+  auto inputs = torch::cat({torch::zeros_like(t), previous}, 1);
   inputs = add_ppe(vertice_map->forward(inputs) + style);
   auto feat = decode_step(inputs, memory);
   feat = feat.reshape({feat.size(0), feat.size(1) * H, -1});
@@ -312,36 +328,43 @@ torch::Tensor CodeTalkerImpl::loss(const torch::Tensor& audio, const torch::Tens
   return loss;
 }
 
+CodeTalkerImpl::Rollout CodeTalkerImpl::autoregress(const torch::Tensor& memory, const torch::Tensor& style,
+                                                   int64_t frames, const std::function<void(int64_t, int64_t)>& on_frame) {
+  const int64_t H = c_.vq.face_quan_num;
+  std::vector<torch::Tensor> fed_back;
+  auto seq = style;  // the first input has no vertice_map bias
+  Rollout r;
+  for (int64_t i = 0; i < frames; ++i) {
+    r.feat = decode_step(add_ppe(seq), memory);
+    r.feat = r.feat.reshape({1, r.feat.size(1) * H, -1});
+    auto q = autoencoder->quantize->forward(r.feat).z_q;
+    torch::Tensor v;
+    if (i == 0)
+      v = autoencoder->decode(torch::cat({q, q}, -1)).select(1, 0);  // a 1-frame decode needs 2 frames of codes
+    else
+      v = autoencoder->decode(q).select(1, -1);  // re-decodes the whole prefix, as released
+    fed_back.push_back(v);
+    if (i != frames - 1) seq = torch::cat({seq, (vertice_map->forward(v) + style.squeeze(1)).unsqueeze(1)}, 1);
+    if (on_frame) on_frame(i + 1, frames);
+  }
+  r.fed_back = torch::cat(fed_back, 0);
+  return r;
+}
+
 torch::Tensor CodeTalkerImpl::predict(const torch::Tensor& audio, const torch::Tensor& tmpl, const Style& s,
                                       PredictTrace* trace, const std::function<void(int64_t, int64_t)>& on_frame) {
-  const int64_t H = c_.vq.face_quan_num;
   auto t = checked_template(c_, tmpl);
   auto style = style_embedding(s);
   int64_t frames = 0;
   auto memory = audio_memory(audio, 0, &frames);
   if (frames <= 0) throw Error("audio too short for one animation frame");
   if (trace) trace->audio_features = memory;
-  std::vector<torch::Tensor> fed_back;
-  auto seq = style;  // the first input has no vertice_map bias
-  torch::Tensor feat;
-  for (int64_t i = 0; i < frames; ++i) {
-    feat = decode_step(add_ppe(seq), memory);
-    feat = feat.reshape({1, feat.size(1) * H, -1});
-    auto q = autoencoder->quantize->forward(feat).z_q;
-    torch::Tensor v;
-    if (i == 0)
-      v = autoencoder->decode(torch::cat({q, q}, -1)).select(1, 0);  // a 1-frame decode needs 2 frames of codes
-    else
-      v = autoencoder->decode(q).select(1, -1);  // re-decodes the whole prefix, as released
-    if (trace) fed_back.push_back(v);
-    if (i != frames - 1) seq = torch::cat({seq, (vertice_map->forward(v) + style.squeeze(1)).unsqueeze(1)}, 1);
-    if (on_frame) on_frame(i + 1, frames);
-  }
-  auto q = autoencoder->quantize->forward(feat);
+  Rollout r = autoregress(memory, style, frames, on_frame);
+  auto q = autoencoder->quantize->forward(r.feat);
   if (trace) {
-    trace->feat_out = feat;
+    trace->feat_out = r.feat;
     trace->indices = q.indices;
-    trace->step_frames = torch::cat(fed_back, 0);
+    trace->step_frames = r.fed_back;
   }
   return (autoencoder->decode(q.z_q) + t).squeeze(0);
 }

@@ -29,6 +29,9 @@ void register_extra_keys(io::Config& cfg) {
   // Declared so that integer overrides (`reg_weight 0`, Table 3's variants) are accepted as floats.
   cfg.declare("reg_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
   cfg.declare("motion_weight", io::ConfigType::Float, io::ConfigValue::of_float(1.0), "LOSS");
+  // Stage II (regression decoder): probability that a teacher-forced previous frame is the model's
+  // own free-running frame instead (scheduled sampling; 0 = the released teacher forcing).
+  cfg.declare("scheduled_sampling", io::ConfigType::Float, io::ConfigValue::of_float(0.0), "TRAIN");
 }
 
 VQConfig vq_config_from(const io::Config& cfg) {

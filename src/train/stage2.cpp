@@ -141,10 +141,14 @@ void train_stage2(const io::Config& cfg, const RunOptions& opts) {
   }
   CodeTalker model = load_codetalker(cfg, paths);
   const double mw = cfg.get_double("motion_weight", 1.0), rw = cfg.get_double("reg_weight", 1.0);
+  const double own = cfg.get_double("scheduled_sampling", 0.0);
+  if (own < 0 || own > 1) throw FormatError(cfg.source(), "scheduled_sampling must be in [0, 1]");
   run_stage2_training(cfg, opts, ds, *model, model->config().vertice_dim,
                       [&](const StageIISample& x, int64_t c, StepLog& log) {
                         StageIILosses l;
-                        auto loss = model->loss(x.audio, x.tmpl, x.vertices, c, mw, rw, &l);
+                        // Validation (eval mode) measures the released teacher-forced loss.
+                        const double p = model->is_training() ? own : 0.0;
+                        auto loss = model->loss(x.audio, x.tmpl, x.vertices, c, mw, rw, &l, p);
                         log = {{"loss", l.loss}, {"loss_motion", l.loss_motion}, {"loss_reg", l.loss_reg}};
                         return loss;
                       });

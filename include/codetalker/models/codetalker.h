@@ -145,8 +145,11 @@ class CodeTalkerImpl : public torch::nn::Module {
 
   // Teacher-forced loss (training): audio (1, L) normalised, template (1, V*3), vertices (1, T, V*3).
   // `condition` = index of the sample's subject in train_subjects.
+  // own_frames > 0 (scheduled sampling; 0 = the released teacher forcing): each previous-frame
+  // input is, with that probability, the frame the model fed back in a no-gradient predict()-style
+  // run on the same speech instead of the true one.
   torch::Tensor loss(const torch::Tensor& audio, const torch::Tensor& tmpl, torch::Tensor vertices, int64_t condition,
-                     double motion_weight, double reg_weight, StageIILosses* report);
+                     double motion_weight, double reg_weight, StageIILosses* report, double own_frames = 0.0);
 
   // The released predict() exactly: (T, V*3) with the template added.
   // `on_frame(done, total)` is called after each autoregressive step.
@@ -173,6 +176,13 @@ class CodeTalkerImpl : public torch::nn::Module {
   VQAutoEncoder autoencoder{nullptr};
 
  private:
+  struct Rollout {
+    torch::Tensor feat;      // the last step's features (1, frames*H, C)
+    torch::Tensor fed_back;  // (frames, V*3) the frame decoded at each step (no template)
+  };
+  // predict()'s autoregressive loop over `frames` steps on decoder memory and style (1, 1, F).
+  Rollout autoregress(const torch::Tensor& memory, const torch::Tensor& style, int64_t frames,
+                      const std::function<void(int64_t, int64_t)>& on_frame = {});
   torch::Tensor add_ppe(const torch::Tensor& x);
   CodeTalkerConfig c_;
   std::vector<DecoderLayer> layers_;
