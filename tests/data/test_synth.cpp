@@ -58,8 +58,8 @@ std::array<float, synth::kNumChannels> only(int channel, float w) {
 TEST(SynthFace, TopologyRegionsAndClosedLips) {
   const synth::Face f = synth::make_face({});
   const int64_t V = f.mesh.num_vertices();
-  EXPECT_GE(V, 1400);
-  EXPECT_LE(V, 3000);
+  EXPECT_GE(V, 3000);  // a whole head at about VOCASET's density on the face
+  EXPECT_LE(V, 5000);
   for (int32_t i : f.mesh.faces) ASSERT_TRUE(i >= 0 && i < V);
   ASSERT_EQ(f.fields.size(), static_cast<size_t>(synth::kNumChannels));
   for (const auto& fld : f.fields) ASSERT_EQ(fld.size(), f.mesh.vertices.size());
@@ -76,18 +76,43 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
     EXPECT_TRUE(lips.count(a) && lips.count(b));
     for (int k = 0; k < 3; ++k) EXPECT_EQ(f.mesh.vertices[3 * a + k], f.mesh.vertices[3 * b + k]);  // closed
   }
-  // Every triangle has area and faces the camera (+z) at rest.
-  int64_t front = 0;
+  // Every triangle has area. The skin is one connected sheet (the eyeballs and the mouth
+  // cavity are separate pieces) closed everywhere but at the neck: every skin vertex has at
+  // least three neighbours, and its triangles face outwards, away from the head's centre.
+  const auto nb = io::vertex_neighbours(f.mesh.faces, V);
+  std::vector<char> skin_v(static_cast<size_t>(V), 0);
+  std::vector<int64_t> stack{0};
+  skin_v[0] = 1;
+  while (!stack.empty()) {
+    const int64_t i = stack.back();
+    stack.pop_back();
+    for (int32_t j : nb[static_cast<size_t>(i)])
+      if (!skin_v[static_cast<size_t>(j)]) skin_v[static_cast<size_t>(j)] = 1, stack.push_back(j);
+  }
+  int64_t skin_count = 0;
+  for (int64_t i = 0; i < V; ++i)
+    if (skin_v[static_cast<size_t>(i)]) {
+      ++skin_count;
+      ASSERT_GE(nb[static_cast<size_t>(i)].size(), 3u) << i;
+    }
+  EXPECT_GT(skin_count, V * 85 / 100);
+  EXPECT_LT(skin_count, V);  // eyeballs and cavity are not part of it
+  for (const int64_t i : f.lips) EXPECT_TRUE(skin_v[static_cast<size_t>(i)]) << i;
+  int64_t outward = 0, skin = 0;
   const auto& v = f.mesh.vertices;
   for (int64_t t = 0; t < f.mesh.num_faces(); ++t) {
     const int32_t* q = &f.mesh.faces[3 * t];
     float e1[3], e2[3];
     for (int k = 0; k < 3; ++k) e1[k] = v[3 * q[1] + k] - v[3 * q[0] + k], e2[k] = v[3 * q[2] + k] - v[3 * q[0] + k];
     const double nx = e1[1] * e2[2] - e1[2] * e2[1], ny = e1[2] * e2[0] - e1[0] * e2[2], nz = e1[0] * e2[1] - e1[1] * e2[0];
-    ASSERT_GT(std::sqrt(nx * nx + ny * ny + nz * nz), 1e-9) << "degenerate triangle " << t;
-    front += nz > 0;
+    ASSERT_GT(std::sqrt(nx * nx + ny * ny + nz * nz), 1e-10) << "degenerate triangle " << t;
+    if (!skin_v[static_cast<size_t>(q[0])]) continue;
+    double c[3];
+    for (int k = 0; k < 3; ++k) c[k] = (v[3 * q[0] + k] + v[3 * q[1] + k] + v[3 * q[2] + k]) / 3.0;
+    ++skin;
+    outward += nx * c[0] + ny * c[1] + nz * (c[2] + 0.01) > 0;
   }
-  EXPECT_GT(front, f.mesh.num_faces() * 95 / 100);
+  EXPECT_GT(outward, skin * 98 / 100);
 
   // Jaw weight 1 opens the mouth by about two centimetres at the centre; the upper lip stays.
   std::vector<float> out(v.size());
@@ -107,12 +132,45 @@ TEST(SynthFace, TopologyRegionsAndClosedLips) {
   EXPECT_LT(out[3 * corner], v[3 * corner]);
   synth::deform(f, only(synth::kSpread, 1.0f), out.data());
   EXPECT_GT(out[3 * corner], v[3 * corner]);
+  // The upper and lower lips move on their own.
+  synth::deform(f, only(synth::kUpperLip, 1.0f), out.data());
+  EXPECT_GT(out[3 * f.upper_lip_mid + 1] - v[3 * f.upper_lip_mid + 1], 0.001);
+  EXPECT_NEAR(out[3 * f.lower_lip_mid + 1], v[3 * f.lower_lip_mid + 1], 1e-7);
+  synth::deform(f, only(synth::kLowerLip, 1.0f), out.data());
+  EXPECT_LT(out[3 * f.lower_lip_mid + 2] - v[3 * f.lower_lip_mid + 2], -0.001);
+  EXPECT_NEAR(out[3 * f.upper_lip_mid + 2], v[3 * f.upper_lip_mid + 2], 1e-7);
   synth::deform(f, only(synth::kBlink, 1.0f), out.data());
   double lip_move = 0, upper_move = 0;
   for (int64_t i : f.lips) lip_move = std::max(lip_move, std::abs(double(out[3 * i + 1]) - v[3 * i + 1]));
   for (int64_t i : f.upper_face) upper_move = std::max(upper_move, std::abs(double(out[3 * i + 1]) - v[3 * i + 1]));
   EXPECT_LT(lip_move, 1e-6);
   EXPECT_GT(upper_move, 0.004);
+}
+
+// Every motion field has compact support: the skull, the back of the head, the neck below the
+// jaw and the eyeballs do not move at all (exactly 0, so stage I can keep them exactly still;
+// models/README.md), while the lips do.
+TEST(SynthFace, MotionFieldsAreExactlyZeroOutsideTheirSupport) {
+  const synth::Face f = synth::make_face({});
+  const size_t V = f.mesh.vertices.size() / 3;
+  size_t still = 0, still_high = 0, high = 0;
+  for (size_t v = 0; v < V; ++v) {
+    bool moves = false;
+    for (const auto& field : f.fields)
+      for (int k = 0; k < 3; ++k) moves = moves || field[3 * v + k] != 0.0f;
+    const bool top = f.mesh.vertices[3 * v + 1] > 0.11f;  // above the forehead's brow field
+    high += top;
+    still += !moves;
+    still_high += top && !moves;
+  }
+  EXPECT_GT(high, 100u);
+  EXPECT_EQ(still_high, high);
+  EXPECT_GT(still, 1600u) << "of " << V;  // 1,684 of 4,036 (gaussian tails gave 1,098)
+  for (int64_t v : f.lips) {
+    double n = 0;
+    for (int k = 0; k < 3; ++k) n += std::abs(f.fields[synth::kJaw][3 * v + k]) + std::abs(f.fields[synth::kRound][3 * v + k]);
+    EXPECT_GT(n, 0.0) << "lip vertex " << v;
+  }
 }
 
 TEST(SynthFace, SubjectsShareTopologyButDifferInShape) {
@@ -318,10 +376,16 @@ TEST_F(SynthDataset, ConfigsHaveTheReleasedKeysAndThisDataset) {
     const std::string st = std::to_string(stage);
     const io::Config c = io::Config::load(dir_ + "/stage" + st + ".yaml");
     const io::Config ref = io::Config::load(test::source_dir() + "/config/vocaset/stage" + st + ".yaml");
-    auto k = c.keys(), rk = ref.keys();
+    auto k = c.keys(), rk = ref.keys(), expected = rk;
+    // Stage I adds the (optional, not released) mesh-Laplacian term and zero-initialised output layer.
+    if (stage == 1) expected.insert(expected.end(), {"laplacian_weight", "laplacian_mesh", "zero_init_output"});
     std::sort(k.begin(), k.end());
-    std::sort(rk.begin(), rk.end());
-    EXPECT_EQ(k, rk) << "stage " << stage;
+    std::sort(expected.begin(), expected.end());
+    EXPECT_EQ(k, expected) << "stage " << stage;
+    if (stage == 1) {
+      EXPECT_EQ(c.section_of("laplacian_weight"), "LOSS");
+      EXPECT_TRUE(c.get_bool("zero_init_output"));
+    }
     for (const auto& key : rk) EXPECT_EQ(c.section_of(key), ref.section_of(key)) << key;
     EXPECT_EQ(c.get_string("dataset"), "vocaset");
     EXPECT_EQ(c.get_string("data_root"), dir_);
@@ -477,9 +541,10 @@ TEST(SynthConfig, CommittedConfigsMatchTheGenerator) {
   const io::Config s1 = io::Config::load(root + "stage1.yaml"), s2 = io::Config::load(root + "stage2.yaml");
   EXPECT_EQ(s1.get_string("data_root"), "data/synth");
   EXPECT_EQ(s1.get_string_list("train_subjects").size(), 6u);
-  // About 3000 (stage I) and 1500 (stage II) steps of batch 1.
+  // About 2400 (stage I, the learning rate x0.4 five times) and 1500 (stage II) steps of batch 1.
   const double seqs = 6.0 * 40.0;
-  EXPECT_NEAR(seqs * s1.get_int("epochs"), 3000, 150);
+  EXPECT_NEAR(seqs * s1.get_int("epochs"), 2400, 150);
+  EXPECT_EQ(s1.get_int("epochs") / s1.get_int("step_size"), 5);
   EXPECT_NEAR(seqs * s2.get_int("epochs"), 1500, 150);
   EXPECT_EQ(s2.get_string("wav2vec2model_path"), "config/synth/wav2vec2");
   EXPECT_EQ(s2.get_string("vqvae_pretrained_path"), "models/synth_stage1.pth.tar");
