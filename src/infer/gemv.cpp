@@ -42,17 +42,27 @@ float half_to_float(uint16_t h) {
   return f;
 }
 
-void rows_scalar(const uint16_t* w, const float* x, float* y, int64_t r0, int64_t r1, int64_t cols) {
+// One kernel per instruction set for both storage types: T = uint16_t (half precision) or
+// int8_t; a row's sum is multiplied by scale[r] when scale is given (int8).
+inline float to_float(uint16_t h) { return half_to_float(h); }
+inline float to_float(int8_t q) { return static_cast<float>(q); }
+
+template <typename T>
+void rows_scalar(const T* w, const float* scale, const float* x, float* y, int64_t r0, int64_t r1, int64_t cols) {
   for (int64_t r = r0; r < r1; ++r) {
     float acc = 0;
-    for (int64_t c = 0; c < cols; ++c) acc += half_to_float(w[r * cols + c]) * x[c];
-    y[r] = acc;
+    for (int64_t c = 0; c < cols; ++c) acc += to_float(w[r * cols + c]) * x[c];
+    y[r] = scale ? acc * scale[r] : acc;
   }
 }
 
-// 16 halves → floats (the maskz form: GCC 12 warns on the plain one's undefined source).
+// 16 weights → floats (maskz forms: GCC 12 warns on the plain ones' undefined sources).
 __attribute__((target("avx512f"))) inline __m512 load16(const uint16_t* p) {
   return _mm512_maskz_cvtph_ps(0xFFFF, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)));
+}
+__attribute__((target("avx512f"))) inline __m512 load16(const int8_t* p) {
+  const __m512i i = _mm512_maskz_cvtepi8_epi32(0xFFFF, _mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+  return _mm512_maskz_cvtepi32_ps(0xFFFF, i);
 }
 
 __attribute__((target("avx512f"))) inline float sum16(__m512 v) {
@@ -63,13 +73,14 @@ __attribute__((target("avx512f"))) inline float sum16(__m512 v) {
   return s;
 }
 
-__attribute__((target("avx512f"))) void rows_avx512(const uint16_t* w, const float* x, float* y, int64_t r0,
-                                                     int64_t r1, int64_t cols) {
+template <typename T>
+__attribute__((target("avx512f"))) void rows_avx512(const T* w, const float* scale, const float* x, float* y,
+                                                     int64_t r0, int64_t r1, int64_t cols) {
   const int64_t body = cols & ~int64_t(15);
   int64_t r = r0;
   // Four rows at a time share each load of x.
   for (; r + 4 <= r1; r += 4) {
-    const uint16_t* w0 = w + r * cols;
+    const T* w0 = w + r * cols;
     __m512 a0 = _mm512_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
     for (int64_t c = 0; c < body; c += 16) {
       const __m512 xv = _mm512_loadu_ps(x + c);
@@ -80,19 +91,25 @@ __attribute__((target("avx512f"))) void rows_avx512(const uint16_t* w, const flo
     }
     float s[4] = {sum16(a0), sum16(a1), sum16(a2), sum16(a3)};
     for (int64_t c = body; c < cols; ++c)
-      for (int k = 0; k < 4; ++k) s[k] += half_to_float(w0[k * cols + c]) * x[c];
-    std::memcpy(y + r, s, sizeof s);
+      for (int k = 0; k < 4; ++k) s[k] += to_float(w0[k * cols + c]) * x[c];
+    for (int k = 0; k < 4; ++k) y[r + k] = scale ? s[k] * scale[r + k] : s[k];
   }
   for (; r < r1; ++r) {
-    const uint16_t* wr = w + r * cols;
+    const T* wr = w + r * cols;
     __m512 a = _mm512_setzero_ps();
-    for (int64_t c = 0; c < body; c += 16)
-      a = _mm512_fmadd_ps(load16(wr + c),
-                          _mm512_loadu_ps(x + c), a);
+    for (int64_t c = 0; c < body; c += 16) a = _mm512_fmadd_ps(load16(wr + c), _mm512_loadu_ps(x + c), a);
     float s = sum16(a);
-    for (int64_t c = body; c < cols; ++c) s += half_to_float(wr[c]) * x[c];
-    y[r] = s;
+    for (int64_t c = body; c < cols; ++c) s += to_float(wr[c]) * x[c];
+    y[r] = scale ? s * scale[r] : s;
   }
+}
+
+// 8 weights → floats.
+__attribute__((target("avx2,fma,f16c"))) inline __m256 load8(const uint16_t* p) {
+  return _mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+}
+__attribute__((target("avx2,fma,f16c"))) inline __m256 load8(const int8_t* p) {
+  return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
 }
 
 __attribute__((target("avx2,fma,f16c"))) float sum8(__m256 v) {
@@ -101,109 +118,39 @@ __attribute__((target("avx2,fma,f16c"))) float sum8(__m256 v) {
   return ((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]));
 }
 
-__attribute__((target("avx2,fma,f16c"))) void rows_avx2(const uint16_t* w, const float* x, float* y, int64_t r0,
-                                                         int64_t r1, int64_t cols) {
+template <typename T>
+__attribute__((target("avx2,fma,f16c"))) void rows_avx2(const T* w, const float* scale, const float* x, float* y,
+                                                         int64_t r0, int64_t r1, int64_t cols) {
   const int64_t body = cols & ~int64_t(7);
   for (int64_t r = r0; r < r1; ++r) {
-    const uint16_t* wr = w + r * cols;
+    const T* wr = w + r * cols;
     __m256 a0 = _mm256_setzero_ps(), a1 = a0;
     int64_t c = 0;
     for (; c + 16 <= body; c += 16) {
-      a0 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wr + c))),
-                           _mm256_loadu_ps(x + c), a0);
-      a1 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wr + c + 8))),
-                           _mm256_loadu_ps(x + c + 8), a1);
+      a0 = _mm256_fmadd_ps(load8(wr + c), _mm256_loadu_ps(x + c), a0);
+      a1 = _mm256_fmadd_ps(load8(wr + c + 8), _mm256_loadu_ps(x + c + 8), a1);
     }
-    for (; c < body; c += 8)
-      a0 = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(wr + c))),
-                           _mm256_loadu_ps(x + c), a0);
+    for (; c < body; c += 8) a0 = _mm256_fmadd_ps(load8(wr + c), _mm256_loadu_ps(x + c), a0);
     float s = sum8(_mm256_add_ps(a0, a1));
-    for (; c < cols; ++c) s += half_to_float(wr[c]) * x[c];
-    y[r] = s;
+    for (; c < cols; ++c) s += to_float(wr[c]) * x[c];
+    y[r] = scale ? s * scale[r] : s;
   }
 }
 
+template <typename T>
+using RowsFn = void (*)(const T*, const float*, const float*, float*, int64_t, int64_t, int64_t);
 
-// ---- int8 rows: row r = scale[r] · q[r][·]; the int8 → float widening is exact.
-
-void int8_rows_scalar(const int8_t* w, const float* scale, const float* x, float* y, int64_t r0, int64_t r1,
-                      int64_t cols) {
-  for (int64_t r = r0; r < r1; ++r) {
-    float acc = 0;
-    for (int64_t c = 0; c < cols; ++c) acc += float(w[r * cols + c]) * x[c];
-    y[r] = acc * scale[r];
-  }
-}
-
-// 16 int8 → floats (maskz forms, as load16).
-__attribute__((target("avx512f"))) inline __m512 load16_i8(const int8_t* p) {
-  const __m512i i = _mm512_maskz_cvtepi8_epi32(0xFFFF, _mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
-  return _mm512_maskz_cvtepi32_ps(0xFFFF, i);
-}
-
-__attribute__((target("avx512f"))) void int8_rows_avx512(const int8_t* w, const float* scale, const float* x,
-                                                          float* y, int64_t r0, int64_t r1, int64_t cols) {
-  const int64_t body = cols & ~int64_t(15);
-  int64_t r = r0;
-  for (; r + 4 <= r1; r += 4) {  // four rows share each load of x
-    const int8_t* w0 = w + r * cols;
-    __m512 a0 = _mm512_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
-    for (int64_t c = 0; c < body; c += 16) {
-      const __m512 xv = _mm512_loadu_ps(x + c);
-      a0 = _mm512_fmadd_ps(load16_i8(w0 + c), xv, a0);
-      a1 = _mm512_fmadd_ps(load16_i8(w0 + cols + c), xv, a1);
-      a2 = _mm512_fmadd_ps(load16_i8(w0 + 2 * cols + c), xv, a2);
-      a3 = _mm512_fmadd_ps(load16_i8(w0 + 3 * cols + c), xv, a3);
-    }
-    float s[4] = {sum16(a0), sum16(a1), sum16(a2), sum16(a3)};
-    for (int64_t c = body; c < cols; ++c)
-      for (int k = 0; k < 4; ++k) s[k] += float(w0[k * cols + c]) * x[c];
-    for (int k = 0; k < 4; ++k) y[r + k] = s[k] * scale[r + k];
-  }
-  for (; r < r1; ++r) {
-    const int8_t* wr = w + r * cols;
-    __m512 a = _mm512_setzero_ps();
-    for (int64_t c = 0; c < body; c += 16) a = _mm512_fmadd_ps(load16_i8(wr + c), _mm512_loadu_ps(x + c), a);
-    float s = sum16(a);
-    for (int64_t c = body; c < cols; ++c) s += float(wr[c]) * x[c];
-    y[r] = s * scale[r];
-  }
-}
-
-__attribute__((target("avx2,fma,f16c"))) void int8_rows_avx2(const int8_t* w, const float* scale, const float* x,
-                                                         float* y, int64_t r0, int64_t r1, int64_t cols) {
-  const int64_t body = cols & ~int64_t(7);
-  for (int64_t r = r0; r < r1; ++r) {
-    const int8_t* wr = w + r * cols;
-    __m256 a = _mm256_setzero_ps();
-    int64_t c = 0;
-    for (; c < body; c += 8) {
-      const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(wr + c));
-      a = _mm256_fmadd_ps(_mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(q)), _mm256_loadu_ps(x + c), a);
-    }
-    float s = sum8(a);
-    for (; c < cols; ++c) s += float(wr[c]) * x[c];
-    y[r] = s * scale[r];
-  }
-}
-
-using HalfRowsFn = void (*)(const uint16_t*, const float*, float*, int64_t, int64_t, int64_t);
-using Int8RowsFn = void (*)(const int8_t*, const float*, const float*, float*, int64_t, int64_t, int64_t);
-
-struct Kernels {
-  HalfRowsFn half = nullptr;
-  Int8RowsFn int8 = nullptr;
-};
-
-Kernels pick() {
+template <typename T>
+RowsFn<T> pick() {
   __builtin_cpu_init();
-  if (__builtin_cpu_supports("avx512f")) return {rows_avx512, int8_rows_avx512};
+  if (__builtin_cpu_supports("avx512f")) return rows_avx512<T>;
   if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c"))
-    return {rows_avx2, int8_rows_avx2};
-  return {};
+    return rows_avx2<T>;
+  return nullptr;
 }
 
-const Kernels kKernels = pick();
+const RowsFn<uint16_t> kHalfRows = pick<uint16_t>();
+const RowsFn<int8_t> kInt8Rows = pick<int8_t>();
 
 // ---- two threads over the rows of one product
 
@@ -318,49 +265,41 @@ void for_rows(ChunkFn fn, const void* ctx, int64_t rows, int64_t cols) {
   RowPool::instance().run(fn, ctx, rows, chunk);
 }
 
-struct HalfJob {
-  HalfRowsFn fn;
-  const uint16_t* w;
-  const float* x;
-  float* y;
-  int64_t cols;
-};
-struct Int8Job {
-  Int8RowsFn fn;
-  const int8_t* w;
+template <typename T>
+struct RowsJob {
+  RowsFn<T> fn;
+  const T* w;
   const float* scale;
   const float* x;
   float* y;
   int64_t cols;
 };
 
-}  // namespace
-
-bool gemv_kernels_available() { return kKernels.half != nullptr; }
-
-void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, int64_t rows, int64_t cols) {
-  const HalfJob job{kKernels.half ? kKernels.half : rows_scalar, w, x, y, cols};
+template <typename T>
+void gemv(RowsFn<T> kernel, const T* w, const float* scale, const float* x, const float* bias, float* y, int64_t rows,
+          int64_t cols) {
+  const RowsJob<T> job{kernel ? kernel : rows_scalar<T>, w, scale, x, y, cols};
   for_rows(
       [](const void* c, int64_t r0, int64_t r1) {
-        const auto& j = *static_cast<const HalfJob*>(c);
-        j.fn(j.w, j.x, j.y, r0, r1, j.cols);
+        const auto& j = *static_cast<const RowsJob<T>*>(c);
+        j.fn(j.w, j.scale, j.x, j.y, r0, r1, j.cols);
       },
       &job, rows, cols);
   if (bias)
     for (int64_t r = 0; r < rows; ++r) y[r] += bias[r];
 }
 
+}  // namespace
+
+bool gemv_kernels_available() { return kHalfRows != nullptr; }
+
+void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, int64_t rows, int64_t cols) {
+  gemv(kHalfRows, w, nullptr, x, bias, y, rows, cols);
+}
+
 void int8_gemv(const int8_t* w, const float* scale, const float* x, const float* bias, float* y, int64_t rows,
                int64_t cols) {
-  const Int8Job job{kKernels.int8 ? kKernels.int8 : int8_rows_scalar, w, scale, x, y, cols};
-  for_rows(
-      [](const void* c, int64_t r0, int64_t r1) {
-        const auto& j = *static_cast<const Int8Job*>(c);
-        j.fn(j.w, j.scale, j.x, j.y, r0, r1, j.cols);
-      },
-      &job, rows, cols);
-  if (bias)
-    for (int64_t r = 0; r < rows; ++r) y[r] += bias[r];
+  gemv(kInt8Rows, w, scale, x, bias, y, rows, cols);
 }
 
 void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale) {

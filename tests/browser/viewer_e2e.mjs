@@ -139,10 +139,16 @@ try {
   check(a.count > 0.05 * a.w * a.h && x1 - x0 > a.w / 4 && y1 - y0 > a.h / 4,
     `the face is drawn: ${a.count} pixels unlike the background, box ${a.box}`);
   const mouth = [0.3, 0.6, 0.7, 0.9], forehead = [0.25, 0.05, 0.75, 0.3];
+  // At one of the two times the mouth has clearly moved; at both it moved more than the forehead
+  // (at a given time the lips may be back near their shape at 0 s: the retrained bundled model's
+  // mouth closes between words).
+  let moved = 0;
   for (const [name, other] of [['0.8 s', b], ['1.5 s', c]]) {
     const dm = regionDiff(a, other, mouth), df = regionDiff(a, other, forehead);
-    check(dm > 1.0 && dm > 3 * df, `from 0 s to ${name} the mouth region changes (${dm.toFixed(2)}) more than the forehead (${df.toFixed(2)})`);
+    moved = Math.max(moved, dm);
+    check(dm > 0.1 && dm > 3 * df, `from 0 s to ${name} the mouth region changes (${dm.toFixed(2)}) more than the forehead (${df.toFixed(2)})`);
   }
+  check(moved > 1.0, `the mouth region changes clearly at one of the two times (largest change ${moved.toFixed(2)})`);
 
   // ---- playback follows the audio clock ----
   await page.evaluate(() => window.viewer.seek(0));
