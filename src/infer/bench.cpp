@@ -203,7 +203,10 @@ BenchReport run_bench(const BenchOptions& o, std::ostream& out) {
           if (m == Mode::Exact)
             for (int64_t w : o.deviation_windows)
               for (Mode am : {Mode::Window, Mode::Cached}) {
-                Deviation d = lip_deviation(res, predict(model, audio, tmpl, style, {am, w, true, weights}), {});
+                EngineOptions dev_opts{am, w, true, weights};
+                dev_opts.bf16_products = o.bf16;
+                dev_opts.int8_weights = o.int8;
+                Deviation d = lip_deviation(res, predict(model, audio, tmpl, style, dev_opts), {});
                 d.mode = mode_name(am);
                 d.window = w;
                 rep.deviations.push_back({label(path), secs, d});
