@@ -30,7 +30,7 @@ struct PredictArgs {
   uint64_t seed = 0;
   bool timings = false;
   TemplateArgs face;
-  PrecisionArgs precision;
+  PrecisionArgs precision{false};  // one clip per process: the bf16 copies' load cost is not repaid
   std::vector<std::string> overrides;
 };
 
