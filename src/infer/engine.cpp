@@ -491,10 +491,43 @@ struct DecoderState::Impl {
   }
 
   // Softmax attention of q (heads, 1, hd) over k, v (heads, n, hd), q already scaled.
+  // On CPU in float32 one kernel per layer (no BLAS call: a batched 1-row product went through
+  // OpenBLAS's packing gemm, and its pool's spinning competed with the loop's second thread).
   static Tensor attend(const Tensor& q, const Tensor& k, const Tensor& v, const Tensor& bias) {
+    const int64_t heads = q.size(0), n = k.size(1), hd = q.size(2);
+    if (q.device().is_cpu() && q.scalar_type() == torch::kFloat && q.size(1) == 1 && k.stride(2) == 1 &&
+        k.stride(1) == hd && k.strides() == v.strides() && (!bias.defined() || bias.numel() == heads * n)) {
+      auto qc = q.contiguous();
+      auto bc = bias.defined() ? bias.contiguous() : Tensor();
+      auto out = torch::empty({heads, 1, hd}, q.options());
+      attend_one_row(qc.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(), k.stride(0),
+                     bc.defined() ? bc.data_ptr<float>() : nullptr, out.data_ptr<float>(), heads, n, hd);
+      return out;
+    }
     auto att = torch::matmul(q, k.transpose(1, 2));
     if (bias.defined()) att = att + bias;
     return torch::matmul(torch::softmax(att, -1), v);  // (heads, 1, hd)
+  }
+
+  // Cross-attention of x (1, F) over the folded memory rows [r0, r0 + nr) of layer l (`rows`
+  // audio rows × heads), output projection and its bias included.
+  Tensor cross_attend(const CrossLayer& l, const Tensor& x, int64_t r0, int64_t nr, int64_t rows) {
+    auto U = l.U.narrow(0, r0, nr), P = l.P.narrow(0, r0, nr), cb = l.c.narrow(0, r0, nr);
+    if (!x.device().is_cpu() || x.scalar_type() != torch::kFloat) {
+      auto score = torch::addmm(cb.view({1, nr}), x, U.t());
+      auto a = torch::softmax(score.view({rows, heads}), 0).view({1, nr});
+      return torch::addmm(l.b_co, a, P);
+    }
+    Tensor a = torch::ones({nr}, x.options());  // one audio row per frame (VOCASET): weight 1 per head
+    if (rows > 1) {
+      auto xc = x.contiguous();
+      auto score = torch::empty({rows, heads}, x.options());
+      float_gemv(U.data_ptr<float>(), xc.data_ptr<float>(), cb.data_ptr<float>(), score.data_ptr<float>(), nr, F);
+      a = torch::softmax(score, 0).reshape({nr}).contiguous();
+    }
+    auto out = torch::empty({1, F}, x.options());
+    weighted_row_sum(P.data_ptr<float>(), a.data_ptr<float>(), nr, F, out.data_ptr<float>());
+    return out.add_(l.b_co);
   }
 
   // The cross-modal decoder for frame i: input row (1, F) with PPE → feat (1, H*C).
@@ -515,9 +548,7 @@ struct DecoderState::Impl {
       x = l.n1(x + lin(sa.reshape({1, F}), l.w_o, l.b_o, l.h_o));
       if (a0 < l.blk0 || a1 > l.blk0 + l.blk_n) fold_memory_block(a0);
       const int64_t r0 = (a0 - l.blk0) * heads, nr = (a1 - a0) * heads;
-      auto score = torch::addmm(l.c.narrow(0, r0, nr).view({1, nr}), x, l.U.narrow(0, r0, nr).t());
-      auto a = torch::softmax(score.view({a1 - a0, heads}), 0).view({1, nr});
-      x = l.n2(x + torch::addmm(l.b_co, a, l.P.narrow(0, r0, nr)));
+      x = l.n2(x + cross_attend(l, x, r0, nr, a1 - a0));
       flops += 4.0 * static_cast<double>(nr * F);
       x = l.n3(x + lin(torch::relu(lin(x, l.w1, l.b1, l.h1)), l.w2, l.b2, l.h2));
     }
@@ -570,8 +601,7 @@ struct DecoderState::Impl {
     auto qkv = lin(l.n_attn(x), l.w_qkv, {}, l.h_qkv);
     auto q = qkv.slice(1, 0, D).view({l.heads, 1, hdim});
     l.cache.append(qkv.slice(1, D, 2 * D).view({l.heads, 1, hdim}), qkv.slice(1, 2 * D, 3 * D).view({l.heads, 1, hdim}));
-    auto att = torch::softmax(torch::matmul(q, l.cache.keys().transpose(1, 2)) * l.scale, -1);
-    auto out = torch::matmul(att, l.cache.values()).reshape({1, D});
+    auto out = attend(q * l.scale, l.cache.keys(), l.cache.values(), {}).reshape({1, D});
     flops += 4.0 * static_cast<double>(l.cache.keys().size(1) * D);
     auto h = x + lin(out, l.w_o, l.b_o, l.h_o);
     return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1, l.h1), "tanh"), l.w2, l.b2, l.h2);

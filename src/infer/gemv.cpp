@@ -8,6 +8,8 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstring>
+#include <limits>
+#include <vector>
 #include <mutex>
 #include <thread>
 
@@ -46,6 +48,7 @@ float half_to_float(uint16_t h) {
 // int8_t; a row's sum is multiplied by scale[r] when scale is given (int8).
 inline float to_float(uint16_t h) { return half_to_float(h); }
 inline float to_float(int8_t q) { return static_cast<float>(q); }
+inline float to_float(float f) { return f; }
 
 template <typename T>
 void rows_scalar(const T* w, const float* scale, const float* x, float* y, int64_t r0, int64_t r1, int64_t cols) {
@@ -64,6 +67,8 @@ __attribute__((target("avx512f"))) inline __m512 load16(const int8_t* p) {
   const __m512i i = _mm512_maskz_cvtepi8_epi32(0xFFFF, _mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
   return _mm512_maskz_cvtepi32_ps(0xFFFF, i);
 }
+
+__attribute__((target("avx512f"))) inline __m512 load16(const float* p) { return _mm512_loadu_ps(p); }
 
 __attribute__((target("avx512f"))) inline float sum16(__m512 v) {
   alignas(64) float t[16];
@@ -112,6 +117,8 @@ __attribute__((target("avx2,fma,f16c"))) inline __m256 load8(const int8_t* p) {
   return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
 }
 
+__attribute__((target("avx2,fma,f16c"))) inline __m256 load8(const float* p) { return _mm256_loadu_ps(p); }
+
 __attribute__((target("avx2,fma,f16c"))) float sum8(__m256 v) {
   alignas(32) float t[8];
   _mm256_store_ps(t, v);
@@ -151,6 +158,50 @@ RowsFn<T> pick() {
 
 const RowsFn<uint16_t> kHalfRows = pick<uint16_t>();
 const RowsFn<int8_t> kInt8Rows = pick<int8_t>();
+const RowsFn<float> kFloatRows = pick<float>();
+
+// out[0, cols) = Σ_j p[j] · v[j·cols + ·] (rows j in [0, n)).
+using WeightedSumFn = void (*)(const float* v, const float* p, int64_t n, int64_t cols, float* out);
+
+void weighted_sum_scalar(const float* v, const float* p, int64_t n, int64_t cols, float* out) {
+  std::fill(out, out + cols, 0.0f);
+  for (int64_t j = 0; j < n; ++j)
+    for (int64_t c = 0; c < cols; ++c) out[c] += p[j] * v[j * cols + c];
+}
+
+__attribute__((target("avx512f"))) void weighted_sum_avx512(const float* v, const float* p, int64_t n, int64_t cols,
+                                                             float* out) {
+  const int64_t body = cols & ~int64_t(15);
+  std::fill(out, out + cols, 0.0f);
+  for (int64_t j = 0; j < n; ++j) {
+    const float* vj = v + j * cols;
+    const __m512 pj = _mm512_set1_ps(p[j]);
+    for (int64_t c = 0; c < body; c += 16)
+      _mm512_storeu_ps(out + c, _mm512_fmadd_ps(pj, _mm512_loadu_ps(vj + c), _mm512_loadu_ps(out + c)));
+    for (int64_t c = body; c < cols; ++c) out[c] += p[j] * vj[c];
+  }
+}
+
+__attribute__((target("avx2,fma"))) void weighted_sum_avx2(const float* v, const float* p, int64_t n, int64_t cols,
+                                                            float* out) {
+  const int64_t body = cols & ~int64_t(7);
+  std::fill(out, out + cols, 0.0f);
+  for (int64_t j = 0; j < n; ++j) {
+    const float* vj = v + j * cols;
+    const __m256 pj = _mm256_set1_ps(p[j]);
+    for (int64_t c = 0; c < body; c += 8)
+      _mm256_storeu_ps(out + c, _mm256_fmadd_ps(pj, _mm256_loadu_ps(vj + c), _mm256_loadu_ps(out + c)));
+    for (int64_t c = body; c < cols; ++c) out[c] += p[j] * vj[c];
+  }
+}
+
+WeightedSumFn pick_weighted_sum() {
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx512f")) return weighted_sum_avx512;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return weighted_sum_avx2;
+  return weighted_sum_scalar;
+}
+const WeightedSumFn kWeightedSum = pick_weighted_sum();
 
 // ---- two threads over the rows of one product
 
@@ -171,7 +222,7 @@ class RowPool {
     return *pool;
   }
 
-  // Runs fn over rows [0, rows) in chunks of `chunk` rows (a multiple of 4).
+  // Runs fn over rows [0, rows) in chunks of `chunk` rows (a multiple of 4 for the row kernels).
   void run(ChunkFn fn, const void* ctx, int64_t rows, int64_t chunk) {
     std::unique_lock<std::mutex> own(run_mutex_, std::try_to_lock);
     if (!own) {  // another thread's product holds the helper: this one runs alone
@@ -300,6 +351,51 @@ void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, i
 void int8_gemv(const int8_t* w, const float* scale, const float* x, const float* bias, float* y, int64_t rows,
                int64_t cols) {
   gemv(kInt8Rows, w, scale, x, bias, y, rows, cols);
+}
+
+void float_gemv(const float* w, const float* x, const float* bias, float* y, int64_t rows, int64_t cols) {
+  gemv(kFloatRows, w, nullptr, x, bias, y, rows, cols);
+}
+
+void weighted_row_sum(const float* v, const float* p, int64_t n, int64_t cols, float* out) {
+  kWeightedSum(v, p, n, cols, out);
+}
+
+namespace {
+struct AttendJob {
+  const float *q, *k, *v, *bias;
+  float* out;
+  int64_t head_stride, n, hd;
+};
+
+// Heads [h0, h1) of attend_one_row.
+void attend_heads(const void* ctx, int64_t h0, int64_t h1) {
+  const auto& j = *static_cast<const AttendJob*>(ctx);
+  const RowsFn<float> dot = kFloatRows ? kFloatRows : rows_scalar<float>;
+  std::vector<float> s(static_cast<size_t>(j.n));
+  for (int64_t h = h0; h < h1; ++h) {
+    dot(j.k + h * j.head_stride, nullptr, j.q + h * j.hd, s.data(), 0, j.n, j.hd);
+    float m = -std::numeric_limits<float>::infinity();
+    for (int64_t r = 0; r < j.n; ++r) {
+      if (j.bias) s[r] += j.bias[h * j.n + r];
+      m = std::max(m, s[r]);
+    }
+    float z = 0;
+    for (int64_t r = 0; r < j.n; ++r) z += (s[r] = std::exp(s[r] - m));
+    for (int64_t r = 0; r < j.n; ++r) s[r] /= z;
+    kWeightedSum(j.v + h * j.head_stride, s.data(), j.n, j.hd, j.out + h * j.hd);
+  }
+}
+}  // namespace
+
+void attend_one_row(const float* q, const float* k, const float* v, int64_t head_stride, const float* bias, float* out,
+                    int64_t heads, int64_t n, int64_t hd) {
+  const AttendJob job{q, k, v, bias, out, head_stride, n, hd};
+  if (heads < 2 || heads * n * hd < kGemvSplitWeights || codetalker::compute_threads() < 2) {
+    attend_heads(&job, 0, heads);
+    return;
+  }
+  RowPool::instance().run(attend_heads, &job, heads, 1);
 }
 
 void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale) {

@@ -1,5 +1,6 @@
 // y = W·x (+ b) for the cached engine mode's per-frame matrix-vector products, with W stored
-// in half precision or as int8 with one float scale per row (float32 accumulation). These
+// in half precision or as int8 with one float scale per row (float32 accumulation), and the
+// one-row attention over cached keys/values the engine's loop runs per layer and frame. These
 // products stream every weight once per frame (~200 MB a frame for full-size VOCASET), so the
 // bytes read per weight are what sets their speed: half precision reads half the bytes of
 // float32, int8 a quarter.
@@ -20,6 +21,19 @@ void half_gemv(const uint16_t* w, const float* x, const float* bias, float* y, i
 // W: rows × cols int8, row-major, row r standing for scale[r] · w[r][·].
 void int8_gemv(const int8_t* w, const float* scale, const float* x, const float* bias, float* y, int64_t rows,
                int64_t cols);
+// W: rows × cols floats, row-major.
+void float_gemv(const float* w, const float* x, const float* bias, float* y, int64_t rows, int64_t cols);
+
+// out[0, cols) = Σ_j p[j] · v[j][·] over rows j in [0, n) of the row-major n × cols matrix v.
+void weighted_row_sum(const float* v, const float* p, int64_t n, int64_t cols, float* out);
+
+// Softmax attention of one query row per head over n cached rows (float32 throughout):
+// out[h] = Σ_j softmax_j(q[h]·k[h][j] + bias[h][j]) · v[h][j], q already scaled. k and v hold
+// head h's rows j at (h·head_stride + j·hd); q, out: heads × hd; bias: heads × n, or null.
+// Split over heads between two threads when large enough.
+void attend_one_row(const float* q, const float* k, const float* v, int64_t head_stride, const float* bias, float* out,
+                    int64_t heads, int64_t n, int64_t hd);
+
 // Row-wise symmetric quantisation of a float matrix for int8_gemv: scale[r] = max|w[r][·]| / 127
 // (1 for an all-zero row), q = round(w / scale).
 void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale);

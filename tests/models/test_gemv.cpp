@@ -158,3 +158,54 @@ TEST(Gemv, ConcurrentCallersEachGetTheirOwnProduct) {
   for (auto& th : threads) th.join();
   EXPECT_EQ(bad.load(), 0);
 }
+
+TEST(Gemv, FloatRowsAndWeightedRowSumsMatchTorch) {
+  torch::manual_seed(5);
+  for (auto [rows, cols] : kShapes) {
+    auto w = torch::randn({rows, cols}) * 0.05;
+    auto x = torch::randn({cols});
+    auto b = torch::randn({rows});
+    auto y = torch::empty({rows});
+    infer::float_gemv(w.data_ptr<float>(), x.data_ptr<float>(), b.data_ptr<float>(), y.data_ptr<float>(), rows, cols);
+    auto want = torch::addmv(b, w, x);
+    EXPECT_LE((y - want).abs().max().item<float>(), 1e-5f * (1 + want.abs().max().item<float>())) << rows << "x" << cols;
+    // Σ_j p[j]·w[j][·]: the transposed product.
+    auto p = torch::rand({rows});
+    auto s = torch::empty({cols});
+    infer::weighted_row_sum(w.data_ptr<float>(), p.data_ptr<float>(), rows, cols, s.data_ptr<float>());
+    auto want_s = torch::mv(w.t(), p);
+    EXPECT_LE((s - want_s).abs().max().item<float>(), 1e-5f * (1 + want_s.abs().max().item<float>())) << rows << "x" << cols;
+  }
+}
+
+// The engine's one-row attention over cached keys/values (a window of a larger buffer, as the
+// caches hold them) against torch's softmax attention, with and without a bias, on the
+// one-thread and the split-over-heads paths, and the split against one thread bit for bit.
+TEST(Gemv, OneRowAttentionMatchesTorchOnBothThreadPaths) {
+  torch::manual_seed(6);
+  struct Case {
+    int64_t heads, n, hd, cap, first;
+  };
+  for (const Case& c : {Case{4, 600, 256, 700, 100}, Case{8, 33, 128, 64, 31}, Case{3, 1, 5, 4, 2}, Case{4, 17, 19, 17, 0}}) {
+    auto kbuf = torch::randn({c.heads, c.cap, c.hd}), vbuf = torch::randn({c.heads, c.cap, c.hd});
+    auto k = kbuf.narrow(1, c.first, c.n), v = vbuf.narrow(1, c.first, c.n);
+    auto q = torch::randn({c.heads, 1, c.hd}) * 0.1;
+    auto bias = torch::randn({c.heads, 1, c.n});
+    for (bool with_bias : {false, true}) {
+      auto att = torch::matmul(q, k.transpose(1, 2));
+      if (with_bias) att = att + bias;
+      auto want = torch::matmul(torch::softmax(att, -1), v);
+      torch::Tensor got[2];
+      for (int threads : {1, 2}) {
+        Threads t(threads);
+        got[threads - 1] = torch::empty({c.heads, 1, c.hd});
+        infer::attend_one_row(q.data_ptr<float>(), k.data_ptr<float>(), v.data_ptr<float>(), k.stride(0),
+                              with_bias ? bias.data_ptr<float>() : nullptr, got[threads - 1].data_ptr<float>(), c.heads,
+                              c.n, c.hd);
+        EXPECT_LE((got[threads - 1] - want).abs().max().item<float>(), 1e-5f)
+            << c.heads << "x" << c.n << "x" << c.hd << " bias " << with_bias << " threads " << threads;
+      }
+      EXPECT_TRUE(torch::equal(got[0], got[1])) << c.heads << "x" << c.n << "x" << c.hd;
+    }
+  }
+}
