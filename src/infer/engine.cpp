@@ -14,6 +14,7 @@
 #include <cmath>
 #include <limits>
 #include <tuple>
+#include <vector>
 
 #include "codetalker/infer/fold_cache.h"
 #include "codetalker/io/error.h"
@@ -315,6 +316,7 @@ struct DecoderState::Impl {
   RowBuffer taps, A;         // per stage-I input row its 5 tap products (5·D); activations after conv+LeakyReLU
   RowBuffer feats, zq;       // (T*H, C)
   std::vector<Tensor> idx;
+  Tensor codebook, code_sq;  // cached mode on CPU: (N, C) entries and their squared norms
   torch::Tensor sum1, sum2;  // double running sums of the final activation rows
   int64_t final_rows = 0;
 
@@ -332,6 +334,14 @@ struct DecoderState::Impl {
       else
         half_gemv(reinterpret_cast<const uint16_t*>(wh.data.data_ptr<at::Half>()), xc.data_ptr<float>(), bias,
                   y.data_ptr<float>(), w.size(0), w.size(1));
+      return y;
+    }
+    if (codebook.defined() && x.size(0) == 1 && w.is_contiguous()) {  // cached mode on CPU: no BLAS call in the loop
+      auto xc = x.contiguous();
+      auto bc = b.defined() ? b.contiguous() : Tensor();
+      auto y = torch::empty({1, w.size(0)}, x.options());
+      float_gemv(w.data_ptr<float>(), xc.data_ptr<float>(), bc.defined() ? bc.data_ptr<float>() : nullptr,
+                 y.data_ptr<float>(), w.size(0), w.size(1));
       return y;
     }
     if (x.size(0) == 1) {  // one row: a matrix-vector product (BLAS gemv streams w ~2.5x faster than gemm)
@@ -445,6 +455,10 @@ struct DecoderState::Impl {
       conv_h = hw->conv;
       emb_h = hw->emb;
       fold_h = hw->fold;
+    }
+    if (opts.mode == Mode::Cached && o.device().is_cpu() && o.dtype() == torch::kFloat) {
+      codebook = model->autoencoder->quantize->embedding->weight.detach().contiguous();
+      code_sq = codebook.pow(2).sum(1).contiguous();
     }
     memory.init(F, 256, o);
     taps.init(5 * D, 256, o);
@@ -607,6 +621,31 @@ struct DecoderState::Impl {
     return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1, l.h1), "tanh"), l.w2, l.b2, l.h2);
   }
 
+  // Cached mode on CPU: the quantizer's nearest entries through the row kernel (its two tiny
+  // products, 16×64 by 64×256, were large enough for OpenBLAS to wake its pool every frame,
+  // whose spinning then took the core the loop's second thread needs). argmin of |e|² − 2·z·e
+  // (|z|² is the same for every entry), first index on ties; the values are the
+  // straight-through z + (e − z), elementwise as the quantizer computes them.
+  std::pair<Tensor, Tensor> nearest_codes(const Tensor& f) {
+    auto fc = f.contiguous();
+    const int64_t N = codebook.size(0);
+    auto indices = torch::empty({H, 1}, torch::kLong);
+    std::vector<float> dots(static_cast<size_t>(N));
+    const float* sq = code_sq.data_ptr<float>();
+    for (int64_t h = 0; h < H; ++h) {
+      float_gemv(codebook.data_ptr<float>(), fc.data_ptr<float>() + h * C, nullptr, dots.data(), N, C);
+      int64_t best = 0;
+      float best_d = sq[0] - 2 * dots[0];
+      for (int64_t j = 1; j < N; ++j) {
+        const float d = sq[j] - 2 * dots[j];
+        if (d < best_d) best_d = d, best = j;
+      }
+      indices.data_ptr<int64_t>()[h] = best;
+    }
+    auto e = codebook.index_select(0, indices.view({H}));
+    return {indices, fc + (e - fc)};
+  }
+
   // InstanceNorm of activation rows with the running statistics of n rows.
   Tensor normalise(const Tensor& a, const Tensor& mean, const Tensor& rstd) {
     if (!inorm) return a;
@@ -621,11 +660,18 @@ struct DecoderState::Impl {
     if (i >= frames_ready()) throw Error("inference engine: step " + std::to_string(i) + " has no audio memory yet");
     auto feat = cross_step(next_input + ppe.narrow(0, i % c.period, 1), i);  // (1, H*C)
     auto f = feat.view({1, H, C});
-    auto q = model->autoencoder->quantize->forward(f);
-    auto z = q.z_q.permute({0, 2, 1}).reshape({H, C});  // straight-through values
+    Tensor z;  // straight-through values z + (e − z), (H, C)
+    if (codebook.defined()) {
+      auto [indices, values] = nearest_codes(f.view({H, C}));
+      z = values;
+      idx.push_back(indices);
+    } else {
+      auto q = model->autoencoder->quantize->forward(f);
+      z = q.z_q.permute({0, 2, 1}).reshape({H, C});
+      idx.push_back(q.indices);
+    }
     feats.append(f.view({H, C}));
     zq.append(z);
-    idx.push_back(q.indices);
     // Stage I: append this frame's code vector, refresh the last 3 conv rows.
     auto p = z.reshape({1, H * C});
     if (pre_w.defined()) p = lin(p, pre_w, pre_b);
