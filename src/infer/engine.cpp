@@ -254,6 +254,15 @@ const EngineWeights::LoopCopies* EngineWeights::loop_copies(bool int8) const {
   return copies_[int8].get();
 }
 
+const EngineWeights::LoopMatrix* EngineWeights::frame_copy(bool int8) const {
+  std::call_once(frame_once_[int8], [this, int8] {
+    if (!loop_copies(int8)) return;  // no kernels, or not float32 on the CPU
+    torch::NoGradGuard ng;
+    frame_[int8] = loop_matrix(model_->autoencoder->decoder->output()->weight, int8);
+  });
+  return frame_[int8].defined() ? &frame_[int8] : nullptr;
+}
+
 const nn::Bf16Weights* EngineWeights::bf16() const {
   std::call_once(bf16_once_, [this] {
     if (!fold_w.defined() || !nn::bf16_products_available()) return;
@@ -268,6 +277,15 @@ const nn::Bf16Weights* EngineWeights::bf16() const {
     add_linears(*model_->audio_encoder);
     add_linears(*model_->audio_feature_map);
     add_linears(*model_->autoencoder->decoder);
+    // The cross-attention fold (fold_memory_block): a stream folds the few rows of each block of
+    // audio as it arrives, where float32 products of a few rows cost as much as many rows'.
+    const int64_t F = model_->config().feature_dim;
+    for (auto& l : model_->decoder_layers()) {
+      const auto& ca = l->multihead_attn;
+      w->add(ca->in_proj_weight.slice(0, 0, F));
+      w->add(ca->in_proj_weight.slice(0, F, 3 * F));
+      w->add(ca->out_proj->weight);
+    }
     bf16_ = std::move(w);
   });
   return bf16_.get();
@@ -312,6 +330,7 @@ struct DecoderState::Impl {
   Tensor fold_w, fold_b;     // vertice_map ∘ vertice_map_reverse
   LoopMatrix feat_h, conv_h, emb_h, fold_h;  // cached mode: half-precision or int8 copies
   Tensor out_w, out_b;       // vertice_map_reverse
+  LoopMatrix out_h;          // cached mode: its copy for the frames of step(true), made on first use
   RowBuffer memory;          // audio memory rows (S, F)
   RowBuffer taps, A;         // per stage-I input row its 5 tap products (5·D); activations after conv+LeakyReLU
   RowBuffer feats, zq;       // (T*H, C)
@@ -488,16 +507,29 @@ struct DecoderState::Impl {
     const int64_t rows = std::min<int64_t>(64, memory.n - a0);
     auto mem = memory.rows(a0, a0 + rows);
     const double rs = 1.0 / std::sqrt(static_cast<double>(hd));
+    const nn::Bf16Weights* b16 = nn::Bf16Scope::current();
     for (auto& l : cross) {
-      auto kv = lin(mem, l.w_ckv, l.b_ckv);
+      const Tensor* q16 = b16 ? b16->find(l.w_cq) : nullptr;
+      const Tensor* o16 = b16 ? b16->find(l.w_co) : nullptr;
+      auto kv = q16 && o16 ? nn::linear(mem, l.w_ckv, l.b_ckv) : lin(mem, l.w_ckv, l.b_ckv);
       auto k = kv.slice(1, 0, F).reshape({rows, heads, hd}).transpose(0, 1);  // (h, rows, hd)
       auto v = kv.slice(1, F, 2 * F).reshape({rows, heads, hd}).transpose(0, 1);
-      auto u = torch::matmul(k, l.w_cq.reshape({heads, hd, F})) * rs;            // (h, rows, F)
       auto cc = torch::matmul(k, l.b_cq.reshape({heads, hd, 1})).squeeze(2) * rs;  // (h, rows)
-      auto pv = torch::matmul(v, l.w_co.reshape({F, heads, hd}).permute({1, 2, 0}));  // (h, rows, F)
-      l.U = u.transpose(0, 1).reshape({rows * heads, F}).contiguous();
+      if (q16 && o16) {  // bfloat16 products (cached mode with bf16_products)
+        auto u = torch::matmul(k.to(torch::kBFloat16), q16->reshape({heads, hd, F})).to(torch::kFloat) * rs;
+        l.U = u.transpose(0, 1).reshape({rows * heads, F}).contiguous();
+        // P for every (row, head) as one product with W_o: row (r, h) holds v_h[r] in head h's
+        // columns and zeros elsewhere (W_o's bfloat16 copy is then used as it is stored).
+        auto vb = torch::zeros({rows, heads, heads, hd}, o);
+        for (int64_t h = 0; h < heads; ++h) vb.select(1, h).select(1, h).copy_(v.select(0, h));
+        l.P = nn::linear(vb.view({rows * heads, F}), l.w_co, {});
+      } else {
+        auto u = torch::matmul(k, l.w_cq.reshape({heads, hd, F})) * rs;                  // (h, rows, F)
+        auto pv = torch::matmul(v, l.w_co.reshape({F, heads, hd}).permute({1, 2, 0}));  // (h, rows, F)
+        l.U = u.transpose(0, 1).reshape({rows * heads, F}).contiguous();
+        l.P = pv.transpose(0, 1).reshape({rows * heads, F}).contiguous();
+      }
       l.c = cc.t().reshape({rows * heads}).contiguous();
-      l.P = pv.transpose(0, 1).reshape({rows * heads, F}).contiguous();
       l.blk0 = a0;
       l.blk_n = rows;
       flops += 8.0 * static_cast<double>(rows * F * F);
@@ -714,7 +746,9 @@ struct DecoderState::Impl {
     next_input = lin(x, fold_w, fold_b, fold_h) + style;
     ++done;
     if (!want_frame) return {};
-    return lin(x, out_w, out_b.defined() ? out_b : Tensor()).reshape({-1});
+    if (!out_h.defined() && opts.mode == Mode::Cached && opts.half_weights)
+      if (const LoopMatrix* m = weights->frame_copy(opts.int8_weights)) out_h = *m;
+    return lin(x, out_w, out_b.defined() ? out_b : Tensor(), out_h).reshape({-1});
   }
 };
 

@@ -108,6 +108,9 @@ class EngineWeights {
   // null where the kernels or the weights do not suit them (no AVX-512F/AVX2+F16C, not float32
   // on the CPU).
   const LoopCopies* loop_copies(bool int8) const;
+  // The stage-I output projection (V·3, D) the same way, for the frames a stream emits at
+  // every step (BIWI: 287 MB of float32 read per frame); made on first use, like loop_copies.
+  const LoopMatrix* frame_copy(bool int8) const;
   // The speech encoder's positional conv kernel (weight norm applied) for incremental
   // streaming encoders (models/wav2vec2_stream.h), made once on first use (thread-safe).
   const torch::Tensor& stream_pos_kernel() const;
@@ -119,7 +122,8 @@ class EngineWeights {
 
  private:
   CodeTalker model_{nullptr};
-  mutable std::once_flag copies_once_[2], pos_once_, bf16_once_;
+  mutable std::once_flag copies_once_[2], frame_once_[2], pos_once_, bf16_once_;
+  mutable LoopMatrix frame_[2];  // half, int8
   mutable std::unique_ptr<nn::Bf16Weights> bf16_;
   mutable std::unique_ptr<LoopCopies> copies_[2];  // half, int8
   mutable torch::Tensor pos_kernel_;
