@@ -271,12 +271,13 @@ valid ones), weight outside [0, 1], speech shorter than self.min_samples. Thread
                 a.stream(t.data(), static_cast<size_t>(t.size()), style, settings));
           },
           py::arg("template"), py::arg("condition"), py::arg("condition2") = py::none(), py::arg("style_weight") = 1.0,
-          py::kw_only(), py::arg("window") = 32, py::arg("chunk_s") = 0.1, py::arg("lookahead_s") = 0.19,
+          py::kw_only(), py::arg("window") = 32, py::arg("chunk_s") = -1.0, py::arg("lookahead_s") = -1.0,
           py::arg("context_s") = 1.0, py::arg("mode") = "cached",
           R"doc(Opens a streaming session (a Stream) on this model with the style of animate().
 
 Keyword only: window (stage-I frames seen inside the loop), chunk_s (audio per encoder
-call, rounded to 0.1 s VOCASET / 0.04 s BIWI), lookahead_s (future audio each call sees),
+call, rounded to 0.1 s VOCASET / 0.04 s BIWI; negative, the default: 0.1 s VOCASET, 0.2 s
+BIWI), lookahead_s (future audio each call sees; negative: 0.1 s VOCASET, 0.08 s BIWI),
 context_s (past audio each call sees), mode ("cached" or "window"). Streamed frames are
 close to, not equal to, animate()'s (codetalker/infer/stream.h says what differs).
 Regression decoder only (a `decoder ce` model raises codetalker.Error). Thread-safe.)doc")

@@ -88,9 +88,9 @@ Command bench_command() {
             sub.add_flag("--stream", *stream,
                          "Instead: a stream fed each clip (default 12,60 s) in chunks; per-frame compute, RTF and the "
                          "lag of a live stream fed in real time (simulated from the measured pushes)");
-            sub.add_option("--stream-chunk", sb->stream.chunk_s, "--stream: audio per push (s)")->capture_default_str();
-            sub.add_option("--stream-lookahead", sb->stream.lookahead_s, "--stream: future audio the encoder sees (s)")
-                ->capture_default_str();
+            sub.add_option("--stream-chunk", sb->stream.chunk_s, "--stream: audio per push (s; default 0.1 VOCASET, 0.2 BIWI)");
+            sub.add_option("--stream-lookahead", sb->stream.lookahead_s,
+                           "--stream: future audio the encoder sees (s; default 0.1 VOCASET, 0.08 BIWI)");
             sub.add_option("--stream-context", sb->stream.context_s, "--stream: past audio the encoder sees (s)")
                 ->capture_default_str();
             sub.add_option("--stream-mode", *stream_mode, "--stream: engine inside the loop")

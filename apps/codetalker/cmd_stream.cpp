@@ -76,8 +76,8 @@ Command stream_command() {
             sub.add_option("--window", a->opts.window, "Stage-I frames seen inside the loop")
                 ->check(CLI::PositiveNumber)
                 ->capture_default_str();
-            sub.add_option("--chunk", a->opts.chunk_s, "Audio per encoder call (s)")->capture_default_str();
-            sub.add_option("--lookahead", a->opts.lookahead_s, "Future audio the encoder sees (s)")->capture_default_str();
+            sub.add_option("--chunk", a->opts.chunk_s, "Audio per encoder call (s; default 0.1 VOCASET, 0.2 BIWI)");
+            sub.add_option("--lookahead", a->opts.lookahead_s, "Future audio the encoder sees (s; default 0.1 VOCASET, 0.08 BIWI)");
             sub.add_option("--context", a->opts.context_s, "Past audio the encoder sees (s)")->capture_default_str();
             sub.add_option("--encoder", a->encoder,
                            "Speech encoder: incremental (each sample encoded once) or window (re-encodes context + chunk "
@@ -102,7 +102,7 @@ Command stream_command() {
               Stream st = model.stream(tmpl.data(), tmpl.size(), {a->condition}, a->opts);
               if (!g.quiet)
                 std::fprintf(stderr, "stream: %.0f fps, algorithmic latency %.0f ms (chunk %.2f s, look-ahead %.2f s)\n",
-                             st.fps(), st.latency_s() * 1000, a->opts.chunk_s, a->opts.lookahead_s);
+                             st.fps(), st.latency_s() * 1000, st.chunk_s(), st.lookahead_s());
               namespace fs = std::filesystem;
               std::FILE* out = stdout;
               std::string tmp;

@@ -87,8 +87,8 @@ class Cancelled : public Error {
 // offline output). Algorithmic latency ≤ chunk_s + lookahead_s + 5 ms.
 struct StreamSettings {
   int64_t window = 32;                  // stage-I frames seen inside the loop
-  double chunk_s = 0.1;                 // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI)
-  double lookahead_s = 0.19;            // future audio each call sees
+  double chunk_s = -1;                  // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI); < 0: 0.1 s VOCASET, 0.2 s BIWI
+  double lookahead_s = -1;              // future audio each call sees; < 0: 0.1 s VOCASET, 0.08 s BIWI
   double context_s = 1.0;               // past audio each call sees
   EngineMode mode = EngineMode::Cached;  // Cached or Window
   // The speech encoder: false = incremental (each sample encoded once; the default), true = the
@@ -118,6 +118,8 @@ class Stream {
   int64_t vertex_dim() const;
   double fps() const;
   double latency_s() const;  // algorithmic latency: audio in → frame out, before compute
+  double chunk_s() const;    // the chunk and look-ahead in use (rounded; the dataset's defaults resolved)
+  double lookahead_s() const;
 
  private:
   friend class Animator;

@@ -200,8 +200,9 @@ typedef struct ct_stream ct_stream;
 
 typedef struct ct_stream_options {
   int64_t window;     /* stage-I frames seen inside the loop (>= 1); default 32 */
-  double chunk_s;     /* audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI); default 0.1 */
-  double lookahead_s; /* future audio each call sees; default 0.19 */
+  double chunk_s;     /* audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI); default -1:
+                         the dataset's (0.1 s VOCASET, 0.2 s BIWI) */
+  double lookahead_s; /* future audio each call sees; default -1: the dataset's (0.1 s VOCASET, 0.08 s BIWI) */
   double context_s;   /* past audio each call sees; default 1.0 */
   ct_mode mode;       /* CT_MODE_CACHED (default) or CT_MODE_WINDOW */
 } ct_stream_options;

@@ -216,6 +216,8 @@ int64_t Stream::samples_received() const { return impl_->streamer->samples_recei
 int64_t Stream::vertex_dim() const { return impl_->streamer->vertex_dim(); }
 double Stream::fps() const { return impl_->streamer->fps(); }
 double Stream::latency_s() const { return impl_->streamer->latency_s(); }
+double Stream::chunk_s() const { return impl_->streamer->chunk_s(); }
+double Stream::lookahead_s() const { return impl_->streamer->lookahead_s(); }
 
 // ---------------------------------------------------------------- files
 

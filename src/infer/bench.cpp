@@ -570,7 +570,7 @@ std::vector<StreamBenchRow> run_stream_bench(const StreamBenchOptions& o, std::o
       for (StreamEncoder enc : o.encoders) {
         so.encoder = enc;
         Streamer st(model, tmpl, style, so);
-        const size_t chunk = std::max<size_t>(1, static_cast<size_t>(std::lround(so.chunk_s * 16000)));
+        const size_t chunk = std::max<size_t>(1, static_cast<size_t>(std::lround(st.chunk_s() * 16000)));
         std::vector<double> arrival, compute;
         std::vector<int64_t> frames;
         std::vector<float> all;

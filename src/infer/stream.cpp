@@ -114,12 +114,15 @@ Streamer::Streamer(CodeTalker model, const std::vector<float>& tmpl, const Style
   if (static_cast<int64_t>(tmpl.size()) != c.vertice_dim)
     throw Error("template has " + std::to_string(tmpl.size() / 3) + " vertices, the model expects " +
                 std::to_string(c.vertice_dim / 3));
-  if (o.chunk_s <= 0 || o.lookahead_s < 0 || o.context_s < 0)
-    throw Error("stream: chunk must be positive, look-ahead and context not negative");
+  if (o.chunk_s == 0 || o.context_s < 0)
+    throw Error("stream: chunk must not be 0 (negative: the dataset's default), context not negative");
+  const bool biwi = c.dataset == Variant::BIWI;
+  const double chunk_s = o.chunk_s < 0 ? (biwi ? 0.2 : 0.1) : o.chunk_s;
+  const double lookahead_s = o.lookahead_s < 0 ? (biwi ? 0.08 : 0.1) : o.lookahead_s;
   const double unit_s = static_cast<double>(s.units.samples) / 16000.0;
   auto to_units = [&](double sec) { return static_cast<int64_t>(std::floor(sec / unit_s + 1e-9)); };  // never above the asked latency
-  s.chunk_u = std::max<int64_t>(1, to_units(o.chunk_s));
-  s.la_u = to_units(o.lookahead_s);
+  s.chunk_u = std::max<int64_t>(1, to_units(chunk_s));
+  s.la_u = to_units(lookahead_s);
   s.ctx_u = to_units(o.context_s);
   if (o.mode != Mode::Window && o.mode != Mode::Cached) throw Error("stream: the engine mode must be window or cached");
   s.tmpl = torch::tensor(tmpl);

@@ -81,8 +81,13 @@ TEST_P(EngineStream, UnboundedContextReproducesTheOfflineEngine) {
 
 TEST_P(EngineStream, EmitsFramesWithinTheStatedLatency) {
   torch::NoGradGuard ng;
-  infer::Streamer st(model_, tmpl_, style_, {8, 0.1, 0.19, 1.0});  // the default chunk and look-ahead
+  infer::StreamOptions so;  // the dataset's default chunk and look-ahead
+  so.window = 8;
+  infer::Streamer st(model_, tmpl_, style_, so);
   EXPECT_LE(st.latency_s(), 0.3);
+  const bool biwi = std::string(GetParam().dataset) == "BIWI";
+  EXPECT_NEAR(st.chunk_s(), biwi ? 0.2 : 0.1, 1e-9);
+  EXPECT_NEAR(st.lookahead_s(), biwi ? 0.08 : 0.1, 1e-9);
   const int64_t V = static_cast<int64_t>(tmpl_.size());
   int64_t total = 0, before_finish = 0;
   const size_t piece = 320;

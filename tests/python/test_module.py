@@ -171,7 +171,7 @@ class Streaming(unittest.TestCase):
                 self.assertEqual(s.vertex_dim, m.vertex_dim)
                 self.assertEqual(s.fps, m.fps)
                 self.assertGreater(s.latency, 0)
-                self.assertLessEqual(s.latency, 0.1 + 0.19 + 0.005 + 1e-9)
+                self.assertLessEqual(s.latency, 0.3)  # the dataset's default chunk and look-ahead
                 odd, odd_counts, _ = stream_all(m, c, 17)
                 self.assertIn(0, odd_counts)  # most 17-sample pieces determine no frame: (0, V*3) arrays
                 self.assertTrue(np.array_equal(odd, ref))

@@ -44,8 +44,12 @@ const char* stream_encoder_name(StreamEncoder e);
 
 struct StreamOptions {
   int64_t window = 32;       // stage-I frames seen inside the loop
-  double chunk_s = 0.1;      // audio per encoder call (rounded to 0.1 s VOCASET / 0.04 s BIWI units)
-  double lookahead_s = 0.19;  // future audio each call sees (rounded down to units: 0.1 s VOCASET, 0.16 s BIWI)
+  // Audio per encoder call and future audio each call sees, rounded down to whole units (0.1 s
+  // VOCASET, 0.04 s BIWI). Negative (the default): the dataset's default, the least encoder work
+  // per frame within 300 ms of latency (docs/INFERENCE.md): VOCASET 0.1 s and 0.1 s (205 ms),
+  // BIWI 0.2 s and 0.08 s (285 ms; its 0.08 s and 0.16 s of before re-ran twice the rows).
+  double chunk_s = -1;
+  double lookahead_s = -1;
   double context_s = 1.0;    // past audio each call sees
   Mode mode = Mode::Cached;  // engine inside the loop: Cached (constant work per frame) or Window
   StreamEncoder encoder = StreamEncoder::Incremental;
