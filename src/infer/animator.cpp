@@ -8,6 +8,7 @@
 #include "codetalker/infer/stream.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/config.h"
+#include "codetalker/io/file.h"
 #include "codetalker/models/load.h"
 #include "codetalker/runtime.h"
 
@@ -97,6 +98,11 @@ Animator::Animator(const AnimatorOptions& o) {
       impl->engine.weights =
           infer::EngineWeights::prepare(impl->model, /*cached=*/o.mode == EngineMode::Cached, impl->engine);
   }
+  // Animating never runs the stage-I encoder (only its decoder and codebook): its weights, read
+  // in place from the mapped checkpoint, need not stay resident (VOCASET: ~260 MB).
+  const VQAutoEncoder& vq = impl->model ? impl->model->autoencoder : impl->ce->autoencoder;
+  for (const auto& t : vq->encoder->parameters())
+    io::release_mapped_pages(t.data_ptr(), t.nbytes());
   impl->traits = &infer::dataset_traits(impl->config);
   impl->subjects = impl->cfg.get_string_list("train_subjects");
   impl->dataset = impl->cfg.get_string("dataset");

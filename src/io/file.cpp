@@ -10,6 +10,8 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <map>
+#include <mutex>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/reading.h"
@@ -50,6 +52,18 @@ std::vector<uint8_t> read_file(const std::string& path, uint64_t max_bytes) {
   return out;
 }
 
+namespace {
+// Live private (copy-on-write) mappings, start → size, for release_mapped_pages.
+std::map<uintptr_t, uint64_t>& private_maps() {
+  static auto* maps = new std::map<uintptr_t, uint64_t>;
+  return *maps;
+}
+std::mutex& private_maps_mutex() {
+  static auto* m = new std::mutex;
+  return *m;
+}
+}  // namespace
+
 MappedFile map_file(const std::string& path, bool copy_on_write) {
   int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw FormatError(path, "cannot open: " + errno_text());
@@ -75,9 +89,30 @@ MappedFile map_file(const std::string& path, bool copy_on_write) {
   if (copy_on_write) ::madvise(p, m.size, MADV_POPULATE_READ);
 #endif
   const uint64_t size = m.size;
-  m.data = std::shared_ptr<const uint8_t>(static_cast<const uint8_t*>(p),
-                                          [size](const uint8_t* q) { ::munmap(const_cast<uint8_t*>(q), size); });
+  if (copy_on_write) {
+    std::lock_guard<std::mutex> g(private_maps_mutex());
+    private_maps()[reinterpret_cast<uintptr_t>(p)] = size;
+  }
+  m.data = std::shared_ptr<const uint8_t>(static_cast<const uint8_t*>(p), [size, copy_on_write](const uint8_t* q) {
+    if (copy_on_write) {
+      std::lock_guard<std::mutex> g(private_maps_mutex());
+      private_maps().erase(reinterpret_cast<uintptr_t>(q));
+    }
+    ::munmap(const_cast<uint8_t*>(q), size);
+  });
   return m;
+}
+
+void release_mapped_pages(const void* p, size_t n) {
+  const uintptr_t a = reinterpret_cast<uintptr_t>(p), page = static_cast<uintptr_t>(sysconf(_SC_PAGESIZE));
+  const uintptr_t first = (a + page - 1) / page * page, last = (a + n) / page * page;
+  if (last <= first) return;
+  std::lock_guard<std::mutex> g(private_maps_mutex());
+  auto it = private_maps().upper_bound(a);
+  if (it == private_maps().begin()) return;
+  --it;  // the mapping starting at or before p
+  if (a + n > it->first + it->second) return;  // not wholly inside it
+  ::madvise(reinterpret_cast<void*>(first), last - first, MADV_DONTNEED);
 }
 
 namespace {

@@ -22,6 +22,14 @@ struct MappedFile {
 };
 MappedFile map_file(const std::string& path, bool copy_on_write = false);
 
+// Gives back the physical pages wholly inside [p, p + n) when that range lies in a live private
+// mapping of map_file(copy_on_write) — for weights a process has loaded but will not read
+// (e.g. the stage-I encoder when only animating): they stop counting in its resident memory,
+// and a later read maps them again from the page cache with the file's bytes. Pages written
+// since the mapping (copy-on-write copies) would revert to the file's: only for weights
+// never written. Anything else (heap memory, other mappings) is left alone.
+void release_mapped_pages(const void* p, size_t n);
+
 // Writes a file atomically: `write` fills a temporary file next to `path`,
 // which is fsync'ed and renamed over `path` only when `write` returns
 // normally. On any exception the temporary is removed and `path` is untouched.
