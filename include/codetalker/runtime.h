@@ -39,6 +39,19 @@ int compute_threads();
 // single session; not a server's concurrent sessions). A no-op for other BLAS libraries.
 void park_blas_threads();
 
+// A stretch of work, on one of several threads that share the BLAS pool (a server's requests),
+// that may run BLAS products. While any section is alive the pool is left alone; the last one
+// to end parks it (park_blas_threads), so that its threads do not spin through the wait for the
+// next request or the next chunk of a live stream. A section starting during the park waits for
+// it (~0.1 ms). Every BLAS user of such a process must be inside a section.
+class BlasSection {
+ public:
+  BlasSection();
+  ~BlasSection();
+  BlasSection(const BlasSection&) = delete;
+  BlasSection& operator=(const BlasSection&) = delete;
+};
+
 RuntimeInfo runtime_info();
 std::string format_runtime_info(const RuntimeInfo& info);
 // This process's peak resident set so far (VmHWM of /proc/self/status), MB; 0 where unknown.

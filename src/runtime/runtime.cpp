@@ -15,6 +15,7 @@
 #include <torch/version.h>
 
 #include <fstream>
+#include <shared_mutex>
 #include <sstream>
 
 namespace codetalker {
@@ -81,6 +82,24 @@ void park_blas_threads() {
   // OpenBLAS's own fork handler: joins the pool; exec_blas starts it again when needed.
   static const auto shutdown = blas_symbol<GetInt>("blas_thread_shutdown_");
   if (shutdown) shutdown();
+}
+
+namespace {
+std::shared_mutex& blas_sections() {
+  static auto* m = new std::shared_mutex;  // never destroyed: sections may end during exit
+  return *m;
+}
+}  // namespace
+
+BlasSection::BlasSection() { blas_sections().lock_shared(); }
+
+BlasSection::~BlasSection() {
+  auto& m = blas_sections();
+  m.unlock_shared();
+  if (m.try_lock()) {  // no section is alive, so no thread is inside a product
+    park_blas_threads();
+    m.unlock();
+  }
 }
 
 RuntimeInfo runtime_info() {

@@ -1,8 +1,15 @@
 // The runtime's thread setting: an explicit count, else $CODETALKER_THREADS, else the default.
 #include <gtest/gtest.h>
 
+#include <ATen/ops/mm.h>
+#include <ATen/ops/ones.h>
+#include <dirent.h>
+
+#include <condition_variable>
 #include <cstdlib>
+#include <mutex>
 #include <string>
+#include <thread>
 
 #include "codetalker/io/error.h"
 #include "codetalker/runtime.h"
@@ -28,6 +35,53 @@ class ThreadsVariable {
   std::string old_;
   bool had_ = false;
 };
+
+// Threads of this process (/proc/self/task entries).
+int threads_now() {
+  int n = 0;
+  if (DIR* d = opendir("/proc/self/task")) {
+    while (dirent* e = readdir(d)) n += e->d_name[0] != '.';
+    closedir(d);
+  }
+  return n;
+}
+
+TEST(Runtime, TheLastBlasSectionToEndParksThePool) {
+  if (runtime_info().blas.rfind("OpenBLAS", 0) != 0) GTEST_SKIP() << "not OpenBLAS: nothing to park";
+  const int before = compute_threads();
+  configure_runtime(2);
+  auto a = at::ones({512, 512});
+  park_blas_threads();
+  const int parked = threads_now();
+  at::mm(a, a);  // starts the pool: one more thread
+  const int running = threads_now();
+  ASSERT_GT(running, parked);
+  std::mutex m;
+  std::condition_variable cv;
+  bool inside = false, release = false;
+  std::thread other([&] {
+    const BlasSection s;
+    at::mm(a, a);
+    std::unique_lock<std::mutex> lk(m);
+    inside = true;
+    cv.notify_all();
+    cv.wait(lk, [&] { return release; });
+  });
+  {
+    std::unique_lock<std::mutex> lk(m);
+    cv.wait(lk, [&] { return inside; });
+  }
+  { const BlasSection mine; }  // ends while the other thread's is alive: the pool stays
+  EXPECT_EQ(threads_now(), running + 1);  // + the other thread
+  {
+    std::lock_guard<std::mutex> lk(m);
+    release = true;
+  }
+  cv.notify_all();
+  other.join();  // its section, the last, parked the pool
+  EXPECT_EQ(threads_now(), parked);
+  configure_runtime(before);
+}
 
 TEST(Runtime, ThreadsComeFromTheArgumentThenTheEnvironment) {
   {

@@ -18,6 +18,7 @@
 #include "../assets.h"
 #include "../http_util.h"
 #include "codetalker/io/array.h"
+#include "codetalker/runtime.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/npy.h"
@@ -265,6 +266,7 @@ struct AnimationServer::Impl {
   // ------------------------------------------------------------ /v1/animate
 
   void animate(const httplib::Request& req, httplib::Response& res) {
+    const BlasSection blas;  // the pool is parked when the last request ends
     check_params(req, {"condition", "condition2", "style_weight", "mode", "format"});
     const StyleChoice style = style_of(req);
     const std::string format = req.has_param("format") ? req.get_param_value("format") : "npy";
@@ -384,6 +386,7 @@ struct AnimationServer::Impl {
   }
 
   void open_stream(const httplib::Request& req, httplib::Response& res) {
+    const BlasSection blas;
     check_params(req, {"condition", "condition2", "style_weight"});
     const StyleChoice style = style_of(req);
     drop_idle_streams();
@@ -433,6 +436,7 @@ struct AnimationServer::Impl {
   // The body is read as it arrives; every complete PCM sample pair goes to the stream at once.
   void push_stream(const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader,
                    const std::string& id) {
+    const BlasSection blas;  // parked between a live stream's chunks
     const std::string format = frames_format(req);
     auto session = find_stream(id);
     std::unique_lock<std::mutex> busy(session->busy, std::try_to_lock);
@@ -471,6 +475,7 @@ struct AnimationServer::Impl {
   }
 
   void finish_stream(const httplib::Request& req, httplib::Response& res, const std::string& id) {
+    const BlasSection blas;
     const std::string format = frames_format(req);
     auto session = find_stream(id);
     std::unique_lock<std::mutex> busy(session->busy, std::try_to_lock);
