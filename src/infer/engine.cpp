@@ -335,7 +335,10 @@ struct DecoderState::Impl {
   RowBuffer taps, A;         // per stage-I input row its 5 tap products (5·D); activations after conv+LeakyReLU
   RowBuffer feats, zq;       // (T*H, C)
   std::vector<Tensor> idx;
-  Tensor codebook, code_sq;  // cached mode on CPU: (N, C) entries and their squared norms
+  // Cached mode, float32 on the CPU: every per-frame product through infer/gemv.h (no BLAS call
+  // in the loop), the quantizer's search over codebook (N, C) with its squared norms included.
+  bool own_kernels = false;
+  Tensor codebook, code_sq;
   torch::Tensor sum1, sum2;  // double running sums of the final activation rows
   int64_t final_rows = 0;
 
@@ -355,7 +358,7 @@ struct DecoderState::Impl {
                   y.data_ptr<float>(), w.size(0), w.size(1));
       return y;
     }
-    if (codebook.defined() && x.size(0) == 1 && w.is_contiguous()) {  // cached mode on CPU: no BLAS call in the loop
+    if (own_kernels && x.size(0) == 1 && w.is_contiguous()) {
       auto xc = x.contiguous();
       auto bc = b.defined() ? b.contiguous() : Tensor();
       auto y = torch::empty({1, w.size(0)}, x.options());
@@ -475,7 +478,8 @@ struct DecoderState::Impl {
       emb_h = hw->emb;
       fold_h = hw->fold;
     }
-    if (opts.mode == Mode::Cached && o.device().is_cpu() && o.dtype() == torch::kFloat) {
+    own_kernels = opts.mode == Mode::Cached && o.device().is_cpu() && o.dtype() == torch::kFloat;
+    if (own_kernels) {
       codebook = model->autoencoder->quantize->embedding->weight.detach().contiguous();
       code_sq = codebook.pow(2).sum(1).contiguous();
     }
@@ -693,7 +697,7 @@ struct DecoderState::Impl {
     auto feat = cross_step(next_input + ppe.narrow(0, i % c.period, 1), i);  // (1, H*C)
     auto f = feat.view({1, H, C});
     Tensor z;  // straight-through values z + (e − z), (H, C)
-    if (codebook.defined()) {
+    if (own_kernels) {
       auto [indices, values] = nearest_codes(f.view({H, C}));
       z = values;
       idx.push_back(indices);
