@@ -345,7 +345,9 @@ struct DecoderState::Impl {
   // x·wᵀ (+ b); wh: w in half precision or int8 (cached mode on CPU), used for a single row.
   Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}, const LoopMatrix& wh = {}) {
     flops += 2.0 * static_cast<double>(x.numel() / x.size(-1)) * static_cast<double>(w.size(0) * w.size(1));
-    if (wh.defined() && x.size(0) == 1) {
+    // One row through infer/gemv.h: the half/int8 copy when there is one, else (cached mode on
+    // the CPU) the float32 weights themselves.
+    if (x.size(0) == 1 && (wh.defined() || (own_kernels && w.is_contiguous()))) {
       auto xc = x.contiguous();
       auto bc = b.defined() ? b.contiguous() : Tensor();
       auto y = torch::empty({1, w.size(0)}, x.options());
@@ -353,17 +355,11 @@ struct DecoderState::Impl {
       if (wh.scale.defined())
         int8_gemv(wh.data.data_ptr<int8_t>(), wh.scale.data_ptr<float>(), xc.data_ptr<float>(), bias,
                   y.data_ptr<float>(), w.size(0), w.size(1));
-      else
+      else if (wh.defined())
         half_gemv(reinterpret_cast<const uint16_t*>(wh.data.data_ptr<at::Half>()), xc.data_ptr<float>(), bias,
                   y.data_ptr<float>(), w.size(0), w.size(1));
-      return y;
-    }
-    if (own_kernels && x.size(0) == 1 && w.is_contiguous()) {
-      auto xc = x.contiguous();
-      auto bc = b.defined() ? b.contiguous() : Tensor();
-      auto y = torch::empty({1, w.size(0)}, x.options());
-      float_gemv(w.data_ptr<float>(), xc.data_ptr<float>(), bc.defined() ? bc.data_ptr<float>() : nullptr,
-                 y.data_ptr<float>(), w.size(0), w.size(1));
+      else
+        float_gemv(w.data_ptr<float>(), xc.data_ptr<float>(), bias, y.data_ptr<float>(), w.size(0), w.size(1));
       return y;
     }
     if (x.size(0) == 1) {  // one row: a matrix-vector product (BLAS gemv streams w ~2.5x faster than gemm)
