@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <map>
@@ -147,7 +148,19 @@ int create_temporary_beside(const std::string& path, std::string* tmp) {
   return fd;
 }
 
+// Fault injection for tests: CODETALKER_FAULT_COMMIT_DELAY_MS (at most 10 s) holds every
+// finished temporary that long before its rename, so a test can SIGKILL a process inside a
+// save on any file system (where fsync is instant, a save is otherwise over in microseconds).
+static void fault_commit_delay() {
+  static const long ms = [] {
+    const char* v = std::getenv("CODETALKER_FAULT_COMMIT_DELAY_MS");
+    return v ? std::clamp(std::strtol(v, nullptr, 10), 0L, 10000L) : 0L;
+  }();
+  if (ms > 0) ::usleep(static_cast<useconds_t>(ms * 1000));
+}
+
 void commit_temporary(const std::string& tmp, const std::string& path) {
+  fault_commit_delay();
   if (std::rename(tmp.c_str(), path.c_str()) != 0) {
     const std::string why = errno_text();
     ::unlink(tmp.c_str());

@@ -1,20 +1,21 @@
 // The training state as one consistent unit (train_state.h): a run SIGKILLed at random
-// moments (every third one as a save begins) and resumed each time ends with the weights
-// of an uninterrupted run, and no file under a final name is ever incomplete; the resume
-// reader refuses mismatched or foreign state with an error naming the file.
+// moments (every third one inside a save, held open by a fault-injection delay) and
+// resumed each time ends with the weights of an uninterrupted run, and no file under a
+// final name is ever incomplete; the resume reader refuses mismatched or foreign state
+// with an error naming the file.
 #include <gtest/gtest.h>
-#include <poll.h>
 #include <signal.h>
-#include <sys/inotify.h>
 #include <sys/wait.h>
 #include <torch/torch.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 #include <thread>
 
 #include <nlohmann/json.hpp>
@@ -42,13 +43,21 @@ std::vector<std::string> train_args(const std::string& root, const std::string& 
   return a;
 }
 
-pid_t spawn(const std::vector<std::string>& args) {
+// Runs the CLI with `args`; `commit_delay_ms` > 0 holds each of its saves open that long
+// before the rename (CODETALKER_FAULT_COMMIT_DELAY_MS, io/file.cpp).
+pid_t spawn(const std::vector<std::string>& args, int commit_delay_ms = 0) {
+  std::vector<std::string> env;
+  for (char** e = environ; *e; ++e)
+    if (std::strncmp(*e, "CODETALKER_FAULT_", 17) != 0) env.emplace_back(*e);
+  if (commit_delay_ms > 0) env.push_back("CODETALKER_FAULT_COMMIT_DELAY_MS=" + std::to_string(commit_delay_ms));
+  std::vector<char*> argv, envp;
+  for (const auto& s : args) argv.push_back(const_cast<char*>(s.c_str()));
+  for (const auto& s : env) envp.push_back(const_cast<char*>(s.c_str()));
+  argv.push_back(nullptr);
+  envp.push_back(nullptr);
   const pid_t pid = fork();
   if (pid == 0) {
-    std::vector<char*> argv;
-    for (const auto& s : args) argv.push_back(const_cast<char*>(s.c_str()));
-    argv.push_back(nullptr);
-    execv(argv[0], argv.data());
+    execve(argv[0], argv.data(), envp.data());
     _exit(127);
   }
   return pid;
@@ -63,18 +72,13 @@ int wait_exit(pid_t pid) {
 bool is_temporary(const std::string& name) { return name.find(".tmp.") != std::string::npos; }
 
 // Every file under a final name in model/ is complete: checkpoints and states load, the
-// record parses and names files that exist. Returns whether a temporary was left (the kill
-// landed inside a save).
-bool expect_complete(const std::string& model, int kill) {
-  bool in_save = false;
-  if (!fs::exists(model)) return in_save;
+// record parses and names files that exist.
+void expect_complete(const std::string& model, int kill) {
+  if (!fs::exists(model)) return;
   for (const auto& e : fs::recursive_directory_iterator(model)) {
     if (!e.is_regular_file()) continue;
     const std::string p = e.path().string(), name = e.path().filename().string();
-    if (is_temporary(name)) {
-      in_save = true;
-      continue;
-    }
+    if (is_temporary(name)) continue;
     if (name.size() > 4 && (name.substr(name.size() - 4) == ".pth" || name.substr(name.size() - 4) == ".tar")) {
       EXPECT_NO_THROW(read_state_dict_file(p)) << "kill " << kill << ": incomplete " << p;
     } else if (name == "train_state.json") {
@@ -86,31 +90,32 @@ bool expect_complete(const std::string& model, int kill) {
       EXPECT_TRUE(fs::exists(model + "/" + j["state"]["file"].get<std::string>())) << "kill " << kill;
     }
   }
-  return in_save;
 }
 
-// SIGKILLs `pid` the moment a temporary file is created in one of `dirs` (a save has begun:
-// the kill lands while it is written or fsynced), or after `timeout_s`. Returns whether a
-// save start triggered it.
-bool kill_when_a_save_starts(pid_t pid, const std::vector<std::string>& dirs, double timeout_s) {
-  const int fd = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
-  for (const auto& d : dirs)
-    if (fd >= 0 && fs::is_directory(d)) inotify_add_watch(fd, d.c_str(), IN_CREATE);
+// The temporaries in `dirs`, by path.
+std::set<std::string> temporaries(const std::vector<std::string>& dirs) {
+  std::set<std::string> out;
+  for (const auto& d : dirs) {
+    std::error_code ec;
+    for (fs::directory_iterator it(d, ec), e; !ec && it != e; it.increment(ec))
+      if (is_temporary(it->path().filename().string())) out.insert(it->path().string());
+  }
+  return out;
+}
+
+// SIGKILLs `pid` the moment a new temporary file appears in one of `dirs` (a save has begun;
+// the process was started with a commit delay, so the kill lands before the rename), or
+// after `timeout_s`. Returns whether a save start triggered it. Polls the folders rather
+// than relying on inotify, which a sandbox may not offer.
+bool kill_when_a_save_starts(pid_t pid, const std::vector<std::string>& dirs, const std::set<std::string>& old,
+                             double timeout_s) {
   const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
   bool started = false;
-  alignas(inotify_event) char buf[4096];
-  while (fd >= 0 && !started && std::chrono::steady_clock::now() < end) {
-    pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, 5) <= 0) continue;
-    const ssize_t n = ::read(fd, buf, sizeof buf);
-    for (ssize_t off = 0; off < n;) {
-      const auto* ev = reinterpret_cast<const inotify_event*>(buf + off);
-      if (ev->len && is_temporary(ev->name)) started = true;
-      off += ssize_t(sizeof(inotify_event) + ev->len);
-    }
+  while (!started && std::chrono::steady_clock::now() < end) {
+    for (const auto& t : temporaries(dirs)) started = started || !old.count(t);
+    if (!started) std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
   ::kill(pid, SIGKILL);
-  if (fd >= 0) ::close(fd);
   return started;
 }
 
@@ -132,14 +137,18 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
 
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> when(0.05, 1.0);
-  int kills = 0, launches = 0, in_save = 0, aimed = 0;
+  int kills = 0, launches = 0, in_save = 0, aimed = 0, aimed_inside = 0;
   for (; launches < 40; ++launches) {
     const bool resumable = fs::exists(run + "/model/train_state.json");
-    const pid_t pid = spawn(train_args(root, run, resumable ? run + "/model/model.pth.tar" : ""));
+    // Every third kill is aimed at a save (and the last one too if none was yet): the
+    // process holds each save's temporary 300 ms before committing it, and is killed then.
+    const bool aim = kills < 10 && resumable && (kills % 3 == 2 || (kills == 9 && aimed == 0));
+    const std::vector<std::string> dirs = {run + "/model", run + "/model/state"};
+    const auto leftovers = temporaries(dirs);
+    const pid_t pid = spawn(train_args(root, run, resumable ? run + "/model/model.pth.tar" : ""), aim ? 300 : 0);
     if (kills < 10) {
-      if (resumable && kills % 3 == 2) {
-        // Every third kill aimed at a save: the moment it creates its first temporary.
-        aimed += kill_when_a_save_starts(pid, {run + "/model", run + "/model/state"}, full_s) ? 1 : 0;
+      if (aim) {
+        aimed += kill_when_a_save_starts(pid, dirs, leftovers, 3 * full_s + 5) ? 1 : 0;
       } else {
         // A random moment in the run (the process start included, so saves and steps both get hit).
         std::this_thread::sleep_for(std::chrono::duration<double>(when(rng) * full_s * 0.5));
@@ -148,7 +157,12 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
       const int rc = wait_exit(pid);
       if (rc == -SIGKILL) {
         ++kills;
-        in_save += expect_complete(run + "/model", kills) ? 1 : 0;
+        expect_complete(run + "/model", kills);
+        // A temporary this launch made and left: the kill landed inside one of its saves.
+        bool inside = false;
+        for (const auto& t : temporaries(dirs)) inside = inside || !leftovers.count(t);
+        in_save += inside ? 1 : 0;
+        aimed_inside += aim && inside ? 1 : 0;
         continue;
       }
       ASSERT_EQ(rc, 0) << "launch " << launches;
@@ -158,9 +172,9 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
     break;
   }
   EXPECT_GE(kills, 8) << "too few kills landed to test anything";
-  std::printf("%d kills, %d aimed at a save's start, %d of them inside a save (a temporary left behind)\n", kills,
-              aimed, in_save);
-  EXPECT_GE(in_save, 1) << "no kill landed inside a save";
+  std::printf("%d kills, %d inside a save (a temporary left behind); %d aimed at a save's start, %d of those inside\n",
+              kills, in_save, aimed, aimed_inside);
+  EXPECT_GE(aimed_inside, 1) << "no kill aimed at a save landed inside it";
   auto a = weights(ref + "/model/model.pth.tar"), b = weights(run + "/model/model.pth.tar");
   ASSERT_EQ(a.size(), b.size());
   for (auto& kv : a) {
