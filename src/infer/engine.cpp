@@ -18,6 +18,7 @@
 
 #include "codetalker/infer/fold_cache.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "gemv.h"
 
 namespace codetalker::infer {
@@ -160,6 +161,7 @@ struct S1Layer {
   LN n_attn, n_mlp;
   Tensor w_qkv, w_o, b_o, w1, b1, w2, b2;
   LoopMatrix h_qkv, h_o, h1, h2;  // cached mode: half-precision or int8 copies (else undefined)
+  Tensor p_qkv, p_o, p1, p2;      // exact and window modes: packed copies (packed_gemm; else undefined)
   int64_t heads = 1;
   double scale = 1;
   WindowCache cache;  // cached mode: keys/values of the last W frames
@@ -291,6 +293,35 @@ const nn::Bf16Weights* EngineWeights::bf16() const {
   return bf16_.get();
 }
 
+namespace {
+// w (n, k) packed for packed_gemm; undefined where its rows are not whole panels.
+Tensor packed_matrix(const Tensor& w) {
+  if (w.size(0) % kPackedPanel != 0) return {};
+  auto wc = w.contiguous();
+  auto p = torch::empty({w.numel()}, w.options());
+  pack_weights(wc.data_ptr<float>(), w.size(0), w.size(1), p.data_ptr<float>());
+  io::release_mapped_pages(w.data_ptr(), w.nbytes());  // read again from the file if ever needed
+  return p;
+}
+}  // namespace
+
+const EngineWeights::StageOnePacks* EngineWeights::stage_one_packs() const {
+  std::call_once(packs_once_, [this] {
+    if (!fold_w.defined() || !packed_gemm_available()) return;
+    const auto o = fold_w.options();
+    if (!o.device().is_cpu() || o.dtype() != torch::kFloat) return;
+    torch::NoGradGuard ng;
+    auto& dec = model_->autoencoder->decoder;
+    auto p = std::make_unique<StageOnePacks>();
+    p->emb = packed_matrix(dec->embedding()->weight);
+    for (auto& l : dec->transformer()->layer_parts())
+      p->layers.push_back({packed_matrix(l.attn->to_qkv->weight), packed_matrix(l.attn->to_out->weight),
+                           packed_matrix(l.mlp->l1->weight), packed_matrix(l.mlp->l2->weight)});
+    packs_ = std::move(p);
+    });
+  return packs_.get();
+}
+
 bool uses_bf16_products(const EngineOptions& opts) {
   return opts.mode == Mode::Cached && opts.bf16_products && nn::bf16_products_available();
 }
@@ -326,6 +357,7 @@ struct DecoderState::Impl {
   bool inorm = true;
   Tensor in_w, in_b;         // affine InstanceNorm (optional)
   Tensor emb_w, emb_b, pe0;  // linear_embedding, positional row 0
+  Tensor emb_p;              // exact and window modes: linear_embedding packed
   std::vector<S1Layer> s1;
   Tensor fold_w, fold_b;     // vertice_map ∘ vertice_map_reverse
   LoopMatrix feat_h, conv_h, emb_h, fold_h;  // cached mode: half-precision or int8 copies
@@ -367,6 +399,20 @@ struct DecoderState::Impl {
       return (b.defined() ? torch::addmv(b, w, v) : torch::mv(w, v)).unsqueeze(0);
     }
     return b.defined() ? torch::addmm(b, x, w.t()) : torch::mm(x, w.t());
+  }
+
+  // x·wᵀ (+ b) for rows x (m, K) through packed_gemm where w has a packed copy (`packed`, its
+  // columns from col0 on: w is those columns of the packed matrix), else lin(). One row too:
+  // the originals are never read again once packed (their pages stay given back).
+  Tensor plin(const Tensor& x, const Tensor& w, const Tensor& b, const Tensor& packed, int64_t col0 = 0) {
+    if (!packed.defined()) return lin(x, w, b);
+    flops += 2.0 * static_cast<double>(x.size(0)) * static_cast<double>(w.size(0) * w.size(1));
+    auto xc = x.stride(1) == 1 ? x : x.contiguous();
+    auto bc = b.defined() ? b.contiguous() : Tensor();
+    auto y = torch::empty({x.size(0), w.size(0)}, x.options());
+    packed_gemm(xc.data_ptr<float>(), xc.stride(0), packed.data_ptr<float>() + col0 * w.size(1), w.size(0), w.size(1),
+                bc.defined() ? bc.data_ptr<float>() : nullptr, y.data_ptr<float>(), w.size(0), x.size(0));
+    return y;
   }
 
   void init(CodeTalker m, const Style& s, const EngineOptions& eo) {
@@ -474,6 +520,13 @@ struct DecoderState::Impl {
       emb_h = hw->emb;
       fold_h = hw->fold;
     }
+    if (eo.mode != Mode::Cached)
+      if (const EngineWeights::StageOnePacks* pk = weights->stage_one_packs()) {
+        emb_p = pk->emb;
+        for (size_t i = 0; i < s1.size(); ++i)
+          std::tie(s1[i].p_qkv, s1[i].p_o, s1[i].p1, s1[i].p2) =
+              std::tie(pk->layers.at(i).qkv, pk->layers.at(i).o, pk->layers.at(i).w1, pk->layers.at(i).w2);
+      }
     own_kernels = opts.mode == Mode::Cached && o.device().is_cpu() && o.dtype() == torch::kFloat;
     if (own_kernels) {
       codebook = model->autoencoder->quantize->embedding->weight.detach().contiguous();
@@ -618,12 +671,12 @@ struct DecoderState::Impl {
     auto y = l.n_attn(x);
     Tensor q, k, v;
     if (last_only) {
-      q = lin(y.narrow(0, m - 1, 1), l.w_qkv.slice(0, 0, D));
-      auto kv = lin(y, l.w_qkv.slice(0, D, 3 * D));
+      q = plin(y.narrow(0, m - 1, 1), l.w_qkv.slice(0, 0, D), {}, l.p_qkv);
+      auto kv = plin(y, l.w_qkv.slice(0, D, 3 * D), {}, l.p_qkv, D);
       k = kv.slice(1, 0, D);
       v = kv.slice(1, D, 2 * D);
     } else {
-      auto qkv = lin(y, l.w_qkv);
+      auto qkv = plin(y, l.w_qkv, {}, l.p_qkv);
       q = qkv.slice(1, 0, D);
       k = qkv.slice(1, D, 2 * D);
       v = qkv.slice(1, 2 * D, 3 * D);
@@ -636,8 +689,8 @@ struct DecoderState::Impl {
     auto out = torch::matmul(att, vh).transpose(0, 1).reshape({mq, D});
     flops += 4.0 * static_cast<double>(mq * m * D);
     auto xr = last_only ? x.narrow(0, m - 1, 1) : x;
-    auto h = xr + lin(out, l.w_o, l.b_o);
-    return h + lin(torch::gelu(lin(l.n_mlp(h), l.w1, l.b1), "tanh"), l.w2, l.b2);
+    auto h = xr + plin(out, l.w_o, l.b_o, l.p_o);
+    return h + plin(torch::gelu(plin(l.n_mlp(h), l.w1, l.b1, l.p1), "tanh"), l.w2, l.b2, l.p2);
   }
 
   // Cached mode: one new row x (1, D) through a stage-I layer, attending to the keys/values
@@ -686,6 +739,36 @@ struct DecoderState::Impl {
     return h;
   }
 
+  // The InstanceNorm statistics (mean, 1/std) of the first n activation rows: the final rows'
+  // running sums plus the rows that may still change (undefined without InstanceNorm).
+  std::pair<Tensor, Tensor> instance_stats(int64_t n) const {
+    if (!inorm) return {};
+    auto s1v = sum1.clone(), s2v = sum2.clone();
+    if (final_rows < n) {
+      auto prov = A.rows(final_rows, n).to(torch::kDouble);
+      s1v += prov.sum(0);
+      s2v += (prov * prov).sum(0);
+    }
+    auto mu = s1v / static_cast<double>(n);
+    auto var = (s2v / static_cast<double>(n) - mu * mu).clamp_min(0);
+    return {mu.to(o.dtype()), torch::rsqrt(var + 1e-5).to(o.dtype())};
+  }
+
+  // Activation rows a (m, D) through linear_embedding and the stage-I transformer; last_only:
+  // the last row's output (1, D), its last layer run for that row alone.
+  Tensor stage_one(const Tensor& a, const Tensor& mean, const Tensor& rstd, bool last_only) {
+    auto x = plin(normalise(a, mean, rstd), emb_w, emb_b, emb_p) + pe0;
+    for (size_t l = 0; l < s1.size(); ++l) x = s1_layer(s1[l], x, last_only && l + 1 == s1.size());
+    return x;
+  }
+
+  // Every frame so far through the stage-I decoder with the clip's statistics (T, V*3).
+  Tensor decode_all() {
+    torch::NoGradGuard ng;
+    const auto [mean, rstd] = instance_stats(done);
+    return lin(stage_one(A.rows(0, done), mean, rstd, /*last_only=*/false), out_w, out_b);
+  }
+
   torch::Tensor step(bool want_frame) {
     torch::NoGradGuard ng;
     const int64_t i = done;
@@ -720,27 +803,14 @@ struct DecoderState::Impl {
       sum2 += r * r;
       ++final_rows;
     }
-    Tensor mean, rstd;
-    if (inorm) {
-      auto s1v = sum1.clone(), s2v = sum2.clone();
-      if (final_rows < n) {
-        auto prov = A.rows(final_rows, n).to(torch::kDouble);
-        s1v += prov.sum(0);
-        s2v += (prov * prov).sum(0);
-      }
-      auto mu = s1v / static_cast<double>(n);
-      auto var = (s2v / static_cast<double>(n) - mu * mu).clamp_min(0);
-      mean = mu.to(o.dtype());
-      rstd = torch::rsqrt(var + 1e-5).to(o.dtype());
-    }
+    const auto [mean, rstd] = instance_stats(n);
     Tensor x;
     if (opts.mode == Mode::Cached) {  // the newest frame only, once
       x = lin(normalise(A.rows(n - 1, n), mean, rstd), emb_w, emb_b, emb_h) + pe0;
       for (auto& l : s1) x = s1_layer_cached(l, x);
     } else {
       const int64_t s0 = opts.mode == Mode::Window ? std::max<int64_t>(0, n - opts.window) : 0;
-      x = lin(normalise(A.rows(s0, n), mean, rstd), emb_w, emb_b) + pe0;
-      for (size_t l = 0; l < s1.size(); ++l) x = s1_layer(s1[l], x, l + 1 == s1.size());
+      x = stage_one(A.rows(s0, n), mean, rstd, /*last_only=*/true);
     }
     // x: (1, D), the last row after the stage-I transformer.
     next_input = lin(x, fold_w, fold_b, fold_h) + style;
@@ -766,6 +836,7 @@ int64_t DecoderState::memory_rows() const { return impl_->memory_rows(); }
 int64_t DecoderState::frames_ready() const { return impl_->frames_ready(); }
 int64_t DecoderState::frames_done() const { return impl_->done; }
 torch::Tensor DecoderState::step(bool want_frame) { return impl_->step(want_frame); }
+torch::Tensor DecoderState::decode_all() { return impl_->decode_all(); }
 torch::Tensor DecoderState::codes() const { return impl_->zq.all().t().unsqueeze(0).contiguous(); }
 torch::Tensor DecoderState::feat() const { return impl_->feats.all().unsqueeze(0); }
 torch::Tensor DecoderState::indices() const { return torch::cat(impl_->idx, 0); }
@@ -885,7 +956,11 @@ torch::Tensor predict(CodeTalker& model, const torch::Tensor& audio, const torch
   st.loop_s = t2 - t1;
   st.loop_flops = ds.flops();
   auto codes = ds.codes();
-  auto out = decode_codes(model, codes, eo) + t;
+  // Where the final decode is one pass over the whole clip (exact mode; a window holding the
+  // clip), it runs from the state: the clip's activations are there, and the packed weights the
+  // loop used (the originals' pages stay given back).
+  const bool whole = eo.mode == Mode::Exact || (eo.mode == Mode::Window && frames <= 2 * std::max<int64_t>(eo.window, 1));
+  auto out = (whole ? ds.decode_all() : decode_codes(model, codes, eo)) + t;
   st.decode_s = now_s() - t2;
   st.frames = frames;
   if (trace) {

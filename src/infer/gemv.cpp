@@ -405,6 +405,95 @@ void attend_one_row(const float* q, const float* k, const float* v, int64_t head
   RowPool::instance().run(attend_heads, &job, heads, 1);
 }
 
+namespace {
+
+// C (mr × 32) tile over k indices [0, kc): a broadcasts of A's rows times the panel's vectors,
+// mr × 2 accumulators; starts from C (acc), the bias, or zero.
+template <int MR>
+__attribute__((target("avx512f"))) void packed_tile(const float* a, int64_t lda, const float* b, int64_t kc,
+                                                    float* c, int64_t ldc, const float* bias, bool acc) {
+  __m512 c0[MR], c1[MR];
+#pragma GCC unroll 8
+  for (int r = 0; r < MR; ++r) {
+    if (acc) {
+      c0[r] = _mm512_loadu_ps(c + r * ldc);
+      c1[r] = _mm512_loadu_ps(c + r * ldc + 16);
+    } else if (bias) {
+      c0[r] = _mm512_loadu_ps(bias);
+      c1[r] = _mm512_loadu_ps(bias + 16);
+    } else {
+      c0[r] = c1[r] = _mm512_setzero_ps();
+    }
+  }
+  for (int64_t j = 0; j < kc; ++j) {
+    const __m512 b0 = _mm512_loadu_ps(b + j * kPackedPanel), b1 = _mm512_loadu_ps(b + j * kPackedPanel + 16);
+#pragma GCC unroll 8
+    for (int r = 0; r < MR; ++r) {
+      const __m512 ar = _mm512_set1_ps(a[r * lda + j]);
+      c0[r] = _mm512_fmadd_ps(ar, b0, c0[r]);
+      c1[r] = _mm512_fmadd_ps(ar, b1, c1[r]);
+    }
+  }
+#pragma GCC unroll 8
+  for (int r = 0; r < MR; ++r) {
+    _mm512_storeu_ps(c + r * ldc, c0[r]);
+    _mm512_storeu_ps(c + r * ldc + 16, c1[r]);
+  }
+}
+
+using TileFn = void (*)(const float*, int64_t, const float*, int64_t, float*, int64_t, const float*, bool);
+constexpr int kTileRows = 8;  // 16 accumulators + 2 panel vectors + 1 broadcast of 32 registers
+constexpr TileFn kTiles[kTileRows] = {packed_tile<1>, packed_tile<2>, packed_tile<3>, packed_tile<4>,
+                                      packed_tile<5>, packed_tile<6>, packed_tile<7>, packed_tile<8>};
+// k per pass: 512 × 32 panel floats (64 KB) stay in L2 across all of A's row tiles; A's rows
+// for one pass (m × 2 KB) too. Measured on this Zen 5 against 128, 256, 1024: about the best.
+constexpr int64_t kPackedDepth = 512;
+
+struct PackedJob {
+  const float *a, *packed, *bias;
+  float* c;
+  int64_t lda, k, ldc, m;
+};
+
+// Panels [p0, p1) of a packed product.
+void packed_panels(const void* ctx, int64_t p0, int64_t p1) {
+  const auto& j = *static_cast<const PackedJob*>(ctx);
+  for (int64_t k0 = 0; k0 < j.k; k0 += kPackedDepth) {
+    const int64_t kc = std::min(kPackedDepth, j.k - k0);
+    for (int64_t p = p0; p < p1; ++p) {
+      const float* b = j.packed + (p * j.k + k0) * kPackedPanel;
+      const float* bias = j.bias ? j.bias + p * kPackedPanel : nullptr;
+      for (int64_t i = 0; i < j.m; i += kTileRows) {
+        const int64_t mr = std::min<int64_t>(kTileRows, j.m - i);
+        kTiles[mr - 1](j.a + i * j.lda + k0, j.lda, b, kc, j.c + i * j.ldc + p * kPackedPanel, j.ldc, bias, k0 > 0);
+      }
+    }
+  }
+}
+
+}  // namespace
+
+bool packed_gemm_available() { return __builtin_cpu_supports("avx512f"); }
+
+void pack_weights(const float* w, int64_t n, int64_t k, float* packed) {
+  for (int64_t p = 0; p < n / kPackedPanel; ++p)
+    for (int64_t j = 0; j < k; ++j)
+      for (int64_t c = 0; c < kPackedPanel; ++c)
+        packed[(p * k + j) * kPackedPanel + c] = w[(p * kPackedPanel + c) * k + j];
+}
+
+void packed_gemm(const float* a, int64_t lda, const float* packed, int64_t n, int64_t k, const float* bias, float* c,
+                 int64_t ldc, int64_t m) {
+  const PackedJob job{a, packed, bias, c, lda, k, ldc, m};
+  const int64_t panels = n / kPackedPanel;
+  if (panels < 2 || m * n * k < (int64_t(1) << 20) || codetalker::compute_threads() < 2) {
+    packed_panels(&job, 0, panels);
+    return;
+  }
+  // Chunks of 2 panels: the two threads claim them as they go (a preempted helper claims fewer).
+  RowPool::instance().run(packed_panels, &job, panels, 2);
+}
+
 void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale) {
   for (int64_t r = 0; r < rows; ++r) {
     const float* wr = w + r * cols;

@@ -38,6 +38,22 @@ void attend_one_row(const float* q, const float* k, const float* v, int64_t head
 // (1 for an all-zero row), q = round(w / scale).
 void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale);
 
+// ---- float32 matrix products against pre-packed weights (the exact and window modes' stage-I
+// re-decode over the prefix: m = 2…T rows, new every step). OpenBLAS packs the weights anew at
+// every call and runs its AVX2 kernel; these read a copy packed once, with AVX-512F.
+// Columns per panel of a packed matrix.
+constexpr int64_t kPackedPanel = 32;
+// Whether this CPU has the packed kernel (AVX-512F).
+bool packed_gemm_available();
+// W (n × k floats, row-major as a torch Linear stores it; n a multiple of kPackedPanel) →
+// n/32 panels, each k rows of 32 columns: packed[(p·k + j)·32 + c] = W[32p + c][j].
+void pack_weights(const float* w, int64_t n, int64_t k, float* packed);
+// C (m × n, row stride ldc) = A (m × k, row stride lda) · Wᵀ (+ bias[n], may be null), W packed
+// by pack_weights; `packed` may point at any panel (columns from there on). Float32
+// accumulation in k order; split over the panels between two threads when large enough.
+void packed_gemm(const float* a, int64_t lda, const float* packed, int64_t n, int64_t k, const float* bias, float* c,
+                 int64_t ldc, int64_t m);
+
 // Products of at least this many weights are split between two threads when the process
 // may use two (codetalker::compute_threads()); smaller ones run on the calling thread.
 constexpr int64_t kGemvSplitWeights = int64_t(1) << 18;

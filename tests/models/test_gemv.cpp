@@ -209,3 +209,42 @@ TEST(Gemv, OneRowAttentionMatchesTorchOnBothThreadPaths) {
     }
   }
 }
+
+// The packed product (exact mode's stage-I re-decode) against torch's, on every tile path
+// (8-row tiles and remainders, one and several k passes, a product below the split), from a
+// panel inside the packed matrix (the kv columns of a qkv weight), with and without a bias,
+// into rows wider than the product; two threads give exactly one thread's result.
+TEST(Gemv, PackedProductsMatchTorchOnEveryTilePathAndBothThreadPaths) {
+  if (!infer::packed_gemm_available()) GTEST_SKIP() << "this CPU has no AVX-512F";
+  torch::manual_seed(7);
+  struct Case {
+    int64_t m, n, k;
+  };
+  for (const Case& c : {Case{240, 3072, 1024}, Case{13, 1024, 1536}, Case{8, 64, 700}, Case{3, 96, 1100}, Case{1, 32, 5}}) {
+    auto w = torch::randn({c.n, c.k});
+    auto packed = torch::empty({c.n * c.k});
+    infer::pack_weights(w.data_ptr<float>(), c.n, c.k, packed.data_ptr<float>());
+    auto abuf = torch::randn({c.m, c.k + 3});
+    auto a = abuf.narrow(1, 1, c.k);  // row stride k + 3
+    auto bias = torch::randn({c.n});
+    const int64_t col0 = c.n > 32 ? 32 : 0, n = c.n - col0;  // from the second panel on
+    for (bool with_bias : {false, true}) {
+      auto wn = w.narrow(0, col0, n);
+      auto want = with_bias ? torch::addmm(bias.narrow(0, col0, n), a, wn.t()) : torch::mm(a, wn.t());
+      torch::Tensor got[2];
+      for (int threads : {1, 2}) {
+        Threads t(threads);
+        auto out = torch::full({c.m, n + 5}, 7.0f);
+        infer::packed_gemm(a.data_ptr<float>(), a.stride(0), packed.data_ptr<float>() + col0 * c.k, n, c.k,
+                           with_bias ? bias.data_ptr<float>() + col0 : nullptr, out.data_ptr<float>(), out.stride(0),
+                           c.m);
+        got[threads - 1] = out.narrow(1, 0, n);
+        EXPECT_TRUE(torch::equal(out.narrow(1, n, 5), torch::full({c.m, 5}, 7.0f))) << "wrote past the product's columns";
+        const float tol = 2e-6f * std::sqrt(float(c.k)) * want.abs().max().item<float>();
+        EXPECT_LE((got[threads - 1] - want).abs().max().item<float>(), tol)
+            << c.m << "x" << n << "x" << c.k << " bias " << with_bias << " threads " << threads;
+      }
+      EXPECT_TRUE(torch::equal(got[0], got[1])) << c.m << "x" << n << "x" << c.k;
+    }
+  }
+}

@@ -118,11 +118,25 @@ class EngineWeights {
   // Linear weights (EngineOptions::bf16_products), made once on first use (thread-safe); null
   // where this CPU has no AVX512-BF16 or the model is not float32 on the CPU.
   const nn::Bf16Weights* bf16() const;
+  // Exact and window modes: the stage-I decoder's linear_embedding and transformer matrices
+  // packed for infer/gemv.h's packed_gemm (the re-decode over the prefix; VOCASET ~180 MB),
+  // made once on first use (thread-safe). The originals' pages in a mapped checkpoint are given
+  // back then (exact mode reads only the packed copies; anything else maps them again). Null
+  // where this CPU has no AVX-512F or the model is not float32 on the CPU.
+  struct PackedLayer {
+    torch::Tensor qkv, o, w1, w2;
+  };
+  struct StageOnePacks {
+    torch::Tensor emb;
+    std::vector<PackedLayer> layers;
+  };
+  const StageOnePacks* stage_one_packs() const;
   const void* model_id = nullptr;  // the model's feat_map weight storage: a state of another model is refused
 
  private:
   CodeTalker model_{nullptr};
-  mutable std::once_flag copies_once_[2], frame_once_[2], pos_once_, bf16_once_;
+  mutable std::once_flag copies_once_[2], frame_once_[2], pos_once_, bf16_once_, packs_once_;
+  mutable std::unique_ptr<StageOnePacks> packs_;
   mutable LoopMatrix frame_[2];  // half, int8
   mutable std::unique_ptr<nn::Bf16Weights> bf16_;
   mutable std::unique_ptr<LoopCopies> copies_[2];  // half, int8
@@ -157,6 +171,11 @@ class DecoderState {
   // Runs frame frames_done(); returns the frame fed back (V*3 offsets, no
   // template) when want_frame, else an undefined tensor.
   torch::Tensor step(bool want_frame = false);
+
+  // The stage-I decoder over every frame so far with the clip's InstanceNorm statistics →
+  // offsets (T, V*3): decode_codes(…, Exact) of codes(), computed from the state's activations
+  // (and the packed weights, where the engine has them).
+  torch::Tensor decode_all();
 
   torch::Tensor codes() const;    // (1, C, T*H) straight-through codes, as the quantizer's z_q
   torch::Tensor feat() const;     // (1, T*H, C) quantizer input
