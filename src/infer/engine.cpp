@@ -520,7 +520,7 @@ struct DecoderState::Impl {
       emb_h = hw->emb;
       fold_h = hw->fold;
     }
-    if (eo.mode != Mode::Cached)
+    if (eo.mode != Mode::Cached && eo.packed_products)
       if (const EngineWeights::StageOnePacks* pk = weights->stage_one_packs()) {
         emb_p = pk->emb;
         for (size_t i = 0; i < s1.size(); ++i)

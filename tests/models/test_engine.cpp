@@ -64,6 +64,28 @@ TEST_P(EngineParity, ExactModeMatchesGoldenStyleInterpolation) {
   EXPECT_LE(max_abs(out - gold), 1e-4 * max_abs(gold - template_));
 }
 
+// The packed kernel (infer/gemv.h packed_gemm) computes the same float32 products as LibTorch
+// in another order: exact mode with and without it picks the same codes, and the vertices agree
+// to float32 rounding.
+TEST_P(EngineParity, PackedProductsGiveTheExactModeOfTheModelsOwnWeights) {
+  if (!infer::packed_gemm_available()) GTEST_SKIP() << "this CPU has no AVX-512F";
+  torch::NoGradGuard ng;
+  auto weights = infer::EngineWeights::prepare(model_, /*cached=*/false);
+  const auto* packs = weights->stage_one_packs();
+  ASSERT_NE(packs, nullptr);
+  ASSERT_FALSE(packs->layers.empty());
+  ASSERT_TRUE(packs->layers[0].qkv.defined()) << "the model's stage-I matrices were not packed";
+  PredictTrace tp, tu;
+  infer::EngineOptions packed{infer::Mode::Exact, 32}, unpacked = packed;
+  packed.weights = unpacked.weights = weights;
+  unpacked.packed_products = false;
+  auto a = infer::predict(model_, audio_, template_, style_, packed, &tp);
+  auto b = infer::predict(model_, audio_, template_, style_, unpacked, &tu);
+  EXPECT_TRUE(torch::equal(tp.indices, tu.indices));
+  EXPECT_LE(max_abs(a - b), 1e-5 * max_abs(b - template_));
+  EXPECT_FALSE(torch::equal(a, b)) << "the unpacked run took the packed path too";
+}
+
 TEST_P(EngineParity, WindowCoveringTheClipEqualsExactAndSmallWindowsStayClose) {
   torch::NoGradGuard ng;
   PredictTrace te, tw;

@@ -65,6 +65,10 @@ struct EngineOptions {
   // deviation in docs/INFERENCE.md). The per-frame loop is unaffected (half_weights).
   bool bf16_products = true;
   bool int8_weights = false;
+  // Exact and window modes on CPUs with AVX-512F: the stage-I re-decode's products read the
+  // packed copies of EngineWeights::stage_one_packs() (same float32 products, ~1.4x faster
+  // than OpenBLAS here; off: the model's weights through LibTorch).
+  bool packed_products = true;
 };
 
 // Whether opts use the bfloat16 products (cached mode, asked for, and this CPU has them).
