@@ -682,11 +682,18 @@ struct DecoderState::Impl {
       v = qkv.slice(1, 2 * D, 3 * D);
     }
     const int64_t mq = q.size(0);
-    auto qh = q.reshape({mq, l.heads, hdim}).transpose(0, 1);  // (h, mq, hd)
-    auto kh = k.reshape({m, l.heads, hdim}).transpose(0, 1);
-    auto vh = v.reshape({m, l.heads, hdim}).transpose(0, 1);
-    auto att = torch::softmax(torch::matmul(qh, kh.transpose(1, 2)) * l.scale, -1);
-    auto out = torch::matmul(att, vh).transpose(0, 1).reshape({mq, D});
+    Tensor out;
+    if (l.p_qkv.defined() && hdim % kPackedPanel == 0) {  // with the packed products: no BLAS call
+      out = torch::empty({mq, D}, x.options());
+      attend_rows(q.data_ptr<float>(), q.stride(0), k.data_ptr<float>(), k.stride(0), v.data_ptr<float>(), v.stride(0),
+                  out.data_ptr<float>(), D, l.heads, mq, m, hdim, static_cast<float>(l.scale));
+    } else {
+      auto qh = q.reshape({mq, l.heads, hdim}).transpose(0, 1);  // (h, mq, hd)
+      auto kh = k.reshape({m, l.heads, hdim}).transpose(0, 1);
+      auto vh = v.reshape({m, l.heads, hdim}).transpose(0, 1);
+      auto att = torch::softmax(torch::matmul(qh, kh.transpose(1, 2)) * l.scale, -1);
+      out = torch::matmul(att, vh).transpose(0, 1).reshape({mq, D});
+    }
     flops += 4.0 * static_cast<double>(mq * m * D);
     auto xr = last_only ? x.narrow(0, m - 1, 1) : x;
     auto h = xr + plin(out, l.w_o, l.b_o, l.p_o);

@@ -494,6 +494,60 @@ void packed_gemm(const float* a, int64_t lda, const float* packed, int64_t n, in
   RowPool::instance().run(packed_panels, &job, panels, 2);
 }
 
+namespace {
+struct AttendRowsJob {
+  const float *q, *k, *v;
+  float* out;
+  int64_t q_stride, k_stride, v_stride, out_stride, m, n, hd;
+  float scale;
+};
+
+// Heads [h0, h1) of attend_rows: scores = Q·Kᵀ and out = P·V as packed products of K and Vᵀ
+// packed per head (n·hd floats each: small against the products).
+void attend_rows_heads(const void* ctx, int64_t h0, int64_t h1) {
+  const auto& j = *static_cast<const AttendRowsJob*>(ctx);
+  const int64_t np = (j.n + kPackedPanel - 1) / kPackedPanel * kPackedPanel;
+  std::vector<float> kp(static_cast<size_t>(np * j.hd)), vp(static_cast<size_t>(j.n * j.hd)),
+      s(static_cast<size_t>(j.m * np));
+  for (int64_t h = h0; h < h1; ++h) {
+    // K (n × hd) as a packed matrix of n columns (rows past n zero).
+    for (int64_t p = 0; p < np / kPackedPanel; ++p)
+      for (int64_t c = 0; c < kPackedPanel; ++c) {
+        const int64_t r = p * kPackedPanel + c;
+        const float* kr = j.k + r * j.k_stride + h * j.hd;
+        for (int64_t d = 0; d < j.hd; ++d) kp[(p * j.hd + d) * kPackedPanel + c] = r < j.n ? kr[d] : 0.0f;
+      }
+    const PackedJob scores{j.q + h * j.hd, kp.data(), nullptr, s.data(), j.q_stride, j.hd, np, j.m};
+    packed_panels(&scores, 0, np / kPackedPanel);
+    for (int64_t i = 0; i < j.m; ++i) {  // softmax over the n real columns
+      float* si = s.data() + i * np;
+      float mx = -std::numeric_limits<float>::infinity();
+      for (int64_t c = 0; c < j.n; ++c) mx = std::max(mx, si[c] *= j.scale);
+      float z = 0;
+      for (int64_t c = 0; c < j.n; ++c) z += (si[c] = std::exp(si[c] - mx));
+      for (int64_t c = 0; c < j.n; ++c) si[c] /= z;
+    }
+    // Vᵀ (hd × n) packed: panel p holds V's columns 32p… row by row.
+    for (int64_t p = 0; p < j.hd / kPackedPanel; ++p)
+      for (int64_t r = 0; r < j.n; ++r)
+        std::memcpy(&vp[(p * j.n + r) * kPackedPanel], j.v + r * j.v_stride + h * j.hd + p * kPackedPanel,
+                    kPackedPanel * sizeof(float));
+    const PackedJob mix{s.data(), vp.data(), nullptr, j.out + h * j.hd, np, j.n, j.out_stride, j.m};
+    packed_panels(&mix, 0, j.hd / kPackedPanel);
+  }
+}
+}  // namespace
+
+void attend_rows(const float* q, int64_t q_stride, const float* k, int64_t k_stride, const float* v, int64_t v_stride,
+                 float* out, int64_t out_stride, int64_t heads, int64_t m, int64_t n, int64_t hd, float scale) {
+  const AttendRowsJob job{q, k, v, out, q_stride, k_stride, v_stride, out_stride, m, n, hd, scale};
+  if (heads < 2 || m * n * hd < (int64_t(1) << 16) || codetalker::compute_threads() < 2) {
+    attend_rows_heads(&job, 0, heads);
+    return;
+  }
+  RowPool::instance().run(attend_rows_heads, &job, heads, 1);
+}
+
 void quantize_rows_int8(const float* w, int64_t rows, int64_t cols, int8_t* q, float* scale) {
   for (int64_t r = 0; r < rows; ++r) {
     const float* wr = w + r * cols;

@@ -54,6 +54,14 @@ void pack_weights(const float* w, int64_t n, int64_t k, float* packed);
 void packed_gemm(const float* a, int64_t lda, const float* packed, int64_t n, int64_t k, const float* bias, float* c,
                  int64_t ldc, int64_t m);
 
+// Softmax attention of m query rows over n key/value rows per head, float32 (the exact
+// re-decode's stage-I attention, without a BLAS call: OpenBLAS's pool, woken per product, spins
+// on the cores the packed products run on): out[i] = Σ_j softmax_j(scale · q[i]·k[j]) v[j] per
+// head. Head h's hd columns start at h·hd in the rows of q, k, v and out (row strides given);
+// hd must be a multiple of kPackedPanel. Split over heads between two threads when large enough.
+void attend_rows(const float* q, int64_t q_stride, const float* k, int64_t k_stride, const float* v, int64_t v_stride,
+                 float* out, int64_t out_stride, int64_t heads, int64_t m, int64_t n, int64_t hd, float scale);
+
 // Products of at least this many weights are split between two threads when the process
 // may use two (codetalker::compute_threads()); smaller ones run on the calling thread.
 constexpr int64_t kGemvSplitWeights = int64_t(1) << 18;

@@ -248,3 +248,35 @@ TEST(Gemv, PackedProductsMatchTorchOnEveryTilePathAndBothThreadPaths) {
     }
   }
 }
+
+// Many-row attention through the packed kernel (exact mode's stage-I attention) against torch's
+// softmax(scale·Q·Kᵀ)·V (queries: the last m of n rows), heads interleaved in wider rows, key
+// counts off and on the panel width.
+TEST(Gemv, ManyRowAttentionMatchesTorchOnBothThreadPaths) {
+  if (!infer::packed_gemm_available()) GTEST_SKIP() << "this CPU has no AVX-512F";
+  torch::manual_seed(8);
+  struct Case {
+    int64_t heads, m, n, hd;
+  };
+  for (const Case& c : {Case{8, 240, 240, 128}, Case{8, 1, 77, 128}, Case{2, 9, 32, 64}, Case{3, 5, 6, 32}, Case{3, 1, 1, 32}}) {
+    const int64_t D = c.heads * c.hd;
+    auto qkv = torch::randn({c.n, 3 * D + 7});  // q, k, v side by side, row stride 3D + 7
+    auto q = qkv.narrow(0, c.n - c.m, c.m).narrow(1, 0, D), k = qkv.narrow(1, D, D), v = qkv.narrow(1, 2 * D, D);
+    const float scale = 1.0f / std::sqrt(float(c.hd));
+    auto qh = q.reshape({c.m, c.heads, c.hd}).transpose(0, 1), kh = k.reshape({c.n, c.heads, c.hd}).transpose(0, 1),
+         vh = v.reshape({c.n, c.heads, c.hd}).transpose(0, 1);
+    auto want = torch::matmul(torch::softmax(torch::matmul(qh, kh.transpose(1, 2)) * scale, -1), vh)
+                    .transpose(0, 1)
+                    .reshape({c.m, D});
+    torch::Tensor got[2];
+    for (int threads : {1, 2}) {
+      Threads t(threads);
+      got[threads - 1] = torch::empty({c.m, D});
+      infer::attend_rows(q.data_ptr<float>(), qkv.stride(0), k.data_ptr<float>(), qkv.stride(0), v.data_ptr<float>(),
+                         qkv.stride(0), got[threads - 1].data_ptr<float>(), D, c.heads, c.m, c.n, c.hd, scale);
+      EXPECT_LE((got[threads - 1] - want).abs().max().item<float>(), 2e-5f)
+          << c.heads << "x" << c.m << "x" << c.n << "x" << c.hd << " threads " << threads;
+    }
+    EXPECT_TRUE(torch::equal(got[0], got[1]));
+  }
+}
