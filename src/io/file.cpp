@@ -106,14 +106,40 @@ MappedFile map_file(const std::string& path, bool copy_on_write) {
 
 void release_mapped_pages(const void* p, size_t n) {
   const uintptr_t a = reinterpret_cast<uintptr_t>(p), page = static_cast<uintptr_t>(sysconf(_SC_PAGESIZE));
-  const uintptr_t first = (a + page - 1) / page * page, last = (a + n) / page * page;
+  const uintptr_t first = (a + page - 1) / page * page;
+  uintptr_t last = (a + n) / page * page;
   if (last <= first) return;
   std::lock_guard<std::mutex> g(private_maps_mutex());
   auto it = private_maps().upper_bound(a);
   if (it == private_maps().begin()) return;
   --it;  // the mapping starting at or before p
   if (a + n > it->first + it->second) return;  // not wholly inside it
-  ::madvise(reinterpret_cast<void*>(first), last - first, MADV_DONTNEED);
+  // A page written since the mapping is an anonymous copy-on-write copy: MADV_DONTNEED would
+  // revert it to the file's bytes. /proc/self/pagemap says which pages are still the file's
+  // (bit 61: file page) or not there (bit 63 clear, not swapped: bit 62 clear); only runs of
+  // those go. Without pagemap nothing goes.
+  const int fd = ::open("/proc/self/pagemap", O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return;
+  constexpr uint64_t kPresent = uint64_t(1) << 63, kSwapped = uint64_t(1) << 62, kFilePage = uint64_t(1) << 61;
+  uint64_t entries[4096];
+  uintptr_t run = first;  // start of the current run of releasable pages
+  for (uintptr_t at = first; at < last;) {
+    const size_t count = std::min<uintptr_t>(4096, (last - at) / page);
+    const ssize_t got = ::pread(fd, entries, count * sizeof(uint64_t), static_cast<off_t>(at / page * sizeof(uint64_t)));
+    if (got != static_cast<ssize_t>(count * sizeof(uint64_t))) {
+      last = at;  // pagemap unreadable from here: release what was checked
+      break;
+    }
+    for (size_t i = 0; i < count; ++i, at += page) {
+      const uint64_t e = entries[i];
+      if ((e & kSwapped) || ((e & kPresent) && !(e & kFilePage))) {  // written: keep it
+        if (run < at) ::madvise(reinterpret_cast<void*>(run), at - run, MADV_DONTNEED);
+        run = at + page;
+      }
+    }
+  }
+  ::close(fd);
+  if (run < last) ::madvise(reinterpret_cast<void*>(run), last - run, MADV_DONTNEED);
 }
 
 namespace {

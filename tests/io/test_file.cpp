@@ -65,3 +65,25 @@ TEST(MappedPages, MemoryOutsideAPrivateMappingIsLeftAlone) {
   io::release_mapped_pages(cow.data.get(), cow.size + 4096);
   EXPECT_EQ(cow.data.get()[8192], 9);
 }
+
+TEST(MappedPages, WrittenPagesInsideTheRangeKeepTheirBytes) {
+  // Weights changed in place after loading (training, an edited state dict) are copy-on-write
+  // copies: a release over them gives back only the untouched pages around them.
+  const std::string path = test::temp_dir("mapped_pages_written") + "/data.bin";
+  constexpr size_t kBytes = size_t(32) << 20, kPage = 4096;
+  std::vector<uint8_t> bytes(kBytes, 5);
+  io::write_file_atomic(path, bytes.data(), bytes.size());
+  io::MappedFile m = io::map_file(path, /*copy_on_write=*/true);
+  auto* w = const_cast<uint8_t*>(m.data.get());
+  const std::vector<size_t> written = {0, 3 * kPage + 17, (size_t(5) << 20) + 1, kBytes - 1};
+  for (size_t at : written) w[at] = 11;
+  uint64_t sum = 0;
+  for (size_t i = 0; i < kBytes; i += kPage) sum += m.data.get()[i];
+  const uint64_t before = resident_bytes();
+  io::release_mapped_pages(m.data.get(), kBytes);
+  const uint64_t after = resident_bytes();
+  for (size_t at : written) EXPECT_EQ(m.data.get()[at], 11) << at;
+  EXPECT_EQ(m.data.get()[kPage], 5);  // an untouched page reads back as the file
+  EXPECT_GT(before - after, uint64_t(28) << 20) << "resident " << before << " -> " << after;
+  EXPECT_GT(sum, 0u);
+}

@@ -66,8 +66,9 @@ struct EngineOptions {
   bool bf16_products = true;
   bool int8_weights = false;
   // Exact and window modes on CPUs with AVX-512F: the stage-I re-decode's products read the
-  // packed copies of EngineWeights::stage_one_packs() (same float32 products, ~1.4x faster
-  // than OpenBLAS here; off: the model's weights through LibTorch).
+  // packed copies of EngineWeights::stage_one_packs() (same float32 products in another order;
+  // the 8 s VOCASET loop 1.8x faster than through OpenBLAS here; off: the model's weights
+  // through LibTorch).
   bool packed_products = true;
 };
 

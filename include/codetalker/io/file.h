@@ -26,8 +26,8 @@ MappedFile map_file(const std::string& path, bool copy_on_write = false);
 // mapping of map_file(copy_on_write) — for weights a process has loaded but will not read
 // (e.g. the stage-I encoder when only animating): they stop counting in its resident memory,
 // and a later read maps them again from the page cache with the file's bytes. Pages written
-// since the mapping (copy-on-write copies) would revert to the file's: only for weights
-// never written. Anything else (heap memory, other mappings) is left alone.
+// since the mapping (copy-on-write copies, e.g. weights trained in place) stay (they would
+// revert to the file's), as does everything else (heap memory, other mappings).
 void release_mapped_pages(const void* p, size_t n);
 
 // Writes a file atomically: `write` fills a temporary file next to `path`,
