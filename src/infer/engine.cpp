@@ -374,26 +374,36 @@ struct DecoderState::Impl {
   torch::Tensor sum1, sum2;  // double running sums of the final activation rows
   int64_t final_rows = 0;
 
+  void count_flops(const Tensor& x, const Tensor& w) {
+    flops += 2.0 * static_cast<double>(x.numel() / x.size(-1)) * static_cast<double>(w.size(0) * w.size(1));
+  }
+
+  // x·wᵀ (+ b), rows x (m, K), through one of infer/gemv.h's kernels:
+  // kernel(x's rows, their stride, the bias or null, y (m, n) contiguous).
+  template <class Kernel>
+  Tensor own_product(const Tensor& x, const Tensor& w, const Tensor& b, Kernel kernel) {
+    count_flops(x, w);
+    auto xc = x.stride(1) == 1 ? x : x.contiguous();
+    auto bc = b.defined() ? b.contiguous() : Tensor();
+    auto y = torch::empty({x.size(0), w.size(0)}, x.options());
+    kernel(xc.data_ptr<float>(), xc.stride(0), bc.defined() ? bc.data_ptr<float>() : nullptr, y.data_ptr<float>());
+    return y;
+  }
+
   // x·wᵀ (+ b); wh: w in half precision or int8 (cached mode on CPU), used for a single row.
   Tensor lin(const Tensor& x, const Tensor& w, const Tensor& b = {}, const LoopMatrix& wh = {}) {
-    flops += 2.0 * static_cast<double>(x.numel() / x.size(-1)) * static_cast<double>(w.size(0) * w.size(1));
     // One row through infer/gemv.h: the half/int8 copy when there is one, else (cached mode on
     // the CPU) the float32 weights themselves.
-    if (x.size(0) == 1 && (wh.defined() || (own_kernels && w.is_contiguous()))) {
-      auto xc = x.contiguous();
-      auto bc = b.defined() ? b.contiguous() : Tensor();
-      auto y = torch::empty({1, w.size(0)}, x.options());
-      const float* bias = bc.defined() ? bc.data_ptr<float>() : nullptr;
-      if (wh.scale.defined())
-        int8_gemv(wh.data.data_ptr<int8_t>(), wh.scale.data_ptr<float>(), xc.data_ptr<float>(), bias,
-                  y.data_ptr<float>(), w.size(0), w.size(1));
-      else if (wh.defined())
-        half_gemv(reinterpret_cast<const uint16_t*>(wh.data.data_ptr<at::Half>()), xc.data_ptr<float>(), bias,
-                  y.data_ptr<float>(), w.size(0), w.size(1));
-      else
-        float_gemv(w.data_ptr<float>(), xc.data_ptr<float>(), bias, y.data_ptr<float>(), w.size(0), w.size(1));
-      return y;
-    }
+    if (x.size(0) == 1 && (wh.defined() || (own_kernels && w.is_contiguous())))
+      return own_product(x, w, b, [&](const float* xr, int64_t, const float* bias, float* y) {
+        if (wh.scale.defined())
+          int8_gemv(wh.data.data_ptr<int8_t>(), wh.scale.data_ptr<float>(), xr, bias, y, w.size(0), w.size(1));
+        else if (wh.defined())
+          half_gemv(reinterpret_cast<const uint16_t*>(wh.data.data_ptr<at::Half>()), xr, bias, y, w.size(0), w.size(1));
+        else
+          float_gemv(w.data_ptr<float>(), xr, bias, y, w.size(0), w.size(1));
+      });
+    count_flops(x, w);
     if (x.size(0) == 1) {  // one row: a matrix-vector product (BLAS gemv streams w ~2.5x faster than gemm)
       auto v = x.reshape({-1});
       return (b.defined() ? torch::addmv(b, w, v) : torch::mv(w, v)).unsqueeze(0);
@@ -406,13 +416,10 @@ struct DecoderState::Impl {
   // the originals are never read again once packed (their pages stay given back).
   Tensor plin(const Tensor& x, const Tensor& w, const Tensor& b, const Tensor& packed, int64_t col0 = 0) {
     if (!packed.defined()) return lin(x, w, b);
-    flops += 2.0 * static_cast<double>(x.size(0)) * static_cast<double>(w.size(0) * w.size(1));
-    auto xc = x.stride(1) == 1 ? x : x.contiguous();
-    auto bc = b.defined() ? b.contiguous() : Tensor();
-    auto y = torch::empty({x.size(0), w.size(0)}, x.options());
-    packed_gemm(xc.data_ptr<float>(), xc.stride(0), packed.data_ptr<float>() + col0 * w.size(1), w.size(0), w.size(1),
-                bc.defined() ? bc.data_ptr<float>() : nullptr, y.data_ptr<float>(), w.size(0), x.size(0));
-    return y;
+    return own_product(x, w, b, [&](const float* xr, int64_t lda, const float* bias, float* y) {
+      packed_gemm(xr, lda, packed.data_ptr<float>() + col0 * w.size(1), w.size(0), w.size(1), bias, y, w.size(0),
+                  x.size(0));
+    });
   }
 
   void init(CodeTalker m, const Style& s, const EngineOptions& eo) {

@@ -103,6 +103,13 @@ std::set<std::string> temporaries(const std::vector<std::string>& dirs) {
   return out;
 }
 
+// Whether `dirs` hold a temporary that is not in `old` (a save begun since).
+bool new_temporary(const std::vector<std::string>& dirs, const std::set<std::string>& old) {
+  for (const auto& t : temporaries(dirs))
+    if (!old.count(t)) return true;
+  return false;
+}
+
 // SIGKILLs `pid` the moment a new temporary file appears in one of `dirs` (a save has begun;
 // the process was started with a commit delay, so the kill lands before the rename), or
 // after `timeout_s`. Returns whether a save start triggered it. Polls the folders rather
@@ -112,7 +119,7 @@ bool kill_when_a_save_starts(pid_t pid, const std::vector<std::string>& dirs, co
   const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
   bool started = false;
   while (!started && std::chrono::steady_clock::now() < end) {
-    for (const auto& t : temporaries(dirs)) started = started || !old.count(t);
+    started = new_temporary(dirs, old);
     if (!started) std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
   ::kill(pid, SIGKILL);
@@ -159,8 +166,7 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
         ++kills;
         expect_complete(run + "/model", kills);
         // A temporary this launch made and left: the kill landed inside one of its saves.
-        bool inside = false;
-        for (const auto& t : temporaries(dirs)) inside = inside || !leftovers.count(t);
+        const bool inside = new_temporary(dirs, leftovers);
         in_save += inside ? 1 : 0;
         aimed_inside += aim && inside ? 1 : 0;
         continue;
