@@ -155,8 +155,8 @@ if(CODETALKER_WITH_TORCH)
   codetalker_reuse_pch(codetalker_cli)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c
-  include(cmake/install.cmake)         # cmake --install: library, headers, package files, CLI, bundled model
-  add_subdirectory(python)  # the Python module: build/python/codetalker*.so
+  include(cmake/install.cmake)         # cmake --install: library, headers, package files, CLI, bundled model; cpack -G DEB
+  add_subdirectory(python)  # the Python package: build/python/codetalker/ (pip: pyproject.toml)
 endif()
 
 if(CODETALKER_BUILD_TESTS)

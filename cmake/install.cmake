@@ -32,3 +32,26 @@ install(FILES ${PROJECT_SOURCE_DIR}/models/synth_stage1.pth.tar ${PROJECT_SOURCE
               ${PROJECT_SOURCE_DIR}/models/synth_face.ply ${PROJECT_SOURCE_DIR}/models/README.md
   DESTINATION ${CODETALKER_SHARE}/models)
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/config DESTINATION ${CODETALKER_SHARE})
+
+# ---- The Debian package: `cpack -G DEB --config build/CPackConfig.cmake -B DIR` writes
+# DIR/codetalker_<version>_amd64.deb with everything above under /usr but the Python module
+# (component "python"; pip installs it, with the model as package data: pyproject.toml).
+# Depends: dpkg-shlibdeps' runtime libraries (LibTorch, FFmpeg, …), plus what is loaded
+# without being linked: the Mesa EGL driver and the GL driver (rendering), the font cairo's
+# labels use.
+set(CPACK_PACKAGE_NAME codetalker)
+set(CPACK_PACKAGE_VENDOR "codetalker")
+set(CPACK_PACKAGE_CONTACT "codetalker maintainers <codetalker@localhost>")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "speech-driven 3D facial animation (CodeTalker, CVPR 2023)")
+set(CPACK_PACKAGE_DESCRIPTION "The codetalker CLI, libcodetalker (C and C++ API) with its headers, CMake package and pkg-config file, and the bundled demonstration model and configs in /usr/share/codetalker.")
+set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
+set(CPACK_COMPONENTS_ALL Unspecified)  # every install() above; not "python"
+set(CPACK_DEB_COMPONENT_INSTALL ON)
+set(CPACK_COMPONENTS_GROUPING ALL_COMPONENTS_IN_ONE)
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)  # codetalker_<version>_<arch>.deb
+set(CPACK_DEBIAN_PACKAGE_SECTION science)
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS ON)  # shlibs file and the ldconfig trigger for libcodetalker.so.N
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "libegl-mesa0, libgl1-mesa-dri, fonts-dejavu-core")
+set(CPACK_STRIP_FILES ON)
+include(CPack)

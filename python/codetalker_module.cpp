@@ -7,7 +7,12 @@
 #include <pybind11/stl.h>
 #include <pybind11/stl/filesystem.h>
 
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <mutex>
@@ -17,6 +22,7 @@
 #include <vector>
 
 #include "codetalker/codetalker.h"
+#include "codetalker/export/gltf.h"
 
 namespace py = pybind11;
 using namespace codetalker;
@@ -26,11 +32,12 @@ namespace {
 using FloatIn = py::array_t<float, py::array::c_style | py::array::forcecast>;
 using Path = std::filesystem::path;
 
-// 1-D speech samples (float32, or anything numpy converts to it); ValueError otherwise.
+// 1-D speech samples (float32, or anything numpy converts to it); otherwise codetalker::Error,
+// raised as codetalker.BadValueError (a ValueError) like the library's own bad values.
 FloatIn speech_arg(const FloatIn& a, const char* what) {
   if (a.ndim() != 1)
-    throw py::value_error(std::string(what) + " must be a 1-D array of 16 kHz mono samples, got " +
-                          std::to_string(a.ndim()) + " dimensions");
+    throw Error(std::string(what) + " must be a 1-D array of 16 kHz mono samples, got " + std::to_string(a.ndim()) +
+                " dimensions");
   return a;
 }
 
@@ -40,7 +47,7 @@ FloatIn template_arg(const FloatIn& a) {
   if (!ok) {
     std::string shape;
     for (py::ssize_t i = 0; i < a.ndim(); ++i) shape += (i ? ", " : "") + std::to_string(a.shape(i));
-    throw py::value_error("template must have shape (V, 3) or (V*3,), got (" + shape + (a.ndim() == 1 ? ",)" : ")"));
+    throw Error("template must have shape (V, 3) or (V*3,), got (" + shape + (a.ndim() == 1 ? ",)" : ")"));
   }
   return a;
 }
@@ -63,20 +70,126 @@ StyleChoice style_of(const std::string& condition, const std::optional<std::stri
   return {condition, condition2.value_or(""), weight};
 }
 
-// Runs `call` with the GIL released, giving it a ProgressFn that calls the Python
-// `progress(done, total)` under the GIL: a False return cancels (Cancelled), an exception
-// raised by the callback cancels the work and is re-raised as itself.
+// ---- Errors: codetalker.Error (a RuntimeError) and subclasses that are also the built-in
+// exception Python code expects, chosen from the library's exception and message (the text
+// stays the library's, as the CLI prints it after "codetalker: error: ").
+struct ErrorTypes {
+  PyObject* error;         // codetalker.Error(RuntimeError): anything the library raises
+  PyObject* file_error;    // FileError(Error, OSError): a file that exists but cannot be read
+  PyObject* missing_file;  // MissingFileError(FileError, FileNotFoundError)
+  PyObject* format_error;  // FormatError(Error, ValueError): a file's content is malformed
+  PyObject* bad_value;     // BadValueError(Error, ValueError): a bad argument or setting
+  PyObject* cancelled;     // Cancelled(Error): a progress callback returned False
+};
+ErrorTypes g_errors{};
+
+PyObject* new_error_type(py::module_& m, const char* name, const char* doc, std::vector<PyObject*> bases) {
+  py::tuple base_tuple(bases.size());
+  for (size_t i = 0; i < bases.size(); ++i) base_tuple[i] = py::reinterpret_borrow<py::object>(bases[i]);
+  // str(e) is the message alone, also for the OSError subclasses whose filename is set
+  // (OSError's own __str__ would print "[Errno 2] ...: 'path'" instead).
+  py::dict body;
+  body["__str__"] = py::module_::import("builtins").attr("BaseException").attr("__str__");
+  body["__module__"] = "codetalker";
+  PyObject* type = PyErr_NewExceptionWithDoc((std::string("codetalker.") + name).c_str(), doc, base_tuple.ptr(),
+                                             body.ptr());
+  if (!type) throw py::error_already_set();
+  m.add_object(name, py::handle(type));  // the module keeps a reference for its lifetime
+  return type;
+}
+
+// The errno whose strerror() text ends `what` ("cannot open: Permission denied" → EACCES), or 0.
+int errno_named_in(const std::string& what) {
+  for (int e = 1; e < 134; ++e) {
+    const std::string text = std::strerror(e);
+    if (what.size() > text.size() + 2 && what.compare(what.size() - text.size() - 2, std::string::npos, ": " + text) == 0)
+      return e;
+  }
+  return 0;
+}
+
+bool starts_with(const std::string& s, const char* prefix) { return s.rfind(prefix, 0) == 0; }
+
+// Raises the FormatError `e` as the Python exception its cause calls for.
+void raise_format_error(const FormatError& e) {
+  const std::string& path = e.path();
+  const std::string message = e.what();
+  const std::string what = path.empty() ? message : message.substr(std::min(message.size(), path.size() + 2));
+  PyObject* type = g_errors.format_error;
+  int err = 0;
+  if (!path.empty() && ::access(path.c_str(), F_OK) != 0) {
+    type = g_errors.missing_file, err = ENOENT;
+  } else if (what.find(" not found") != std::string::npos) {  // a file a config names (models/load.cpp)
+    type = g_errors.missing_file, err = ENOENT;
+  } else if (starts_with(what, "cannot open: ") || starts_with(what, "cannot memory-map: ") ||
+             starts_with(what, "read failed")) {
+    type = g_errors.file_error, err = errno_named_in(what);
+  } else if (starts_with(what, "not a regular file")) {  // as open() of a folder: IsADirectoryError's errno
+    type = g_errors.file_error, err = std::filesystem::is_directory(path) ? EISDIR : 0;
+  }
+  py::object exc = py::reinterpret_borrow<py::object>(type)(message);
+  if (type != g_errors.format_error) {
+    if (err) {
+      exc.attr("errno") = err;
+      exc.attr("strerror") = std::strerror(err);
+    }
+    if (!path.empty()) exc.attr("filename") = path;
+  }
+  PyErr_SetObject(type, exc.ptr());
+}
+
+void translate_errors(std::exception_ptr p) {
+  try {
+    if (p) std::rethrow_exception(p);
+  } catch (const Cancelled& e) {
+    PyErr_SetString(g_errors.cancelled, e.what());
+  } catch (const FormatError& e) {
+    raise_format_error(e);
+  } catch (const Error& e) {
+    // Plain library errors are about values: unknown condition or mode, weight outside
+    // [0, 1], audio too short, wrong template size, push after finish (as io's ValueError
+    // for an operation on a closed file).
+    PyErr_SetString(g_errors.bad_value, e.what());
+  }
+}
+
+// ---- Ctrl-C between frames. Python runs its SIGINT handler (KeyboardInterrupt) only in the
+// main thread between bytecodes, never while animate() computes with the GIL released, so
+// the frame callback looks for a pending signal itself: on the main thread, at most every
+// 50 ms (taking the GIL back from busy Python threads costs up to their switch interval).
+unsigned long g_main_thread = 0;
+
+struct InterruptCheck {
+  static constexpr auto kEvery = std::chrono::milliseconds(50);
+  bool on_main = PyThread_get_thread_ident() == g_main_thread;  // constructed holding the GIL
+  std::chrono::steady_clock::time_point next{};                 // the first frame checks
+
+  bool due() {
+    if (!on_main) return false;
+    const auto now = std::chrono::steady_clock::now();
+    if (now < next) return false;
+    next = now + kEvery;
+    return true;
+  }
+};
+
+// Runs `call` with the GIL released, giving it a ProgressFn that, under the GIL, raises a
+// pending KeyboardInterrupt (InterruptCheck) and calls the Python `progress(done, total)`: a
+// False return cancels (Cancelled), an exception raised by the callback or the interrupt
+// cancels the work and is re-raised as itself.
 template <typename F>
 auto with_progress(const py::object& progress, F&& call) {
-  if (progress.is_none()) {
-    py::gil_scoped_release nogil;
-    return call(ProgressFn{});
-  }
-  if (!PyCallable_Check(progress.ptr())) throw py::type_error("progress must be a callable (done, total) or None");
+  const bool user = !progress.is_none();
+  if (user && !PyCallable_Check(progress.ptr())) throw py::type_error("progress must be a callable (done, total) or None");
+  InterruptCheck interrupt;
   std::optional<py::error_already_set> raised;
   ProgressFn fn = [&](int64_t done, int64_t total) {
+    const bool check_signals = interrupt.due();
+    if (!user && !check_signals) return true;
     py::gil_scoped_acquire gil;
     try {
+      if (check_signals && PyErr_CheckSignals() != 0) throw py::error_already_set();
+      if (!user) return true;
       py::object r = progress(done, total);
       if (r.is_none()) return true;
       const int truth = PyObject_IsTrue(r.ptr());
@@ -112,32 +225,94 @@ auto locked(PyStream& s, F&& f) {
   return f(s.stream);
 }
 
-const char* kModuleDoc = R"doc(Speech-driven 3D facial animation (CodeTalker, CVPR 2023).
+using IntIn = py::array_t<int32_t, py::array::c_style | py::array::forcecast>;
 
-numpy in and out; the GIL is released while models load and frames are computed:
+// export_glb / glb_bytes arguments as the exporter's input; the arrays stay owned by the caller.
+struct GlbArgs {
+  FloatIn frames, vertices;
+  IntIn faces;
+  exporter::GlbInput in;
+};
 
-    m = codetalker.Animator(config="config/synth/stage2.yaml", checkpoint="models/synth_stage2.pth.tar",
-                            vqvae="models/synth_stage1.pth.tar", wav2vec2="config/synth/wav2vec2")
-    vertices, faces = codetalker.load_face("models/synth_face.ply")
-    speech = codetalker.load_audio("clip.wav")        # float32, 16 kHz mono
-    v = m.animate(speech, vertices, m.conditions[0])   # float32 (T, V*3) at m.fps
-    s = m.stream(vertices, m.conditions[0])
-    frames = s.push(chunk)                             # float32 (k, V*3), k >= 0
-    rest = s.finish()
+GlbArgs glb_args(const FloatIn& frames, const FloatIn& vertices, const IntIn& faces, double fps, int64_t basis,
+                 double tolerance, const std::string& interpolation) {
+  if (frames.ndim() != 2)
+    throw Error("frames must be a 2-D array (T, V*3), got " + std::to_string(frames.ndim()) + " dimensions");
+  if (!((faces.ndim() == 2 && faces.shape(1) == 3) || (faces.ndim() == 1 && faces.shape(0) % 3 == 0)))
+    throw Error("faces must have shape (F, 3) or (F*3,)");
+  GlbArgs a{frames, template_arg(vertices), faces, {}};
+  a.in.base.assign(a.vertices.data(), a.vertices.data() + a.vertices.size());
+  a.in.faces.assign(a.faces.data(), a.faces.data() + a.faces.size());
+  a.in.frames = a.frames.data();
+  a.in.num_frames = a.frames.shape(0);
+  a.in.frame_floats = a.frames.shape(1);
+  a.in.fps = fps;
+  a.in.basis = basis;
+  a.in.tolerance = tolerance;
+  a.in.interpolation = exporter::parse_interpolation(interpolation);
+  a.in.frames_name = "frames";
+  a.in.mesh_name = "vertices/faces";
+  return a;
+}
 
-Errors are codetalker.Error (a RuntimeError) with the library's message; a cancelled
-animate raises codetalker.Cancelled; bad argument shapes raise ValueError.)doc";
+// The exporter names the arrays in its FormatErrors as files ("frames: ..."): here they are
+// values (BadValueError); errors about the output or audio file stay file errors.
+template <typename F>
+auto arrays_are_values(const exporter::GlbInput& in, F&& f) {
+  try {
+    return f();
+  } catch (const FormatError& e) {
+    if (e.path() == in.frames_name || e.path() == in.mesh_name) throw Error(e.what());
+    throw;
+  }
+}
+
+py::dict glb_stats(const exporter::GlbStats& s) {
+  py::dict d;
+  d["frames"] = s.frames;
+  d["vertices"] = s.vertices;
+  d["triangles"] = s.triangles;
+  d["targets"] = s.targets;
+  d["one_per_frame"] = s.one_per_frame;
+  d["face_size"] = s.face_size;
+  d["max_error"] = s.max_error;
+  d["bytes"] = s.bytes;
+  return d;
+}
+
+const char* kGlbArgsDoc = R"doc(frames         float32 (T, V*3): the animation, template included (animate()'s output)
+vertices       the rest face, (V, 3) or (V*3,); faces: int32 triangles (F, 3)
+fps            frames per second of the clip (Animator.fps)
+basis          -1: the fewest PCA morph targets within tolerance x the face size; 0: one
+               target per frame (exact); K > 0: K PCA targets
+interpolation  "linear" or "step")doc";
 
 }  // namespace
 
-PYBIND11_MODULE(codetalker, m) {
-  m.doc() = kModuleDoc;
+// codetalker._codetalker, the compiled part of the package codetalker (python/codetalker/__init__.py
+// re-exports it and documents the whole).
+PYBIND11_MODULE(_codetalker, m) {
+  m.doc() = "The compiled part of the codetalker package: import codetalker.";
   m.attr("__version__") = version();
+  g_main_thread = py::module_::import("threading").attr("main_thread")().attr("ident").cast<unsigned long>();
 
-  auto error = py::register_exception<Error>(m, "Error", PyExc_RuntimeError);
-  error.doc() = "An error of the codetalker library; the message names the file or value at fault.";
-  auto cancelled = py::register_exception<Cancelled>(m, "Cancelled", error.ptr());
-  cancelled.doc() = "Raised by Animator.animate when its progress callback returned False.";
+  ErrorTypes& e = g_errors;
+  e.error = new_error_type(m, "Error", "An error of the codetalker library; the message names the file or value at fault.",
+                           {PyExc_RuntimeError});
+  e.file_error = new_error_type(m, "FileError",
+                                "A file that cannot be read (also an OSError: errno, strerror and filename are set).",
+                                {e.error, PyExc_OSError});
+  e.missing_file = new_error_type(m, "MissingFileError", "A file that does not exist (also a FileNotFoundError).",
+                                  {e.file_error, PyExc_FileNotFoundError});
+  e.format_error = new_error_type(m, "FormatError", "A file whose content is malformed (also a ValueError).",
+                                  {e.error, PyExc_ValueError});
+  e.bad_value = new_error_type(m, "BadValueError",
+                               "A bad argument or setting: shape, condition, weight, mode, audio too short "
+                               "(also a ValueError).",
+                               {e.error, PyExc_ValueError});
+  e.cancelled = new_error_type(m, "Cancelled", "Raised by Animator.animate when its progress callback returned False.",
+                               {e.error});
+  py::register_exception_translator(translate_errors);
 
   py::class_<PyStream>(m, "Stream", R"doc(One live speech stream (made by Animator.stream).
 
@@ -194,7 +369,7 @@ stream() on one Animator at once (the GIL is released while frames are computed)
              o.overrides = overrides;
              o.mode = parse_engine_mode(mode);
              o.window = window;
-             if (threads && *threads < 1) throw py::value_error("threads must be None or positive");
+             if (threads && *threads < 1) throw Error("threads must be None or positive");
              o.threads = threads.value_or(0);
              o.temperature = temperature;
              o.top_p = top_p;
@@ -281,6 +456,16 @@ BIWI), lookahead_s (future audio each call sees; negative: 0.1 s VOCASET, 0.08 s
 context_s (past audio each call sees), mode ("cached" or "window"). Streamed frames are
 close to, not equal to, animate()'s (codetalker/infer/stream.h says what differs).
 Regression decoder only (a `decoder ce` model raises codetalker.Error). Thread-safe.)doc")
+      .def(
+          "with_mode",
+          [](const Animator& a, const std::string& mode, int64_t window) {
+            const EngineMode engine = parse_engine_mode(mode);
+            py::gil_scoped_release nogil;
+            return a.with_mode(engine, window);
+          },
+          py::arg("mode"), py::arg("window") = 0,
+          R"doc(The same loaded model in another engine mode ("exact", "window", "cached" or
+"reference"; window 0 keeps this one's): shares the weights, loads nothing. Thread-safe.)doc")
       .def("__repr__", [](const Animator& a) {
         return "<codetalker.Animator " + a.dataset() + ", " + std::to_string(a.vertex_dim() / 3) + " vertices, " +
                std::to_string(a.conditions().size()) + " conditions, mode " + engine_mode_name(a.mode()) + ">";
@@ -324,4 +509,43 @@ by their mean. codetalker.Error names the file and what was tried.)doc");
       R"doc(Reads a neutral face: (vertices, faces) with vertices float32 (V, 3) and faces int32
 (F, 3) triangles for a .ply/.obj mesh, None for a .npy array ((V, 3) or (V*3,)) or a
 templates .pkl (which needs `subject`; the error lists the subjects it has).)doc");
+
+  m.def(
+      "glb_bytes",
+      [](const FloatIn& frames, const FloatIn& vertices, const IntIn& faces, double fps, int64_t basis,
+         double tolerance, const std::string& interpolation) {
+        GlbArgs a = glb_args(frames, vertices, faces, fps, basis, tolerance, interpolation);
+        std::string bytes;
+        {
+          py::gil_scoped_release nogil;
+          bytes = arrays_are_values(a.in, [&] { return exporter::glb_bytes(a.in); });
+        }
+        return py::bytes(bytes);
+      },
+      py::arg("frames"), py::arg("vertices"), py::arg("faces"), py::arg("fps"), py::kw_only(), py::arg("basis") = -1,
+      py::arg("tolerance") = 1e-4, py::arg("interpolation") = "linear",
+      (std::string("The animation as a glTF 2.0 binary (.glb) in memory: bytes (docs/EXPORT.md).\n\n") + kGlbArgsDoc)
+          .c_str());
+
+  m.def(
+      "export_glb",
+      [](const Path& path, const FloatIn& frames, const FloatIn& vertices, const IntIn& faces, double fps,
+         const std::optional<Path>& audio, int64_t basis, double tolerance, const std::string& interpolation) {
+        GlbArgs a = glb_args(frames, vertices, faces, fps, basis, tolerance, interpolation);
+        exporter::GlbStats stats;
+        {
+          py::gil_scoped_release nogil;
+          stats = arrays_are_values(a.in, [&] { return exporter::write_glb(a.in, path.string(), audio ? audio->string() : ""); });
+        }
+        return glb_stats(stats);
+      },
+      py::arg("path"), py::arg("frames"), py::arg("vertices"), py::arg("faces"), py::arg("fps"), py::kw_only(),
+      py::arg("audio") = py::none(), py::arg("basis") = -1, py::arg("tolerance") = 1e-4,
+      py::arg("interpolation") = "linear",
+      (std::string("Writes the animation as a glTF 2.0 binary (.glb), atomically; what `codetalker export`\n"
+                   "writes. audio: a speech file copied beside it (ANIM.glb + x.wav -> ANIM.wav) and named\n"
+                   "in its extras. Returns the statistics: dict of frames, vertices, triangles, targets,\n"
+                   "one_per_frame, face_size, max_error (model units), bytes.\n\n") +
+       kGlbArgsDoc)
+          .c_str());
 }

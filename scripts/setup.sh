@@ -26,7 +26,8 @@ PACKAGES=(
   libcpp-httplib-dev libsqlite3-dev     # study serve: HTTP server + SQLite (WAL) study database
   chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core);
                                         # gltf_validator test: the Khronos glTF validator under Node
-  pybind11-dev python3-dev              # the Python module (build/python/codetalker*.so) for Debian's python3
+  pybind11-dev python3-dev              # the Python package (build/python/codetalker/) for Debian's python3
+  python3-pip python3-venv python3-mypy # pip install/wheel of it (pyproject.toml), a venv, its stubs checked (tests/packaging)
 )
 
 missing=()

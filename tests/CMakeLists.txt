@@ -127,7 +127,7 @@ endif()
 # The Python module (python/): tests/python/test_module.py, one CTest entry per unittest
 # class, run by the interpreter the module is built for (Debian's /usr/bin/python3).
 if(TARGET codetalker_python)
-  foreach(cls Golden Streaming Threads Errors Files Bundled TemplatePickle)
+  foreach(cls Golden Streaming Threads Errors Interrupt Export Files Bundled TemplatePickle)
     add_test(NAME python.${cls}
              COMMAND ${PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_module.py -v ${cls})
     set_tests_properties(python.${cls} PROPERTIES TIMEOUT 600
@@ -135,6 +135,8 @@ if(TARGET codetalker_python)
       SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
   endforeach()
 endif()
+
+add_subdirectory(packaging)  # the wheel and the .deb (tests/packaging/)
 
 option(CODETALKER_FUZZ "Build libFuzzer targets" OFF)
 # The fuzz targets' entry points replay their seed corpus and every past finding

@@ -3,7 +3,8 @@
 # the C example built with find_package(codetalker) and with pkg-config, run on the bundled
 # model (byte-equal to the installed CLI's predict), and the installed CLI's demo run from a
 # copy of the installed tree outside the checkout (so it cannot fall back to the sources), and
-# the installed Python module (lib/python3/dist-packages) giving predict's frames.
+# the installed Python package (lib/python3/dist-packages/codetalker) giving predict's frames with
+# the model it finds in share/codetalker (Animator.bundled()).
 #   test_install.sh BUILD_DIR SOURCE_DIR CMAKE C_COMPILER
 set -eu
 build=$1 src=$2 cmake=$3 cc=$4
@@ -75,19 +76,22 @@ cmp "$work/ct_animate_c.npy" "$work/predict.npy" || fail "find_package example !
 cmp "$work/ct_animate_pc.npy" "$work/predict.npy" || fail "pkg-config example != codetalker predict"
 echo "examples = codetalker predict: $(wc -c <"$work/predict.npy") bytes"
 
-# The installed Python module (prefix/lib/python3/dist-packages) animates the same frames.
+# The installed Python package (prefix/lib/python3/dist-packages/codetalker) animates the same
+# frames, with the bundled model it finds in prefix/share/codetalker.
 py=$prefix/lib/python3/dist-packages
-ls "$py"/codetalker*.so >/dev/null 2>&1 || fail "Python module not installed under $py"
+ls "$py"/codetalker/_codetalker*.so "$py"/codetalker/__init__.py "$py"/codetalker/__init__.pyi "$py"/codetalker/py.typed \
+  >/dev/null 2>&1 || fail "Python package not installed under $py"
 (cd "$outside/run" && PYTHONPATH="$py" /usr/bin/python3 -c "
-import sys, numpy as np, codetalker
+import os, sys, numpy as np, codetalker
 s = sys.argv[1]
-m = codetalker.Animator(config=s + '/config/synth/stage2.yaml', checkpoint=s + '/models/synth_stage2.pth.tar',
-                        vqvae=s + '/models/synth_stage1.pth.tar', wav2vec2=s + '/config/synth/wav2vec2')
+assert os.path.samefile(codetalker.bundled_files().checkpoint, s + '/models/synth_stage2.pth.tar'), codetalker.bundled_files()
+m = codetalker.Animator.bundled()
 v, _ = codetalker.load_face(s + '/models/synth_face.ply')
 a = m.animate(codetalker.load_audio(sys.argv[2]), v, 'SynthFace_01')
 assert codetalker.__file__.startswith(sys.argv[4]), codetalker.__file__
 assert np.array_equal(a, np.load(sys.argv[3])), 'python != predict'
-print('python module (installed) = codetalker predict:', a.shape)
-" "$share" "$wav" "$work/predict.npy" "$py") >"$work/python.log" 2>&1 || { cat "$work/python.log" >&2; fail "installed Python module"; }
+print('python package (installed) = codetalker predict:', a.shape)
+" "$share" "$wav" "$work/predict.npy" "$py") >"$work/python.log" 2>&1 || { cat "$work/python.log" >&2; fail "installed Python package"; }
+cat "$work/python.log" >&2; fail "installed Python module"; }
 cat "$work/python.log"
 echo "PASSED"

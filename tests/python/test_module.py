@@ -9,10 +9,14 @@ Missing ../shared material skips a test, or fails it when CODETALKER_REQUIRE_GOL
 (the rule of tests/support/test_support.h).
 """
 
+import _thread
+import errno
 import functools
 import json
+import operator
 import os
 import pathlib
+import subprocess
 import sys
 import tempfile
 import threading
@@ -295,6 +299,9 @@ class Errors(unittest.TestCase):
         c, m = case(0), model(0)
         self.assertTrue(issubclass(codetalker.Error, RuntimeError))
         self.assertTrue(issubclass(codetalker.Cancelled, codetalker.Error))
+        for cls, builtin in ((codetalker.FileError, OSError), (codetalker.MissingFileError, FileNotFoundError),
+                             (codetalker.FormatError, ValueError), (codetalker.BadValueError, ValueError)):
+            self.assertTrue(issubclass(cls, codetalker.Error) and issubclass(cls, builtin), cls)
         # Bad files: the message names the file.
         bad = dict(c.options, checkpoint=str(SHARED / "golden/ckpt-tiny-100/no-such.pth.tar"))
         self.assertIn("no-such.pth.tar", message(lambda: codetalker.Animator(**bad)))
@@ -321,6 +328,64 @@ class Errors(unittest.TestCase):
         self.assertIn("100 vertices", message(lambda: m.stream(c.template[:-3], c.condition)))
         # Unknown engine mode.
         self.assertIn("unknown engine mode 'fast'", message(lambda: codetalker.Animator(**c.options, mode="fast")))
+
+    def test_errors_are_the_builtin_exceptions_python_code_catches(self):
+        c, m = case(0), model(0)
+        missing = "/nonexistent/no-such.pth.tar"
+        with self.assertRaises(FileNotFoundError) as e:
+            codetalker.Animator(**dict(c.options, checkpoint=missing))
+        self.assertIsInstance(e.exception, codetalker.MissingFileError)
+        self.assertEqual((e.exception.errno, e.exception.filename), (errno.ENOENT, missing))
+        self.assertTrue(str(e.exception).startswith(missing + ": "), str(e.exception))  # the message, not OSError's
+        with self.assertRaises(FileNotFoundError):
+            codetalker.load_audio("/nonexistent/no-such.wav")
+        with self.assertRaises(FileNotFoundError):
+            codetalker.Animator(**dict(c.options, wav2vec2="/nonexistent/wav2vec2"))
+        with self.assertRaisesRegex(FileNotFoundError, "stage-I checkpoint not found"):  # a file the config names
+            codetalker.Animator(**dict(c.options, vqvae=None), overrides=["vqvae_pretrained_path", "/nonexistent/s1.tar"])
+        with tempfile.TemporaryDirectory() as d:
+            folder = pathlib.Path(d) / "a-folder.npy"  # exists, cannot be read as a file
+            folder.mkdir()
+            with self.assertRaises(OSError) as e:
+                codetalker.load_face(folder)
+            self.assertIsInstance(e.exception, codetalker.FileError)
+            self.assertNotIsInstance(e.exception, FileNotFoundError)
+            self.assertEqual(e.exception.errno, errno.EISDIR)
+            self.assertIn("a-folder.npy", str(e.exception))
+            if os.geteuid() != 0:  # root reads any file
+                locked = pathlib.Path(d) / "locked.npy"
+                np.save(locked, c.template)
+                locked.chmod(0)
+                with self.assertRaises(OSError) as e:
+                    codetalker.load_face(locked)
+                self.assertEqual(e.exception.errno, errno.EACCES)
+            junk = pathlib.Path(d) / "junk.wav"
+            junk.write_bytes(b"not audio at all")
+            with self.assertRaises(ValueError) as e:
+                codetalker.load_audio(junk)
+            self.assertIsInstance(e.exception, codetalker.FormatError)
+        for bad in (lambda: m.animate(c.speech, c.template, "nobody"),
+                    lambda: m.animate(c.speech, c.template, c.condition, c.condition, 1.5),
+                    lambda: m.animate(c.speech[:10], c.template, c.condition),
+                    lambda: m.animate(c.speech, c.template[:-3], c.condition),
+                    lambda: m.animate(c.speech.reshape(2, -1), c.template, c.condition),
+                    lambda: codetalker.Animator(**c.options, mode="fast")):
+            with self.assertRaises(ValueError) as e:
+                bad()
+            self.assertIsInstance(e.exception, codetalker.BadValueError)
+
+    def test_messages_are_the_clis(self):
+        cli = pathlib.Path(codetalker.__file__).parents[2] / "codetalker"  # build/codetalker beside build/python
+        if not cli.exists():
+            self.skipTest(f"no CLI at {cli}")
+        c = case(0)
+        o = dict(c.options, checkpoint="/nonexistent/no-such.pth.tar")
+        run = subprocess.run([str(cli), "-q", "predict", "--config", o["config"], "--checkpoint", o["checkpoint"],
+                              "--vqvae", o["vqvae"], "--wav2vec2", o["wav2vec2"], "--wav", str(c.wav),
+                              "--template", str(c.dir / "input/template.npy"), "--condition", c.condition,
+                              "--out", os.devnull], capture_output=True, text=True)
+        self.assertEqual(run.returncode, 1)
+        self.assertEqual(run.stderr.strip(), "codetalker: error: " + message(lambda: codetalker.Animator(**o)))
 
     def test_bad_argument_shapes_and_types_raise_value_and_type_errors(self):
         c, m = case(0), model(0)
@@ -361,6 +426,72 @@ class Errors(unittest.TestCase):
             m.animate(c.speech, c.template, c.condition, progress=fail)
         # The model is unharmed.
         self.assertEqual(m.animate(c.speech, c.template, c.condition).shape, c.gold.shape)
+
+
+class Interrupt(unittest.TestCase):
+    def test_ctrl_c_stops_animate_between_frames(self):
+        # interrupt_main() marks SIGINT pending as Ctrl-C would. The calls below are all C
+        # (map, operator.call, partial), so Python's own check between bytecodes cannot run
+        # until list() returns: only animate's check between frames raises it before `after`.
+        c, m = case(2), model(2)
+        after = []
+        calls = [_thread.interrupt_main, functools.partial(m.animate, c.speech, c.template, c.condition),
+                 functools.partial(after.append, "animate returned")]
+        with self.assertRaises(KeyboardInterrupt):
+            list(map(operator.call, calls))
+        self.assertEqual(after, [])
+        # The model is unharmed; without a pending interrupt animate runs to its end.
+        self.assertEqual(m.animate(c.speech, c.template, c.condition).shape, c.gold.shape)
+
+
+def glb_json(data):
+    """The JSON chunk of a .glb (magic, version 2, then the chunk)."""
+    import struct
+    magic, version, length = struct.unpack_from("<4sII", data)
+    assert (magic, version, length) == (b"glTF", 2, len(data)), (magic, version, length)
+    size, kind = struct.unpack_from("<II", data, 12)
+    assert kind == 0x4E4F534A  # "JSON"
+    return json.loads(data[20:20 + size])
+
+
+class Export(unittest.TestCase):
+    def test_glb_of_an_animation_is_the_clis_export(self):
+        m = codetalker.Animator.bundled()
+        verts, faces = codetalker.load_face(codetalker.bundled_files().face)
+        t = np.arange(8000) / 16000.0
+        speech = (0.3 * np.sin(2 * np.pi * 180 * t) * (1 + np.sin(2 * np.pi * 3 * t))).astype(np.float32)
+        v = m.animate(speech, verts, "SynthFace_02")
+        data = codetalker.glb_bytes(v, verts, faces, m.fps)
+        doc = glb_json(data)
+        self.assertEqual((doc["extras"]["frames"], doc["extras"]["fps"], doc["extras"]["morph"]), (v.shape[0], 30, "pca"))
+        one_per_frame = glb_json(codetalker.glb_bytes(v, verts, faces, m.fps, basis=0, interpolation="step"))
+        self.assertEqual(one_per_frame["extras"]["morph"], "frames")
+        self.assertEqual(len(one_per_frame["meshes"][0]["primitives"][0]["targets"]), v.shape[0])
+        with tempfile.TemporaryDirectory() as d:
+            d = pathlib.Path(d)
+            wav = d / "speech.wav"
+            with wave.open(str(wav), "wb") as w:
+                w.setnchannels(1)
+                w.setsampwidth(2)
+                w.setframerate(16000)
+                w.writeframes((speech * 32767).astype("<i2").tobytes())
+            stats = codetalker.export_glb(d / "anim.glb", v, verts, faces, m.fps, audio=wav)
+            self.assertEqual((stats["frames"], stats["vertices"], stats["triangles"]), (v.shape[0], 4036, 7888))
+            self.assertLessEqual(stats["max_error"], 1e-4 * stats["face_size"])
+            self.assertEqual(stats["bytes"], (d / "anim.glb").stat().st_size)
+            self.assertEqual((d / "anim.wav").read_bytes(), wav.read_bytes())
+            self.assertEqual(glb_json((d / "anim.glb").read_bytes())["extras"]["audio"], "anim.wav")
+            # The same file as `codetalker export` of the same frames.
+            cli = pathlib.Path(codetalker.__file__).parents[2] / "codetalker"
+            if cli.exists():
+                np.save(d / "anim.npy", v)
+                subprocess.run([str(cli), "-q", "export", "--vertices", str(d / "anim.npy"), "--mesh",
+                                str(codetalker.bundled_files().face), "--out", str(d / "cli.glb")], check=True)
+                self.assertEqual((d / "cli.glb").read_bytes(), data)
+        with self.assertRaises(codetalker.BadValueError):
+            codetalker.glb_bytes(v, verts, faces, m.fps, interpolation="cubic")
+        with self.assertRaisesRegex(ValueError, "frames"):
+            codetalker.glb_bytes(v[:, :-3], verts, faces, m.fps)
 
 
 class Files(unittest.TestCase):
@@ -445,6 +576,23 @@ class Bundled(unittest.TestCase):
         s = m.stream(verts, "SynthFace_01")
         frames = np.concatenate([s.push(speech[:8000]), s.push(speech[8000:]), s.finish()])
         self.assertEqual(frames.shape, v.shape)
+
+
+    def test_bundled_finds_its_files_from_any_folder(self):
+        files = codetalker.bundled_files()
+        self.assertTrue(files.checkpoint.is_file() and files.face.is_file() and files.config.is_file())
+        self.assertTrue((files.configs / "vocaset/stage2.yaml").is_file())
+        here = os.getcwd()
+        with tempfile.TemporaryDirectory() as d:
+            os.chdir(d)
+            try:
+                m = codetalker.Animator.bundled(mode="cached")
+            finally:
+                os.chdir(here)
+        self.assertEqual((m.mode, m.vertex_dim), ("cached", 4036 * 3))
+        self.assertIn("SynthFace_01", m.conditions)
+        exact = m.with_mode("exact")
+        self.assertEqual((exact.mode, m.mode), ("exact", "cached"))
 
 
 class TemplatePickle(unittest.TestCase):
