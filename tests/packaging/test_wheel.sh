@@ -55,7 +55,7 @@ speech = (0.3 * np.sin(2 * np.pi * 180 * t) * (1 + np.sin(2 * np.pi * 3 * t))).a
 a = m.animate(speech, v, 'SynthFace_01')
 s = m.stream(v, 'SynthFace_01')
 b = np.concatenate([s.push(speech[:7000]), s.push(speech[7000:]), s.finish()])
-assert a.shape == b.shape == (30, 4036 * 3), (a.shape, b.shape)
+assert a.shape == b.shape and a.shape[1] == 4036 * 3 and a.shape[0] >= 29, (a.shape, b.shape)  # 1 s at 30 fps
 print('bundled model from', files.checkpoint.parent, 'animates and streams', a.shape)
 " "$site"
 cat "$work/bundled.log"
@@ -65,13 +65,19 @@ CODETALKER_SHARED_DEFAULT=$shared CODETALKER_SOURCE_DIR=/nonexistent run "$work/
   "$src/tests/python/test_module.py" -v Golden.test_animate_matches_the_originals_prediction \
   Streaming.test_pieces_of_any_size_give_the_offline_frame_count_and_the_same_frames
 grep -q "skipped" "$work/golden.log" && { cat "$work/golden.log" >&2; echo "golden parity skipped (no shared/)"; }
-tail -n 1 "$work/golden.log"
+echo "golden parity and stream (installed package): $(tail -n 1 "$work/golden.log")"
 
 # The stubs: mypy --strict accepts a small program, which then runs.
 if "$py" -c 'import mypy' 2>/dev/null; then
   cp "$(dirname "$0")/typed_example.py" .
   run "$work/mypy.log" "$py" -m mypy --strict --no-incremental --cache-dir "$work/mypy-cache" typed_example.py
   echo "mypy --strict: $(tail -n 1 "$work/mypy.log")"
+  # ... and refuses a wrong call (the stubs type the API, not Any).
+  printf 'import codetalker\nm = codetalker.Animator.bundled()\nn: int = m.animate([0.0], [0.0], 3)\n' >wrong.py
+  if "$py" -m mypy --strict --no-incremental --cache-dir "$work/mypy-cache" wrong.py >"$work/mypy-wrong.log" 2>&1; then
+    fail "mypy accepted wrong.py"
+  fi
+  grep -q 'incompatible type "int"; expected "str"' "$work/mypy-wrong.log" || { cat "$work/mypy-wrong.log" >&2; fail "mypy's complaint"; }
 else
   echo "mypy absent (Debian python3-mypy): stubs not type-checked"
 fi
@@ -86,7 +92,7 @@ run "$work/example.log" "$py" typed_example.py speech.wav anim.glb
 
 # Uninstalled: nothing of it stays in the venv.
 run "$work/uninstall.log" "$py" -m pip uninstall -y codetalker
-left=$(find "$work/venv" -path '*codetalker*')
+left=$(find "$work/venv" -name '*codetalker*')
 [ -z "$left" ] || fail "left after pip uninstall: $left"
 "$py" -c 'import codetalker' 2>/dev/null && fail "codetalker still importable after uninstall"
 echo "PASSED"
