@@ -92,6 +92,5 @@ assert codetalker.__file__.startswith(sys.argv[4]), codetalker.__file__
 assert np.array_equal(a, np.load(sys.argv[3])), 'python != predict'
 print('python package (installed) = codetalker predict:', a.shape)
 " "$share" "$wav" "$work/predict.npy" "$py") >"$work/python.log" 2>&1 || { cat "$work/python.log" >&2; fail "installed Python package"; }
-cat "$work/python.log" >&2; fail "installed Python module"; }
 cat "$work/python.log"
 echo "PASSED"
