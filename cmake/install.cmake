@@ -51,7 +51,16 @@ set(CPACK_COMPONENTS_GROUPING ALL_COMPONENTS_IN_ONE)
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)  # codetalker_<version>_<arch>.deb
 set(CPACK_DEBIAN_PACKAGE_SECTION science)
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
-set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS ON)  # shlibs file and the ldconfig trigger for libcodetalker.so.N
+# The shlibs entry of libcodetalker.so.0 and the ldconfig trigger as control files, not
+# maintainer scripts: CPack's postinst/postrm (ldconfig) would keep the package in dpkg's "rc"
+# state after `apt remove`; cmake/deb_drop_scripts.cmake takes them out.
+set(CODETALKER_DEB_CONTROL ${PROJECT_BINARY_DIR}/generated/deb)
+file(WRITE ${CODETALKER_DEB_CONTROL}/shlibs
+  "libcodetalker ${PROJECT_VERSION_MAJOR} codetalker (>= ${PROJECT_VERSION})\n")
+file(WRITE ${CODETALKER_DEB_CONTROL}/triggers "activate-noawait ldconfig\n")
+set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${CODETALKER_DEB_CONTROL}/shlibs ${CODETALKER_DEB_CONTROL}/triggers)
+set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
+set(CPACK_POST_BUILD_SCRIPTS ${PROJECT_SOURCE_DIR}/cmake/deb_drop_scripts.cmake)
 set(CPACK_DEBIAN_PACKAGE_DEPENDS "libegl-mesa0, libgl1-mesa-dri, fonts-dejavu-core")
 set(CPACK_STRIP_FILES ON)
 include(CPack)

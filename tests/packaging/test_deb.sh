@@ -1,7 +1,7 @@
 #!/bin/sh
 # ctest packaging_deb: `cpack -G DEB` on the build folder, then the package inspected without
 # installing it: dpkg-deb -I (name, version, architecture, Depends from dpkg-shlibdeps and the
-# drivers), dpkg-deb -c (the CLI, the versioned shared library, headers, CMake and pkg-config
+# drivers, the ldconfig trigger and no maintainer scripts), dpkg-deb -c (the CLI, the versioned shared library, headers, CMake and pkg-config
 # files, the bundled model and configs under /usr/share/codetalker; nothing outside /usr, no
 # Python module), the library's SONAME and exports (nm -D: the C API and codetalker.h's C++ API
 # only), and the unpacked CLI's selfcheck finding its share/codetalker.
@@ -23,6 +23,9 @@ dpkg-deb -I "$deb" >"$work/info.txt"
 field() { sed -n "s/^ $1: //p" "$work/info.txt"; }
 [ "$(field Package)" = codetalker ] && [ "$(field Version)" = "$version" ] && [ "$(field Architecture)" = amd64 ] ||
   { cat "$work/info.txt" >&2; fail "package fields"; }
+# ldconfig through a trigger, no maintainer scripts: `apt remove` leaves no "rc" state behind.
+grep -q '^ *[0-9]* bytes, *[0-9]* lines *triggers' "$work/info.txt" || { cat "$work/info.txt" >&2; fail "no triggers file"; }
+if grep -q 'postinst\|postrm\|preinst\|prerm' "$work/info.txt"; then cat "$work/info.txt" >&2; fail "maintainer scripts in the package"; fi
 depends=$(field Depends)
 echo "Depends: $depends"
 for d in libc6 libstdc++6 libtorch libsndfile1 libsoxr0 libavformat libespeak-ng1 libegl1 libegl-mesa0 libgl1-mesa-dri \
