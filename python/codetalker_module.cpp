@@ -381,7 +381,8 @@ stream() on one Animator at once (the GIL is released while frames are computed)
            py::arg("mode") = "exact", py::arg("window") = 32, py::arg("threads") = py::none(), py::kw_only(),
            py::arg("overrides") = std::vector<std::string>{}, py::arg("temperature") = 0.0, py::arg("top_p") = 1.0,
            py::arg("seed") = 0,
-           R"doc(Loads a model (str or os.PathLike paths; codetalker.Error naming the file at fault).
+           R"doc(Loads a model (str or os.PathLike paths). Errors name the file at fault: a missing one
+raises codetalker.MissingFileError (a FileNotFoundError), a malformed one FormatError.
 
 config      stage-II config (released YAML layout)
 checkpoint  stage-II checkpoint (.pth.tar)
@@ -426,8 +427,9 @@ condition2    optional second style: style_weight*e(condition) + (1-style_weight
 style_weight  in [0, 1]
 progress      optional callable(done, total) after each frame; returning False cancels
               (codetalker.Cancelled), an exception it raises is re-raised
-Errors (codetalker.Error): wrong template size, unknown condition (the message lists the
-valid ones), weight outside [0, 1], speech shorter than self.min_samples. Thread-safe.)doc")
+Errors (codetalker.BadValueError, a ValueError): wrong template size, unknown condition
+(the message lists the valid ones), weight outside [0, 1], speech shorter than
+self.min_samples. Ctrl-C raises KeyboardInterrupt between frames. Thread-safe.)doc")
       .def(
           "stream",
           [](const Animator& a, const FloatIn& tmpl, const std::string& condition,

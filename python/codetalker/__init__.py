@@ -94,3 +94,4 @@ _bundled.__doc__ = """Loads the bundled demonstration model (bundled_files(); tr
 speech and a generated face, models/README.md), from any folder. mode and threads as for
 Animator(). Its face: codetalker.load_face(codetalker.bundled_files().face)."""
 Animator.bundled = classmethod(_bundled)
+del NamedTuple, Optional, TypedDict
