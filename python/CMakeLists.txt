@@ -10,7 +10,7 @@ set(PYTHON_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python interpreter the mo
 find_package(pybind11 CONFIG REQUIRED)
 
 set(CODETALKER_PYTHON_PACKAGE ${PROJECT_BINARY_DIR}/python/codetalker)
-set(CODETALKER_PYTHON_FILES __init__.py __init__.pyi py.typed)
+set(CODETALKER_PYTHON_FILES __init__.py __init__.pyi _types.py py.typed)
 
 # No link-time optimisation (pybind11 adds it to Release modules by default): one translation
 # unit gains nothing, and GCC warns about its serial LTRANS jobs.

@@ -27,7 +27,7 @@ NAME = "codetalker"
 DATA_FILES = ["models/synth_stage1.pth.tar", "models/synth_stage2.pth.tar", "models/synth_face.ply",
               "models/README.md"]
 DATA_DIRS = ["config"]
-PACKAGE_FILES = ["__init__.py", "__init__.pyi", "py.typed"]
+PACKAGE_FILES = ["__init__.py", "__init__.pyi", "_types.py", "py.typed"]
 
 
 def _version():

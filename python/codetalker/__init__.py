@@ -22,42 +22,17 @@ stops animate between frames.
 """
 
 import pathlib
-from typing import NamedTuple, Optional, TypedDict
+from typing import Optional
 
 from ._codetalker import (Animator, BadValueError, Cancelled, Error, FileError, FormatError, MissingFileError, Stream,
                           __version__, export_glb, glb_bytes, load_audio, load_face)
+from ._types import BundledFiles, GlbStats
 
 __all__ = ["Animator", "Stream", "Error", "FileError", "MissingFileError", "FormatError", "BadValueError", "Cancelled",
            "load_audio", "load_face", "export_glb", "glb_bytes", "bundled_files", "BundledFiles", "GlbStats", "__version__"]
 
-for _t in (Animator, Stream):
+for _t in (Animator, Stream, BundledFiles, GlbStats):
     _t.__module__ = __name__
-
-
-class BundledFiles(NamedTuple):
-    """The bundled demonstration model's files (models/README.md): trained on synthetic data."""
-
-    config: pathlib.Path  # stage-II config (config/synth/stage2.yaml)
-    checkpoint: pathlib.Path  # stage-II checkpoint
-    vqvae: pathlib.Path  # stage-I checkpoint
-    wav2vec2: pathlib.Path  # the speech encoder's architecture folder
-    face: pathlib.Path  # the neutral face it animates (.ply with triangles)
-    configs: pathlib.Path  # the folder of every config (config/: vocaset, BIWI, synth)
-
-
-class GlbStats(TypedDict):
-    """What export_glb returns: the file's frames, vertices, triangles, morph targets (one per
-    frame or PCA), the face size (bounding-box diagonal), the largest vertex error of the
-    morph reconstruction (model units) and the file's size."""
-
-    frames: int
-    vertices: int
-    triangles: int
-    targets: int
-    one_per_frame: bool
-    face_size: float
-    max_error: float
-    bytes: int
 
 
 def _data_roots():
@@ -94,4 +69,4 @@ _bundled.__doc__ = """Loads the bundled demonstration model (bundled_files(); tr
 speech and a generated face, models/README.md), from any folder. mode and threads as for
 Animator(). Its face: codetalker.load_face(codetalker.bundled_files().face)."""
 Animator.bundled = classmethod(_bundled)
-del NamedTuple, Optional, TypedDict
+del Optional

@@ -2,10 +2,12 @@
 # _codetalker module); the docstrings are on the objects themselves (help(codetalker)).
 import os
 import pathlib
-from typing import Callable, List, NamedTuple, Optional, Sequence, TypedDict, Union
+from typing import Callable, List, Optional, Sequence, Union
 
 import numpy as np
 import numpy.typing as npt
+
+from ._types import BundledFiles as BundledFiles, GlbStats as GlbStats
 
 __version__: str
 
@@ -21,14 +23,6 @@ class MissingFileError(FileError, FileNotFoundError): ...
 class FormatError(Error, ValueError): ...
 class BadValueError(Error, ValueError): ...
 class Cancelled(Error): ...
-
-class BundledFiles(NamedTuple):
-    config: pathlib.Path
-    checkpoint: pathlib.Path
-    vqvae: pathlib.Path
-    wav2vec2: pathlib.Path
-    face: pathlib.Path
-    configs: pathlib.Path
 
 def bundled_files() -> BundledFiles: ...
 
@@ -75,16 +69,6 @@ class Animator:
 def load_audio(path: PathLike) -> npt.NDArray[np.float32]: ...
 def load_face(path: PathLike, subject: Optional[str] = None) -> tuple[npt.NDArray[np.float32],
                                                                      Optional[npt.NDArray[np.int32]]]: ...
-
-class GlbStats(TypedDict):
-    frames: int
-    vertices: int
-    triangles: int
-    targets: int
-    one_per_frame: bool
-    face_size: float
-    max_error: float
-    bytes: int
 
 def glb_bytes(frames: FloatArray, vertices: FloatArray, faces: npt.ArrayLike, fps: float, *, basis: int = -1,
               tolerance: float = 1e-4, interpolation: str = "linear") -> bytes: ...

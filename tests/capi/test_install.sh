@@ -79,7 +79,7 @@ echo "examples = codetalker predict: $(wc -c <"$work/predict.npy") bytes"
 # The installed Python package (prefix/lib/python3/dist-packages/codetalker) animates the same
 # frames, with the bundled model it finds in prefix/share/codetalker.
 py=$prefix/lib/python3/dist-packages
-ls "$py"/codetalker/_codetalker*.so "$py"/codetalker/__init__.py "$py"/codetalker/__init__.pyi "$py"/codetalker/py.typed \
+ls "$py"/codetalker/_codetalker*.so "$py"/codetalker/__init__.py "$py"/codetalker/__init__.pyi "$py"/codetalker/_types.py "$py"/codetalker/py.typed \
   >/dev/null 2>&1 || fail "Python package not installed under $py"
 (cd "$outside/run" && PYTHONPATH="$py" /usr/bin/python3 -c "
 import os, sys, numpy as np, codetalker

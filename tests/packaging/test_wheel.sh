@@ -23,7 +23,7 @@ version=$(sed -n 's/^project(codetalker VERSION \([0-9.]*\).*/\1/p' "$src/CMakeL
 (cd "$src" && run "$work/wheel.log" "$python" -m pip wheel --no-build-isolation --no-deps -w "$work/dist" .)
 wheel=$(ls "$work"/dist/codetalker-"$version"-cp3*-linux_x86_64.whl) || fail "no wheel in $work/dist"
 "$python" -m zipfile -l "$wheel" | awk 'NR > 1 {print $1}' >"$work/wheel.txt"
-for f in codetalker/__init__.py codetalker/__init__.pyi codetalker/py.typed codetalker/data/models/synth_stage1.pth.tar \
+for f in codetalker/__init__.py codetalker/__init__.pyi codetalker/_types.py codetalker/py.typed codetalker/data/models/synth_stage1.pth.tar \
          codetalker/data/models/synth_stage2.pth.tar codetalker/data/models/synth_face.ply \
          codetalker/data/config/synth/stage2.yaml codetalker/data/config/synth/wav2vec2/config.json \
          codetalker/data/config/vocaset/stage2.yaml "codetalker-$version.dist-info/RECORD"; do
