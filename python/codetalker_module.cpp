@@ -117,10 +117,15 @@ void raise_format_error(const FormatError& e) {
   const std::string what = path.empty() ? message : message.substr(std::min(message.size(), path.size() + 2));
   PyObject* type = g_errors.format_error;
   int err = 0;
+  std::string filename = path;
+  constexpr const char* kNamedMissing = " not found: '";  // a file a config names (models/load.cpp)
+  const size_t named = what.find(kNamedMissing);
   if (!path.empty() && ::access(path.c_str(), F_OK) != 0) {
     type = g_errors.missing_file, err = ENOENT;
-  } else if (what.find(" not found") != std::string::npos) {  // a file a config names (models/load.cpp)
+  } else if (named != std::string::npos) {
+    const size_t begin = named + std::strlen(kNamedMissing), end = what.find('\'', begin);
     type = g_errors.missing_file, err = ENOENT;
+    if (end != std::string::npos) filename = what.substr(begin, end - begin);
   } else if (starts_with(what, "cannot open: ") || starts_with(what, "cannot memory-map: ") ||
              starts_with(what, "read failed")) {
     type = g_errors.file_error, err = errno_named_in(what);
@@ -133,7 +138,7 @@ void raise_format_error(const FormatError& e) {
       exc.attr("errno") = err;
       exc.attr("strerror") = std::strerror(err);
     }
-    if (!path.empty()) exc.attr("filename") = path;
+    if (!filename.empty()) exc.attr("filename") = filename;
   }
   PyErr_SetObject(type, exc.ptr());
 }

@@ -5,7 +5,7 @@ if(TARGET codetalker_python)
   add_test(NAME packaging_wheel
     COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/test_wheel.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
             ${PYTHON_EXECUTABLE} ${CODETALKER_SHARED_DIR})
-  set_tests_properties(packaging_wheel PROPERTIES TIMEOUT 300 RESOURCE_LOCK codetalker_build_folder)
+  set_tests_properties(packaging_wheel PROPERTIES TIMEOUT 300 RESOURCE_LOCK codetalker_build_folder SKIP_RETURN_CODE 77)
 endif()
 find_program(CODETALKER_DPKG_DEB dpkg-deb)
 find_program(CODETALKER_DPKG_SHLIBDEPS dpkg-shlibdeps)

@@ -59,5 +59,6 @@ echo "SONAME $soname; exports: $(grep -c '^ct_' "$work/exports.txt") ct_* functi
 
 (cd "$work" && "$work/root/usr/bin/codetalker" selfcheck) >"$work/selfcheck.log" 2>&1 ||
   { cat "$work/selfcheck.log" >&2; fail "the unpacked CLI's selfcheck"; }
-echo "unpacked /usr/bin/codetalker selfcheck: $(tail -n 1 "$work/selfcheck.log")"
+echo "unpacked /usr/bin/codetalker selfcheck: $(head -n 1 "$work/selfcheck.log")"
+rm -rf "$work/_CPack_Packages" "$work/root"  # the .deb stays for a look
 echo "PASSED"

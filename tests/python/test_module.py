@@ -341,8 +341,9 @@ class Errors(unittest.TestCase):
             codetalker.load_audio("/nonexistent/no-such.wav")
         with self.assertRaises(FileNotFoundError):
             codetalker.Animator(**dict(c.options, wav2vec2="/nonexistent/wav2vec2"))
-        with self.assertRaisesRegex(FileNotFoundError, "stage-I checkpoint not found"):  # a file the config names
+        with self.assertRaisesRegex(FileNotFoundError, "stage-I checkpoint not found") as e:  # a file the config names
             codetalker.Animator(**dict(c.options, vqvae=None), overrides=["vqvae_pretrained_path", "/nonexistent/s1.tar"])
+        self.assertEqual(e.exception.filename, "/nonexistent/s1.tar")
         with tempfile.TemporaryDirectory() as d:
             folder = pathlib.Path(d) / "a-folder.npy"  # exists, cannot be read as a file
             folder.mkdir()
