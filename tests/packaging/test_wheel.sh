@@ -15,7 +15,7 @@ run() {  # run LOG CMD...: the command's output goes to LOG, shown on failure
   "$@" >"$log" 2>&1 || { cat "$log" >&2; fail "$*"; }
 }
 # Debian's pip and venv (scripts/setup.sh installs them); without them: skipped (77).
-"$python" -c 'import pip, venv, ensurepip' 2>/dev/null || { echo "skipped: no pip/venv for $python (python3-pip, python3-venv)"; exit 77; }
+"$python" -c 'import pip, venv' 2>/dev/null || { echo "skipped: no pip/venv for $python (python3-pip, python3-venv)"; exit 77; }
 work=$(mktemp -d "${TMPDIR:-/tmp}/codetalker-wheel.XXXXXX")
 trap 'rm -rf "$work"' EXIT
 export CODETALKER_BUILD_DIR="$build" PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
