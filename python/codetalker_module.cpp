@@ -102,7 +102,8 @@ PyObject* new_error_type(py::module_& m, const char* name, const char* doc, std:
 int errno_named_in(const std::string& what) {
   for (int e = 1; e < 134; ++e) {
     const std::string text = std::strerror(e);
-    if (what.size() > text.size() + 2 && what.compare(what.size() - text.size() - 2, std::string::npos, ": " + text) == 0)
+    const std::string tail = ": " + text;
+    if (what.size() > tail.size() && what.compare(what.size() - tail.size(), std::string::npos, tail) == 0)
       return e;
   }
   return 0;
@@ -185,7 +186,8 @@ struct InterruptCheck {
 template <typename F>
 auto with_progress(const py::object& progress, F&& call) {
   const bool user = !progress.is_none();
-  if (user && !PyCallable_Check(progress.ptr())) throw py::type_error("progress must be a callable (done, total) or None");
+  if (user && !PyCallable_Check(progress.ptr()))
+    throw py::type_error("progress must be a callable (done, total) or None");
   InterruptCheck interrupt;
   std::optional<py::error_already_set> raised;
   ProgressFn fn = [&](int64_t done, int64_t total) {
@@ -302,7 +304,8 @@ PYBIND11_MODULE(_codetalker, m) {
   g_main_thread = py::module_::import("threading").attr("main_thread")().attr("ident").cast<unsigned long>();
 
   ErrorTypes& e = g_errors;
-  e.error = new_error_type(m, "Error", "An error of the codetalker library; the message names the file or value at fault.",
+  e.error = new_error_type(m, "Error",
+                           "An error of the codetalker library; the message names the file or value at fault.",
                            {PyExc_RuntimeError});
   e.file_error = new_error_type(m, "FileError",
                                 "A file that cannot be read (also an OSError: errno, strerror and filename are set).",
@@ -542,7 +545,8 @@ templates .pkl (which needs `subject`; the error lists the subjects it has).)doc
         exporter::GlbStats stats;
         {
           py::gil_scoped_release nogil;
-          stats = arrays_are_values(a.in, [&] { return exporter::write_glb(a.in, path.string(), audio ? audio->string() : ""); });
+          const std::string audio_path = audio ? audio->string() : "";
+          stats = arrays_are_values(a.in, [&] { return exporter::write_glb(a.in, path.string(), audio_path); });
         }
         return glb_stats(stats);
       },

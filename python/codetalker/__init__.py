@@ -29,7 +29,8 @@ from ._codetalker import (Animator, BadValueError, Cancelled, Error, FileError, 
 from ._types import BundledFiles, GlbStats
 
 __all__ = ["Animator", "Stream", "Error", "FileError", "MissingFileError", "FormatError", "BadValueError", "Cancelled",
-           "load_audio", "load_face", "export_glb", "glb_bytes", "bundled_files", "BundledFiles", "GlbStats", "__version__"]
+           "load_audio", "load_face", "export_glb", "glb_bytes", "bundled_files", "BundledFiles", "GlbStats",
+           "__version__"]
 
 for _t in (Animator, Stream, BundledFiles, GlbStats):
     _t.__module__ = __name__
