@@ -53,6 +53,10 @@ target_compile_options(codetalker_render PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::RENDER_DEPS PkgConfig::CAIRO)
 
 # ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
+# Both servers: Boost.Beast (header-only; docs/SERVING.md says why not cpp-httplib). cpp-httplib
+# stays as the HTTP client of the tests and of `bench --serve`.
+find_package(Boost 1.74 REQUIRED)
+find_package(Threads REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
 # Web pages compiled into the binary: codetalker_embed(OUT FUNCTION name=path ...) generates OUT
@@ -84,7 +88,7 @@ add_library(codetalker_serve STATIC ${CODETALKER_SERVE_SOURCES} ${CODETALKER_WEB
 target_include_directories(codetalker_serve PUBLIC include PRIVATE src src/serve)
 target_compile_options(codetalker_serve PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_serve PUBLIC codetalker_io codetalker_render
-  PRIVATE PkgConfig::HTTPLIB PkgConfig::SQLITE3 yaml-cpp nlohmann_json::nlohmann_json)
+  PRIVATE Boost::headers Threads::Threads PkgConfig::SQLITE3 yaml-cpp nlohmann_json::nlohmann_json)
 
 # ---- codetalker: models, training, inference (LibTorch) ----
 if(CODETALKER_WITH_TORCH)

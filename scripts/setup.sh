@@ -23,7 +23,8 @@ PACKAGES=(
   python3-torch python3-numpy           # optional cross-checks of file formats in tests
   libespeak-ng-dev                      # synth-data: eSpeak NG speech + phoneme events
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
-  libcpp-httplib-dev libsqlite3-dev     # study serve: HTTP server + SQLite (WAL) study database
+  libboost-dev libsqlite3-dev           # both servers: Boost.Beast (HTTP) + SQLite (WAL) study database
+  libcpp-httplib-dev                    # HTTP client of the server tests and of `bench --serve`
   chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core);
                                         # gltf_validator test: the Khronos glTF validator under Node
   pybind11-dev python3-dev              # the Python module (build/python/codetalker*.so) for Debian's python3

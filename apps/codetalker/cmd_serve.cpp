@@ -1,4 +1,3 @@
-#include <csignal>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -10,6 +9,7 @@
 #include "checkout.h"
 #include "command.h"
 #include "precision_args.h"
+#include "serve_until_signal.h"
 #include "template_args.h"
 
 namespace codetalker::cli {
@@ -24,11 +24,6 @@ struct ServeArgs {
   serve::AnimationServerOptions server;
   double max_body_mb = 20;
 };
-
-serve::AnimationServer* g_server = nullptr;
-void on_signal(int) {
-  if (g_server) g_server->stop();
-}
 
 }  // namespace
 
@@ -65,6 +60,15 @@ Command serve_command() {
             sub.add_option("--max-streams", a->server.max_streams, "Open streaming sessions; beyond: 429")
                 ->check(CLI::Range(0, 1024))
                 ->capture_default_str();
+            sub.add_option("--max-connections", a->server.max_connections,
+                           "Open connections in all (also the listen backlog); beyond: 503")
+                ->check(CLI::Range(1, 65536))
+                ->capture_default_str();
+            sub.add_option("--max-per-address", a->server.max_per_address, "Open connections from one client address")
+                ->check(CLI::Range(1, 65536))
+                ->capture_default_str();
+            sub.add_option("--allow-host", a->server.allowed_hosts,
+                           "A Host name to accept besides IP addresses and localhost (repeatable; behind a proxy or DNS name)");
             sub.add_option("--access-log", a->access_log, "JSON-lines access log: '-' = stderr (off with -q), or a file (appended)")
                 ->capture_default_str();
             return [a, &g]() {
@@ -110,17 +114,13 @@ Command serve_command() {
               a->server.max_body = static_cast<size_t>(a->max_body_mb * 1024 * 1024);
               serve::AnimationServer server(model, face, a->server);
               const int port = server.bind();
-              g_server = &server;
-              std::signal(SIGINT, on_signal);
-              std::signal(SIGTERM, on_signal);
               // The first stdout line: what scripts (and the tests) read for the port.
               std::cout << "listening on http://" << a->server.host << ":" << port << "/" << std::endl;
               if (!g.quiet)
                 std::cerr << "serve: " << model.dataset() << ", " << model.vertex_dim() / 3 << " vertices at "
                           << model.fps() << " fps, " << model.conditions().size() << " conditions, "
                           << a->server.workers << " worker(s) + " << a->server.queue << " queued (Ctrl-C to stop)\n";
-              server.run();
-              g_server = nullptr;
+              serve_until_signal(server);
               if (!g.quiet) std::cerr << "serve: stopped\n";
               return 0;
             };

@@ -1,5 +1,4 @@
 // codetalker study make|serve|report: the user study (SPEC §7, supplement Fig. 3).
-#include <csignal>
 #include <iostream>
 #include <memory>
 #include <sstream>
@@ -10,6 +9,7 @@
 #include "codetalker/serve/store.h"
 #include "codetalker/serve/study.h"
 #include "command.h"
+#include "serve_until_signal.h"
 
 namespace codetalker::cli {
 
@@ -23,11 +23,6 @@ struct StudyArgs {
   double min_duration = 120;
   bool access_log = false;
 };
-
-serve::StudyServer* g_server = nullptr;
-void on_signal(int) {
-  if (g_server) g_server->stop();
-}
 
 std::vector<std::string> split(const std::string& s, char sep) {
   std::vector<std::string> out;
@@ -57,16 +52,12 @@ int run_serve(StudyArgs& a, bool quiet) {
   if (a.access_log && !quiet) a.server.log = [](const std::string& line) { std::cerr << line << "\n"; };
   serve::StudyServer server(s, a.db, a.server);
   const int port = server.bind();
-  g_server = &server;
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
   // The first stdout line: what scripts (and the browser test) read for the port.
   std::cout << "listening on http://" << a.server.host << ":" << port << "/" << std::endl;
   if (!quiet)
     std::cerr << "study serve: " << s.pairs.size() << " pairs, " << s.questions.size() << " questions, database "
               << a.db << " (Ctrl-C to stop)\n";
-  server.run();
-  g_server = nullptr;
+  serve_until_signal(server);
   return 0;
 }
 
@@ -120,6 +111,13 @@ Command study_command() {
             srv->add_option("--workers", a->server.threads, "Request worker threads")->capture_default_str()->check(CLI::Range(1, 256));
             srv->add_option("--max-participants", a->server.max_participants, "Refuse new participants beyond this")
                 ->capture_default_str()->check(CLI::Range(int64_t(1), int64_t(100000000)));
+            srv->add_option("--max-connections", a->server.max_connections,
+                            "Open connections in all (also the listen backlog); beyond: 503")
+                ->capture_default_str()->check(CLI::Range(1, 65536));
+            srv->add_option("--max-per-address", a->server.max_per_address, "Open connections from one client address")
+                ->capture_default_str()->check(CLI::Range(1, 65536));
+            srv->add_option("--allow-host", a->server.allowed_hosts,
+                            "A Host name to accept besides IP addresses and localhost (repeatable; behind a proxy or DNS name)");
             srv->add_flag("--log", a->access_log, "Print one line per request on stderr (tokens are not logged)");
             srv->callback([a, action, &g] { *action = [a, &g] { return run_serve(*a, g.quiet); }; });
 

@@ -32,7 +32,7 @@ SndPtr open_for_read(const std::string& path, SF_INFO* info) {
   return SndPtr(f);
 }
 
-void check_info(const std::string& path, const SF_INFO& info) {
+void check_info(const std::string& path, const SF_INFO& info, bool check_length = true) {
   if (info.channels <= 0) throw FormatError(path, "audio has no channels");
   if (info.samplerate < kMinSampleRate || info.samplerate > kMaxSampleRate) {
     throw FormatError(path, "unsupported sample rate " + std::to_string(info.samplerate) +
@@ -41,7 +41,7 @@ void check_info(const std::string& path, const SF_INFO& info) {
   }
   if (info.frames <= 0) throw FormatError(path, "audio file has no samples");
   const double seconds = double(info.frames) / info.samplerate;
-  if (seconds > kMaxAudioSeconds) {
+  if (check_length && seconds > kMaxAudioSeconds) {
     throw FormatError(path, "audio is " + std::to_string(seconds) + " s long; refusing more than " +
                                 std::to_string(kMaxAudioSeconds) + " s");
   }
@@ -64,13 +64,18 @@ AudioInfo audio_info(const std::string& path) {
   return AudioInfo{info.channels, info.samplerate, int64_t(info.frames)};
 }
 
-static Audio decode_audio_file(const std::string& path);
+static Audio decode_audio_file(const std::string& path, double max_seconds);
 
 Audio read_audio(const std::string& path) {
-  return guard_reading(path, [&] { return decode_audio_file(path); });
+  return guard_reading(path, [&] { return decode_audio_file(path, 0); });
 }
 
-static Audio decode_audio_file(const std::string& path) {
+Audio read_audio(const std::string& path, double max_seconds) {
+  return guard_reading(path, [&] { return decode_audio_file(path, std::min(max_seconds, kMaxAudioSeconds)); });
+}
+
+// max_seconds > 0: decode at most that much (plus one sample) whatever the header says.
+static Audio decode_audio_file(const std::string& path, double max_seconds) {
   if (::access(path.c_str(), F_OK) != 0) throw FormatError(path, "audio file does not exist");
   SF_INFO info{};
   SndPtr f(sf_open(path.c_str(), SFM_READ, &info));
@@ -79,7 +84,9 @@ static Audio decode_audio_file(const std::string& path) {
     std::string sndfile_error = sf_strerror(nullptr);
     if (!sndfile_error.empty() && sndfile_error.back() == '.') sndfile_error.pop_back();
     try {
-      MediaAudio m = read_media_audio(path);
+      MediaReadOptions opts;
+      opts.max_seconds = max_seconds;
+      MediaAudio m = read_media_audio(path, opts);
       return Audio{std::move(m.samples), m.sample_rate};
     } catch (const FormatError& e) {
       std::string why = e.what();  // "<path>: <reason>"
@@ -87,11 +94,13 @@ static Audio decode_audio_file(const std::string& path) {
       throw FormatError(path, "cannot decode audio (libsndfile: " + sndfile_error + "; FFmpeg: " + why + ")");
     }
   }
-  check_info(path, info);
+  check_info(path, info, max_seconds <= 0);
+  const size_t limit = max_seconds > 0 ? std::min(size_t(info.frames), size_t(max_seconds * info.samplerate) + 1)
+                                       : size_t(info.frames);
   const int ch = info.channels;
   Audio out;
   out.sample_rate = info.samplerate;
-  out.samples.reserve(size_t(info.frames));
+  out.samples.reserve(limit);
   constexpr sf_count_t kChunk = 8192;
   std::vector<float> buf(size_t(kChunk) * size_t(ch));
   for (;;) {
@@ -112,6 +121,10 @@ static Audio decode_audio_file(const std::string& path) {
         throw FormatError(path, "non-finite sample at frame " + std::to_string(out.samples.size()));
       }
       out.samples.push_back(v);
+    }
+    if (max_seconds > 0 && out.samples.size() >= limit) {  // the caller's limit: the rest is never decoded
+      out.samples.resize(limit);
+      break;
     }
     if (out.samples.size() > size_t(info.frames)) break;  // never trust the header beyond
   }

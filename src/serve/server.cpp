@@ -1,15 +1,12 @@
 #include "codetalker/serve/server.h"
 
-#include <httplib.h>
 #include <nlohmann/json.hpp>
 
-#include <chrono>
-#include <condition_variable>
 #include <cstdio>
-#include <deque>
 #include <filesystem>
+#include <fstream>
 #include <map>
-#include <thread>
+#include <optional>
 
 #include "assets.h"
 #include "http_util.h"
@@ -44,43 +41,71 @@ int http_status(Status s) {
   return 500;
 }
 
-// A request body: a JSON object with exactly the fields `spec` names
-// (field -> 's' short string, 'i' integer). Empty optional = error sent.
-std::optional<json> parse_body(const httplib::Request& req, httplib::Response& res,
-                               const std::vector<std::pair<const char*, char>>& spec, size_t max_body) {
-  const std::string type = req.get_header_value("Content-Type");
-  if (type.compare(0, 16, "application/json") != 0) {
-    send_error(res, 415, "the body must be application/json");
-    return std::nullopt;
-  }
-  if (req.body.size() > max_body) {
-    send_error(res, 413, "the body is larger than " + std::to_string(max_body) + " bytes");
-    return std::nullopt;
-  }
-  json j = json::parse(req.body, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object()) {
-    send_error(res, 400, "the body must be a JSON object");
-    return std::nullopt;
-  }
+// A request body: a JSON object with exactly the fields `spec` names (field -> 's' short
+// string, 'i' integer), each once. HttpError otherwise.
+json parse_body(const Request& req, const std::vector<std::pair<const char*, char>>& spec) {
+  if (req.media_type() != "application/json") throw HttpError{415, "the body must be application/json"};
+  json j = parse_json_object(req.body);
   for (auto it = j.begin(); it != j.end(); ++it) {
     bool known = false;
     for (const auto& [name, kind] : spec) known |= it.key() == name;
-    if (!known) {
-      send_error(res, 400, "unknown field '" + it.key().substr(0, 64) + "'");
-      return std::nullopt;
-    }
+    if (!known) throw HttpError{400, "unknown field '" + utf8_prefix(it.key(), 64) + "'"};
   }
   for (const auto& [name, kind] : spec) {
     auto it = j.find(name);
     const bool ok = it != j.end() && (kind == 's' ? it->is_string() && it->get_ref<const std::string&>().size() <= 256
                                                   : it->is_number_integer());
-    if (!ok) {
-      send_error(res, 400, std::string("field '") + name + "' is missing or not " +
-                               (kind == 's' ? "a string (at most 256 bytes)" : "an integer"));
-      return std::nullopt;
-    }
+    if (!ok)
+      throw HttpError{400, std::string("field '") + name + "' is missing or not " +
+                               (kind == 's' ? "a string (at most 256 bytes)" : "an integer")};
   }
   return j;
+}
+
+// The one byte range a Range header asks of a file of `size` bytes ("bytes=a-b", "a-", "-n").
+// None: send the whole file (no Range, another unit, or several ranges: RFC 9110 lets a server
+// ignore Range, and one answer per request bounds what a request can make the server send).
+// HttpError 416 for a range that starts past the end.
+std::optional<std::pair<uint64_t, uint64_t>> byte_range(const std::string& header, uint64_t size) {
+  if (header.rfind("bytes=", 0) != 0 || header.find(',') != std::string::npos) return std::nullopt;
+  const std::string spec = header.substr(6);
+  const size_t dash = spec.find('-');
+  if (dash == std::string::npos) return std::nullopt;
+  auto number = [](const std::string& t, uint64_t* v) {
+    if (t.empty() || t.size() > 18 || t.find_first_not_of("0123456789") != std::string::npos) return false;
+    *v = std::stoull(t);
+    return true;
+  };
+  uint64_t first = 0, last = 0;
+  const std::string a = spec.substr(0, dash), b = spec.substr(dash + 1);
+  if (a.empty()) {  // the last b bytes
+    if (!number(b, &last) || last == 0) return std::nullopt;
+    if (size == 0) throw HttpError{416, "the range is outside the file"};
+    return std::make_pair(size - std::min(last, size), size - 1);
+  }
+  if (!number(a, &first)) return std::nullopt;
+  if (!b.empty() && (!number(b, &last) || last < first)) return std::nullopt;
+  if (first >= size) throw HttpError{416, "the range starts past the end of the file"};
+  return std::make_pair(first, b.empty() ? size - 1 : std::min(last, size - 1));
+}
+
+std::string read_span(const std::string& path, uint64_t first, uint64_t count) {
+  std::ifstream in(path, std::ios::binary);
+  std::string out(static_cast<size_t>(count), '\0');
+  if (!in.seekg(static_cast<std::streamoff>(first)) || !in.read(out.data(), static_cast<std::streamsize>(count)))
+    throw HttpError{404, "not found"};
+  return out;
+}
+
+// Store calls: a failure there means the request was not recorded.
+template <typename F>
+auto stored(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "study serve: %s\n", escape_text(e.what()).c_str());
+    throw HttpError{500, "storage failure: nothing was recorded"};
+  }
 }
 
 }  // namespace
@@ -89,11 +114,10 @@ struct StudyServer::Impl {
   Study study;
   ServerOptions options;
   StudyStore store;
-  httplib::Server http;
+  HttpServer http{"study serve"};
   std::map<std::string, Media> media;         // URL path -> file
   std::map<std::string, std::string> urls;    // study video path -> URL path
   std::map<std::string, const StudyPair*> pairs;
-  HttpListener listener{http, "study serve"};
 
   Impl(const Study& s, const std::string& db, ServerOptions o)
       : study(s), options(std::move(o)), store(s, db, store_options(options)) {}
@@ -139,102 +163,98 @@ struct StudyServer::Impl {
       }
     }
     serve_embedded(http, embedded_files());
-    http.Get("/healthz", [](const httplib::Request&, httplib::Response& res) { send_json(res, 200, {{"ok", true}}); });
-    http.Get("/api/study", [this](const httplib::Request&, httplib::Response& res) {
+    http.get("/healthz", [](const Request&, Response& res) { send_json(res, 200, {{"ok", true}}); }, /*quick=*/true);
+    http.get("/api/study", [this](const Request&, Response& res) {
       send_json(res, 200,
                 {{"title", study.title},
                  {"instructions", study.instructions},
                  {"questions", study.questions},
                  {"max_plays", study.max_plays},
                  {"pairs", study.pairs.size()}});
-    });
-    http.Post("/api/participants", [this](const httplib::Request& req, httplib::Response& res) {
-      if (!req.body.empty() && !parse_body(req, res, {}, options.max_body)) return;
+    }, /*quick=*/true);
+    // JSON only (an empty body or {}): a page of another site cannot send that without a preflight.
+    http.post("/api/participants", [this](const Request& req, Response& res) {
+      if (req.media_type() != "application/json") throw HttpError{415, "the body must be application/json ({} or empty)"};
+      if (!req.body.empty()) parse_body(req, {});
       Result why;
-      auto p = store.create_participant(req.get_header_value("User-Agent"), &why);
+      auto p = stored([&] { return store.create_participant(escape_text(utf8_prefix(req.header("User-Agent"), 256)), &why); });
       if (!p) return send_error(res, http_status(why.status), why.message);
       send_json(res, 201, state_json(*p));
     });
-    http.Get(R"(/api/participants/([0-9a-f]{32}))", [this](const httplib::Request& req, httplib::Response& res) {
-      auto p = store.participant(req.matches[1]);
+    http.get(R"(/api/participants/([0-9a-f]{32}))", [this](const Request& req, Response& res) {
+      auto p = stored([&] { return store.participant(req.matches[0]); });
       if (!p) return send_error(res, 404, "unknown participant token");
       send_json(res, 200, state_json(*p));
     });
-    http.Post("/api/plays", [this](const httplib::Request& req, httplib::Response& res) {
-      auto j = parse_body(req, res, {{"token", 's'}, {"pair", 's'}, {"side", 's'}}, options.max_body);
-      if (!j) return;
-      auto side = parse_side((*j)["side"]);
+    http.post("/api/plays", [this](const Request& req, Response& res) {
+      const json j = parse_body(req, {{"token", 's'}, {"pair", 's'}, {"side", 's'}});
+      auto side = parse_side(j["side"]);
       if (!side) return send_error(res, 400, "side must be \"left\" or \"right\"");
-      Result r = store.record_play((*j)["token"], (*j)["pair"], *side);
+      Result r = stored([&] { return store.record_play(j["token"], j["pair"], *side); });
       if (!r.ok()) return send_error(res, http_status(r.status), r.message);
       send_json(res, 200, {{"ok", true}, {"plays_left", r.plays_left}});
     });
-    http.Post("/api/answers", [this](const httplib::Request& req, httplib::Response& res) {
-      auto j = parse_body(req, res, {{"token", 's'}, {"pair", 's'}, {"question", 'i'}, {"choice", 's'}},
-                          options.max_body);
-      if (!j) return;
-      auto choice = parse_side((*j)["choice"]);
+    http.post("/api/answers", [this](const Request& req, Response& res) {
+      const json j = parse_body(req, {{"token", 's'}, {"pair", 's'}, {"question", 'i'}, {"choice", 's'}});
+      auto choice = parse_side(j["choice"]);
       if (!choice) return send_error(res, 400, "choice must be \"left\" or \"right\"");
-      const int64_t q = (*j)["question"];
+      const int64_t q = j["question"];
       if (q < 0 || q >= static_cast<int64_t>(study.questions.size()))
         return send_error(res, 400, "question must be 0.." + std::to_string(study.questions.size() - 1));
-      Result r = store.record_answer((*j)["token"], (*j)["pair"], static_cast<int>(q), *choice);
+      Result r = stored([&] { return store.record_answer(j["token"], j["pair"], static_cast<int>(q), *choice); });
       if (!r.ok()) return send_error(res, http_status(r.status), r.message);
       send_json(res, 200, {{"ok", true}});
     });
-    http.Post("/api/finish", [this](const httplib::Request& req, httplib::Response& res) {
-      auto j = parse_body(req, res, {{"token", 's'}}, options.max_body);
-      if (!j) return;
-      Result r = store.finish((*j)["token"]);
+    http.post("/api/finish", [this](const Request& req, Response& res) {
+      const json j = parse_body(req, {{"token", 's'}});
+      Result r = stored([&] { return store.finish(j["token"]); });
       if (!r.ok()) return send_error(res, http_status(r.status), r.message);
       send_json(res, 200, {{"code", r.code}});
     });
-    http.Get(R"(/media/([0-9a-f]{16}\.[a-z0-9]{1,5}))", [this](const httplib::Request& req, httplib::Response& res) {
+    http.get(R"(/media/([0-9a-f]{16}\.[a-z0-9]{1,5}))", [this](const Request& req, Response& res) {
       auto it = media.find(req.path);
       if (it == media.end()) return send_error(res, 404, "not found");
       std::error_code ec;
-      const auto size = fs::file_size(it->second.path, ec);
+      const uint64_t size = fs::file_size(it->second.path, ec);
       if (ec) return send_error(res, 404, "not found");
-      const std::string path = it->second.path;
+      res.set_header("Accept-Ranges", "bytes");
       res.set_header("Cache-Control", "private, max-age=3600");
-      res.set_content_provider(static_cast<size_t>(size), it->second.mime.c_str(),
-                               [path](size_t offset, size_t length, httplib::DataSink& sink) {
-                                 std::FILE* f = std::fopen(path.c_str(), "rb");
-                                 if (!f) return false;
-                                 std::vector<char> buf(std::min<size_t>(length, 256 * 1024));
-                                 bool ok = std::fseek(f, static_cast<long>(offset), SEEK_SET) == 0;
-                                 const size_t got = ok ? std::fread(buf.data(), 1, buf.size(), f) : 0;
-                                 std::fclose(f);
-                                 return got > 0 && sink.write(buf.data(), got);
-                               });
-    });
-    http.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
-      std::string what = "internal error";
+      std::optional<std::pair<uint64_t, uint64_t>> range;
       try {
-        if (ep) std::rethrow_exception(ep);
-      } catch (const std::exception& e) {
-        what = e.what();
-      } catch (...) {
+        range = byte_range(req.header("Range"), size);
+      } catch (const HttpError& e) {
+        res.set_header("Content-Range", "bytes */" + std::to_string(size));
+        return send_error(res, e.status, e.message);
       }
-      std::fprintf(stderr, "study serve: %s\n", what.c_str());
-      send_error(res, 500, "storage failure: nothing was recorded");
+      if (!range) return res.set_content(read_span(it->second.path, 0, size), it->second.mime);
+      res.status = 206;
+      res.set_header("Content-Range", "bytes " + std::to_string(range->first) + "-" + std::to_string(range->second) +
+                                          "/" + std::to_string(size));
+      res.set_content(read_span(it->second.path, range->first, range->second - range->first + 1), it->second.mime);
     });
     if (options.log) {
       auto log = options.log;
-      http.set_logger([log](const httplib::Request& req, const httplib::Response& res) {
-        std::string path = req.path;
+      http.set_logger([log](const Request& req, const Response& res, double ms) {
+        std::string path = req.path.empty() ? req.target : req.path;
         if (path.rfind("/api/participants/", 0) == 0) path = "/api/participants/<token>";  // no tokens in logs
-        log(req.method + " " + path + " " + std::to_string(res.status));
+        char took[32];
+        std::snprintf(took, sizeof took, " %.1f ms", ms);
+        log(escape_text(req.method.empty() ? "-" : req.method) + " " + escape_text(path.empty() ? "-" : path) + " " +
+            std::to_string(res.status) + took);
       });
     }
     HttpLimits limits;
     limits.threads = options.threads;
     limits.max_queued = options.max_queued;
     limits.max_body = options.max_body;
-    limits.read_timeout_s = options.read_timeout_s;
+    limits.head_timeout_s = options.head_timeout_s;
+    limits.body_timeout_s = options.body_timeout_s;
     limits.write_timeout_s = options.write_timeout_s;
     limits.keep_alive_s = options.keep_alive_s;
-    configure_server(http, limits);
+    limits.max_connections = options.max_connections;
+    limits.max_per_address = options.max_per_address;
+    limits.allowed_hosts = options.allowed_hosts;
+    http.set_limits(limits);
   }
 };
 
@@ -245,23 +265,23 @@ StudyServer::StudyServer(const Study& study, const std::string& db_path, ServerO
 
 StudyServer::~StudyServer() { stop(); }
 
-int StudyServer::bind() { return impl_->listener.bind(impl_->options.host, impl_->options.port); }
+int StudyServer::bind() { return impl_->http.bind(impl_->options.host, impl_->options.port); }
 
 void StudyServer::run() {
   bind();
-  impl_->listener.run();
+  impl_->http.run();
 }
 
 int StudyServer::start() {
   bind();
-  return impl_->listener.start();
+  return impl_->http.start();
 }
 
 void StudyServer::stop() {
-  if (impl_) impl_->listener.stop();
+  if (impl_) impl_->http.stop();
 }
 
-int StudyServer::port() const { return impl_->listener.port(); }
+int StudyServer::port() const { return impl_->http.port(); }
 
 std::string StudyServer::media_url(const StudyVideo& v) const { return impl_->urls.at(v.video); }
 

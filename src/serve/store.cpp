@@ -1,7 +1,6 @@
 #include "codetalker/serve/store.h"
 
 #include <sqlite3.h>
-#include <sys/random.h>
 
 #include <cerrno>
 #include <chrono>
@@ -24,30 +23,7 @@ std::optional<Side> parse_side(const std::string& s) {
 
 int video_on(Side side, bool swapped) { return (side == Side::Left) == swapped ? 1 : 0; }
 
-void os_random(void* buffer, size_t size) {
-  auto* p = static_cast<uint8_t*>(buffer);
-  while (size > 0) {
-    const ssize_t got = getrandom(p, size, 0);
-    if (got < 0) {
-      if (errno == EINTR) continue;
-      throw Error(std::string("getrandom failed: ") + std::strerror(errno));
-    }
-    p += got;
-    size -= static_cast<size_t>(got);
-  }
-}
-
-std::string random_token() {
-  uint8_t bytes[16];
-  os_random(bytes, sizeof bytes);
-  static const char* hex = "0123456789abcdef";
-  std::string t;
-  for (uint8_t b : bytes) {
-    t += hex[b >> 4];
-    t += hex[b & 15];
-  }
-  return t;
-}
+std::string random_token() { return random_hex(16); }
 
 bool valid_token(const std::string& s) {
   if (s.size() != 32) return false;

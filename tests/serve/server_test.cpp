@@ -256,7 +256,7 @@ TEST(StudyServer, OnlyListedVideosAreServed) {
   EXPECT_EQ(ok.status, 200);
   EXPECT_EQ(ok.body, "video p00 Alpha");
   // Range requests (what a <video> element sends).
-  const Reply range = raw_request(f.port, "GET " + url + " HTTP/1.1\r\nHost: x\r\nRange: bytes=6-8\r\nConnection: close\r\n\r\n");
+  const Reply range = raw_request(f.port, "GET " + url + " HTTP/1.1\r\nHost: 127.0.0.1\r\nRange: bytes=6-8\r\nConnection: close\r\n\r\n");
   EXPECT_EQ(range.status, 206);
   EXPECT_EQ(range.body, "p00");
   const std::string listed = url.substr(std::string("/media/").size());
@@ -274,11 +274,11 @@ TEST(StudyServer, OnlyListedVideosAreServed) {
   // Absolute-form request targets.
   for (const std::string& target :
        std::vector<std::string>{"http://127.0.0.1/study.yaml", "file:///etc/passwd", f.dir + "/study.yaml"}) {
-    const Reply abs = raw_request(f.port, "GET " + target + " HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+    const Reply abs = raw_request(f.port, "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
     EXPECT_TRUE(abs.status == 404 || abs.status == 400) << target << " -> " << abs.status;
     EXPECT_EQ(abs.body.find("pairs"), std::string::npos) << target;
   }
-  EXPECT_EQ(raw_request(f.port, "DELETE /api/participants HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").status, 405);
+  EXPECT_EQ(raw_request(f.port, "DELETE /api/participants HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").status, 405);
 }
 
 TEST(StudyServer, RequestBodiesAreValidated) {

@@ -1,15 +1,22 @@
 // `codetalker serve`'s library over loopback with the bundled model: the answers equal the
 // in-process API's, every limit gives its status, streams equal an in-process Stream, stop()
 // lets a request in flight finish, and a bounded loop of malformed requests leaves it serving.
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <mutex>
 #include <random>
+#include <set>
 #include <thread>
 
 #include "codetalker/codetalker.h"
@@ -252,14 +259,14 @@ TEST(AnimationServer, BadRequestsGetTheirStatus) {
   EXPECT_EQ(big->status, 413);
 
   const Reply multipart = raw_request(
-      s.port, "POST /v1/animate HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: multipart/form-data; "
+      s.port, "POST /v1/animate HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\nContent-Type: multipart/form-data; "
               "boundary=zz\r\nContent-Length: 16\r\n\r\n--zz\r\nbroken\r\n\r\n");
   EXPECT_EQ(multipart.status, 400);
 
   auto ok = post("/v1/animate", short_wav, "audio/wav");
   ASSERT_TRUE(ok);
   EXPECT_EQ(ok->status, 200) << "a valid request still works after all that";
-  EXPECT_EQ(raw_request(s.port, "PUT /v1/animate HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").status, 405);
+  EXPECT_EQ(raw_request(s.port, "PUT /v1/animate HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").status, 405);
   EXPECT_EQ(test::raw_get(s.port, "/v1/streams/0123").status, 404);
 }
 
@@ -383,19 +390,19 @@ TEST(AnimationServer, StreamEqualsAnInProcessStream) {
 // then the server still answers correctly.
 TEST(AnimationServer, SurvivesMalformedRequests) {
   serve::AnimationServerOptions o;
-  o.read_timeout_s = 1;
+  o.head_timeout_s = 1;
   Server s(o);
   std::mt19937 rng(1234);
   const std::vector<std::string> prefixes = {
-      "POST /v1/animate HTTP/1.1\r\nHost: x\r\nContent-Length: 100\r\n\r\nRIFF",
-      "POST /v1/animate HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n",
+      "POST /v1/animate HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n\r\nRIFF",
+      "POST /v1/animate HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n",
       "POST /v1/streams/00000000000000000000000000000000 HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n5\r\nab",
-      "POST /v1/animate?condition=%ZZ&&&= HTTP/1.1\r\nHost: x\r\nContent-Length: -1\r\n\r\n",
+      "POST /v1/animate?condition=%ZZ&&&= HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: -1\r\n\r\n",
       "POST /v1/animate HTTP/1.1\r\nContent-Type: multipart/form-data; boundary=\r\nContent-Length: 10\r\n\r\n--\r\n--\r\n\r\n",
       "GET /" + std::string(9000, 'a') + " HTTP/1.1\r\n\r\n",
       "GET /v1/models HTTP/1.1\r\nX: " + std::string(70000, 'b') + "\r\n\r\n",
       "\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03",  // a TLS hello
-      "POST /v1/streams HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\n",
+      "POST /v1/streams HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 5\r\n\r\n",
   };
   int answered = 0;
   for (int i = 0; i < 200; ++i) {
@@ -412,6 +419,207 @@ TEST(AnimationServer, SurvivesMalformedRequests) {
   auto r = s.client->Post("/v1/animate", shared().wav_bytes, "audio/wav");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 200);
+}
+
+// ---------------------------------------------------------------- hostile clients (issue 32)
+// The HTTP layer's own attacks (slow heads, header and chunked bombs, framing, ranges) are in
+// tests/serve/hostile_test.cpp; these are the animation server's fields, types and streams.
+
+std::string short_wav() {  // 0.75 s: quick to animate
+  static const std::string bytes = [] {
+    const auto& sh = shared();
+    std::vector<float> clip(sh.speech.begin(), sh.speech.begin() + 12000);
+    const std::string wav = test::temp_dir("serve-short") + "/short.wav";
+    io::write_wav(wav, clip, 16000);
+    const auto b = io::read_file(wav);
+    return std::string(b.begin(), b.end());
+  }();
+  return bytes;
+}
+
+Reply post_raw(int port, const std::string& target, const std::string& type, const std::string& body,
+               const std::string& extra = "") {
+  return raw_request(port, "POST " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n" +
+                               (type.empty() ? "" : "Content-Type: " + type + "\r\n") + extra +
+                               "Content-Length: " + std::to_string(body.size()) + "\r\n\r\n" + body,
+                     120000);
+}
+
+std::string multipart(const std::string& boundary, const std::string& name, const std::string& filename,
+                      const std::string& content) {
+  return "--" + boundary + "\r\nContent-Disposition: form-data; name=\"" + name + "\"; filename=\"" + filename +
+         "\"\r\nContent-Type: audio/wav\r\n\r\n" + content + "\r\n--" + boundary + "--\r\n";
+}
+
+// Rows 1 and 7: with the access log on, text that is not UTF-8 (or that the server's own echo
+// would cut mid-character) in any field is a 400 naming it; the process lives; every log line is JSON.
+TEST(AnimationServer, BadTextIs400AndNeverEndsTheProcess) {
+  serve::AnimationServerOptions o;
+  std::mutex m;
+  std::vector<std::string> lines;
+  o.log = [&](const std::string& line) {
+    std::lock_guard<std::mutex> lock(m);
+    lines.push_back(line);
+  };
+  Server s(o);
+  const std::string wav = short_wav();
+  EXPECT_EQ(test::raw_get(s.port, "/%FF").status, 400);
+  const std::string long_condition = std::string(63, 'a') + "%C3%A9";  // a 64-byte echo cuts the 'é'
+  const std::vector<std::pair<std::string, std::string>> fields = {
+      {"condition=%FF", "condition"},        {"condition2=%FF&style_weight=0.5", "condition2"},
+      {"format=%C3", "format"},              {"mode=%FF", "mode"},
+      {"style_weight=%FF", "style_weight"},  {"%FF=1", "parameter name"},
+      {"condition=" + long_condition, "unknown condition"}};
+  for (const auto& [query, field] : fields) {
+    const Reply r = post_raw(s.port, "/v1/animate?" + query, "audio/wav", wav);
+    EXPECT_EQ(r.status, 400) << query << ": " << r.body;
+    EXPECT_NE(r.js().value("error", "").find(field), std::string::npos) << query << ": " << r.body;
+  }
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "application/x-www-form-urlencoded", "format=%FF").status, 415);
+  const Reply part = post_raw(s.port, "/v1/animate", "multipart/form-data; boundary=zz", multipart("zz", "\xff", "a.wav", wav));
+  EXPECT_EQ(part.status, 400) << part.body;
+  EXPECT_NE(part.body.find("part name"), std::string::npos) << part.body;
+  const Reply file = post_raw(s.port, "/v1/animate", "multipart/form-data; boundary=zz", multipart("zz", "audio", "\xc3.wav", wav));
+  EXPECT_EQ(file.status, 400) << file.body;
+  EXPECT_NE(file.body.find("filename"), std::string::npos) << file.body;
+  EXPECT_EQ(test::raw_get(s.port, "/healthz").status, 200);
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "audio/wav", wav).status, 200) << "a valid request still works";
+  s.server->stop();
+  std::lock_guard<std::mutex> lock(m);
+  EXPECT_GE(lines.size(), fields.size() + 5);
+  for (const std::string& line : lines) {
+    EXPECT_FALSE(json::parse(line, nullptr, false).is_discarded()) << line;
+    for (char c : line) EXPECT_GE(static_cast<unsigned char>(c), 0x20u) << line;
+  }
+}
+
+// Row 8: media types compared case-insensitively before any body parsing; audio is accepted,
+// anything else is a 415 that says what to send, never a 413 under the limit or a 5xx.
+TEST(AnimationServer, MediaTypesDecideHowTheBodyIsRead) {
+  Server s;
+  const std::string wav = short_wav();
+  const Reply plain = post_raw(s.port, "/v1/animate", "audio/wav", wav);
+  ASSERT_EQ(plain.status, 200) << plain.body;
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "", wav).body, plain.body) << "no type: the body is the audio";
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "Audio/WAV", wav).body, plain.body);
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "MULTIPART/FORM-DATA; BOUNDARY=zz", multipart("zz", "audio", "a.wav", wav)).body,
+            plain.body);
+  for (const char* type : {"TEXT/PLAIN", "Application/JSON", "application/x-www-form-urlencoded"}) {
+    const Reply r = post_raw(s.port, "/v1/animate", type, wav);
+    EXPECT_EQ(r.status, 415) << type;
+    EXPECT_NE(r.body.find("Content-Type: application/octet-stream"), std::string::npos) << r.body;
+  }
+  std::string big(64 * 1024, '\0');
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "application/x-www-form-urlencoded", big).status, 415) << "not 413";
+  std::mt19937 rng(7);
+  std::string junk(5000, '\0');
+  for (char& c : junk) c = static_cast<char>(rng());
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "application/x-www-form-urlencoded", junk).status, 415) << "not 500";
+}
+
+// Row 2: stream ids are 128 bits from the OS (secret.h); row 10: no cross-origin or rebound
+// request opens or feeds one.
+TEST(AnimationServer, StreamIdsAreSecretAndCrossOriginChangesAreRefused) {
+  serve::AnimationServerOptions o;
+  o.max_streams = 4;
+  Server s(o);
+  const std::string self = "Host: 127.0.0.1:" + std::to_string(s.port) + "\r\n";
+  auto open = [&](const std::string& head) {
+    return raw_request(s.port, "POST /v1/streams HTTP/1.1\r\n" + head + "Content-Type: text/plain\r\n"
+                                   "Content-Length: 0\r\nConnection: close\r\n\r\n");
+  };
+  EXPECT_EQ(open(self + "Origin: http://evil.example\r\n").status, 403);
+  EXPECT_EQ(open("Host: attacker.example:" + std::to_string(s.port) + "\r\n").status, 403);
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "multipart/form-data; boundary=zz", multipart("zz", "audio", "a.wav", short_wav()),
+                     "Origin: http://evil.example\r\n").status,
+            403);
+  std::set<std::string> ids;
+  for (int i = 0; i < 20; ++i) {
+    const Reply r = open(self + "Origin: http://127.0.0.1:" + std::to_string(s.port) + "\r\n");
+    ASSERT_EQ(r.status, 201) << r.body;
+    const std::string id = r.js()["id"];
+    EXPECT_EQ(id.size(), 32u);
+    EXPECT_EQ(id.find_first_not_of("0123456789abcdef"), std::string::npos);
+    ids.insert(id);
+    EXPECT_EQ(raw_request(s.port, "DELETE /v1/streams/" + id + " HTTP/1.1\r\n" + self + "Connection: close\r\n\r\n").status,
+              204);
+  }
+  EXPECT_EQ(ids.size(), 20u);
+}
+
+// Rows 5 and 11: a push's body is bounded by the stream's max_seconds however it is framed, and
+// checked whole before any of it is fed; idle streams are dropped on a timer.
+TEST(AnimationServer, StreamPushesAreBoundedCheckedFirstAndIdleStreamsExpire) {
+  serve::AnimationServerOptions o;
+  o.max_seconds = 1;
+  o.stream_idle_s = 0.3;
+  Server s(o);
+  const auto& sh = shared();
+  auto open = [&] {
+    auto r = s.client->Post("/v1/streams", "", "application/octet-stream");
+    return r && r->status == 201 ? json::parse(r->body)["id"].get<std::string>() : std::string();
+  };
+  const std::string id = open();
+  ASSERT_FALSE(id.empty());
+  // An endless chunked push: 413 once the stream's 1 s (32,000 bytes) is passed, without reading on.
+  const int fd = test::raw_connect(s.port);
+  ASSERT_GE(fd, 0);
+  test::raw_send(fd, "POST /v1/streams/" + id + " HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n");
+  const std::string chunk = "1000\r\n" + std::string(4096, '\0') + "\r\n";
+  size_t sent = 0;
+  char reply[16] = {};
+  for (;;) {
+    if (sent > (64u << 20)) break;
+    if (!test::raw_send(fd, chunk)) break;
+    sent += chunk.size();
+    if (::recv(fd, reply, sizeof reply - 1, MSG_DONTWAIT) > 0) break;
+  }
+  ::close(fd);
+  EXPECT_LT(sent, 8u << 20) << "answered long before 64 MB";
+  EXPECT_EQ(std::string(reply).substr(0, 12), "HTTP/1.1 413");
+  // A 3-byte push is refused before any of it is fed: the whole clip afterwards gives exactly
+  // the frames of an in-process stream.
+  auto odd = s.client->Post(("/v1/streams/" + id).c_str(), std::string(3, '\0'), "application/octet-stream");
+  ASSERT_TRUE(odd);
+  EXPECT_EQ(odd->status, 400);
+  std::string pcm(16000 * 2, '\0');
+  for (size_t i = 0; i < 16000; ++i) {
+    const int16_t v = static_cast<int16_t>(std::lround(std::clamp(sh.speech[i], -1.0f, 32767 / 32768.0f) * 32768));
+    std::memcpy(&pcm[2 * i], &v, 2);
+  }
+  auto fed = s.client->Post(("/v1/streams/" + id).c_str(), pcm, "application/octet-stream");
+  ASSERT_TRUE(fed);
+  ASSERT_EQ(fed->status, 200) << fed->body;
+  Stream local = sh.model.stream(sh.face.vertices.data(), sh.face.vertices.size(), {sh.model.conditions().front()});
+  const std::vector<float> want = local.push(sh.speech.data(), 16000);
+  EXPECT_EQ(fed->body.size(), want.size() * sizeof(float)) << "no sample of the refused pushes was fed";
+  // Idle for more than 0.3 s: dropped without another stream being opened.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  int open_streams = -1;
+  while (std::chrono::steady_clock::now() < deadline && open_streams != 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    open_streams = json::parse(s.client->Get("/v1/status")->body)["streams"];
+  }
+  EXPECT_EQ(open_streams, 0);
+  auto gone = s.client->Post(("/v1/streams/" + id).c_str(), pcm.substr(0, 320), "application/octet-stream");
+  ASSERT_TRUE(gone);
+  EXPECT_EQ(gone->status, 404);
+}
+
+// Row 6: the decoder stops at max_seconds (a long or lying file costs no more), inside the worker limit.
+TEST(AnimationServer, LongAudioIsRefusedWithoutDecodingIt) {
+  const std::string flac = test::temp_dir("serve-flac") + "/silence.flac";
+  io::write_wav(flac, std::vector<float>(300 * 16000, 0.0f), 16000);  // 300 s of silence, a small file
+  const io::Audio head = io::read_audio(flac, 1.0);
+  EXPECT_EQ(head.samples.size(), 16001u) << "decoding stopped one sample past 1 s";
+  serve::AnimationServerOptions o;
+  o.max_seconds = 1;
+  Server s(o);
+  const auto b = io::read_file(flac);
+  const Reply r = post_raw(s.port, "/v1/animate", "audio/flac", std::string(b.begin(), b.end()));
+  EXPECT_EQ(r.status, 413) << r.body;
+  EXPECT_NE(r.body.find("limit of 1"), std::string::npos) << r.body;
+  EXPECT_EQ(post_raw(s.port, "/v1/animate", "audio/wav", short_wav()).status, 200);
 }
 
 }  // namespace

@@ -28,6 +28,11 @@ constexpr double kMaxAudioSeconds = 2 * 3600.0;
 // rates outside [kMinSampleRate, kMaxSampleRate], clips longer than
 // kMaxAudioSeconds, and non-finite samples.
 Audio read_audio(const std::string& path);
+// read_audio that stops decoding after `max_seconds` (plus one sample): a longer clip comes
+// back with more than max_seconds * sample_rate samples and its rest never decoded, so a
+// server can refuse it without the time and memory of the whole file. (FFmpeg formats:
+// FormatError "audio longer than N s".)
+Audio read_audio(const std::string& path, double max_seconds);
 
 // Channel count, rate and frame count of a file, without decoding it.
 struct AudioInfo {

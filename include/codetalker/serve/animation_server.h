@@ -1,4 +1,4 @@
-// `codetalker serve`: speech in, face animation out, over HTTP (cpp-httplib). One loaded
+// `codetalker serve`: speech in, face animation out, over HTTP (src/serve/http_util.h). One loaded
 // Animator shared by a bounded pool of workers; a thin layer over the public API.
 //
 //   GET  /healthz                       200 "ok"
@@ -12,26 +12,29 @@
 //        → npy (default): float32 (T, V*3), template included; json: {"fps", "frames",
 //          "vertex_dim", "vertices": [[...], ...]}; glb: glTF 2.0 with morph targets; mp4: video
 //          with the speech
-//   Streaming, chunked HTTP (cpp-httplib has no WebSocket), 16 kHz mono s16le PCM in:
+//   Streaming over plain HTTP requests, 16 kHz mono s16le PCM in:
 //   POST   /v1/streams?condition=X[&condition2=Y&style_weight=W]   201 {"id", "fps", "vertex_dim",
 //                                                                      "latency_s", "sample_rate"}
-//   POST   /v1/streams/<id>[?format=raw|json]   body: PCM (any length, chunked upload allowed; frames
-//          are computed as the body arrives) → the frames it completed: raw = float32 rows of
+//   POST   /v1/streams/<id>[?format=raw|json]   body: PCM (any length up to the stream's max_seconds,
+//          chunked upload allowed; checked whole before any of it is fed) → the frames it completed: raw = float32 rows of
 //          vertex_dim values (header X-Frames: count, X-First-Frame: index), json = {"first", "frames"}
 //   POST   /v1/streams/<id>/finish[?format=…]   the remaining frames; the stream is closed
 //   DELETE /v1/streams/<id>                     204, the stream is dropped
 //   GET    /                                    the web viewer (plays a .glb with its audio; records
 //                                               the microphone to /v1/animate), when built with it
 // Errors are {"error": "..."}: 400 bad parameter / undecodable audio / unknown condition (the
-// message lists the valid ones), 404 unknown stream, 409 stream busy, 413 body over max_body or
-// audio over max_seconds, 415 wrong content type, 429 every worker and queue slot busy (or
-// max_streams open), 500 internal.
+// message lists the valid ones) / text that is not UTF-8 / a parameter or part given twice /
+// ambiguous framing, 403 a cross-origin change or a Host name not allowed, 404 unknown stream,
+// 409 stream busy, 413 body over max_body or audio over max_seconds, 415 wrong content type,
+// 429 every worker and queue slot busy (or max_streams open), 431 headers too large, 500
+// internal, 503 too many connections or requests queued.
 #pragma once
 
 #include <cstdint>
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "codetalker/codetalker.h"
 
@@ -46,7 +49,12 @@ struct AnimationServerOptions {
   double max_seconds = 120;   // seconds of speech per request or stream (413 beyond)
   int max_streams = 8;        // open streaming sessions (429 beyond)
   double stream_idle_s = 60;  // a stream without requests for this long is dropped
-  int read_timeout_s = 10, write_timeout_s = 60;
+  // Deadlines: the whole request head, then the whole body, must arrive within these (a slow
+  // client is dropped, never holding a worker); the answer must be taken within write_timeout_s.
+  double head_timeout_s = 10, body_timeout_s = 60, write_timeout_s = 60;
+  int max_connections = 256;  // open connections (503 and close beyond); also the listen backlog
+  int max_per_address = 32;   // open connections from one client address
+  std::vector<std::string> allowed_hosts;  // Host names accepted besides IP literals and localhost
   std::string temp_dir;       // uploads are decoded from files here ("" = $TMPDIR or /tmp)
   // One JSON object per request (method, path, status, ms, bytes, ...); null = none.
   std::function<void(const std::string&)> log;

@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "codetalker/serve/secret.h"
 #include "codetalker/serve/study.h"
 
 struct sqlite3;
@@ -69,9 +70,8 @@ struct Result {
   bool ok() const { return status == Status::Ok; }
 };
 
-// 128-bit participant token (32 lower-case hex digits) and completion codes,
-// from the OS random number generator (getrandom).
-void os_random(void* buffer, size_t size);
+// 128-bit participant token (32 lower-case hex digits) and completion codes, from
+// secret.h's generator.
 std::string random_token();
 bool valid_token(const std::string& s);  // 32 lower-case hex digits
 

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -12,18 +13,20 @@
 #include <map>
 #include <mutex>
 #include <optional>
-#include <random>
 #include <set>
+#include <thread>
 
 #include "../assets.h"
 #include "../http_util.h"
 #include "codetalker/io/array.h"
 #include "codetalker/runtime.h"
 #include "codetalker/io/audio.h"
+#include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/export/gltf.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/serve/secret.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -33,12 +36,6 @@ namespace codetalker::serve {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-// An error a request earns: its HTTP status and message.
-struct HttpError {
-  int status;
-  std::string message;
-};
 
 // At most `workers` animations run; at most `queue` wait. A request beyond both is refused at
 // once (429) instead of waiting on a connection the client may time out.
@@ -134,25 +131,15 @@ std::string iso_now() {
   return buf;
 }
 
-std::string random_id() {
-  static std::mutex m;
-  static std::mt19937_64 rng(std::random_device{}());
-  std::lock_guard<std::mutex> lock(m);
-  char buf[33];
-  std::snprintf(buf, sizeof buf, "%016llx%016llx", static_cast<unsigned long long>(rng()),
-                static_cast<unsigned long long>(rng()));
-  return buf;
-}
-
 // The query parameters a route accepts; anything else is a 400 naming it.
-void check_params(const httplib::Request& req, std::initializer_list<const char*> allowed) {
+void check_params(const Request& req, std::initializer_list<const char*> allowed) {
   for (const auto& kv : req.params) {
     bool ok = false;
     for (const char* a : allowed) ok |= kv.first == a;
     if (!ok) {
       std::string list;
       for (const char* a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
-      throw HttpError{400, "unknown parameter '" + kv.first.substr(0, 64) + "' (accepted: " + list + ")"};
+      throw HttpError{400, "unknown parameter '" + utf8_prefix(kv.first, 64) + "' (accepted: " + list + ")"};
     }
   }
 }
@@ -179,12 +166,16 @@ struct AnimationServer::Impl {
   Animator model;
   Face face;
   AnimationServerOptions options;
-  httplib::Server http;
-  HttpListener listener{http, "serve"};
+  HttpServer http{"serve"};
   Admission admission;
   TempDir temp;
   std::mutex streams_mutex;
   std::map<std::string, std::shared_ptr<StreamSession>> streams;
+
+  ~Impl() {
+    http.stop();
+    stop_reaper();
+  }
 
   Impl(Animator m, Face f, AnimationServerOptions o)
       : model(std::move(m)), face(std::move(f)), options(std::move(o)), admission(options.workers, options.queue),
@@ -196,58 +187,58 @@ struct AnimationServer::Impl {
 
   // ------------------------------------------------------------ request parsing
 
-  StyleChoice style_of(const httplib::Request& req) const {
+  StyleChoice style_of(const Request& req) const {
     StyleChoice s;
-    s.condition = req.get_param_value("condition");
+    s.condition = req.param("condition");
     if (s.condition.empty()) s.condition = model.conditions().empty() ? "" : model.conditions().front();
-    s.condition2 = req.get_param_value("condition2");
+    s.condition2 = req.param("condition2");
     const auto& all = model.conditions();
     auto check = [&](const std::string& c) {
       if (std::find(all.begin(), all.end(), c) != all.end()) return;
       std::string list;
       for (const auto& a : all) list += (list.empty() ? "" : ", ") + a;
-      throw HttpError{400, "unknown condition '" + c.substr(0, 64) + "' (valid: " + list + ")"};
+      throw HttpError{400, "unknown condition '" + utf8_prefix(c, 64) + "' (valid: " + list + ")"};
     };
     check(s.condition);
     if (!s.condition2.empty()) check(s.condition2);
     if (req.has_param("style_weight")) {
-      const std::string w = req.get_param_value("style_weight");
+      const std::string w = req.param("style_weight");
       char* end = nullptr;
       s.weight = std::strtod(w.c_str(), &end);
       if (w.empty() || *end != '\0' || !(s.weight >= 0 && s.weight <= 1))
-        throw HttpError{400, "style_weight must be a number in [0, 1], got '" + w.substr(0, 32) + "'"};
+        throw HttpError{400, "style_weight must be a number in [0, 1], got '" + utf8_prefix(w, 32) + "'"};
       if (s.condition2.empty()) throw HttpError{400, "style_weight needs condition2"};
     }
     return s;
   }
 
-  // The uploaded speech, decoded to 16 kHz mono, at most max_seconds long.
+  // The uploaded speech, decoded to 16 kHz mono, at most max_seconds long: the decoder stops
+  // there, so a long (or lying) file costs no more than max_seconds of decoding.
   std::vector<float> decode_audio(const std::string& bytes, const std::string& filename) {
     if (bytes.empty()) throw HttpError{400, "no audio: the body (or the multipart part 'audio') is empty"};
     FileGuard f{temp.file(".audio")};
     write_bytes(f.path, bytes);
-    const std::string what = filename.empty() ? "the uploaded audio" : "the uploaded audio '" + filename.substr(0, 64) + "'";
-    std::vector<float> speech;
+    const std::string what = filename.empty() ? "the uploaded audio" : "the uploaded audio '" + utf8_prefix(filename, 64) + "'";
+    io::Audio decoded;
     try {
-      speech = load_audio(f.path);
+      decoded = io::read_audio(f.path, options.max_seconds);
     } catch (const Error& e) {
       throw HttpError{400, rename_source(e.what(), f.path, what)};
     }
-    const double seconds = speech.size() / 16000.0;
-    if (seconds > options.max_seconds)
-      throw HttpError{413, what + " is " + std::to_string(static_cast<int>(std::ceil(seconds))) +
-                               " s long, more than the server's limit of " + std::to_string(options.max_seconds) + " s"};
+    if (decoded.samples.size() > static_cast<size_t>(options.max_seconds * decoded.sample_rate))
+      throw HttpError{413, what + " is longer than the server's limit of " + std::to_string(options.max_seconds) + " s"};
+    std::vector<float> speech = io::resample(decoded.samples, decoded.sample_rate, 16000);
     if (static_cast<int64_t>(speech.size()) < model.min_samples())
       throw HttpError{400, what + " is too short: " + std::to_string(speech.size()) + " samples at 16 kHz, at least " +
                                std::to_string(model.min_samples()) + " give one frame"};
     return speech;
   }
 
-  Face decode_template(const httplib::MultipartFormData& part) {
+  Face decode_template(const FormPart& part) {
     const std::string ext = fs::path(part.filename).extension().string();
     if (ext != ".npy" && ext != ".ply" && ext != ".obj")
       throw HttpError{400, "the part 'template' must be a .npy, .ply or .obj file (its filename says '" +
-                               part.filename.substr(0, 64) + "')"};
+                               utf8_prefix(part.filename, 64) + "')"};
     FileGuard f{temp.file(ext)};
     write_bytes(f.path, part.content);
     Face t;
@@ -265,61 +256,64 @@ struct AnimationServer::Impl {
 
   // ------------------------------------------------------------ /v1/animate
 
-  void animate(const httplib::Request& req, httplib::Response& res) {
+  void animate(const Request& req, Response& res) {
     const BlasSection blas;  // the pool is parked when the last request ends
     check_params(req, {"condition", "condition2", "style_weight", "mode", "format"});
     const StyleChoice style = style_of(req);
-    const std::string format = req.has_param("format") ? req.get_param_value("format") : "npy";
+    const std::string format = req.has_param("format") ? req.param("format") : "npy";
     if (format != "npy" && format != "json" && format != "glb" && format != "mp4")
-      throw HttpError{400, "format must be npy, json, glb or mp4, got '" + format.substr(0, 32) + "'"};
+      throw HttpError{400, "format must be npy, json, glb or mp4, got '" + utf8_prefix(format, 32) + "'"};
     Animator run = model;
     if (req.has_param("mode")) {
-      EngineMode mode;
       try {
-        mode = parse_engine_mode(req.get_param_value("mode"));
-      } catch (const Error& e) {
-        throw HttpError{400, e.what()};
-      }
-      try {
-        run = model.with_mode(mode);
+        run = model.with_mode(parse_engine_mode(req.param("mode")));
       } catch (const Error& e) {
         throw HttpError{400, e.what()};
       }
     }
-    std::string audio_bytes, audio_name;
-    const Face* tmpl = &face;
-    Face uploaded;
-    if (req.is_multipart_form_data()) {
-      for (const auto& kv : req.files)
-        if (kv.first != "audio" && kv.first != "template")
-          throw HttpError{400, "unknown multipart part '" + kv.first.substr(0, 64) + "' (accepted: audio, template)"};
-      if (!req.has_file("audio")) throw HttpError{400, "the multipart body has no part 'audio'"};
-      const auto audio = req.get_file_value("audio");
-      audio_bytes = audio.content;
-      audio_name = audio.filename;
-      if (req.has_file("template")) {
-        uploaded = decode_template(req.get_file_value("template"));
-        tmpl = &uploaded;
+    // The media type decides how the body is read (compared case-insensitively, as RFC 9110 says).
+    const std::string type = req.media_type();
+    std::string audio_name;
+    const std::string* audio_bytes = &req.body;
+    const FormPart* template_part = nullptr;
+    std::vector<FormPart> parts;
+    if (type == "multipart/form-data") {
+      parts = parse_multipart(req);
+      audio_bytes = nullptr;
+      for (const FormPart& p : parts) {
+        if (p.name == "audio") {
+          audio_bytes = &p.content;
+          audio_name = p.filename;
+        } else if (p.name == "template") template_part = &p;
+        else throw HttpError{400, "unknown multipart part '" + utf8_prefix(p.name, 64) + "' (accepted: audio, template)"};
       }
-    } else {
-      const std::string type = req.get_header_value("Content-Type");
-      if (type.rfind("application/json", 0) == 0 || type.rfind("text/", 0) == 0 ||
-          type.rfind("application/x-www-form-urlencoded", 0) == 0)
-        throw HttpError{415, "the body must be an audio file (audio/*, application/octet-stream) or multipart/form-data, not " +
-                                 type.substr(0, 64)};
-      audio_bytes = req.body;
+      if (!audio_bytes) throw HttpError{400, "the multipart body has no part 'audio'"};
+    } else if (!(type.empty() || type == "application/octet-stream" || type.rfind("audio/", 0) == 0 ||
+                 type.rfind("video/", 0) == 0)) {
+      throw HttpError{415, "the body must be an audio file or multipart/form-data, not '" + escape_text(utf8_prefix(type, 64)) +
+                               "': send Content-Type: application/octet-stream (or audio/..., or multipart/form-data "
+                               "with a part 'audio')"};
     }
-    if ((format == "glb" || format == "mp4") && tmpl->faces.empty())
+    if ((format == "glb" || format == "mp4") && face.faces.empty() && !template_part)
       throw HttpError{400, "format " + format + " draws triangles: the server's face has none (start it with a .ply/.obj "
                            "--template) and the request sent none"};
-    const std::vector<float> speech = decode_audio(audio_bytes, audio_name);
 
-    // The slot is held until the answer is built: the glb's PCA and the mp4's rendering are work too.
+    // The slot is held from decoding to the answer: decoding, the glb's PCA and the mp4's
+    // rendering are work too, and a request waiting here holds no decoded audio yet.
     if (!admission.enter()) throw HttpError{429, "every worker is busy and the queue is full; retry later"};
     struct Leave {
       Admission& admission;
       ~Leave() { admission.leave(); }
     } leave{admission};
+    const Face* tmpl = &face;
+    Face uploaded;
+    if (template_part) {
+      uploaded = decode_template(*template_part);
+      tmpl = &uploaded;
+    }
+    if ((format == "glb" || format == "mp4") && tmpl->faces.empty())
+      throw HttpError{400, "format " + format + " draws triangles: the uploaded template has none"};
+    const std::vector<float> speech = decode_audio(*audio_bytes, audio_name);
     const Animation a = run.animate(speech.data(), speech.size(), tmpl->vertices.data(), tmpl->vertices.size(), style);
     res.set_header("X-Frames", std::to_string(a.frames));
     res.set_header("X-Fps", std::to_string(a.fps));
@@ -348,7 +342,7 @@ struct AnimationServer::Impl {
         render::render_video(tmpl->faces, a.vertex_dim / 3, a.vertices.data(), a.frames, render_dataset(), wav.path,
                              mp4.path, /*quiet=*/true);
       } catch (const Error& e) {  // the request was fine: a failure here is the server's
-        std::fprintf(stderr, "serve: rendering failed: %s\n", e.what());
+        std::fprintf(stderr, "serve: rendering failed: %s\n", escape_text(e.what()).c_str());
         throw HttpError{500, "rendering the video failed"};
       }
       res.set_content(read_bytes(mp4.path), "video/mp4");
@@ -385,7 +379,7 @@ struct AnimationServer::Impl {
     }
   }
 
-  void open_stream(const httplib::Request& req, httplib::Response& res) {
+  void open_stream(const Request& req, Response& res) {
     const BlasSection blas;
     check_params(req, {"condition", "condition2", "style_weight"});
     const StyleChoice style = style_of(req);
@@ -398,7 +392,7 @@ struct AnimationServer::Impl {
       }
     }();
     auto session = std::make_shared<StreamSession>(std::move(s));
-    const std::string id = random_id();
+    const std::string id = random_hex(16);  // 128 bits from the OS: a stream's id is its only key
     {
       std::lock_guard<std::mutex> lock(streams_mutex);
       if (static_cast<int>(streams.size()) >= options.max_streams)
@@ -414,7 +408,7 @@ struct AnimationServer::Impl {
                {"format", "s16le"}});
   }
 
-  void reply_frames(httplib::Response& res, const std::string& format, const std::vector<float>& rows, int64_t first,
+  void reply_frames(Response& res, const std::string& format, const std::vector<float>& rows, int64_t first,
                     int64_t dim) {
     const int64_t count = dim ? static_cast<int64_t>(rows.size()) / dim : 0;
     res.set_header("X-Frames", std::to_string(count));
@@ -426,55 +420,43 @@ struct AnimationServer::Impl {
                          "application/octet-stream");
   }
 
-  std::string frames_format(const httplib::Request& req) {
+  std::string frames_format(const Request& req) {
     check_params(req, {"format"});
-    const std::string f = req.has_param("format") ? req.get_param_value("format") : "raw";
-    if (f != "raw" && f != "json") throw HttpError{400, "format must be raw or json, got '" + f.substr(0, 32) + "'"};
+    const std::string f = req.has_param("format") ? req.param("format") : "raw";
+    if (f != "raw" && f != "json") throw HttpError{400, "format must be raw or json, got '" + utf8_prefix(f, 32) + "'"};
     return f;
   }
 
-  // The body is read as it arrives; every complete PCM sample pair goes to the stream at once.
-  void push_stream(const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader,
-                   const std::string& id) {
-    const BlasSection blas;  // parked between a live stream's chunks
+  // The body arrives whole (the I/O layer reads it under its deadline and byte limit) and is
+  // checked before any of it reaches the stream: a refused push leaves the stream as it was.
+  void push_stream(const Request& req, Response& res, const std::string& id) {
+    const BlasSection blas;
     const std::string format = frames_format(req);
     auto session = find_stream(id);
     std::unique_lock<std::mutex> busy(session->busy, std::try_to_lock);
     if (!busy.owns_lock()) throw HttpError{409, "the stream is busy with another request"};
     session->last_used = Clock::now();
-    if (req.is_multipart_form_data()) throw HttpError{415, "stream audio is raw s16le PCM, not multipart"};
+    const std::string type = req.media_type();
+    if (!(type.empty() || type == "application/octet-stream" || type.rfind("audio/", 0) == 0))
+      throw HttpError{415, "stream audio is raw s16le PCM: send Content-Type: application/octet-stream"};
+    const std::string& body = req.body;
+    if (body.size() % 2) throw HttpError{400, "the PCM body has an odd number of bytes (s16le: 2 bytes a sample)"};
+    const int64_t samples = static_cast<int64_t>(body.size() / 2);
+    if (session->samples + samples > static_cast<int64_t>(options.max_seconds * 16000))
+      throw HttpError{413, "the stream is longer than the server's limit of " + std::to_string(options.max_seconds) + " s"};
     const int64_t first = session->stream.frames_emitted();
-    std::vector<float> out;
-    std::string carry;  // an odd byte between chunks
-    std::vector<float> pcm;
-    std::optional<HttpError> failed;
-    const int64_t max_samples = static_cast<int64_t>(options.max_seconds * 16000);
-    reader([&](const char* data, size_t n) {
-      if (failed) return true;  // drain the body, then answer
-      carry.append(data, n);
-      const size_t pairs = carry.size() / 2;
-      if (session->samples + static_cast<int64_t>(pairs) > max_samples) {
-        failed = HttpError{413, "the stream is longer than the server's limit of " + std::to_string(options.max_seconds) + " s"};
-        return true;
-      }
-      pcm.resize(pairs);
-      for (size_t i = 0; i < pairs; ++i) {
-        const auto lo = static_cast<uint8_t>(carry[2 * i]), hi = static_cast<uint8_t>(carry[2 * i + 1]);
-        pcm[i] = static_cast<int16_t>(static_cast<uint16_t>(lo | (hi << 8))) / 32768.0f;
-      }
-      carry.erase(0, pairs * 2);
-      session->samples += static_cast<int64_t>(pairs);
-      const std::vector<float> frames = session->stream.push(pcm.data(), pcm.size());
-      out.insert(out.end(), frames.begin(), frames.end());
-      return true;
-    });
+    std::vector<float> pcm(static_cast<size_t>(samples));
+    for (size_t i = 0; i < pcm.size(); ++i) {
+      const auto lo = static_cast<uint8_t>(body[2 * i]), hi = static_cast<uint8_t>(body[2 * i + 1]);
+      pcm[i] = static_cast<int16_t>(static_cast<uint16_t>(lo | (hi << 8))) / 32768.0f;
+    }
+    session->samples += samples;
+    const std::vector<float> out = session->stream.push(pcm.data(), pcm.size());
     session->last_used = Clock::now();
-    if (failed) throw *failed;
-    if (!carry.empty()) throw HttpError{400, "the PCM body has an odd number of bytes (s16le: 2 bytes a sample)"};
     reply_frames(res, format, out, first, session->stream.vertex_dim());
   }
 
-  void finish_stream(const httplib::Request& req, httplib::Response& res, const std::string& id) {
+  void finish_stream(const Request& req, Response& res, const std::string& id) {
     const BlasSection blas;
     const std::string format = frames_format(req);
     auto session = find_stream(id);
@@ -519,21 +501,43 @@ struct AnimationServer::Impl {
               {"max_streams", options.max_streams}}}};
   }
 
-  // Runs a handler: HttpError → its status; a library Error → 400 (bad input it found);
-  // anything else → 500 with the message logged, not sent.
+  // Runs a handler: a library Error → 400 (bad input it found). HttpError and anything else
+  // are answered by HttpServer (500 with the message logged, not sent).
   template <typename F>
-  static void guarded(httplib::Response& res, F&& f) {
+  static void guarded(F&& f) {
     try {
       f();
-    } catch (const HttpError& e) {
-      send_error(res, e.status, e.message);
+    } catch (const HttpError&) {
+      throw;
     } catch (const Error& e) {
-      send_error(res, 400, e.what());
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "serve: internal error: %s\n", e.what());
-      send_error(res, 500, "internal error");
+      throw HttpError{400, e.what()};
     }
   }
+
+  // Streams idle for stream_idle_s are dropped on a timer, not only when another is opened.
+  void reap_idle_streams() {
+    const auto period = std::chrono::duration<double>(std::clamp(options.stream_idle_s / 4, 0.05, 1.0));
+    std::unique_lock<std::mutex> lock(reaper_mutex);
+    while (!reaper_stop) {
+      reaper_wake.wait_for(lock, period, [&] { return reaper_stop; });
+      if (reaper_stop) break;
+      lock.unlock();
+      drop_idle_streams();
+      lock.lock();
+    }
+  }
+  void stop_reaper() {
+    {
+      std::lock_guard<std::mutex> lock(reaper_mutex);
+      reaper_stop = true;
+    }
+    reaper_wake.notify_all();
+    if (reaper.joinable()) reaper.join();
+  }
+  std::mutex reaper_mutex;
+  std::condition_variable reaper_wake;
+  bool reaper_stop = false;
+  std::thread reaper;
 
   void routes() {
     // three.js's addons import the bare specifier 'three'; an import map would need an inline
@@ -545,13 +549,13 @@ struct AnimationServer::Impl {
       return body;
     });
     if (viewer_files().empty())
-      http.Get("/", [](const httplib::Request&, httplib::Response& res) {
+      http.get("/", [](const Request&, Response& res) {
         res.set_content("codetalker serve: this build has no web viewer (three.js was not found at build time: "
                         "run scripts/setup.sh, then rebuild). The API is at /v1/.\n", "text/plain");
-      });
-    http.Get("/healthz", [](const httplib::Request&, httplib::Response& res) { res.set_content("ok", "text/plain"); });
-    http.Get("/v1/models", [this](const httplib::Request&, httplib::Response& res) { send_json(res, 200, models_json()); });
-    http.Get("/v1/status", [this](const httplib::Request&, httplib::Response& res) {
+      }, /*quick=*/true);
+    http.get("/healthz", [](const Request&, Response& res) { res.set_content("ok", "text/plain"); }, /*quick=*/true);
+    http.get("/v1/models", [this](const Request&, Response& res) { send_json(res, 200, models_json()); }, true);
+    http.get("/v1/status", [this](const Request&, Response& res) {
       const auto [running, waiting] = admission.load();
       size_t open;
       {
@@ -559,64 +563,61 @@ struct AnimationServer::Impl {
         open = streams.size();
       }
       send_json(res, 200, {{"running", running}, {"waiting", waiting}, {"streams", open}});
-    });
-    http.Post("/v1/animate", [this](const httplib::Request& req, httplib::Response& res) {
-      guarded(res, [&] { animate(req, res); });
-    });
-    http.Post("/v1/streams", [this](const httplib::Request& req, httplib::Response& res) {
-      guarded(res, [&] { open_stream(req, res); });
-    });
-    http.Post(R"(/v1/streams/([0-9a-f]{32}))",
-              [this](const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader) {
-                guarded(res, [&] { push_stream(req, res, reader, req.matches[1]); });
-              });
-    http.Post(R"(/v1/streams/([0-9a-f]{32})/finish)", [this](const httplib::Request& req, httplib::Response& res) {
-      guarded(res, [&] { finish_stream(req, res, req.matches[1]); });
-    });
-    http.Delete(R"(/v1/streams/([0-9a-f]{32}))", [this](const httplib::Request& req, httplib::Response& res) {
-      guarded(res, [&] {
-        find_stream(req.matches[1]);
-        close_stream(req.matches[1]);
+    }, /*quick=*/true);
+    http.post("/v1/animate", [this](const Request& req, Response& res) { guarded([&] { animate(req, res); }); });
+    http.post("/v1/streams", [this](const Request& req, Response& res) { guarded([&] { open_stream(req, res); }); },
+              /*max_body=*/1024);
+    // A push's body is bounded by what a whole stream may hold.
+    const size_t max_push = static_cast<size_t>(options.max_seconds * 16000) * 2 + 2;
+    http.post(R"(/v1/streams/([0-9a-f]{32}))",
+              [this](const Request& req, Response& res) { guarded([&] { push_stream(req, res, req.matches[0]); }); },
+              max_push);
+    http.post(R"(/v1/streams/([0-9a-f]{32})/finish)",
+              [this](const Request& req, Response& res) { guarded([&] { finish_stream(req, res, req.matches[0]); }); },
+              /*max_body=*/1024);
+    http.del(R"(/v1/streams/([0-9a-f]{32}))", [this](const Request& req, Response& res) {
+      guarded([&] {
+        find_stream(req.matches[0]);
+        close_stream(req.matches[0]);
         res.status = 204;
       });
     });
-    http.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr) {
-      send_error(res, 500, "internal error");
-    });
 
     HttpLimits limits;
-    // Connections: every animation slot (running or queued), every stream, and a few for the cheap
-    // routes and the 429 answers themselves.
+    // Workers: every animation slot (running or queued: they wait in Admission), every stream,
+    // and a few for the 429 answers themselves.
     limits.threads = options.workers + options.queue + options.max_streams + 4;
     limits.max_queued = 64;
     limits.max_body = options.max_body;
-    limits.read_timeout_s = options.read_timeout_s;
+    limits.head_timeout_s = options.head_timeout_s;
+    limits.body_timeout_s = options.body_timeout_s;
     limits.write_timeout_s = options.write_timeout_s;
-    limits.methods = {"GET", "HEAD", "POST", "DELETE"};
+    limits.max_connections = options.max_connections;
+    limits.max_per_address = options.max_per_address;
+    limits.allowed_hosts = options.allowed_hosts;
     limits.content_security_policy =
         "default-src 'self'; media-src 'self' blob:; img-src 'self' blob: data:; connect-src 'self' blob: data:; "
         "object-src 'none'; frame-ancestors 'none'";
+    http.set_limits(limits);
     if (options.log) {
-      static thread_local Clock::time_point started{};
-      limits.on_request = [](const httplib::Request&) { started = Clock::now(); };
       auto log = options.log;
-      http.set_logger([log](const httplib::Request& req, const httplib::Response& res) {
+      // Every text a client chose is escaped (escape_text): the line is valid UTF-8 JSON with no
+      // control characters, whatever was sent.
+      http.set_logger([log](const Request& req, const Response& res, double ms) {
         json line{{"ts", iso_now()},
-                  {"method", req.method},
-                  {"path", req.path},
+                  {"method", escape_text(req.method)},
+                  {"path", escape_text(req.path.empty() ? req.target : req.path)},
                   {"status", res.status},
                   {"bytes_in", req.body.size()},
                   {"bytes_out", res.body.size()},
-                  {"remote", req.remote_addr}};
-        if (started != Clock::time_point{})
-          line["ms"] = std::round(std::chrono::duration<double, std::milli>(Clock::now() - started).count() * 10) / 10;
-        started = Clock::time_point{};
-        if (req.has_param("condition")) line["condition"] = req.get_param_value("condition").substr(0, 64);
-        if (req.has_param("format")) line["format"] = req.get_param_value("format").substr(0, 16);
-        log(line.dump());
+                  {"remote", req.remote_addr},
+                  {"ms", std::round(ms * 10) / 10}};
+        if (req.has_param("condition")) line["condition"] = escape_text(utf8_prefix(req.param("condition"), 64));
+        if (req.has_param("format")) line["format"] = escape_text(utf8_prefix(req.param("format"), 16));
+        log(line.dump(-1, ' ', false, json::error_handler_t::replace));
       });
     }
-    configure_server(http, limits);
+    reaper = std::thread([this] { reap_idle_streams(); });
   }
 };
 
@@ -627,22 +628,24 @@ AnimationServer::AnimationServer(Animator model, Face face, AnimationServerOptio
 
 AnimationServer::~AnimationServer() { stop(); }
 
-int AnimationServer::bind() { return impl_->listener.bind(impl_->options.host, impl_->options.port); }
+int AnimationServer::bind() { return impl_->http.bind(impl_->options.host, impl_->options.port); }
 
 void AnimationServer::run() {
   bind();
-  impl_->listener.run();
+  impl_->http.run();
 }
 
 int AnimationServer::start() {
   bind();
-  return impl_->listener.start();
+  return impl_->http.start();
 }
 
 void AnimationServer::stop() {
-  if (impl_) impl_->listener.stop();
+  if (!impl_) return;
+  impl_->http.stop();
+  impl_->stop_reaper();
 }
 
-int AnimationServer::port() const { return impl_->listener.port(); }
+int AnimationServer::port() const { return impl_->http.port(); }
 
 }  // namespace codetalker::serve
