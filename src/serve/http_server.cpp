@@ -78,7 +78,10 @@ class WorkerPool {
         job = std::move(jobs_.front());
         jobs_.pop_front();
       }
-      job();
+      try {
+        job();
+      } catch (...) {  // handlers are guarded (Impl::handle); this is only the hand-back failing
+      }
     }
   }
   const size_t max_queued_;
@@ -175,6 +178,23 @@ struct HttpServer::Impl {
   }
 
   void accept();
+
+  // The I/O loop. An exception escaping a completion handler (bad_alloc, say) ends only the
+  // connection it belonged to: the loop is entered again, never left to end the process.
+  void serve_io() {
+    serving = true;
+    for (;;) {
+      try {
+        io.run();
+        break;
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "%s: a connection failed: %s\n", who.c_str(), escape_text(e.what()).c_str());
+      } catch (...) {
+        std::fprintf(stderr, "%s: a connection failed\n", who.c_str());
+      }
+    }
+    serving = false;
+  }
 
   // The route for a request, or an HttpError (404, or 405 when only the method is wrong).
   const CompiledRoute& route_of(Request& req) const {
@@ -350,6 +370,7 @@ class Session : public std::enable_shared_from_this<Session> {
     for (auto& kv : res.headers)
       if (kv.second.find_first_of("\r\n") == std::string::npos) out_.set(kv.first, kv.second);
     out_.body() = std::move(res.body);
+    if (res.status < 200 || res.status == 204 || res.status == 304) out_.body().clear();  // these have no body
     out_.keep_alive(keep_alive_ && !close && served_ + 1 < 100 && !server_.stopping);
     out_.prepare_payload();
     if (req_.method == "HEAD") out_.body().clear();  // Content-Length stays: the size a GET gets
@@ -482,9 +503,7 @@ void HttpServer::run() {
   if (s.port < 0) throw Error(s.who + ": bind() before run()");
   if (!s.pool) s.pool = std::make_unique<WorkerPool>(s.limits.threads, s.limits.max_queued);
   s.accept();
-  s.serving = true;
-  s.io.run();
-  s.serving = false;
+  s.serve_io();
 }
 
 int HttpServer::start() {
@@ -492,11 +511,7 @@ int HttpServer::start() {
   if (s.port < 0) throw Error(s.who + ": bind() before start()");
   if (!s.pool) s.pool = std::make_unique<WorkerPool>(s.limits.threads, s.limits.max_queued);
   s.accept();
-  s.thread = std::thread([&s] {
-    s.serving = true;
-    s.io.run();
-    s.serving = false;
-  });
+  s.thread = std::thread([&s] { s.serve_io(); });
   return s.port;
 }
 

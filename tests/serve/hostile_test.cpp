@@ -17,6 +17,7 @@
 #include <thread>
 #include <vector>
 
+#include "codetalker/serve/process.h"
 #include "codetalker/serve/secret.h"
 #include "codetalker/serve/server.h"
 #include "codetalker/serve/store.h"
@@ -144,7 +145,7 @@ TEST(HostileClients, ConnectionsAreCappedPerAddressAndInAll) {
 // Row 4: header bytes and header count are capped (431 and close); memory stays flat.
 TEST(HostileClients, HeaderBombsGet431) {
   Hostile h("hostile_headers");
-  const double before = test::rss_mb();
+  const double before = serve::process_rss_mb();
   for (int i = 0; i < 20; ++i) {
     const int fd = raw_connect(h.port);
     ASSERT_GE(fd, 0);
@@ -155,7 +156,7 @@ TEST(HostileClients, HeaderBombsGet431) {
     EXPECT_EQ(first_line(fd).substr(0, 12), "HTTP/1.1 431");
     ::close(fd);
   }
-  EXPECT_LT(test::rss_mb() - before, 40) << "20 header bombs of 2 MB each";
+  EXPECT_LT(serve::process_rss_mb() - before, 40) << "20 header bombs of 2 MB each";
   std::string many = "GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n";
   for (int k = 0; k < 150; ++k) many += "X-" + std::to_string(k) + ": 1\r\n";
   EXPECT_EQ(raw_request(h.port, many + "\r\n").status, 431) << "150 header lines";
@@ -165,7 +166,7 @@ TEST(HostileClients, HeaderBombsGet431) {
 // Row 5: a chunked body is counted as it is read; 413 at the limit, not after reading it all.
 TEST(HostileClients, ChunkedBodiesAreCountedAgainstTheLimit) {
   Hostile h("hostile_chunked");
-  const double before = test::rss_mb();
+  const double before = serve::process_rss_mb();
   for (int i = 0; i < 5; ++i) {
     const int fd = raw_connect(h.port);
     ASSERT_GE(fd, 0);
@@ -177,7 +178,7 @@ TEST(HostileClients, ChunkedBodiesAreCountedAgainstTheLimit) {
     EXPECT_EQ(first_line(fd).substr(0, 12), "HTTP/1.1 413");
     ::close(fd);
   }
-  EXPECT_LT(test::rss_mb() - before, 40);
+  EXPECT_LT(serve::process_rss_mb() - before, 40);
   EXPECT_EQ(h.join(), 201);
 }
 

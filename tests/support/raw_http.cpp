@@ -8,7 +8,6 @@
 
 #include <chrono>
 #include <cstdlib>
-#include <fstream>
 
 namespace codetalker::test {
 
@@ -85,20 +84,6 @@ Reply raw_request(int port, const std::string& request, int timeout_ms, const ch
 
 Reply raw_get(int port, const std::string& path, const char* from) {
   return raw_request(port, "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n", 10000, from);
-}
-
-double rss_mb() {
-  std::ifstream in("/proc/self/status");
-  std::string key;
-  while (in >> key) {
-    if (key == "VmRSS:") {
-      double kb = 0;
-      in >> kb;
-      return kb / 1024;
-    }
-    std::getline(in, key);
-  }
-  return 0;
 }
 
 }  // namespace codetalker::test

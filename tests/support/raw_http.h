@@ -28,7 +28,4 @@ bool raw_send(int fd, const std::string& bytes);
 // True when the peer has closed `fd` (EOF or reset) within `timeout_ms`; data read is dropped.
 bool raw_closed_within(int fd, int timeout_ms);
 
-// This process's resident memory (VmRSS), in MB.
-double rss_mb();
-
 }  // namespace codetalker::test

@@ -1,13 +1,18 @@
 #include "codetalker/serve/load_test.h"
+#include "codetalker/serve/process.h"
 
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <httplib.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -58,19 +63,7 @@ struct ServerProcess {
     }
     port = std::atoi(line.c_str() + colon + 1);
   }
-  double rss_mb() const {
-    std::ifstream in("/proc/" + std::to_string(pid) + "/status");
-    std::string key;
-    while (in >> key) {
-      if (key == "VmRSS:") {
-        double kb = 0;
-        in >> kb;
-        return kb / 1024;
-      }
-      in.ignore(1 << 20, '\n');
-    }
-    return 0;
-  }
+  double rss_mb() const { return process_rss_mb(pid); }
   int stop() {
     if (pid <= 0) return -1;
     ::kill(pid, SIGTERM);
@@ -131,6 +124,68 @@ LoadLevel run_level(int port, const std::string& query, const std::string& body,
   return L;
 }
 
+// Attackers beside the clients: `slow` connections that trickle a header byte a second and
+// `idle` ones that send nothing, 30 from each loopback address 127.0.0.2, .3, ... (a server's
+// per-address cap meets them, not the clients on 127.0.0.1), reconnecting when dropped.
+class HostileConnections {
+ public:
+  HostileConnections(int port, int slow, int idle) : port_(port) {
+    for (int i = 0; i < slow + idle; ++i) fds_.push_back({-1, i < slow});
+    thread_ = std::thread([this] { run(); });
+  }
+  ~HostileConnections() {
+    stop_ = true;
+    thread_.join();
+    for (auto& c : fds_)
+      if (c.fd >= 0) ::close(c.fd);
+  }
+
+ private:
+  struct Conn {
+    int fd;
+    bool slow;
+  };
+  int connect_from(size_t index) const {
+    const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK, 0);
+    if (fd < 0) return -1;
+    sockaddr_in local{}, to{};
+    local.sin_family = to.sin_family = AF_INET;
+    local.sin_addr.s_addr = htonl(INADDR_LOOPBACK + 2 + static_cast<uint32_t>(index / 30));
+    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    to.sin_port = htons(static_cast<uint16_t>(port_));
+    if (::bind(fd, reinterpret_cast<sockaddr*>(&local), sizeof local) != 0 ||
+        (::connect(fd, reinterpret_cast<sockaddr*>(&to), sizeof to) != 0 && errno != EINPROGRESS)) {
+      ::close(fd);
+      return -1;
+    }
+    return fd;
+  }
+  void run() {
+    static const char head[] = "GET /healthz HTTP/1.1\r\nX-Slow: ";
+    while (!stop_) {
+      for (size_t i = 0; i < fds_.size(); ++i) {
+        Conn& c = fds_[i];
+        char sink[512];
+        if (c.fd >= 0 && ::recv(c.fd, sink, sizeof sink, MSG_DONTWAIT) == 0) {  // dropped by the server
+          ::close(c.fd);
+          c.fd = -1;
+        }
+        if (c.fd < 0) {
+          c.fd = connect_from(i);
+          if (c.fd >= 0 && c.slow) ::send(c.fd, head, sizeof head - 1, MSG_NOSIGNAL);
+        } else if (c.slow) {
+          ::send(c.fd, "a", 1, MSG_NOSIGNAL);
+        }
+      }
+      for (int k = 0; k < 10 && !stop_; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  }
+  const int port_;
+  std::vector<Conn> fds_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
 }  // namespace
 
 LoadTestResult run_load_test(const LoadTestOptions& o) {
@@ -143,6 +198,17 @@ LoadTestResult run_load_test(const LoadTestOptions& o) {
   for (int clients : o.clients) {
     if (!o.quiet) std::fprintf(stderr, "bench --serve: %d client(s)...\n", clients);
     r.levels.push_back(run_level(server.port, o.query, body, clients, o.requests_per_level, o.max_seconds_per_level));
+  }
+  if (o.hostile_clients > 0) {
+    if (!o.quiet)
+      std::fprintf(stderr, "bench --serve: %d client(s) beside %d slow and %d idle connections...\n", o.hostile_clients,
+                   o.slow, o.idle);
+    HostileConnections attack(server.port, o.slow, o.idle);
+    std::this_thread::sleep_for(std::chrono::seconds(2));  // let them connect
+    LoadLevel L = run_level(server.port, o.query, body, o.hostile_clients, o.requests_per_level, o.max_seconds_per_level);
+    L.slow = o.slow;
+    L.idle = o.idle;
+    r.levels.push_back(L);
   }
   if (o.rss_requests > 0) {
     if (!o.quiet) std::fprintf(stderr, "bench --serve: %d requests for the RSS check...\n", o.rss_requests);
@@ -162,7 +228,10 @@ std::string format_load_test(const LoadTestResult& r) {
   out << "| clients | requests | ok | 429 | failed | s | requests/s | p50 ms | p99 ms |\n"
          "|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& L : r.levels) {
-    std::snprintf(line, sizeof line, "| %d | %d | %d | %d | %d | %.1f | %.2f | %.0f | %.0f |\n", L.clients, L.requests,
+    char who[96];
+    if (L.slow || L.idle) std::snprintf(who, sizeof who, "%d + %d slow + %d idle", L.clients, L.slow, L.idle);
+    else std::snprintf(who, sizeof who, "%d", L.clients);
+    std::snprintf(line, sizeof line, "| %s | %d | %d | %d | %d | %.1f | %.2f | %.0f | %.0f |\n", who, L.requests,
                   L.ok, L.refused, L.failed, L.seconds, L.requests_per_s, L.p50_ms, L.p99_ms);
     out << line;
   }
