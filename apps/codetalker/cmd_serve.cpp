@@ -1,4 +1,5 @@
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <mutex>
@@ -83,11 +84,13 @@ Command serve_command() {
                 ao.vqvae = b.vqvae;
                 ao.wav2vec2 = b.wav2vec2;
                 if (!a->face.given()) face = load_face(b.face);
+                a->server.model_name = "the bundled synthetic demo model (eSpeak voices, a generated head: not real faces)";
               } else {
                 ao.config = a->config;
                 ao.checkpoint = a->checkpoint;
                 ao.vqvae = a->vqvae;
                 ao.wav2vec2 = a->wav2vec2;
+                a->server.model_name = std::filesystem::path(a->checkpoint.empty() ? a->config : a->checkpoint).filename().string();
                 if (!a->face.given())
                   throw Error("serve: give the neutral face to animate: --template FILE or --templates T.pkl --subject S");
               }

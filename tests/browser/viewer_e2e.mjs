@@ -1,14 +1,16 @@
 #!/usr/bin/env node
 // End-to-end test of the web viewer of `codetalker serve` in a real browser (headless Debian
 // Chromium, WebGL through SwiftShader, driven by playwright-core):
-//   1. `codetalker serve --port 0` serves the bundled model and face;
+//   1. `codetalker serve --port 0` serves the bundled model and face; the page shows the face at
+//      rest before any user action and names the model as the synthetic demo model;
 //   2. a .glb of the demo sentence (from POST /v1/animate?format=glb) is opened with the page's
 //      file input, with its speech as the audio file;
 //   3. the face is drawn (most of its box differs from the background), and between two times
 //      of the clip the mouth region changes more than the forehead;
 //   4. Play runs the animation on the audio clock (the clip time follows audio.currentTime);
 //   5. Record, with Chromium's fake microphone playing the speech file, animates the recording
-//      through /v1/animate and plays it.
+//      through /v1/animate and plays it;
+//   6. the one-click sample sentence is animated and plays on the audio clock.
 // Screenshots: <work>/viewer_t1.png, viewer_t2.png, viewer_recorded.png.
 //
 // usage: node viewer_e2e.mjs --cli build/codetalker --work DIR
@@ -121,12 +123,18 @@ try {
   await page.goto(base + '/');
   await page.waitForFunction(() => window.viewer !== undefined, null, { timeout: 20000 });
   await page.waitForFunction(() => document.getElementById('condition').options.length > 0, null, { timeout: 10000 });
-  check((await page.textContent('#model')).includes('vocaset'), 'the page shows the model: ' + await page.textContent('#model'));
+  check((await page.textContent('#model')).includes('synthetic'), 'the page names the model: ' + await page.textContent('#model'));
+
+  // ---- the first screen: the face at rest, before any user action ----
+  await page.waitForFunction(() => /face at rest/.test(window.viewer.state().status), null, { timeout: 20000 });
+  const rest = await capture(page, 0.0, 'viewer_rest.png');
+  check(rest.count > 0.05 * rest.w * rest.h && rest.box[2] - rest.box[0] > rest.w / 4,
+    `the face at rest is drawn at once: ${rest.count} pixels unlike the background, box ${rest.box}`);
 
   // ---- open the .glb and its audio with the file inputs ----
   await page.setInputFiles('#audio-file', wav);
   await page.setInputFiles('#glb-file', glb);
-  await page.waitForFunction(() => window.viewer.state().loaded, null, { timeout: 20000 });
+  await page.waitForFunction(() => window.viewer.state().duration > 0, null, { timeout: 20000 });
   const state = await page.evaluate(() => window.viewer.state());
   check(Math.abs(state.duration - (frames - 1) / 30) < 0.05 || Math.abs(state.duration - frames / 30) < 0.05,
     'the animation lasts ' + state.duration.toFixed(3) + ' s for ' + frames + ' frames at 30 fps');
@@ -173,6 +181,20 @@ try {
   check(rs.loaded && rs.duration > 1.5 && rs.duration < 4, 'the recorded clip lasts ' + rs.duration.toFixed(2) + ' s');
   await sleep(500);
   await page.locator('#view').screenshot({ path: path.join(work, 'viewer_recorded.png') });
+
+  // ---- the one-click sample: animated, with sound, on the audio clock ----
+  await page.click('#pause');
+  await page.click('#sample');
+  await page.waitForFunction(() => /the sample sentence, animated in/.test(document.getElementById('status').textContent) ||
+    /refused|no sample/.test(document.getElementById('status').textContent), null, { timeout: 60000 });
+  check(/animated in/.test(await page.textContent('#status')), 'the sample was animated: ' + await page.textContent('#status'));
+  await sleep(800);
+  const sample = await page.evaluate(() => ({ s: window.viewer.state(), audio: document.getElementById('audio').currentTime,
+    paused: document.getElementById('audio').paused }));
+  check(!sample.paused && sample.audio > 0.2 && sample.s.duration > 1, 'the sample plays with its sound (' +
+    sample.audio.toFixed(2) + ' s of ' + sample.s.duration.toFixed(2) + ')');
+  check(Math.abs(sample.s.time - sample.audio) < 0.05, 'the sample follows the audio clock (' +
+    sample.s.time.toFixed(3) + ' vs ' + sample.audio.toFixed(3) + ' s)');
   await page.screenshot({ path: path.join(work, 'viewer_page.png') });
   check(errors.length === 0, 'no errors in the page' + (errors.length ? ': ' + errors.join(' | ') : ''));
 } catch (e) {

@@ -622,4 +622,25 @@ TEST(AnimationServer, LongAudioIsRefusedWithoutDecodingIt) {
   EXPECT_EQ(post_raw(s.port, "/v1/animate", "audio/wav", short_wav()).status, 200);
 }
 
+// Issue 31 item 10: what the viewer's first screen needs: the face at rest and a sample sentence.
+TEST(AnimationServer, FirstScreenHasTheFaceAndASample) {
+  serve::AnimationServerOptions o;
+  o.model_name = "the demo model";
+  Server s(o);
+  auto models = s.client->Get("/v1/models");
+  ASSERT_TRUE(models);
+  EXPECT_EQ(json::parse(models->body)["model"], "the demo model");
+  auto glb = s.client->Get("/v1/face.glb");
+  ASSERT_TRUE(glb);
+  ASSERT_EQ(glb->status, 200);
+  EXPECT_EQ(glb->body.substr(0, 4), "glTF");
+  auto wav = s.client->Get("/v1/sample.wav");
+  ASSERT_TRUE(wav);
+  ASSERT_EQ(wav->status, 200);
+  EXPECT_EQ(wav->body.substr(0, 4), "RIFF");
+  auto animated = s.client->Post("/v1/animate", wav->body, "audio/wav");
+  ASSERT_TRUE(animated);
+  EXPECT_EQ(animated->status, 200) << animated->body;
+}
+
 }  // namespace

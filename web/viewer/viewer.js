@@ -197,16 +197,38 @@ $('record').addEventListener('click', async () => {
 });
 $('stop').addEventListener('click', () => { if (recorder && recorder.state === 'recording') recorder.stop(); });
 
+$('sample').addEventListener('click', async () => {
+  $('sample').disabled = true;
+  try {
+    const reply = await fetch('/v1/sample.wav');
+    if (!reply.ok) throw new Error(`${reply.status} ${reply.statusText}`);
+    await animateSpeech(await reply.blob(), 'the sample sentence');
+  } catch (err) {
+    status(`no sample sentence: ${err.message || err}`);
+  } finally {
+    $('sample').disabled = false;
+  }
+});
+
 fetch('/v1/models').then((r) => r.json()).then((m) => {
-  $('model').textContent = `${m.dataset}, ${m.vertices} vertices, ${m.fps} fps`;
+  $('model').textContent = `${m.model}: ${m.vertices} vertices (${m.dataset} layout), ${m.fps} fps`;
   for (const c of m.conditions) $('condition').add(new Option(c, c));
 }).catch(() => { $('model').textContent = 'no model information'; });
+
+// The first screen: the server's face at rest, at once (no click needed).
+fetch('/v1/face.glb').then(async (r) => {
+  if (!r.ok) throw new Error(r.status === 404 ? 'the server\'s face has no triangles' : `${r.status}`);
+  const buffer = await r.arrayBuffer();
+  if (mixer) return;  // something was opened meanwhile
+  await loadGlb(buffer, 'the face at rest');
+  status('The face at rest. Animate the sample sentence, record your voice, or open a .glb.');
+}).catch((err) => status(`Open a .glb, or record your voice (no face to show: ${err.message || err}).`));
 
 // For scripts and tests: load from bytes, seek, and read the state.
 window.viewer = {
   loadGlb: (bytes, label = 'clip') => loadGlb(bytes, label),
   animateSpeech,
   play, pause, seek,
-  state: () => ({ loaded: !!mixer, duration, time: currentTime(), playing }),
+  state: () => ({ loaded: !!mixer, duration, time: currentTime(), playing, status: $('status').textContent }),
 };
 window.dispatchEvent(new Event('viewer-ready'));

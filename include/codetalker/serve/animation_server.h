@@ -2,9 +2,11 @@
 // Animator shared by a bounded pool of workers; a thin layer over the public API.
 //
 //   GET  /healthz                       200 "ok"
-//   GET  /v1/models                     {"dataset", "fps", "vertices", "vertex_dim", "conditions", "modes",
+//   GET  /v1/models                     {"model", "dataset", "fps", "vertices", "vertex_dim", "conditions", "modes",
 //                                        "min_samples", "sample_rate", "formats", "limits"}
 //   GET  /v1/status                     {"running", "waiting", "streams"}: the load now
+//   GET  /v1/face.glb                   the server's face at rest (404 when it has no triangles)
+//   GET  /v1/sample.wav                 a spoken sentence (eSpeak NG) to animate with one click
 //   POST /v1/animate?condition=X[&condition2=Y&style_weight=W][&mode=exact|cached|window|reference]
 //                   [&format=npy|json|glb|mp4]
 //        body: the audio file (any format load_audio reads), or multipart/form-data with the
@@ -55,6 +57,7 @@ struct AnimationServerOptions {
   int max_connections = 256;  // open connections (503 and close beyond); also the listen backlog
   int max_per_address = 32;   // open connections from one client address
   std::vector<std::string> allowed_hosts;  // Host names accepted besides IP literals and localhost
+  std::string model_name;     // what /v1/models (and the viewer) call the model ("" = its dataset)
   std::string temp_dir;       // uploads are decoded from files here ("" = $TMPDIR or /tmp)
   // One JSON object per request (method, path, status, ms, bytes, ...); null = none.
   std::function<void(const std::string&)> log;

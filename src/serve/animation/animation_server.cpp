@@ -18,6 +18,7 @@
 
 #include "../assets.h"
 #include "../http_util.h"
+#include "codetalker/data/synth.h"
 #include "codetalker/io/array.h"
 #include "codetalker/runtime.h"
 #include "codetalker/io/audio.h"
@@ -479,10 +480,45 @@ struct AnimationServer::Impl {
     streams.erase(id);
   }
 
+  // ------------------------------------------------------------ the viewer's first screen
+
+  // The server's face at rest as a .glb (one frame, no motion): what the viewer shows at once.
+  std::once_flag face_glb_once;
+  std::string face_glb_bytes;
+  const std::string& face_glb() {
+    if (face.faces.empty()) throw HttpError{404, "the server's face has no triangles to draw (a .npy --template)"};
+    std::call_once(face_glb_once, [&] {
+      exporter::GlbInput in;
+      in.base = face.vertices;
+      in.faces = face.faces;
+      in.frames = face.vertices.data();
+      in.num_frames = 1;
+      in.fps = model.fps();
+      face_glb_bytes = exporter::glb_bytes(in, nullptr);
+    });
+    return face_glb_bytes;
+  }
+
+  // A sentence to animate with one click: eSpeak NG, as `codetalker demo` speaks.
+  std::once_flag sample_once;
+  std::string sample_wav_bytes;
+  const std::string& sample_wav() {
+    std::call_once(sample_once, [&] {
+      data::synth::Voice v;
+      v.name = "en+m3";
+      const std::vector<float> speech = data::synth::synthesize("Speech driven facial animation.", v).samples;
+      FileGuard f{temp.file(".wav")};
+      io::write_wav(f.path, speech, 16000);
+      sample_wav_bytes = read_bytes(f.path);
+    });
+    return sample_wav_bytes;
+  }
+
   // ------------------------------------------------------------ routes
 
   json models_json() const {
-    return {{"dataset", model.dataset()},
+    return {{"model", options.model_name.empty() ? model.dataset() : options.model_name},
+            {"dataset", model.dataset()},
             {"fps", model.fps()},
             {"vertices", model.vertex_dim() / 3},
             {"vertex_dim", model.vertex_dim()},
@@ -564,6 +600,14 @@ struct AnimationServer::Impl {
       }
       send_json(res, 200, {{"running", running}, {"waiting", waiting}, {"streams", open}});
     }, /*quick=*/true);
+    http.get("/v1/face.glb", [this](const Request&, Response& res) {
+      res.set_header("Cache-Control", "no-cache");
+      res.set_content(face_glb(), "model/gltf-binary");
+    });
+    http.get("/v1/sample.wav", [this](const Request&, Response& res) {
+      res.set_header("Cache-Control", "no-cache");
+      res.set_content(sample_wav(), "audio/wav");
+    });
     http.post("/v1/animate", [this](const Request& req, Response& res) { guarded([&] { animate(req, res); }); });
     http.post("/v1/streams", [this](const Request& req, Response& res) { guarded([&] { open_stream(req, res); }); },
               /*max_body=*/1024);
