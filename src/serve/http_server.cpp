@@ -4,6 +4,7 @@
 // head and body under a total deadline and a byte limit (chunked bodies included), and
 // writes answers under a deadline. Only a complete request reaches a worker, so a slow or
 // silent client costs a socket and a timer, never a thread. See docs/SERVING.md.
+#include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -157,6 +158,9 @@ struct HttpServer::Impl {
   asio::io_context io{1};
   tcp::acceptor acceptor{io};
   asio::steady_timer accept_retry{io};
+  // Keeps the I/O loop running with no socket operation pending (the listening socket closed by
+  // stop(), a worker still computing an answer the loop must write).
+  asio::executor_work_guard<asio::io_context::executor_type> keep_running = asio::make_work_guard(io);
   std::thread thread;
   std::atomic<bool> serving{false};
   int port = -1;
@@ -271,6 +275,7 @@ class Session : public std::enable_shared_from_this<Session> {
   }
 
   void on_head(beast::error_code ec) {
+    if (server_.stopping) return;  // stop(): no new requests, not even on open connections
     if (ec == http::error::header_limit) return fail(431, "the request head is larger than " +
                                                               std::to_string(limits().max_header_bytes) + " bytes");
     if (ec == http::error::body_limit) return fail(413, "the request body is larger than the limit");
@@ -539,6 +544,7 @@ void HttpServer::stop() {
     closed->cv.wait_for(lock, std::chrono::seconds(2), [&] { return closed->done || !s.serving; });
   }
   while (s.in_flight > 0 && s.serving) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  s.keep_running.reset();
   s.io.stop();
   if (s.thread.joinable()) s.thread.join();
   if (s.pool) s.pool->shutdown();

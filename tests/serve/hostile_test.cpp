@@ -93,7 +93,7 @@ serve::ServerOptions quick_deadlines() {
 
 // Row 3: trickling and silent connections cost a socket each, never a worker, and the
 // deadline is for the whole head, not per read.
-TEST(HostileClients, SlowAndSilentConnectionsAreDroppedAtTheirDeadline) {
+TEST(ServerHostileClients, SlowAndSilentConnectionsAreDroppedAtTheirDeadline) {
   serve::ServerOptions o = quick_deadlines();
   o.max_per_address = 40;
   Hostile h("hostile_slow", o);
@@ -122,7 +122,7 @@ TEST(HostileClients, SlowAndSilentConnectionsAreDroppedAtTheirDeadline) {
 }
 
 // Row 3: connections are capped per client address and in all (503 and close beyond).
-TEST(HostileClients, ConnectionsAreCappedPerAddressAndInAll) {
+TEST(ServerHostileClients, ConnectionsAreCappedPerAddressAndInAll) {
   serve::ServerOptions o;
   o.max_per_address = 8;
   o.max_connections = 20;
@@ -143,7 +143,7 @@ TEST(HostileClients, ConnectionsAreCappedPerAddressAndInAll) {
 }
 
 // Row 4: header bytes and header count are capped (431 and close); memory stays flat.
-TEST(HostileClients, HeaderBombsGet431) {
+TEST(ServerHostileClients, HeaderBombsGet431) {
   Hostile h("hostile_headers");
   const double before = serve::process_rss_mb();
   for (int i = 0; i < 20; ++i) {
@@ -164,7 +164,7 @@ TEST(HostileClients, HeaderBombsGet431) {
 }
 
 // Row 5: a chunked body is counted as it is read; 413 at the limit, not after reading it all.
-TEST(HostileClients, ChunkedBodiesAreCountedAgainstTheLimit) {
+TEST(ServerHostileClients, ChunkedBodiesAreCountedAgainstTheLimit) {
   Hostile h("hostile_chunked");
   const double before = serve::process_rss_mb();
   for (int i = 0; i < 5; ++i) {
@@ -184,7 +184,7 @@ TEST(HostileClients, ChunkedBodiesAreCountedAgainstTheLimit) {
 
 // Rows 7 and 12: text that is not UTF-8, cut mid-character or carrying control characters gets
 // a 400 naming the field, never a 5xx, and no log line can be forged.
-TEST(HostileClients, BadTextIs400AndLogLinesCannotBeForged) {
+TEST(ServerHostileClients, BadTextIs400AndLogLinesCannotBeForged) {
   Hostile h("hostile_text");
   const std::string long_key = std::string(63, 'a') + "\xc3\xa9";  // the 64-byte echo cuts 'é'
   const Reply unknown = raw_request(h.port, h.post("/api/participants", "{\"" + long_key + "\": 1}"));
@@ -211,7 +211,7 @@ TEST(HostileClients, BadTextIs400AndLogLinesCannotBeForged) {
 }
 
 // Row 9: one range per answer (several are ignored: the file once), 416 past the end.
-TEST(HostileClients, RangesCannotAmplifyOrPointPastTheEnd) {
+TEST(ServerHostileClients, RangesCannotAmplifyOrPointPastTheEnd) {
   Hostile h("hostile_range");
   const std::string url = h.server->media_url(h.study.pairs[0].a);
   const std::string file = "video p00 Alpha";
@@ -237,7 +237,7 @@ TEST(HostileClients, RangesCannotAmplifyOrPointPastTheEnd) {
 }
 
 // Row 10: state-changing requests from another origin, other media types, or a rebound name.
-TEST(HostileClients, CrossOriginAndRebindingRequestsAreRefused) {
+TEST(ServerHostileClients, CrossOriginAndRebindingRequestsAreRefused) {
   serve::ServerOptions o;
   o.allowed_hosts = {"study.example"};
   Hostile h("hostile_origin", o);
@@ -259,7 +259,7 @@ TEST(HostileClients, CrossOriginAndRebindingRequestsAreRefused) {
 }
 
 // Row 13: ambiguous framing and repeated keys are refused; pipelined requests are all answered.
-TEST(HostileClients, AmbiguousFramingIsRefused) {
+TEST(ServerHostileClients, AmbiguousFramingIsRefused) {
   Hostile h("hostile_framing", quick_deadlines());
   const std::string head = "POST /api/participants HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                            "Connection: close\r\n";
@@ -286,7 +286,7 @@ TEST(HostileClients, AmbiguousFramingIsRefused) {
 
 // Row 2: every secret (stream ids, tokens, codes) comes from secret.h: 128 bits, no repeats,
 // every bit position set about half the time.
-TEST(HostileClients, SecretsAre128RandomBits) {
+TEST(ServerHostileClients, SecretsAre128RandomBits) {
   std::set<std::string> seen;
   std::vector<int> ones(128, 0);
   for (int i = 0; i < 2000; ++i) {
