@@ -1,3 +1,5 @@
+#include <malloc.h>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -73,6 +75,10 @@ Command serve_command() {
             sub.add_option("--access-log", a->access_log, "JSON-lines access log: '-' = stderr (off with -q), or a file (appended)")
                 ->capture_default_str();
             return [a, &g]() {
+              // glibc gives every thread that allocates its own malloc arena, and an arena keeps its
+              // peak: the pool's workers and each mp4 render's writer and encoder threads grew RSS
+              // 391 -> 1,673 MB over 33 mp4 requests; 420 -> 637 MB with two arenas (docs/SERVING.md).
+              mallopt(M_ARENA_MAX, 2);
               AnimatorOptions ao;
               Face face;
               if (a->config.empty()) {

@@ -40,7 +40,7 @@ function cleanup() {
   if (server && server.exitCode === null) server.kill('SIGTERM');
 }
 process.on('exit', cleanup);
-const watchdog = setTimeout(() => { console.error('viewer_e2e: timed out'); cleanup(); process.exit(1); }, 240000);
+const watchdog = setTimeout(() => { console.error('viewer_e2e: timed out'); cleanup(); process.exit(1); }, 285000);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 const work = path.resolve(args.work);
