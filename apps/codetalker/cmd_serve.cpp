@@ -1,5 +1,7 @@
-#include <csignal>
+#include <malloc.h>
+
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <mutex>
@@ -10,6 +12,7 @@
 #include "checkout.h"
 #include "command.h"
 #include "precision_args.h"
+#include "serve_until_signal.h"
 #include "template_args.h"
 
 namespace codetalker::cli {
@@ -24,11 +27,6 @@ struct ServeArgs {
   serve::AnimationServerOptions server;
   double max_body_mb = 20;
 };
-
-serve::AnimationServer* g_server = nullptr;
-void on_signal(int) {
-  if (g_server) g_server->stop();
-}
 
 }  // namespace
 
@@ -65,9 +63,22 @@ Command serve_command() {
             sub.add_option("--max-streams", a->server.max_streams, "Open streaming sessions; beyond: 429")
                 ->check(CLI::Range(0, 1024))
                 ->capture_default_str();
+            sub.add_option("--max-connections", a->server.max_connections,
+                           "Open connections in all (also the listen backlog); beyond: 503")
+                ->check(CLI::Range(1, 65536))
+                ->capture_default_str();
+            sub.add_option("--max-per-address", a->server.max_per_address, "Open connections from one client address")
+                ->check(CLI::Range(1, 65536))
+                ->capture_default_str();
+            sub.add_option("--allow-host", a->server.allowed_hosts,
+                           "A Host name to accept besides IP addresses and localhost (repeatable; behind a proxy or DNS name)");
             sub.add_option("--access-log", a->access_log, "JSON-lines access log: '-' = stderr (off with -q), or a file (appended)")
                 ->capture_default_str();
             return [a, &g]() {
+              // glibc gives every thread that allocates its own malloc arena, and an arena keeps its
+              // peak: the pool's workers and each mp4 render's writer and encoder threads grew RSS
+              // 391 -> 1,673 MB over 33 mp4 requests; 420 -> 637 MB with two arenas (docs/SERVING.md).
+              mallopt(M_ARENA_MAX, 2);
               AnimatorOptions ao;
               Face face;
               if (a->config.empty()) {
@@ -79,11 +90,13 @@ Command serve_command() {
                 ao.vqvae = b.vqvae;
                 ao.wav2vec2 = b.wav2vec2;
                 if (!a->face.given()) face = load_face(b.face);
+                a->server.model_name = "the bundled synthetic demo model (eSpeak voices, a generated head: not real faces)";
               } else {
                 ao.config = a->config;
                 ao.checkpoint = a->checkpoint;
                 ao.vqvae = a->vqvae;
                 ao.wav2vec2 = a->wav2vec2;
+                a->server.model_name = std::filesystem::path(a->checkpoint.empty() ? a->config : a->checkpoint).filename().string();
                 if (!a->face.given())
                   throw Error("serve: give the neutral face to animate: --template FILE or --templates T.pkl --subject S");
               }
@@ -110,17 +123,13 @@ Command serve_command() {
               a->server.max_body = static_cast<size_t>(a->max_body_mb * 1024 * 1024);
               serve::AnimationServer server(model, face, a->server);
               const int port = server.bind();
-              g_server = &server;
-              std::signal(SIGINT, on_signal);
-              std::signal(SIGTERM, on_signal);
               // The first stdout line: what scripts (and the tests) read for the port.
               std::cout << "listening on http://" << a->server.host << ":" << port << "/" << std::endl;
               if (!g.quiet)
                 std::cerr << "serve: " << model.dataset() << ", " << model.vertex_dim() / 3 << " vertices at "
                           << model.fps() << " fps, " << model.conditions().size() << " conditions, "
                           << a->server.workers << " worker(s) + " << a->server.queue << " queued (Ctrl-C to stop)\n";
-              server.run();
-              g_server = nullptr;
+              serve_until_signal(server);
               if (!g.quiet) std::cerr << "serve: stopped\n";
               return 0;
             };
