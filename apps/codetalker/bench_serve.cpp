@@ -16,7 +16,8 @@ namespace codetalker::cli {
 void ServeBenchArgs::add_to(CLI::App& sub) {
   sub.add_flag("--serve", enabled,
                "Instead: load-test `codetalker serve` (a child process on a loopback port, the bundled model "
-               "unless --serve-args say otherwise) at 1, 4 and 16 concurrent clients, then its RSS over "
+               "unless --serve-args say otherwise) at 1, 4 and 16 concurrent clients, 4 beside 30 slowloris and 200 "
+               "idle connections, then its RSS over "
                "--serve-rss requests");
   sub.add_option("--serve-wav", wav, "--serve: the clip each request sends (default: a 2 s eSpeak sentence)");
   sub.add_option("--serve-query", query, "--serve: path and query of each request")->capture_default_str();
