@@ -31,6 +31,12 @@ pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 pkg_check_modules(LIBARCHIVE REQUIRED IMPORTED_TARGET libarchive)
 pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libswresample libavutil)
 pkg_check_modules(ESPEAK REQUIRED IMPORTED_TARGET espeak-ng)
+# Characters (src/io/scene*.cpp): glTF, meshopt, Draco, Assimp; Eigen for src/geometry.
+find_package(TinyGLTF REQUIRED)
+find_package(meshoptimizer REQUIRED)
+find_package(draco REQUIRED)
+find_package(assimp REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 # ---- codetalker_io: file formats, no LibTorch (fast to build, fuzzable) ----
 file(GLOB CODETALKER_IO_SOURCES CONFIGURE_DEPENDS src/io/*.cpp src/data/*.cpp src/eval/*.cpp)
@@ -39,7 +45,8 @@ target_include_directories(codetalker_io PUBLIC include PRIVATE src)
 target_compile_options(codetalker_io PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_io PUBLIC Threads::Threads
   PRIVATE ZLIB::ZLIB PkgConfig::LIBDEFLATE yaml-cpp PkgConfig::SNDFILE PkgConfig::SOXR PkgConfig::CAIRO nlohmann_json::nlohmann_json
-          PkgConfig::LIBARCHIVE PkgConfig::FFMPEG PkgConfig::ESPEAK)
+          PkgConfig::LIBARCHIVE PkgConfig::FFMPEG PkgConfig::ESPEAK
+          TinyGLTF::TinyGLTF meshoptimizer::meshoptimizer draco::draco assimp::assimp)
 set_target_properties(codetalker_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_definitions(codetalker_io PUBLIC CODETALKER_VERSION="${PROJECT_VERSION}")
 
@@ -51,6 +58,15 @@ add_library(codetalker_render STATIC ${CODETALKER_RENDER_SOURCES})
 target_include_directories(codetalker_render PUBLIC include PRIVATE src)
 target_compile_options(codetalker_render PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_render PUBLIC codetalker_io PRIVATE PkgConfig::RENDER_DEPS PkgConfig::CAIRO)
+
+# ---- codetalker_retarget: geometry (alignment, registration, closest points; Eigen) and
+# retargeting (a fit, applied as a sparse operator), no LibTorch ----
+file(GLOB CODETALKER_RETARGET_SOURCES CONFIGURE_DEPENDS src/geometry/*.cpp src/retarget/*.cpp)
+add_library(codetalker_retarget STATIC ${CODETALKER_RETARGET_SOURCES})
+target_include_directories(codetalker_retarget PUBLIC include PRIVATE src)
+target_compile_options(codetalker_retarget PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(codetalker_retarget PUBLIC codetalker_io
+  PRIVATE codetalker_render Eigen3::Eigen nlohmann_json::nlohmann_json PkgConfig::XXHASH)
 
 # ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
@@ -151,7 +167,7 @@ if(CODETALKER_WITH_TORCH)
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_cli PRIVATE codetalker_server codetalker_export codetalker codetalker_render codetalker_serve
-    nlohmann_json::nlohmann_json)
+    codetalker_retarget nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c

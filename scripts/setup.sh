@@ -27,6 +27,8 @@ PACKAGES=(
   chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core);
                                         # gltf_validator test: the Khronos glTF validator under Node
   pybind11-dev python3-dev              # the Python module (build/python/codetalker*.so) for Debian's python3
+  libtinygltf-dev libmeshoptimizer-dev libdraco-dev libassimp-dev  # characters: glTF (meshopt, Draco), FBX/DAE/...
+  libeigen3-dev                         # retargeting: sparse solves of the non-rigid registration
 )
 
 missing=()

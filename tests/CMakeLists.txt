@@ -33,6 +33,19 @@ target_compile_options(test_render PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(test_render PRIVATE codetalker_render codetalker_test_support GTest::gtest_main)
 gtest_discover_tests(test_render DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
+# Characters and retargeting: scene reader, geometry, fits (no LibTorch); the CLI's
+# retarget fit/apply when it is built.
+file(GLOB TEST_RETARGET_SOURCES CONFIGURE_DEPENDS retarget/*.cpp)
+add_executable(test_retarget ${TEST_RETARGET_SOURCES})
+target_compile_options(test_retarget PRIVATE ${CODETALKER_WARNINGS})
+target_include_directories(test_retarget PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(test_retarget PRIVATE codetalker_retarget codetalker_test_support GTest::gtest_main
+  meshoptimizer::meshoptimizer draco::draco nlohmann_json::nlohmann_json)
+if(TARGET codetalker_cli)
+  add_dependencies(test_retarget codetalker_cli)
+endif()
+gtest_discover_tests(test_retarget DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
 # User study: statistics, store, HTTP server over loopback (no LibTorch), and
 # the end-to-end browser test (headless Chromium + playwright-core).
 file(GLOB TEST_SERVE_SOURCES CONFIGURE_DEPENDS serve/*.cpp)

@@ -3,6 +3,7 @@
 namespace codetalker::cli {
 
 Command ablate_command();  // cmd_ablate.cpp (declared here, not in command.h, to keep the other commands' objects)
+Command retarget_command();  // cmd_retarget.cpp (likewise)
 
 const std::vector<Command>& commands() {
   static const std::vector<Command> all = {
@@ -22,6 +23,7 @@ const std::vector<Command>& commands() {
       ablate_command(),    // the supplement's tables (InstanceNorm, CE decoder, codebook sweep)
       render_command(),    // animation -> MP4 with audio
       export_command(),    // animation -> glTF 2.0 (.glb) with morph targets
+      retarget_command(),  // any head mesh: fit the template onto it, transfer animations
       study_command(),     // user study: A/B videos, web server, report
       audio_features_command(),
       bench_command(),     // inference engine timings
