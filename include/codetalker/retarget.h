@@ -55,6 +55,7 @@ struct Residuals { double mean = 0, p95 = 0, max = 0; int64_t vertices = 0; };  
 struct FitReport {
   Residuals face, overall;     // target vertex -> fitted source surface
   double alignment_residual = 0;  // % of the diagonal, after the similarity alignment only
+  double deformation = 0;      // mean displacement the registration gave the source's face, % of the diagonal
   double scale = 1;            // similarity: target = scale * R * source + t
   double rotation[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};  // row-major
   double translation[3] = {0, 0, 0};
@@ -63,7 +64,7 @@ struct FitReport {
   int64_t moving_vertices = 0; // target vertices with weight > 0
   bool head_like = true;
   std::string verdict;         // why it is or is not taken for a head
-  double seconds = 0;
+  double seconds = 0, align_seconds = 0, register_seconds = 0;  // whole fit, similarity, non-rigid
 };
 
 // What the FIT file holds.

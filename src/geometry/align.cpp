@@ -87,10 +87,30 @@ double trimmed_mean(std::vector<double> d, double keep) {
   return s / static_cast<double>(n);
 }
 
+// How well the two surfaces overlap under s: the fraction of source samples with a target
+// point within `tol` whose normal agrees, times the same fraction of target samples. A
+// wrong orientation, a shrunk or a blown-up source all leave one of them low.
+double overlap(const Points& source_sample, const Surface& source, const Points& target_sample, const Surface& target,
+               const Similarity& s, double tol) {
+  const Similarity inv = s.inverse();
+  auto fraction = [&](const Points& sample, const Surface& from, const Surface& onto, const Similarity& map, double scale) {
+    int good = 0;
+    for (const auto& p : sample) {
+      const int v = from.nearest_vertex(p);
+      const Eigen::Vector3d n = map.rotation * from.normals()[static_cast<size_t>(v)];
+      const SurfacePoint c = onto.closest(map.apply(p));
+      if (c.distance * scale < tol && std::abs(n.dot(onto.normal_at(c))) > 0.5) ++good;  // windings may differ
+    }
+    return sample.empty() ? 0.0 : static_cast<double>(good) / static_cast<double>(sample.size());
+  };
+  return fraction(source_sample, source, target, s, 1.0) * fraction(target_sample, target, source, inv, s.scale);
+}
+
 }  // namespace
 
 Similarity refine_similarity(const Points& source_sample, const Surface& source, const Points& target_sample,
-                             const Surface& target, Similarity s, int iterations, double keep, double* residual) {
+                             const Surface& target, Similarity s, int iterations, double keep, double* residual,
+                             int directions) {
   for (int it = 0; it <= iterations; ++it) {
     Points src, dst;
     std::vector<double> dist;
@@ -119,43 +139,107 @@ Similarity refine_similarity(const Points& source_sample, const Surface& source,
     };
     const double cf = cut(forward), cb = cut(backward);
     std::vector<double> w(dist.size());
-    for (size_t i = 0; i < dist.size(); ++i) w[i] = dist[i] <= (i < n_forward ? cf : cb) ? 1.0 : 0.0;
+    for (size_t i = 0; i < dist.size(); ++i) {
+      const bool forward_pair = i < n_forward;
+      const bool used = forward_pair ? (directions & kForward) : (directions & kBackward);
+      w[i] = used && dist[i] <= (forward_pair ? cf : cb) ? 1.0 : 0.0;
+    }
     s = fit_similarity(src, dst, &w);
   }
   return s;
 }
 
-AlignResult align_similarity(const Surface& source, const Surface& target,
-                             const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>& landmarks) {
-  const Points ss = sample(source.vertices(), 600), ts = sample(target.vertices(), 600);
-  AlignResult best;
-  best.residual = std::numeric_limits<double>::infinity();
-  if (landmarks.size() >= 3) {
-    Points a, b;
-    for (const auto& [p, q] : landmarks) a.push_back(p), b.push_back(q);
-    best.transform = refine_similarity(ss, source, ts, target, fit_similarity(a, b), 10, 0.8, &best.residual);
-    return best;
-  }
+std::vector<AlignResult> align_candidates(const Surface& source, const Surface& target, int count) {
+  const Points ss = sample(source.vertices(), 200), ts = sample(target.vertices(), 200);
+  const Points fine_s = sample(source.vertices(), 1500), fine_t = sample(target.vertices(), 1500);
   const Frame fs = principal_frame(source.vertices()), ft = principal_frame(target.vertices());
   const double scale0 = ft.spread.norm() / std::max(1e-12, fs.spread.norm());
+  struct Scored { AlignResult result; double score; int directions; };
+  std::vector<Scored> all;
   int index = 0;
   for (int perm = 0; perm < 6; ++perm)
     for (int signs = 0; signs < 8; ++signs) {
       static const int perms[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
-      Eigen::Matrix3d p = Eigen::Matrix3d::Zero();
-      for (int k = 0; k < 3; ++k) p(perms[perm][k], k) = (signs >> k) & 1 ? -1 : 1;
-      if (p.determinant() < 0) continue;
+      Eigen::Matrix3d axes = Eigen::Matrix3d::Zero();
+      for (int k = 0; k < 3; ++k) axes(perms[perm][k], k) = (signs >> k) & 1 ? -1 : 1;
+      if (axes.determinant() < 0) continue;
       Similarity s;
-      s.rotation = ft.axes * p * fs.axes.transpose();
+      s.rotation = ft.axes * axes * fs.axes.transpose();
       s.scale = scale0;
       s.translation = ft.centre - s.scale * (s.rotation * fs.centre);
-      double residual = 0;
-      s = refine_similarity(ss, source, ts, target, s, 12, 0.7, &residual);
-      if (residual < best.residual) best.transform = s, best.residual = residual, best.candidate = index;
+      // Two starts: centroids together, and (along the direction the source faces, +z by the
+      // templates' convention, under this rotation) the frontmost points together — the nose
+      // tips when the candidate is right, where centroids would sink a mask into a head.
+      Similarity s_front = s;
+      const Eigen::Vector3d front = s.rotation.col(2);
+      double source_front = -1e300, target_front = -1e300;
+      for (const auto& p : source.vertices()) source_front = std::max(source_front, front.dot(s.apply(p)));
+      for (const auto& p : target.vertices()) target_front = std::max(target_front, front.dot(p));
+      s_front.translation += (target_front - source_front) * front;
+      // Pairs of one direction only, or both: a mask onto a whole head pulls well one way.
+      for (const Similarity& start : {s, s_front})
+        for (int directions : {kForward, kBackward, kForward | kBackward}) {
+          AlignResult r;
+          r.transform = refine_similarity(ss, source, ts, target, start, 6, 0.7, &r.residual, directions);
+          r.candidate = index;
+          all.push_back({r, overlap(ss, source, ts, target, r.transform, 0.02 * target.diagonal()), directions});
+        }
       ++index;
     }
-  best.transform = refine_similarity(ss, source, ts, target, best.transform, 15, 0.8, &best.residual);
+  std::sort(all.begin(), all.end(), [](const Scored& a, const Scored& b) { return a.score > b.score; });
+  std::vector<AlignResult> out;
+  for (const Scored& c : all) {
+    bool distinct = true;  // more than 30 degrees from every orientation kept
+    for (const AlignResult& o : out) {
+      const double cos_angle = ((o.transform.rotation.transpose() * c.result.transform.rotation).trace() - 1) / 2;
+      if (cos_angle > std::cos(30 * M_PI / 180)) distinct = false;
+    }
+    if (!distinct) continue;
+    AlignResult r = c.result;
+    r.transform = refine_similarity(fine_s, source, fine_t, target, r.transform, 10, 0.8, &r.residual, c.directions);
+    out.push_back(r);
+    if (static_cast<int>(out.size()) >= count) break;
+  }
+  return out;
+}
+
+AlignResult align_conventional(const Surface& source, const Surface& target) {
+  const Points ss = sample(source.vertices(), 200), ts = sample(target.vertices(), 200);
+  const Points fine_s = sample(source.vertices(), 1500), fine_t = sample(target.vertices(), 1500);
+  auto extent = [](const Points& p, int axis, int* front) {
+    double lo = 1e300, hi = -1e300;
+    for (size_t i = 0; i < p.size(); ++i) {
+      lo = std::min(lo, p[i][axis]);
+      if (p[i][axis] > hi) hi = p[i][axis], *front = static_cast<int>(i);
+    }
+    return hi - lo;
+  };
+  int top = 0, source_nose = 0, target_nose = 0;
+  const double height = extent(target.vertices(), 1, &top) / std::max(1e-12, extent(source.vertices(), 1, &top));
+  extent(source.vertices(), 2, &source_nose);
+  extent(target.vertices(), 2, &target_nose);
+  Similarity s;
+  s.scale = height;  // heights alike; the frontmost points (nose tips) together
+  s.translation = target.vertices()[static_cast<size_t>(target_nose)] - s.scale * source.vertices()[static_cast<size_t>(source_nose)];
+  // Both directions, trimmed alike: with the orientation given, one direction alone lets
+  // the scale drift (a face shrinks into a mask, a mask grows over a head).
+  AlignResult best;
+  best.transform = refine_similarity(ss, source, ts, target, s, 10, 0.7, &best.residual, kForward | kBackward);
+  best.transform = refine_similarity(fine_s, source, fine_t, target, best.transform, 8, 0.7, &best.residual, kForward | kBackward);
   return best;
+}
+
+AlignResult align_similarity(const Surface& source, const Surface& target,
+                             const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>& landmarks) {
+  if (landmarks.size() >= 3) {
+    const Points ss = sample(source.vertices(), 2000), ts = sample(target.vertices(), 2000);
+    Points a, b;
+    for (const auto& [p, q] : landmarks) a.push_back(p), b.push_back(q);
+    AlignResult best;
+    best.transform = refine_similarity(ss, source, ts, target, fit_similarity(a, b), 10, 0.8, &best.residual, kForward | kBackward);
+    return best;
+  }
+  return align_candidates(source, target, 1).front();
 }
 
 }  // namespace codetalker::geometry

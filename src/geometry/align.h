@@ -30,13 +30,25 @@ struct AlignResult {
   int candidate = -1;     // which of the 24 orientations won
 };
 
+// The `count` best of the 24 orientations, best first (by the overlap of the two surfaces
+// once each is refined), more than 30 degrees apart, each polished by a finer ICP.
+std::vector<AlignResult> align_candidates(const Surface& source, const Surface& target, int count);
+
+// Both meshes as glTF and the model's datasets store heads (y up, facing +z): heights
+// alike, nose tips (frontmost points) together, then the ICP.
+AlignResult align_conventional(const Surface& source, const Surface& target);
+
 // `source` onto `target`. landmarks: pairs (source point, target point); three or more
 // fix the initial transform instead of the orientation search.
 AlignResult align_similarity(const Surface& source, const Surface& target,
                              const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>>& landmarks = {});
 
-// Similarity ICP from `initial`: pairs both ways, trimmed to the closest `keep` fraction.
+// Similarity ICP from `initial` with pairs source -> target (kForward), target -> source
+// (kBackward) or both, each direction trimmed to its closest `keep` fraction. *residual:
+// the larger of the two directions' trimmed mean distances.
+constexpr int kForward = 1, kBackward = 2;
 Similarity refine_similarity(const Points& source_sample, const Surface& source, const Points& target_sample,
-                             const Surface& target, Similarity initial, int iterations, double keep, double* residual);
+                             const Surface& target, Similarity initial, int iterations, double keep, double* residual,
+                             int directions);
 
 }  // namespace codetalker::geometry

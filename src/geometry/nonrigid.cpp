@@ -68,7 +68,8 @@ NonrigidResult nonrigid_icp(const Points& source, const std::vector<int32_t>& tr
         const SurfacePoint c = target.closest(current[static_cast<size_t>(i)]);
         double w = 1;
         if (c.triangle < 0 || c.on_boundary || c.distance > o.max_distance * diag) w = 0;
-        if (w > 0 && normals[static_cast<size_t>(i)].dot(target.normal_at(c)) < o.min_normal_dot) w = 0;
+        // Unsigned: the two meshes may wind their triangles the opposite ways.
+        if (w > 0 && std::abs(normals[static_cast<size_t>(i)].dot(target.normal_at(c))) < o.min_normal_dot) w = 0;
         const Eigen::Vector4d d = d_of(i);
         add_block(t, i, i, w * d * d.transpose());
         if (w > 0) rhs.block<4, 3>(4 * i, 0) += w * d * (c.point / diag).transpose(), ++pairs;

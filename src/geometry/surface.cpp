@@ -9,10 +9,15 @@
 
 namespace codetalker::geometry {
 
-KdTree::KdTree(const Points& points) : points_(&points), order_(points.size()) {
-  std::iota(order_.begin(), order_.end(), 0);
-  nodes_.reserve(2 * points.size() / 4 + 1);
-  if (!points.empty()) build(0, static_cast<int>(points.size()), 0);
+KdTree::KdTree(const Points& points) : KdTree(points, [&] {
+  std::vector<int> all(points.size());
+  std::iota(all.begin(), all.end(), 0);
+  return all;
+}()) {}
+
+KdTree::KdTree(const Points& points, std::vector<int> subset) : points_(&points), order_(std::move(subset)) {
+  nodes_.reserve(order_.size() / 2 + 1);
+  if (!order_.empty()) build(0, static_cast<int>(order_.size()), 0);
 }
 
 int KdTree::build(int begin, int end, int depth) {
@@ -147,7 +152,10 @@ Surface::Surface(Points vertices, std::vector<int32_t> triangles)
     for (const auto& v : vertices_) lo = lo.cwiseMin(v), hi = hi.cwiseMax(v);
     diagonal_ = (hi - lo).norm();
   }
-  tree_ = KdTree(vertices_);
+  std::vector<int> used;  // vertices of no triangle have no closest point to offer
+  for (size_t v = 0; v < vertices_.size(); ++v)
+    if (!vertex_triangles_[v].empty()) used.push_back(static_cast<int>(v));
+  tree_ = KdTree(vertices_, std::move(used));
 }
 
 SurfacePoint Surface::closest(const Eigen::Vector3d& q) const {
@@ -156,26 +164,38 @@ SurfacePoint Surface::closest(const Eigen::Vector3d& q) const {
   const std::vector<int> near = tree_.k_nearest(q, 4);
   for (int v : near)
     for (int t : vertex_triangles_[static_cast<size_t>(v)]) {
-      std::array<double, 3> bary;
-      const int32_t* f = &triangles_[static_cast<size_t>(t) * 3];
-      const Eigen::Vector3d p = closest_on_triangle(q, vertices_[static_cast<size_t>(f[0])], vertices_[static_cast<size_t>(f[1])],
-                                                    vertices_[static_cast<size_t>(f[2])], &bary);
-      const double d = (p - q).norm();
-      if (d < best.distance) {
-        best.distance = d, best.triangle = t, best.bary = bary, best.point = p;
-      }
+      SurfacePoint c = on_triangle(q, t);
+      if (c.distance < best.distance) best = c;
     }
-  if (best.triangle < 0 && !near.empty()) {  // isolated vertex
-    best.point = vertices_[static_cast<size_t>(near[0])];
-    best.distance = (best.point - q).norm();
-    return best;
-  }
-  if (best.triangle >= 0) {
-    const int32_t* f = &triangles_[static_cast<size_t>(best.triangle) * 3];
-    const int k = static_cast<int>(std::max_element(best.bary.begin(), best.bary.end()) - best.bary.begin());
-    best.on_boundary = boundary_[static_cast<size_t>(f[k])];
-  }
   return best;
+}
+
+SurfacePoint Surface::on_triangle(const Eigen::Vector3d& q, int t) const {
+  SurfacePoint c;
+  const int32_t* f = &triangles_[static_cast<size_t>(t) * 3];
+  c.point = closest_on_triangle(q, vertices_[static_cast<size_t>(f[0])], vertices_[static_cast<size_t>(f[1])],
+                                vertices_[static_cast<size_t>(f[2])], &c.bary);
+  c.distance = (c.point - q).norm();
+  c.triangle = t;
+  const int k = static_cast<int>(std::max_element(c.bary.begin(), c.bary.end()) - c.bary.begin());
+  c.on_boundary = boundary_[static_cast<size_t>(f[k])];
+  return c;
+}
+
+std::vector<SurfacePoint> Surface::closest_candidates(const Eigen::Vector3d& q, double slack) const {
+  std::vector<SurfacePoint> all;
+  std::vector<int> seen;
+  for (int v : tree_.k_nearest(q, 8))
+    for (int t : vertex_triangles_[static_cast<size_t>(v)]) {
+      if (std::find(seen.begin(), seen.end(), t) != seen.end()) continue;
+      seen.push_back(t);
+      all.push_back(on_triangle(q, t));
+    }
+  std::sort(all.begin(), all.end(), [](const SurfacePoint& a, const SurfacePoint& b) { return a.distance < b.distance; });
+  size_t keep = 0;
+  while (keep < all.size() && all[keep].distance <= all[0].distance + slack) ++keep;
+  all.resize(keep);
+  return all;
 }
 
 Eigen::Vector3d Surface::normal_at(const SurfacePoint& p) const {

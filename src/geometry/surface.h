@@ -18,6 +18,8 @@ class KdTree {
  public:
   KdTree() = default;
   explicit KdTree(const Points& points);
+  // Over the points `subset` names only (indices into `points`).
+  KdTree(const Points& points, std::vector<int> subset);
   // Index of the nearest point (-1 when empty) and its squared distance.
   int nearest(const Eigen::Vector3d& q, double* dist2 = nullptr) const;
   // The k nearest (ascending distance).
@@ -50,11 +52,16 @@ class Surface {
   const std::vector<bool>& boundary() const { return boundary_; }
   double diagonal() const { return diagonal_; }        // of the bounding box
   SurfacePoint closest(const Eigen::Vector3d& q) const;
+  // Every triangle whose closest point lies within `slack` of the closest one's, nearest
+  // first (more than one where sheets touch: lips that meet, eyelids).
+  std::vector<SurfacePoint> closest_candidates(const Eigen::Vector3d& q, double slack) const;
+  // The nearest vertex that belongs to a triangle.
   int nearest_vertex(const Eigen::Vector3d& q) const { return tree_.nearest(q); }
   // The normal interpolated at a surface point (unit).
   Eigen::Vector3d normal_at(const SurfacePoint& p) const;
 
  private:
+  SurfacePoint on_triangle(const Eigen::Vector3d& q, int triangle) const;
   Points vertices_;
   std::vector<int32_t> triangles_;
   Points normals_;

@@ -42,7 +42,13 @@ std::string patch_json(json& j, bool binary, std::vector<bool>* placeholder) {
     for (auto& m : j["meshes"])
       if (m.is_object() && m.contains("primitives") && m["primitives"].is_array())
         for (auto& p : m["primitives"])
-          if (p.is_object()) p.erase("material");
+          if (p.is_object()) {
+            p.erase("material");
+            // Draco primitives' accessors have no bufferView, which tinygltf (built without
+            // Draco) refuses for indices: the indices come from the Draco stream anyway.
+            if (p.contains("extensions") && p["extensions"].is_object() && p["extensions"].contains("KHR_draco_mesh_compression"))
+              p.erase("indices");
+          }
   if (j.contains("buffers") && j["buffers"].is_array()) {
     auto& buffers = j["buffers"];
     placeholder->assign(buffers.size(), false);

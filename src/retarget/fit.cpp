@@ -21,9 +21,12 @@ using geometry::Points;
 // Target vertices this close to the fitted source move fully; beyond kFarEnd not at all
 // (fractions of the target's bounding-box diagonal), smoothly in between.
 constexpr double kNearEnd = 0.015, kFarEnd = 0.05;
-// A head fits a head: after the similarity alignment its trimmed residual stays small, and
-// the registration leaves the face close. Beyond these (% of the diagonal) it is no head.
-constexpr double kMaxAlignmentResidual = 3.0, kMaxFaceP95 = 2.5;
+// A head fits a head: after the similarity alignment its trimmed residual stays small, the
+// registration leaves the face close (% of the diagonal), and the source's face covers a
+// good part of the target (a sphere, a cube or a cloud meets the face only in a patch).
+// The registration may bend the source's face only so far (mean, % of the diagonal): onto
+// a sphere or a cube it fits closely, but bent out of shape.
+constexpr double kMaxAlignmentResidual = 4.0, kMaxFaceMean = 1.5, kMinFaceFraction = 0.35, kMaxDeformation = 5.0;
 
 double smooth_falloff(double d) {
   if (d <= kNearEnd) return 1;
@@ -52,6 +55,88 @@ void check_mesh(const io::Mesh& m, const std::string& name) {
     if (!std::isfinite(v)) throw FormatError(name, "a vertex coordinate is not finite (NaN or infinity)");
   for (int32_t f : m.faces)
     if (f < 0 || f >= m.num_vertices()) throw FormatError(name, "a face index is out of range");
+}
+
+Points transformed(const Points& p, const geometry::Similarity& s) {
+  Points out(p.size());
+  for (size_t i = 0; i < p.size(); ++i) out[i] = s.apply(p[i]);
+  return out;
+}
+
+// The alignment's candidates checked by a quick, stiff registration each: the one whose
+// face then lies closest to the target (and the target to it) wins. A head's outline alone
+// can fit upside down or turned; its registered face cannot.
+geometry::AlignResult checked_alignment(const geometry::Surface& src, const geometry::Surface& tgt) {
+  // First the conventional orientation (glTF's and the datasets': y up, facing +z), then
+  // the principal-axes candidates; another orientation must fit clearly better to win.
+  std::vector<geometry::AlignResult> candidates = {geometry::align_conventional(src, tgt)};
+  for (const auto& c : geometry::align_candidates(src, tgt, 3)) candidates.push_back(c);
+  const double diag = tgt.diagonal(), cap = 0.05 * diag;
+  double zmin = 1e300, zmax = -1e300;
+  for (const auto& p : src.vertices()) zmin = std::min(zmin, p.z()), zmax = std::max(zmax, p.z());
+  geometry::NonrigidOptions quick;
+  quick.stiffness = {20, 5};
+  quick.iterations = 2;
+  size_t best = 0;
+  double best_cost = 1e300;
+  for (size_t c = 0; c < candidates.size(); ++c) {
+    const Points aligned = transformed(src.vertices(), candidates[c].transform);
+    const geometry::Surface fitted(geometry::nonrigid_icp(aligned, src.triangles(), tgt, quick).vertices, src.triangles());
+    double a = 0, b = 0, bend = 0;
+    int na = 0, nb = 0;
+    const size_t ts = std::max<size_t>(1, tgt.vertices().size() / 1500), ss = std::max<size_t>(1, src.vertices().size() / 1500);
+    for (size_t j = 0; j < tgt.vertices().size(); j += ts) a += std::min(cap, fitted.closest(tgt.vertices()[j]).distance), ++na;
+    for (size_t i = 0; i < src.vertices().size(); i += ss)
+      if (src.vertices()[i].z() > 0.5 * (zmin + zmax))  // the source's face must find the target
+        b += std::min(cap, tgt.closest(fitted.vertices()[i]).distance), bend += (fitted.vertices()[i] - aligned[i]).norm(), ++nb;
+    // How far the face had to bend to get there counts too: pressed onto the back of a head
+    // it fits as closely, but only with its nose and lips flattened.
+    const double cost = a / std::max(1, na) + b / std::max(1, nb) + bend / std::max(1, nb);
+    if (c == 0 ? true : cost < 0.8 * best_cost) best_cost = cost, best = c;
+  }
+  return candidates[best];
+}
+
+// The fitted source point of every target vertex. Where source sheets touch (lips that
+// meet at rest, closed eyelids) a target vertex is as close to one as to the other: its
+// target neighbours vote for the sheet (the candidate whose corners are, or neighbour, the
+// corners of most neighbours' choices), twice over so votes spread along a seam.
+std::vector<geometry::SurfacePoint> correspondences(const geometry::Surface& fitted, const io::Mesh& source,
+                                                    const io::Mesh& target, double diag) {
+  const size_t nt = static_cast<size_t>(target.num_vertices());
+  std::vector<std::vector<geometry::SurfacePoint>> cand(nt);
+  std::vector<size_t> pick(nt, 0);
+  for (size_t j = 0; j < nt; ++j) {
+    const Eigen::Vector3d q(target.vertices[3 * j], target.vertices[3 * j + 1], target.vertices[3 * j + 2]);
+    cand[j] = fitted.closest_candidates(q, 5e-3 * diag);
+  }
+  const auto source_ring = io::vertex_neighbours(source.faces, source.num_vertices());
+  const auto target_ring = io::vertex_neighbours(target.faces, target.num_vertices());
+  auto touches = [&](int t, int u) {  // a corner of triangle t is, or neighbours, a corner of u
+    for (int a = 0; a < 3; ++a) {
+      const int32_t va = source.faces[static_cast<size_t>(t) * 3 + a];
+      const auto& ring = source_ring[static_cast<size_t>(va)];
+      for (int b = 0; b < 3; ++b) {
+        const int32_t vb = source.faces[static_cast<size_t>(u) * 3 + b];
+        if (va == vb || std::binary_search(ring.begin(), ring.end(), vb)) return true;
+      }
+    }
+    return false;
+  };
+  for (int pass = 0; pass < 2; ++pass)
+    for (size_t j = 0; j < nt; ++j) {
+      if (cand[j].size() < 2) continue;
+      int best_score = -1;
+      for (size_t c = 0; c < cand[j].size(); ++c) {
+        int score = 0;
+        for (int32_t n : target_ring[j])
+          score += touches(cand[j][c].triangle, cand[static_cast<size_t>(n)][pick[static_cast<size_t>(n)]].triangle);
+        if (score > best_score) best_score = score, pick[j] = c;
+      }
+    }
+  std::vector<geometry::SurfacePoint> out(nt);
+  for (size_t j = 0; j < nt; ++j) out[j] = cand[j][pick[j]];
+  return out;
 }
 
 Eigen::Vector3d landmark_point(int64_t vertex, const double* point, const Points& vertices) {
@@ -85,10 +170,10 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> pairs;
   for (const auto& l : options.landmarks)
     pairs.emplace_back(landmark_point(l.source_vertex, l.source_point, sp), landmark_point(l.target_vertex, l.target_point, tp));
-  const geometry::AlignResult al = geometry::align_similarity(src, tgt, pairs);
+  const geometry::AlignResult al = pairs.empty() ? checked_alignment(src, tgt) : geometry::align_similarity(src, tgt, pairs);
+  const auto aligned_at = std::chrono::steady_clock::now();
 
-  Points aligned(sp.size());
-  for (size_t i = 0; i < sp.size(); ++i) aligned[i] = al.transform.apply(sp[i]);
+  const Points aligned = transformed(sp, al.transform);
   std::vector<std::pair<int, Eigen::Vector3d>> nonrigid_landmarks;
   for (size_t k = 0; k < pairs.size(); ++k) {
     const auto& l = options.landmarks[k];
@@ -98,6 +183,7 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   const geometry::NonrigidResult nr = geometry::nonrigid_icp(aligned, source.faces, tgt, geometry::NonrigidOptions{},
                                                              nonrigid_landmarks);
   const geometry::Surface fitted(nr.vertices, source.faces);
+  const auto registered_at = std::chrono::steady_clock::now();
 
   // The source's face: its front half (the template faces +z).
   double zmin = sp[0].z(), zmax = zmin;
@@ -116,10 +202,11 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     for (int c = 0; c < 3; ++c) f.rotation[r * 3 + c] = al.transform.rotation(r, c);
   const size_t nt = tp.size();
   f.corner.resize(nt * 3), f.bary.resize(nt * 3), f.offset.resize(nt), f.weight.resize(nt);
+  const std::vector<geometry::SurfacePoint> chosen = correspondences(fitted, source, target, diag);
   std::vector<double> all, face;
   int64_t moving = 0;
   for (size_t j = 0; j < nt; ++j) {
-    const geometry::SurfacePoint c = fitted.closest(tp[j]);
+    const geometry::SurfacePoint& c = chosen[j];
     const int32_t* tri = &source.faces[static_cast<size_t>(c.triangle) * 3];
     double z = 0;
     for (int k = 0; k < 3; ++k) {
@@ -150,13 +237,26 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     for (const auto& [v, p] : nonrigid_landmarks) e += (nr.vertices[static_cast<size_t>(v)] - p).norm();
     r.landmark_error = 100 * e / static_cast<double>(nonrigid_landmarks.size()) / diag;
   }
-  char why[256];
-  r.head_like = r.alignment_residual <= kMaxAlignmentResidual && r.face.p95 <= kMaxFaceP95 &&
-                r.face.vertices >= std::min<int64_t>(100, static_cast<int64_t>(nt) / 4);
-  std::snprintf(why, sizeof why, "similarity residual %.2f %% (head <= %.1f %%), face p95 %.2f %% (head <= %.1f %%), %lld face vertices",
-                r.alignment_residual, kMaxAlignmentResidual, r.face.p95, kMaxFaceP95, static_cast<long long>(r.face.vertices));
+  char why[512];
+  {  // how far the registration had to bend the source's face (its front half)
+    double bend = 0;
+    int n = 0;
+    for (size_t i = 0; i < sp.size(); ++i)
+      if (sp[i].z() > zmid) bend += (nr.vertices[i] - aligned[i]).norm(), ++n;
+    r.deformation = 100 * bend / std::max(1, n) / diag;
+  }
+  const double fraction = static_cast<double>(r.face.vertices) / static_cast<double>(nt);
+  r.head_like = r.alignment_residual <= kMaxAlignmentResidual && r.face.mean <= kMaxFaceMean &&
+                fraction >= kMinFaceFraction && r.deformation <= kMaxDeformation;
+  std::snprintf(why, sizeof why,
+                "similarity residual %.2f %% (a head: <= %.1f %%), face residual mean %.2f %% (<= %.1f %%), "
+                "face covers %.0f %% of the target (>= %.0f %%), face bent %.2f %% (<= %.1f %%)",
+                r.alignment_residual, kMaxAlignmentResidual, r.face.mean, kMaxFaceMean, 100 * fraction,
+                100 * kMinFaceFraction, r.deformation, kMaxDeformation);
   r.verdict = why;
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  r.align_seconds = std::chrono::duration<double>(aligned_at - start).count();
+  r.register_seconds = std::chrono::duration<double>(registered_at - aligned_at).count();
   if (!r.head_like && !options.force)
     throw FormatError(target_name, std::string("does not look like a head: ") + why + " (--force keeps the fit)");
   return f;

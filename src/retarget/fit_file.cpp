@@ -23,6 +23,7 @@ json report_object(const FitReport& r) {
   return {{"face", residuals_json(r.face)},
           {"overall", residuals_json(r.overall)},
           {"alignment_residual_percent", r.alignment_residual},
+          {"deformation_percent", r.deformation},
           {"similarity", {{"scale", r.scale},
                           {"rotation", std::vector<double>(r.rotation, r.rotation + 9)},
                           {"translation", std::vector<double>(r.translation, r.translation + 3)}}},
@@ -31,7 +32,9 @@ json report_object(const FitReport& r) {
           {"moving_vertices", r.moving_vertices},
           {"head_like", r.head_like},
           {"verdict", r.verdict},
-          {"seconds", r.seconds}};
+          {"seconds", r.seconds},
+          {"align_seconds", r.align_seconds},
+          {"register_seconds", r.register_seconds}};
 }
 
 template <typename T>
@@ -120,16 +123,16 @@ std::string report_json(const Fit& f) {
 std::string describe(const FitReport& r) {
   char buf[768];
   std::snprintf(buf, sizeof buf,
-                "similarity: scale %.4g, residual %.2f %% of the diagonal (%.4g)\n"
+                "similarity: scale %.4g, residual %.2f %% of the diagonal (%.4g); registration bent the face %.2f %%\n"
                 "residual target -> fitted source, %% of the diagonal:\n"
                 "  face    mean %.3f  p95 %.3f  max %.3f  (%lld vertices)\n"
                 "  overall mean %.3f  p95 %.3f  max %.3f  (%lld vertices)\n"
                 "%lld target vertices move; %s%s\n"
-                "%s; %.2f s\n",
-                r.scale, r.alignment_residual, r.target_diagonal, r.face.mean, r.face.p95, r.face.max,
+                "%s; %.2f s (alignment %.2f s, registration %.2f s)\n",
+                r.scale, r.alignment_residual, r.target_diagonal, r.deformation, r.face.mean, r.face.p95, r.face.max,
                 static_cast<long long>(r.face.vertices), r.overall.mean, r.overall.p95, r.overall.max,
                 static_cast<long long>(r.overall.vertices), static_cast<long long>(r.moving_vertices),
-                r.head_like ? "a head" : "NOT a head", r.landmark_error > 0 ? "" : "", r.verdict.c_str(), r.seconds);
+                r.head_like ? "a head" : "NOT a head", r.landmark_error > 0 ? "" : "", r.verdict.c_str(), r.seconds, r.align_seconds, r.register_seconds);
   std::string out = buf;
   if (r.landmark_error > 0) {
     std::snprintf(buf, sizeof buf, "landmark error: mean %.3f %% of the diagonal\n", r.landmark_error);

@@ -150,6 +150,7 @@ void check_known_answer(const data::Face& source, const data::Face& target_ident
       }
       if (lip[static_cast<size_t>(a)] && lip[static_cast<size_t>(b)]) {
         lip_motion += std::sqrt(mag), lip_error += std::sqrt(err), ++lip_n;
+        if (getenv("DBG") && t == 3) fprintf(stderr, "%zu %d %d err %.4f mag %.4f w %.3f\n", k, a, b, std::sqrt(err), std::sqrt(mag), f.weight[k]);
       }
       if (still[static_cast<size_t>(a)] && still[static_cast<size_t>(b)]) scalp_motion += std::sqrt(moved), ++scalp_n;
     }

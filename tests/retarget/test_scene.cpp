@@ -1,10 +1,8 @@
 // io::read_scene: glTF (node transforms, primitives, morph targets, meshopt, quantization,
 // Draco), PLY/OBJ, Assimp; the real facecap.glb; malformed files.
-#include <draco/compression/encode.h>
-#include <draco/mesh/triangle_soup_mesh_builder.h>
 #include <gtest/gtest.h>
-#include <meshoptimizer.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -100,7 +98,13 @@ TEST(Scene, MeshoptCompressedBufferViews) {
   ASSERT_EQ(s.meshes.size(), 1u);
   const auto& m = s.meshes[0];
   ASSERT_EQ(m.num_vertices(), sf::kGridVertices);
-  ASSERT_EQ(m.triangles, sf::grid_triangles());
+  // meshopt's index codec may rotate a triangle's corners (never its orientation).
+  auto canonical = [](std::vector<int32_t> t) {
+    for (size_t i = 0; i + 2 < t.size(); i += 3)
+      while (t[i] > t[i + 1] || t[i] > t[i + 2]) std::rotate(t.begin() + i, t.begin() + i + 1, t.begin() + i + 3);
+    return t;
+  };
+  ASSERT_EQ(canonical(m.triangles), canonical(sf::grid_triangles()));
   const std::vector<float> expect = sf::grid_positions();
   for (size_t i = 0; i < expect.size(); ++i) ASSERT_NEAR(m.positions[i], expect[i], 1e-6) << i;
   // The corrupt stream: an error naming the file and the bufferView.
@@ -188,7 +192,7 @@ TEST(Scene, MalformedGltfIsRefusedNamingTheFile) {
   expect_error(sf::glb(sf::grid_json(), nan_bin), "not finite");
   j = sf::grid_json();
   j["meshes"][0]["primitives"][0]["indices"] = 7;
-  expect_error(sf::glb(j, sf::grid_bin()), "does not exist");
+  expect_error(sf::glb(j, sf::grid_bin()), "accessor");
   j = sf::grid_json();
   j["nodes"][0]["children"] = {0};
   expect_error(sf::glb(j, sf::grid_bin()), "appears twice");

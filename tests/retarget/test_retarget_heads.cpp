@@ -1,0 +1,188 @@
+// The bundled head's motion onto real heads of other topologies (shared/ assets), fitted
+// automatically: the face residual, the mouth following the source's, the scalp still;
+// and the CLI's retarget fit/apply with bad input (exit 1 naming the file, nothing written).
+#include <gtest/gtest.h>
+
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+
+#include "codetalker/data/synth.h"
+#include "codetalker/io/npy.h"
+#include "codetalker/io/scene.h"
+#include "codetalker/retarget.h"
+#include "test_support.h"
+
+namespace {
+
+namespace synth = codetalker::data::synth;
+namespace rt = codetalker::retarget;
+
+// Jaw opening twice over the clip, with some rounding and spreading.
+std::vector<float> clip(const synth::Face& face, int frames) {
+  std::vector<float> out(static_cast<size_t>(frames) * face.mesh.vertices.size());
+  for (int t = 0; t < frames; ++t) {
+    std::array<float, synth::kNumChannels> w{};
+    w[synth::kJaw] = static_cast<float>(0.5 * (1 - std::cos(4 * M_PI * t / frames)));
+    w[synth::kRound] = static_cast<float>(std::max(0.0, 0.4 * std::sin(2 * M_PI * t / frames)));
+    w[synth::kSpread] = static_cast<float>(std::max(0.0, -0.4 * std::sin(2 * M_PI * t / frames)));
+    synth::deform(face, w, out.data() + static_cast<size_t>(t) * face.mesh.vertices.size());
+  }
+  return out;
+}
+
+double correlation(const std::vector<double>& a, const std::vector<double>& b) {
+  double ma = 0, mb = 0;
+  for (size_t i = 0; i < a.size(); ++i) ma += a[i], mb += b[i];
+  ma /= static_cast<double>(a.size()), mb /= static_cast<double>(b.size());
+  double sab = 0, saa = 0, sbb = 0;
+  for (size_t i = 0; i < a.size(); ++i) sab += (a[i] - ma) * (b[i] - mb), saa += (a[i] - ma) * (a[i] - ma), sbb += (b[i] - mb) * (b[i] - mb);
+  return sab / std::sqrt(saa * sbb);
+}
+
+void check_real_head(const std::string& path, const std::string& mesh_name) {
+  const synth::Face face = synth::make_face(synth::FaceShape{});
+  const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
+  ASSERT_EQ(bundled.num_vertices(), face.mesh.num_vertices());  // the bundled head is the default synthetic face
+  const codetalker::io::Scene scene = codetalker::io::read_scene(path);
+  const auto& target = scene.meshes[codetalker::io::pick_scene_mesh(scene, mesh_name)];
+  const rt::Fit f = rt::fit(face.mesh, "synth_face", target.as_mesh(), path, target.name, {});
+  EXPECT_LE(f.report.face.mean, 1.5) << rt::describe(f.report);
+  const rt::Retarget r(f);
+  const int frames = 24;
+  const std::vector<float> src = clip(face, frames);
+  const std::vector<float> out = r.apply(src.data(), frames, static_cast<int64_t>(face.mesh.vertices.size()));
+  const int64_t vt = r.target_vertices();
+  // The source's aperture: its central seam pair. The target's: at the frame the source
+  // opens most, the vertex moving down most (the lower lip) and, within 3 % of the diagonal
+  // of it, the one moving down least (the upper lip).
+  auto dist = [](const float* a, const float* b) {
+    return std::sqrt(std::pow(a[0] - b[0], 2) + std::pow(a[1] - b[1], 2) + std::pow(a[2] - b[2], 2));
+  };
+  const size_t vs3 = face.mesh.vertices.size();
+  std::vector<double> source_gap, target_gap;
+  for (int t = 0; t < frames; ++t)
+    source_gap.push_back(dist(&src[t * vs3 + 3 * face.upper_lip_mid], &src[t * vs3 + 3 * face.lower_lip_mid]));
+  const int open = static_cast<int>(std::max_element(source_gap.begin(), source_gap.end()) - source_gap.begin());
+  const double up[3] = {f.rotation[1], f.rotation[4], f.rotation[7]};  // the source's y in the target frame
+  auto rise = [&](int64_t j) {
+    double h = 0;
+    for (int c = 0; c < 3; ++c) h += up[c] * (out[static_cast<size_t>(open * 3 * vt + 3 * j + c)] - f.target_rest[static_cast<size_t>(3 * j + c)]);
+    return h;
+  };
+  int64_t lower = 0, upper = -1;
+  for (int64_t j = 1; j < vt; ++j)
+    if (rise(j) < rise(lower)) lower = j;
+  for (int64_t j = 0; j < vt; ++j)
+    if (dist(&f.target_rest[static_cast<size_t>(3 * j)], &f.target_rest[static_cast<size_t>(3 * lower)]) < 0.03 * f.report.target_diagonal &&
+        (upper < 0 || rise(j) > rise(upper)))
+      upper = j;
+  ASSERT_GE(upper, 0);
+  for (int t = 0; t < frames; ++t)
+    target_gap.push_back(dist(&out[static_cast<size_t>(t * 3 * vt + 3 * upper)], &out[static_cast<size_t>(t * 3 * vt + 3 * lower)]));
+  EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
+  EXPECT_GE(correlation(source_gap, target_gap), 0.9);
+  // The top of the head (highest along the source's up axis, in the target's frame) stays still.
+  int64_t top = 0;
+  double best = -1e300;
+  for (int64_t j = 0; j < vt; ++j) {
+    const double h = up[0] * f.target_rest[3 * j] + up[1] * f.target_rest[3 * j + 1] + up[2] * f.target_rest[3 * j + 2];
+    if (h > best) best = h, top = j;
+  }
+  double lip_motion = 0, top_motion = 0;
+  for (int t = 0; t < frames; ++t) {
+    lip_motion += dist(&out[static_cast<size_t>(t * 3 * vt + 3 * lower)], &f.target_rest[static_cast<size_t>(3 * lower)]);
+    top_motion += dist(&out[static_cast<size_t>(t * 3 * vt + 3 * top)], &f.target_rest[static_cast<size_t>(3 * top)]);
+  }
+  EXPECT_GT(lip_motion, 0);
+  EXPECT_LE(top_motion, 0.02 * lip_motion);
+}
+
+TEST(RetargetHeads, BundledHeadOntoFlameSample) {
+  CT_REQUIRE_SHARED(path, "data/TimoBolkart+voca/template/FLAME_sample.ply");
+  check_real_head(path, "");
+}
+
+TEST(RetargetHeads, BundledHeadOntoFacecapHead) {
+  CT_REQUIRE_SHARED(path, "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb");
+  check_real_head(path, "head");
+}
+
+bool exists(const std::string& p) {
+  struct stat st;
+  return stat(p.c_str(), &st) == 0;
+}
+
+// Runs the CLI, expects exit 1 with `file` and `what` in its message and `out` not written.
+void expect_refused(const std::string& args, const std::string& file, const std::string& what, const std::string& out) {
+  std::string output;
+  const int rc = codetalker::test::run_command(codetalker::test::cli_path() + " -q retarget " + args, &output);
+  EXPECT_EQ(rc, 1) << output;
+  EXPECT_NE(output.find(file), std::string::npos) << output;
+  EXPECT_NE(output.find(what), std::string::npos) << output;
+  EXPECT_FALSE(exists(out)) << out;
+}
+
+TEST(RetargetCli, FitApplyAndBadInput) {
+  if (codetalker::test::cli_path().empty()) GTEST_SKIP() << "CLI built without LibTorch";
+  const std::string dir = codetalker::test::temp_dir("retarget_cli");
+  const std::string src = codetalker::test::source_dir() + "/models/synth_face.ply";
+  // A target: the bundled head itself, rotated a quarter turn and scaled to centimetres.
+  codetalker::io::Mesh head = codetalker::io::read_mesh(src);
+  for (size_t i = 0; i < head.vertices.size(); i += 3) {
+    const float x = head.vertices[i], z = head.vertices[i + 2];
+    head.vertices[i] = 100 * z, head.vertices[i + 1] *= 100, head.vertices[i + 2] = -100 * x;
+  }
+  codetalker::io::write_ply(dir + "/head_cm.ply", head);
+  std::string output;
+  ASSERT_EQ(codetalker::test::run_command(codetalker::test::cli_path() + " -q retarget fit --source " + src + " --target " +
+                                              dir + "/head_cm.ply --out " + dir + "/head.fit",
+                                          &output),
+            0)
+      << output;
+  EXPECT_TRUE(exists(dir + "/head.fit.json"));
+  EXPECT_TRUE(exists(dir + "/head.png"));
+  const synth::Face face = synth::make_face(synth::FaceShape{});
+  const std::vector<float> anim = clip(face, 5);
+  codetalker::io::write_npy(dir + "/anim.npy", codetalker::io::Array::from_floats(anim, {5, face.mesh.num_vertices() * 3}));
+  ASSERT_EQ(codetalker::test::run_command(codetalker::test::cli_path() + " -q retarget apply --fit " + dir + "/head.fit --vertices " +
+                                              dir + "/anim.npy --out " + dir + "/out.npy",
+                                          &output),
+            0)
+      << output;
+  const codetalker::io::Array out = codetalker::io::read_npy(dir + "/out.npy");
+  ASSERT_EQ(out.shape, (std::vector<int64_t>{5, head.num_vertices() * 3}));
+
+  // Bad input: exit 1, the file named, nothing written.
+  std::ofstream(dir + "/nofaces.ply") << "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                                         "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n";
+  expect_refused("fit --source " + src + " --target " + dir + "/nofaces.ply --out " + dir + "/a.fit", "nofaces.ply", "", dir + "/a.fit");
+  std::ofstream(dir + "/nan.obj") << "v 0 0 0\nv nan 0 0\nv 0 1 0\nv 1 1 1\nf 1 2 3\nf 2 3 4\n";
+  expect_refused("fit --source " + src + " --target " + dir + "/nan.obj --out " + dir + "/b.fit", "nan.obj", "", dir + "/b.fit");
+  std::ofstream(dir + "/huge.ply") << "ply\nformat binary_little_endian 1.0\nelement vertex 2000000000\nproperty float x\n"
+                                      "property float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+  expect_refused("fit --source " + src + " --target " + dir + "/huge.ply --out " + dir + "/c.fit", "huge.ply", "", dir + "/c.fit");
+  std::ofstream(dir + "/lm.json") << R"([{"name": "nose", "source": 0, "target": 99999999}, {"name": "a", "source": 1, "target": 1}, {"name": "b", "source": 2, "target": 2}])";
+  expect_refused("fit --source " + src + " --target " + dir + "/head_cm.ply --landmarks " + dir + "/lm.json --out " + dir + "/d.fit",
+                 "lm.json", "outside", dir + "/d.fit");
+  std::ofstream(dir + "/lm2.json") << R"([{"name": "nose", "source": 0, "target": 1, "weight": 2}])";
+  expect_refused("fit --source " + src + " --target " + dir + "/head_cm.ply --landmarks " + dir + "/lm2.json --out " + dir + "/e.fit",
+                 "lm2.json", "unknown field", dir + "/e.fit");
+  const std::vector<float> wrong(2 * 15069, 0.f);
+  codetalker::io::write_npy(dir + "/flame_anim.npy", codetalker::io::Array::from_floats(wrong, {2, 15069}));
+  expect_refused("apply --fit " + dir + "/head.fit --vertices " + dir + "/flame_anim.npy --out " + dir + "/f.npy", "flame_anim.npy",
+                 "not of the fit's source mesh", dir + "/f.npy");
+  {  // a FIT whose target was altered
+    std::ifstream in(dir + "/head.fit");
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const size_t at = text.find("\"target_rest\":[") + 15;
+    text.insert(at, "1");
+    std::ofstream(dir + "/altered.fit") << text;
+  }
+  expect_refused("apply --fit " + dir + "/altered.fit --vertices " + dir + "/anim.npy --out " + dir + "/g.npy", "altered.fit", "",
+                 dir + "/g.npy");
+}
+
+}  // namespace
