@@ -15,7 +15,7 @@ namespace codetalker::geometry {
 
 struct NonrigidOptions {
   std::vector<double> stiffness = {50, 20, 10, 5, 2, 1, 0.5, 0.2};  // the schedule (alpha)
-  int iterations = 3;               // per stiffness
+  int iterations = 2;               // per stiffness
   double max_distance = 0.1;        // pairs farther apart are dropped (units of the target diagonal)
   double min_normal_dot = 0.5;      // pairs whose normals make a larger angle are dropped
   double landmark_weight = 10;

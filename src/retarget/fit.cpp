@@ -76,7 +76,7 @@ geometry::AlignResult checked_alignment(const geometry::Surface& src, const geom
   for (const auto& p : src.vertices()) zmin = std::min(zmin, p.z()), zmax = std::max(zmax, p.z());
   geometry::NonrigidOptions quick;
   quick.stiffness = {20, 5};
-  quick.iterations = 2;
+  quick.iterations = 1;
   size_t best = 0;
   double best_cost = 1e300;
   for (size_t c = 0; c < candidates.size(); ++c) {

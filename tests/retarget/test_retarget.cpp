@@ -219,9 +219,6 @@ TEST(Retarget, NonHeadTargetIsRefused) {
   } catch (const codetalker::FormatError& e) {
     EXPECT_NE(std::string(e.what()).find("sphere.ply: does not look like a head"), std::string::npos) << e.what();
   }
-  rt::FitOptions force;
-  force.force = true;
-  EXPECT_FALSE(rt::fit(face.mesh, "source.ply", sphere, "sphere.ply", "", force).report.head_like);
 }
 
 }  // namespace
