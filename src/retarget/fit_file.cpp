@@ -84,16 +84,26 @@ void landmark_end(const json& e, const std::string& where, int64_t vertices, int
   throw FormatError(path, where + ": must be a vertex index or [x, y, z]");
 }
 
+// A whole JSON file, parse errors named as `kind` of `path`.
+json read_json(const std::string& path, uint64_t max_bytes, const char* kind) {
+  const std::vector<uint8_t> bytes = io::read_file(path, max_bytes);
+  try {
+    return json::parse(bytes.begin(), bytes.end());
+  } catch (const json::exception& e) {
+    throw FormatError(path, std::string("not a ") + kind + " (JSON): " + e.what());
+  }
+}
+
+// Both meshes' identities, as FIT and FIT.json write them.
+void put_identities(json& j, const Fit& f) {
+  j["source"] = {{"file", f.source_name}, {"vertices", f.source.vertices}, {"hash", f.source.hash}};
+  j["target"] = {{"file", f.target_name}, {"mesh", f.target_mesh}, {"vertices", f.target.vertices}, {"hash", f.target.hash}};
+}
+
 }  // namespace
 
 std::vector<Landmark> read_landmarks(const std::string& path, int64_t source_vertices, int64_t target_vertices) {
-  const std::vector<uint8_t> bytes = io::read_file(path, uint64_t(1) << 26);
-  json j;
-  try {
-    j = json::parse(bytes.begin(), bytes.end());
-  } catch (const json::exception& e) {
-    throw FormatError(path, std::string("not a landmarks file (JSON): ") + e.what());
-  }
+  const json j = read_json(path, uint64_t(1) << 26, "landmarks file");
   if (!j.is_array()) throw FormatError(path, "landmarks must be a JSON list of {\"name\", \"source\", \"target\"}");
   std::vector<Landmark> out;
   for (size_t i = 0; i < j.size(); ++i) {
@@ -115,8 +125,7 @@ std::vector<Landmark> read_landmarks(const std::string& path, int64_t source_ver
 
 std::string report_json(const Fit& f) {
   json j = report_object(f.report);
-  j["source"] = {{"file", f.source_name}, {"vertices", f.source.vertices}, {"hash", f.source.hash}};
-  j["target"] = {{"file", f.target_name}, {"mesh", f.target_mesh}, {"vertices", f.target.vertices}, {"hash", f.target.hash}};
+  put_identities(j, f);
   return j.dump(2) + "\n";
 }
 
@@ -145,8 +154,7 @@ void write_fit(const std::string& path, const Fit& f) {
   json j;
   j["format"] = "codetalker-fit";
   j["version"] = kVersion;
-  j["source"] = {{"file", f.source_name}, {"vertices", f.source.vertices}, {"hash", f.source.hash}};
-  j["target"] = {{"file", f.target_name}, {"mesh", f.target_mesh}, {"vertices", f.target.vertices}, {"hash", f.target.hash}};
+  put_identities(j, f);
   j["scale"] = f.scale;
   j["rotation"] = std::vector<double>(f.rotation, f.rotation + 9);
   j["translation"] = std::vector<double>(f.translation, f.translation + 3);
@@ -164,13 +172,7 @@ void write_fit(const std::string& path, const Fit& f) {
 }
 
 Fit read_fit(const std::string& path) {
-  const std::vector<uint8_t> bytes = io::read_file(path, uint64_t(1) << 31);
-  json j;
-  try {
-    j = json::parse(bytes.begin(), bytes.end());
-  } catch (const json::exception& e) {
-    throw FormatError(path, std::string("not a FIT file (JSON): ") + e.what());
-  }
+  json j = read_json(path, uint64_t(1) << 31, "FIT file");
   if (!j.is_object() || j.value("format", "") != "codetalker-fit") throw FormatError(path, "not a FIT file (no \"format\": \"codetalker-fit\")");
   if (!j.contains("version") || !j["version"].is_number_integer() || j["version"].get<int>() != kVersion)
     throw FormatError(path, "FIT version is not " + std::to_string(kVersion));
