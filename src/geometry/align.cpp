@@ -203,7 +203,7 @@ std::vector<AlignResult> align_candidates(const Surface& source, const Surface& 
   return out;
 }
 
-AlignResult align_conventional(const Surface& source, const Surface& target) {
+AlignResult align_conventional(const Surface& source, const Surface& target, int size_axis) {
   const Points ss = sample(source.vertices(), 200), ts = sample(target.vertices(), 200);
   const Points fine_s = sample(source.vertices(), 1500), fine_t = sample(target.vertices(), 1500);
   auto extent = [](const Points& p, int axis, int* front) {
@@ -215,11 +215,11 @@ AlignResult align_conventional(const Surface& source, const Surface& target) {
     return hi - lo;
   };
   int top = 0, source_nose = 0, target_nose = 0;
-  const double height = extent(target.vertices(), 1, &top) / std::max(1e-12, extent(source.vertices(), 1, &top));
+  const double ratio = extent(target.vertices(), size_axis, &top) / std::max(1e-12, extent(source.vertices(), size_axis, &top));
   extent(source.vertices(), 2, &source_nose);
   extent(target.vertices(), 2, &target_nose);
   Similarity s;
-  s.scale = height;  // heights alike; the frontmost points (nose tips) together
+  s.scale = ratio;  // heights (or widths) alike; the frontmost points (nose tips) together
   s.translation = target.vertices()[static_cast<size_t>(target_nose)] - s.scale * source.vertices()[static_cast<size_t>(source_nose)];
   // Both directions, trimmed alike: with the orientation given, one direction alone lets
   // the scale drift (a face shrinks into a mask, a mask grows over a head).

@@ -34,9 +34,10 @@ struct AlignResult {
 // once each is refined), more than 30 degrees apart, each polished by a finer ICP.
 std::vector<AlignResult> align_candidates(const Surface& source, const Surface& target, int count);
 
-// Both meshes as glTF and the model's datasets store heads (y up, facing +z): heights
-// alike, nose tips (frontmost points) together, then the ICP.
-AlignResult align_conventional(const Surface& source, const Surface& target);
+// Both meshes as glTF and the model's datasets store heads (y up, facing +z): extents
+// along `size_axis` alike (1: heights; 0: widths, for a face mask against a head with a
+// neck), nose tips (frontmost points) together, then the ICP.
+AlignResult align_conventional(const Surface& source, const Surface& target, int size_axis);
 
 // `source` onto `target`. landmarks: pairs (source point, target point); three or more
 // fix the initial transform instead of the orientation search.

@@ -69,7 +69,9 @@ Points transformed(const Points& p, const geometry::Similarity& s) {
 geometry::AlignResult checked_alignment(const geometry::Surface& src, const geometry::Surface& tgt) {
   // First the conventional orientation (glTF's and the datasets': y up, facing +z), then
   // the principal-axes candidates; another orientation must fit clearly better to win.
-  std::vector<geometry::AlignResult> candidates = {geometry::align_conventional(src, tgt)};
+  std::vector<geometry::AlignResult> candidates = {geometry::align_conventional(src, tgt, 1),
+                                                   geometry::align_conventional(src, tgt, 0)};
+  const size_t conventional = candidates.size();
   for (const auto& c : geometry::align_candidates(src, tgt, 3)) candidates.push_back(c);
   const double diag = tgt.diagonal(), cap = 0.05 * diag;
   double zmin = 1e300, zmax = -1e300;
@@ -92,7 +94,7 @@ geometry::AlignResult checked_alignment(const geometry::Surface& src, const geom
     // How far the face had to bend to get there counts too: pressed onto the back of a head
     // it fits as closely, but only with its nose and lips flattened.
     const double cost = a / std::max(1, na) + b / std::max(1, nb) + bend / std::max(1, nb);
-    if (c == 0 ? true : cost < 0.8 * best_cost) best_cost = cost, best = c;
+    if (c == 0 || (c < conventional ? cost < best_cost : cost < 0.8 * best_cost)) best_cost = cost, best = c;
   }
   return candidates[best];
 }

@@ -42,7 +42,9 @@ double correlation(const std::vector<double>& a, const std::vector<double>& b) {
   return sab / std::sqrt(saa * sbb);
 }
 
-void check_real_head(const std::string& path, const std::string& mesh_name) {
+// joined_lips: a target whose lips are one sheet (BIWI.ply) cannot open its mouth until the
+// mouth seam is cut (not done yet, docs/RETARGET.md): its aperture is not checked.
+void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false) {
   const synth::Face face = synth::make_face(synth::FaceShape{});
   const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
   ASSERT_EQ(bundled.num_vertices(), face.mesh.num_vertices());  // the bundled head is the default synthetic face
@@ -57,7 +59,7 @@ void check_real_head(const std::string& path, const std::string& mesh_name) {
   const int64_t vt = r.target_vertices();
   // The source's aperture: its central seam pair. The target's: at the frame the source
   // opens most, the vertex moving down most (the lower lip) and, within 3 % of the diagonal
-  // of it, the one moving down least (the upper lip).
+  // of it and above it, the one moving down least (the upper lip).
   auto dist = [](const float* a, const float* b) {
     return std::sqrt(std::pow(a[0] - b[0], 2) + std::pow(a[1] - b[1], 2) + std::pow(a[2] - b[2], 2));
   };
@@ -75,15 +77,22 @@ void check_real_head(const std::string& path, const std::string& mesh_name) {
   int64_t lower = 0, upper = -1;
   for (int64_t j = 1; j < vt; ++j)
     if (rise(j) < rise(lower)) lower = j;
-  for (int64_t j = 0; j < vt; ++j)
-    if (dist(&f.target_rest[static_cast<size_t>(3 * j)], &f.target_rest[static_cast<size_t>(3 * lower)]) < 0.03 * f.report.target_diagonal &&
+  auto height = [&](int64_t j) {
+    return up[0] * f.target_rest[static_cast<size_t>(3 * j)] + up[1] * f.target_rest[static_cast<size_t>(3 * j + 1)] +
+           up[2] * f.target_rest[static_cast<size_t>(3 * j + 2)];
+  };
+  for (int64_t j = 0; j < vt; ++j)  // above the lower lip at rest, near it
+    if (height(j) >= height(lower) &&
+        dist(&f.target_rest[static_cast<size_t>(3 * j)], &f.target_rest[static_cast<size_t>(3 * lower)]) < 0.03 * f.report.target_diagonal &&
         (upper < 0 || rise(j) > rise(upper)))
       upper = j;
   ASSERT_GE(upper, 0);
   for (int t = 0; t < frames; ++t)
     target_gap.push_back(dist(&out[static_cast<size_t>(t * 3 * vt + 3 * upper)], &out[static_cast<size_t>(t * 3 * vt + 3 * lower)]));
-  EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
-  EXPECT_GE(correlation(source_gap, target_gap), 0.9);
+  if (!joined_lips) {
+    EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
+    EXPECT_GE(correlation(source_gap, target_gap), 0.9);
+  }
   // The top of the head (highest along the source's up axis, in the target's frame) stays still.
   int64_t top = 0;
   double best = -1e300;
@@ -103,6 +112,11 @@ void check_real_head(const std::string& path, const std::string& mesh_name) {
 TEST(RetargetHeads, BundledHeadOntoFlameSample) {
   CT_REQUIRE_SHARED(path, "data/TimoBolkart+voca/template/FLAME_sample.ply");
   check_real_head(path, "");
+}
+
+TEST(RetargetHeads, BundledHeadOntoBiwiScan) {
+  CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
+  check_real_head(path, "", /*joined_lips=*/true);
 }
 
 TEST(RetargetHeads, BundledHeadOntoFacecapHead) {
