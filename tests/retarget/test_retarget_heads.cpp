@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <nlohmann/json.hpp>
 
 #include "codetalker/data/synth.h"
 #include "codetalker/io/npy.h"
@@ -168,6 +169,22 @@ TEST(RetargetCli, FitApplyAndBadInput) {
       << output;
   const codetalker::io::Array out = codetalker::io::read_npy(dir + "/out.npy");
   ASSERT_EQ(out.shape, (std::vector<int64_t>{5, head.num_vertices() * 3}));
+
+  // Landmarks (indices and a point) start the alignment and pull the registration.
+  std::ofstream(dir + "/good_lm.json") << R"([{"name": "a", "source": 100, "target": 100}, {"name": "b", "source": 2000, "target": 2000},
+    {"name": "c", "source": 3500, "target": 3500}, {"name": "d", "source": [0, 0, 0], "target": [0, 0, 0]}])";
+  ASSERT_EQ(codetalker::test::run_command(codetalker::test::cli_path() + " -q retarget fit --no-png --source " + src + " --target " +
+                                              dir + "/head_cm.ply --landmarks " + dir + "/good_lm.json --out " + dir + "/lm.fit",
+                                          &output),
+            0)
+      << output;
+  {
+    std::ifstream in(dir + "/lm.fit.json");
+    const nlohmann::json report = nlohmann::json::parse(in);
+    EXPECT_LT(report["landmark_error_percent"].get<double>(), 0.5);
+    EXPECT_GT(report["landmark_error_percent"].get<double>(), -1e-9);
+    EXPECT_LT(report["face"]["mean_percent"].get<double>(), 0.5);
+  }
 
   // Bad input: exit 1, the file named, nothing written.
   std::ofstream(dir + "/nofaces.ply") << "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
