@@ -11,7 +11,6 @@
 #include "codetalker/io/scene.h"
 #include "codetalker/retarget.h"
 #include "command.h"
-#include "glb_output.h"
 
 namespace codetalker::cli {
 
