@@ -90,7 +90,7 @@ class GltfReader {
         if (!child[i]) roots.push_back(static_cast<int>(i));
     }
     std::vector<bool> seen(model_.nodes.size(), false);
-    for (int r : roots) visit(r, identity_matrix(), "", seen, scene);
+    for (int r : roots) visit(r, identity_matrix(), "", seen, scene, 0);
     if (scene.meshes.empty()) fail("no node of the scene has a mesh with triangles");
     return scene;
   }
@@ -188,7 +188,8 @@ class GltfReader {
 
   // `named`: the nearest named ancestor's name (gltfpack moves meshes onto unnamed child nodes).
   void visit(int index, const std::array<double, 16>& parent, const std::string& named, std::vector<bool>& seen,
-             Scene& scene) {
+             Scene& scene, int depth) {
+    if (depth > 256) fail("node hierarchy deeper than 256 levels");
     if (index < 0 || index >= static_cast<int>(model_.nodes.size())) fail("node " + std::to_string(index) + " does not exist");
     if (seen[static_cast<size_t>(index)]) fail("node " + std::to_string(index) + " appears twice in the hierarchy");
     seen[static_cast<size_t>(index)] = true;
@@ -205,7 +206,7 @@ class GltfReader {
         scene.meshes.push_back(std::move(m));
       }
     }
-    for (int c : node.children) visit(c, world, node.name.empty() ? named : node.name, seen, scene);
+    for (int c : node.children) visit(c, world, node.name.empty() ? named : node.name, seen, scene, depth + 1);
   }
 
   // The bytes of one bufferView, decoded when meshopt-compressed (cached).

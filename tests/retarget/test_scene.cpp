@@ -196,6 +196,12 @@ TEST(Scene, MalformedGltfIsRefusedNamingTheFile) {
   j = sf::grid_json();
   j["nodes"][0]["children"] = {0};
   expect_error(sf::glb(j, sf::grid_bin()), "appears twice");
+  j = sf::grid_json();  // a chain of 1,000 nodes: refused, not a stack overflow
+  j["nodes"] = json::array();
+  for (int n = 0; n < 1000; ++n) j["nodes"].push_back({{"children", {n + 1}}});
+  j["nodes"].push_back({{"mesh", 0}});
+  j["scenes"] = {{{"nodes", {0}}}};
+  expect_error(sf::glb(j, sf::grid_bin()), "deeper than 256");
   const std::string text = "{\"asset\": ";
   expect_error(std::vector<uint8_t>(text.begin(), text.end()), "not valid glTF JSON");
   std::vector<uint8_t> cut = sf::glb(sf::grid_json(), sf::grid_bin());
