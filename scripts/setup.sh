@@ -29,6 +29,8 @@ PACKAGES=(
                                         # gltf_validator test: the Khronos glTF validator under Node
   pybind11-dev python3-dev              # the Python package (build/python/codetalker/) for Debian's python3
   python3-pip python3-venv python3-mypy # pip install/wheel of it (pyproject.toml), a venv, its stubs checked (tests/packaging)
+  libtinygltf-dev libmeshoptimizer-dev libdraco-dev libassimp-dev  # characters: glTF (meshopt, Draco), FBX/DAE/...
+  libeigen3-dev                         # retargeting: sparse solves of the non-rigid registration
 )
 
 missing=()
