@@ -68,6 +68,14 @@ target_compile_options(codetalker_retarget PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_retarget PUBLIC codetalker_io
   PRIVATE codetalker_render Eigen3::Eigen nlohmann_json::nlohmann_json PkgConfig::XXHASH)
 
+# ---- codetalker_rig: blendshape rigs driven by vertex animation (bounded least squares on
+# the morph targets; ARKit names; JSON / Live Link CSV weights), no LibTorch ----
+file(GLOB CODETALKER_RIG_SOURCES CONFIGURE_DEPENDS src/rig/*.cpp)
+add_library(codetalker_rig STATIC ${CODETALKER_RIG_SOURCES})
+target_include_directories(codetalker_rig PUBLIC include PRIVATE src)
+target_compile_options(codetalker_rig PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(codetalker_rig PUBLIC codetalker_io PRIVATE Eigen3::Eigen nlohmann_json::nlohmann_json)
+
 # ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3)
@@ -167,7 +175,7 @@ if(CODETALKER_WITH_TORCH)
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_cli PRIVATE codetalker_server codetalker_export codetalker codetalker_render codetalker_serve
-    codetalker_retarget nlohmann_json::nlohmann_json)
+    codetalker_retarget codetalker_rig nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c

@@ -46,6 +46,18 @@ if(TARGET codetalker_cli)
 endif()
 gtest_discover_tests(test_retarget DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
+# Blendshape rigs: the solver, ARKit names, weights files (no LibTorch); the CLI's rig solve
+# when it is built.
+file(GLOB TEST_RIG_SOURCES CONFIGURE_DEPENDS rig/*.cpp)
+add_executable(test_rig ${TEST_RIG_SOURCES})
+target_compile_options(test_rig PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(test_rig PRIVATE codetalker_rig codetalker_test_support GTest::gtest_main
+  Eigen3::Eigen nlohmann_json::nlohmann_json)
+if(TARGET codetalker_cli)
+  add_dependencies(test_rig codetalker_cli)
+endif()
+gtest_discover_tests(test_rig DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
 # User study: statistics, store, HTTP server over loopback (no LibTorch), and
 # the end-to-end browser test (headless Chromium + playwright-core).
 file(GLOB TEST_SERVE_SOURCES CONFIGURE_DEPENDS serve/*.cpp)
