@@ -13,6 +13,7 @@
 #include "codetalker/io/error.h"
 #include "codetalker/rig.h"
 #include "codetalker/rig/arkit.h"
+#include "codetalker/rig/blinks.h"
 #include "codetalker/rig/weights_file.h"
 #include "rig_curves.h"
 #include "test_support.h"
@@ -196,6 +197,48 @@ TEST(RigArkit, LiveLinkTimecode) {
   EXPECT_EQ(rig::live_link_timecode(31, 30), "00:00:01:01.000");
   EXPECT_EQ(rig::live_link_timecode(30 * 3723 + 29, 30), "01:02:03:29.000");
   EXPECT_EQ(rig::live_link_timecode(1, 60), "00:00:00:01.000");
+}
+
+TEST(RigBlinks, SeededNaturalBlinksOnTheEyeBlinkTargets) {
+  rig::Blendshapes shapes = synthetic_rig(30, 4, {});
+  shapes.names = {"jawOpen", "eyeBlink_L", "EyeBlinkRight", "mouthSmile_L"};
+  const rig::Rig r(shapes);
+  const int64_t T = 30 * 60;  // one minute at 30 fps, face at rest
+  std::vector<float> frames(static_cast<size_t>(T * 90));
+  for (int64_t t = 0; t < T; ++t) std::copy(shapes.base.begin(), shapes.base.end(), frames.begin() + t * 90);
+  const rig::Solution rest = r.solve(frames.data(), T, 90);
+  rig::Solution a = rest, b = rest, c = rest;
+  rig::BlinkOptions o;
+  o.seed = 4;
+  const int64_t n = rig::add_blinks(a, 30, o);
+  EXPECT_GE(n, 8);   // 17 a minute on average
+  EXPECT_LE(n, 30);
+  rig::add_blinks(b, 30, o);
+  EXPECT_EQ(a.weights, b.weights);  // seeded
+  o.seed = 5;
+  rig::add_blinks(c, 30, o);
+  EXPECT_NE(a.weights, c.weights);
+  int64_t segments = 0, moving = 0;
+  float peak = 0;
+  for (int64_t t = 0; t < T; ++t) {
+    EXPECT_EQ(a.frame(t)[1], a.frame(t)[2]);  // both eyes together
+    EXPECT_EQ(a.frame(t)[0], 0.f);            // other targets untouched
+    EXPECT_EQ(a.frame(t)[3], 0.f);
+    const float w = a.frame(t)[1];
+    moving += w > 0.f;
+    peak = std::max(peak, w);
+    if (w == 0.f && peak > 0.f) {  // a blink ended: the eyes closed (nearly, between frames)
+      EXPECT_GT(peak, 0.75f) << t;
+      ++segments;
+      peak = 0;
+    }
+  }
+  EXPECT_EQ(segments, n);
+  EXPECT_LE(moving, n * 13);  // at most 0.4 s (12 frames) each
+  EXPECT_GE(moving, n * 5);   // at least 0.2 s
+  rig::Solution none = rest;
+  none.names = {"a", "b", "c", "d"};
+  EXPECT_THROW(rig::add_blinks(none, 30), Error);
 }
 
 // The facecap rig (three.js's Face Cap example: 2,694-vertex head, 52 ARKit targets).
