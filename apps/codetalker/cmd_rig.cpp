@@ -1,6 +1,5 @@
 // codetalker rig solve: a vertex animation of a rig's mesh -> its blendshape weights per
 // frame, as JSON or a Live Link Face CSV (docs/RIG.md). Flags only; the work is in src/rig.
-#include <cctype>
 #include <cstdio>
 #include <string>
 
@@ -8,6 +7,7 @@
 #include "codetalker/render/animation.h"
 #include "codetalker/rig.h"
 #include "codetalker/rig/arkit.h"
+#include "codetalker/rig/blinks.h"
 #include "codetalker/rig/weights_file.h"
 #include "command.h"
 
@@ -21,30 +21,21 @@ std::string joined(const std::vector<std::string>& names) {
   return out;
 }
 
-std::string lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
-bool ends_with(const std::string& s, const std::string& e) {
-  return s.size() >= e.size() && s.compare(s.size() - e.size(), e.size(), e) == 0;
-}
-
 struct SolveArgs {
   std::string rig, mesh, vertices, out;
   double fps = 30;
   rig::SolveOptions options;
+  bool blinks = false;
+  rig::BlinkOptions blink;
 };
 
 int run_solve(const SolveArgs& a, bool quiet) {
-  const std::string out = lower(a.out);
-  if (ends_with(out, ".glb") || ends_with(out, ".gltf"))
-    throw Error("--out " + a.out + ": glTF output of the rig is not available yet (use .json or .csv)");
-  if (!ends_with(out, ".json") && !ends_with(out, ".csv"))
-    throw Error("--out " + a.out + ": must end in .json or .csv");
+  rig::weights_format(a.out);  // refuses another extension before any work
   const rig::Rig rig = rig::Rig::load(a.rig, a.mesh, a.options);
   const render::Animation anim = render::load_animation(a.vertices, rig.num_vertices());
-  const rig::Solution solution = rig.solve(anim.frames.data(), anim.num_frames, rig.num_vertices() * 3, a.vertices);
+  rig::Solution solution = rig.solve(anim.frames.data(), anim.num_frames, rig.num_vertices() * 3, a.vertices);
+  // After the solve: the report's residual is the solve's; blinks deliberately move off the frames.
+  const int64_t blinks = a.blinks ? rig::add_blinks(solution, a.fps, a.blink) : 0;
   rig::write_weights(a.out, solution, a.fps);
   if (quiet) return 0;
   const rig::SolveReport& r = solution.report;
@@ -63,6 +54,8 @@ int run_solve(const SolveArgs& a, bool quiet) {
               static_cast<long long>(r.frames), r.seconds, r.seconds > 0 ? double(r.frames) / r.seconds : 0.0,
               r.mean_iterations, r.residual_percent, r.max_vertex_error, r.motion_rms, r.at_zero_percent,
               r.at_one_percent);
+  if (a.blinks) std::printf("added %lld blinks (seed %llu) on eyeBlink*\n", static_cast<long long>(blinks),
+                            static_cast<unsigned long long>(a.blink.seed));
   std::printf("wrote %s\n", a.out.c_str());
   return 0;
 }
@@ -89,6 +82,8 @@ Command rig_command() {
             solve->add_option("--sparsity", a->options.sparsity, "L1 pull towards 0, in weight units")
                 ->check(CLI::NonNegativeNumber)
                 ->capture_default_str();
+            solve->add_flag("--blinks", a->blinks, "Add natural blinks (17/min, 200-400 ms, seeded) on the eyeBlink targets");
+            solve->add_option("--seed", a->blink.seed, "Seed of --blinks")->capture_default_str();
             solve->add_option("--out", a->out, "Weights: .json (rig names, ARKit map) or .csv (Live Link Face)")->required();
             return [a, &g, solve]() { return solve->parsed() ? run_solve(*a, g.quiet) : 1; };
           }};

@@ -45,5 +45,6 @@ Command demo_command();
 Command pretrain_audio_command();
 Command study_command();
 Command serve_command();
+Command rig_command();
 
 }  // namespace codetalker::cli

@@ -27,6 +27,7 @@ const std::vector<Command>& commands() {
       study_command(),     // user study: A/B videos, web server, report
       audio_features_command(),
       bench_command(),     // inference engine timings
+      rig_command(),       // blendshape rig: ARKit weights from a vertex animation
       selfcheck_command(),
   };
   return all;

@@ -6,6 +6,7 @@
 #include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
@@ -15,14 +16,6 @@ namespace codetalker::rig {
 namespace {
 
 double rounded(float w) { return std::round(double(w) * 1e6) / 1e6; }
-
-std::string lower_extension(const std::string& path) {
-  const size_t dot = path.rfind('.');
-  if (dot == std::string::npos || path.find('/', dot) != std::string::npos) return "";
-  std::string ext = path.substr(dot + 1);
-  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return ext;
-}
 
 // Live Link Face's rotation columns after the 52 blendshapes (BlendShapeCount counts them too).
 const char* const kRotations[] = {"HeadYaw",     "HeadPitch",    "HeadRoll",      "LeftEyeYaw", "LeftEyePitch",
@@ -100,12 +93,19 @@ std::string live_link_csv(const Solution& s, double fps) {
   return out;
 }
 
+WeightsFormat weights_format(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  if (ext == ".json") return WeightsFormat::Json;
+  if (ext == ".csv") return WeightsFormat::Csv;
+  if (ext == ".glb" || ext == ".gltf")
+    throw FormatError(path, "glTF output of the rig is not available yet (use .json or .csv)");
+  throw FormatError(path, "unknown weights format \"" + ext + "\" (use .json or .csv)");
+}
+
 void write_weights(const std::string& path, const Solution& solution, double fps) {
-  const std::string ext = lower_extension(path);
-  std::string text;
-  if (ext == "json") text = weights_json(solution, fps);
-  else if (ext == "csv") text = live_link_csv(solution, fps);
-  else throw FormatError(path, "unknown weights format \"." + ext + "\" (use .json or .csv)");
+  const std::string text =
+      weights_format(path) == WeightsFormat::Json ? weights_json(solution, fps) : live_link_csv(solution, fps);
   io::write_file_atomic(path, text.data(), text.size());
 }
 

@@ -93,9 +93,12 @@ TEST_F(RigCli, RefusesBadInputAndWritesNothing) {
       EXPECT_FALSE(fs::exists(out)) << c.what;
     }
   }
-  std::string output;
-  EXPECT_EQ(solve(facecap_, good, dir_ + "/w.txt", &output), 1);
-  EXPECT_NE(output.find("w.txt"), std::string::npos) << output;
+  for (const char* out : {"w.txt", "w.glb"}) {  // formats it does not write: refused before any work
+    std::string output;
+    EXPECT_EQ(solve(facecap_, good, dir_ + "/" + out, &output), 1) << out;
+    EXPECT_NE(output.find(out), std::string::npos) << output;
+    EXPECT_FALSE(fs::exists(dir_ + "/" + out));
+  }
   for (const auto& e : fs::directory_iterator(dir_))  // no temporaries left behind
     EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
 }

@@ -20,8 +20,12 @@ std::string live_link_csv(const Solution& solution, double fps);
 // its second, mmm the thousandths of a frame).
 std::string live_link_timecode(int64_t frame, double fps);
 
-// Writes `path` (.json or .csv, any case) atomically; throws Error naming the file for another
-// extension.
+enum class WeightsFormat { Json, Csv };
+// The format `path`'s extension names (.json or .csv, any case); throws FormatError naming the
+// file for any other (.glb/.gltf: not available yet).
+WeightsFormat weights_format(const std::string& path);
+
+// Writes `path` in weights_format(path), atomically.
 void write_weights(const std::string& path, const Solution& solution, double fps);
 
 }  // namespace codetalker::rig
