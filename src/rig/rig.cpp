@@ -23,7 +23,7 @@ Blendshapes load_blendshapes(const std::string& path, const std::string& mesh_sp
   const size_t index = io::pick_scene_mesh(scene, mesh_spec);
   io::SceneMesh& m = scene.meshes[index];
   if (m.targets.empty())
-    throw FormatError(path, mesh_spec.empty() ? "no mesh in it has morph targets (blendshapes); it has:\n" +
+    throw FormatError(path, mesh_spec.empty() ? "no morph targets (blendshapes) in any of its meshes:\n" +
                                                     io::describe_scene(scene)
                                               : "mesh \"" + m.name + "\" has no morph targets (blendshapes); it has:\n" +
                                                     io::describe_scene(scene));

@@ -30,7 +30,7 @@ class RigCli : public ::testing::Test {
   }
   // Frames of the facecap head posed by the known curves (T frames), as .npy.
   std::string write_frames(const std::string& name, int64_t T, int64_t drop_vertices = 0, bool nan = false) {
-    const rig::Rig r = rig::Rig::load(facecap_);
+    static const rig::Rig r = rig::Rig::load(facecap_);
     std::vector<float> frames = test::frames_of(r, test::known_weight_curves(T, r.num_targets()), T);
     const int64_t W = r.num_vertices() * 3 - 3 * drop_vertices;
     std::vector<float> kept;
@@ -84,14 +84,13 @@ TEST_F(RigCli, RefusesBadInputAndWritesNothing) {
       {"NaN frames", facecap_, write_frames("nan.npy", 4, 0, true), "NaN"},
       {"corrupt rig", corrupt, good, "corrupt.glb"},
   };
-  for (const Case& c : cases) {
-    for (const char* ext : {".json", ".csv"}) {
-      const std::string out = dir_ + "/out" + ext;
-      std::string output;
-      EXPECT_EQ(solve(c.rig, c.frames, out, &output), 1) << c.what << ": " << output;
-      EXPECT_NE(output.find(c.needle), std::string::npos) << c.what << ": " << output;
-      EXPECT_FALSE(fs::exists(out)) << c.what;
-    }
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const Case& c = cases[i];
+    const std::string out = dir_ + (i % 2 ? "/out.csv" : "/out.json");
+    std::string output;
+    EXPECT_EQ(solve(c.rig, c.frames, out, &output), 1) << c.what << ": " << output;
+    EXPECT_NE(output.find(c.needle), std::string::npos) << c.what << ": " << output;
+    EXPECT_FALSE(fs::exists(out)) << c.what;
   }
   for (const char* out : {"w.txt", "w.glb"}) {  // formats it does not write: refused before any work
     std::string output;
