@@ -108,6 +108,7 @@ class Stream {
 
   // 16 kHz mono samples of any count (normalised inside with the running statistics).
   // Returns the frames they determined: k × vertex_dim() floats, template added (k ≥ 0).
+  // A NaN or infinite sample → Error, before any of the samples is taken.
   std::vector<float> push(const float* samples, size_t n);
   // End of speech: the remaining frames (in all, the offline frame count); audio shorter
   // than one frame → Error. Afterwards push → Error, finish → no frames.
@@ -152,8 +153,9 @@ class Animator {
   Animator with_mode(EngineMode mode, int64_t window = 0) const;
 
   // speech: n mono 16 kHz samples (normalised inside, not copied); tmpl: V*3 neutral-face
-  // coordinates. Thread-safe. Errors: wrong template size, unknown condition (the message
-  // lists the valid ones), weight outside [0, 1], audio shorter than min_samples().
+  // coordinates. Thread-safe. Errors: wrong template size, NaN or infinite speech samples or
+  // template coordinates, unknown condition (the message lists the valid ones), weight outside
+  // [0, 1], audio shorter than min_samples().
   Animation animate(const float* speech, size_t n, const float* tmpl, size_t tmpl_n, const StyleChoice& style,
                     const ProgressFn& progress = {}) const;
   Animation animate(const std::vector<float>& speech_16k, const std::vector<float>& tmpl, const StyleChoice& style,
@@ -162,7 +164,8 @@ class Animator {
   Animation animate_file(const std::string& audio_path, const std::vector<float>& tmpl, const StyleChoice& style,
                          const ProgressFn& progress = {}) const;
 
-  // A streaming session on this model (regression decoder only; ce → Error). Thread-safe.
+  // A streaming session on this model (regression decoder only; ce → Error; the template is
+  // checked as animate's). Thread-safe.
   Stream stream(const float* tmpl, size_t tmpl_n, const StyleChoice& style, const StreamSettings& settings = {}) const;
 
   struct Impl;
@@ -183,8 +186,10 @@ Face load_face(const std::string& path, const std::string& subject = "");
 
 // Any audio people record: WAV/FLAC/OGG/MP3 (libsndfile), M4A/AAC, Opus/WebM and the audio
 // track of MP4/MOV/MKV videos (FFmpeg); channels mixed down to mono by their mean,
-// resampled to 16 kHz (soxr). Error names the file and what was tried.
-std::vector<float> load_audio(const std::string& path);
+// resampled to 16 kHz (soxr). Error names the file and what was tried, and refuses a WAV cut
+// short (its header promising more than the file holds). max_seconds > 0: audio longer than
+// that is refused, decoding stopping at the limit (0: the 2 h limit of io/audio.h).
+std::vector<float> load_audio(const std::string& path, double max_seconds = 0);
 
 const char* version();  // the library version ("0.1.0")
 

@@ -4,6 +4,8 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
+
 #include "codetalker/infer/engine.h"
 #include "codetalker/infer/stream.h"
 #include "codetalker/io/audio.h"
@@ -13,6 +15,26 @@
 #include "codetalker/runtime.h"
 
 namespace codetalker {
+
+namespace {
+
+// NaN or infinity in the speech or the face flows through every layer into NaN frames: refused
+// here, the one place every caller (CLI, C API, Python, servers) passes through.
+void check_finite_speech(const float* x, size_t n) {
+  for (size_t i = 0; i < n; ++i)
+    if (!std::isfinite(x[i]))
+      throw Error("speech sample " + std::to_string(i) + " (at " + std::to_string(double(i) / 16000) + " s) is " +
+                  (std::isnan(x[i]) ? "NaN" : "infinite") + ": the speech must be finite");
+}
+
+void check_finite_template(const float* v, size_t n) {
+  for (size_t i = 0; i < n; ++i)
+    if (!std::isfinite(v[i]))
+      throw Error("template vertex " + std::to_string(i / 3) + " has a " + (std::isnan(v[i]) ? "NaN" : "infinite") +
+                  " coordinate: the face must be finite");
+}
+
+}  // namespace
 
 struct Animator::Impl {
   io::Config cfg;
@@ -39,10 +61,11 @@ struct Animator::Impl {
       throw Error(std::string("--mode ") + engine_mode_name(mode) + " is not supported by decoder ce (" +
                   cfg.source() + "): its codes come from a classifier, not the regression engine; use --mode exact or reference");
   }
-  void check_template(size_t n) const {
+  void check_template(const float* tmpl, size_t n) const {
     if (static_cast<int64_t>(n) != config.vertice_dim)
       throw Error("template has " + std::to_string(n) + " values (" + std::to_string(n / 3) +
                   " vertices), the model expects " + std::to_string(config.vertice_dim / 3) + " vertices");
+    check_finite_template(tmpl, n);
   }
   int64_t min_samples() const {
     // frames_for_samples is monotone: the smallest count with one frame, by bisection.
@@ -138,8 +161,9 @@ int64_t Animator::min_samples() const { return impl_->min_samples(); }
 Animation Animator::animate(const float* speech, size_t n, const float* tmpl, size_t tmpl_n, const StyleChoice& s,
                             const ProgressFn& progress) const {
   const Impl& m = *impl_;
-  m.check_template(tmpl_n);
+  m.check_template(tmpl, tmpl_n);
   m.check_speech(n, "");
+  check_finite_speech(speech, n);
   const Style style = m.style_of(s);
   std::function<void(int64_t, int64_t)> on_frame;
   if (progress)
@@ -171,7 +195,7 @@ Animation Animator::animate(const std::vector<float>& speech, const std::vector<
 
 Animation Animator::animate_file(const std::string& path, const std::vector<float>& tmpl, const StyleChoice& s,
                                  const ProgressFn& progress) const {
-  impl_->check_template(tmpl.size());  // before decoding a long file
+  impl_->check_template(tmpl.data(), tmpl.size());  // before decoding a long file
   const std::vector<float> speech = load_audio(path);
   impl_->check_speech(speech.size(), path);
   return animate(speech, tmpl, s, progress);
@@ -194,7 +218,7 @@ Stream Animator::stream(const float* tmpl, size_t tmpl_n, const StyleChoice& s, 
   if (m.ce)
     throw Error("streaming does not support decoder ce (" + m.cfg.source() +
                 "): its frames come from the non-causal stage-I decode of all codes; use animate");
-  m.check_template(tmpl_n);
+  m.check_template(tmpl, tmpl_n);
   if (settings.mode != EngineMode::Window && settings.mode != EngineMode::Cached)
     throw Error(std::string("stream: mode ") + engine_mode_name(settings.mode) + " cannot stream (window or cached)");
   if (settings.window < 1) throw Error("stream: the window must be at least 1 frame");
@@ -214,7 +238,10 @@ Stream Animator::stream(const float* tmpl, size_t tmpl_n, const StyleChoice& s, 
   return Stream(std::move(impl));
 }
 
-std::vector<float> Stream::push(const float* samples, size_t n) { return impl_->streamer->push(samples, n); }
+std::vector<float> Stream::push(const float* samples, size_t n) {
+  check_finite_speech(samples, n);  // (sample indices within this push)
+  return impl_->streamer->push(samples, n);
+}
 std::vector<float> Stream::finish() { return impl_->streamer->finish(); }
 
 int64_t Stream::frames_emitted() const { return impl_->streamer->frames_emitted(); }
@@ -227,7 +254,9 @@ double Stream::lookahead_s() const { return impl_->streamer->lookahead_s(); }
 
 // ---------------------------------------------------------------- files
 
-std::vector<float> load_audio(const std::string& path) { return io::load_speech_16k(path).samples; }
+std::vector<float> load_audio(const std::string& path, double max_seconds) {
+  return io::load_speech_16k(path, max_seconds).samples;
+}
 
 const char* version() { return CODETALKER_VERSION; }
 

@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <memory>
 
 #include "codetalker/io/error.h"
@@ -32,7 +34,13 @@ SndPtr open_for_read(const std::string& path, SF_INFO* info) {
   return SndPtr(f);
 }
 
-void check_info(const std::string& path, const SF_INFO& info) {
+std::string seconds_text(double s) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", s);
+  return buf;
+}
+
+void check_info(const std::string& path, const SF_INFO& info, double max_seconds) {
   if (info.channels <= 0) throw FormatError(path, "audio has no channels");
   if (info.samplerate < kMinSampleRate || info.samplerate > kMaxSampleRate) {
     throw FormatError(path, "unsupported sample rate " + std::to_string(info.samplerate) +
@@ -41,11 +49,17 @@ void check_info(const std::string& path, const SF_INFO& info) {
   }
   if (info.frames <= 0) throw FormatError(path, "audio file has no samples");
   const double seconds = double(info.frames) / info.samplerate;
-  if (seconds > kMaxAudioSeconds) {
-    throw FormatError(path, "audio is " + std::to_string(seconds) + " s long; refusing more than " +
-                                std::to_string(kMaxAudioSeconds) + " s");
+  if (seconds > max_seconds) {
+    throw FormatError(path, "audio is " + seconds_text(seconds) + " s long; refusing more than " +
+                                seconds_text(max_seconds) + " s");
   }
 }
+
+uint32_t le32(const unsigned char* p, bool big) {
+  return big ? uint32_t(p[0]) << 24 | uint32_t(p[1]) << 16 | uint32_t(p[2]) << 8 | p[3]
+             : uint32_t(p[3]) << 24 | uint32_t(p[2]) << 16 | uint32_t(p[1]) << 8 | p[0];
+}
+uint64_t le64(const unsigned char* p) { return uint64_t(le32(p + 4, false)) << 32 | le32(p, false); }
 
 std::string lower_extension(const std::string& path) {
   const auto dot = path.find_last_of('.');
@@ -58,20 +72,73 @@ std::string lower_extension(const std::string& path) {
 
 }  // namespace
 
+void throw_audio_too_long(const std::string& path, double max_seconds) {
+  throw FormatError(path, "audio longer than " + seconds_text(max_seconds) + " s; refusing more");
+}
+
+void check_wav_complete(const std::string& path) {
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(path.c_str(), "rb"), &std::fclose);
+  if (!f) return;  // the decoders say why it cannot be read
+  unsigned char head[12];
+  if (std::fread(head, 1, 12, f.get()) != 12 || std::memcmp(head + 8, "WAVE", 4) != 0) return;
+  const bool rf64 = std::memcmp(head, "RF64", 4) == 0 || std::memcmp(head, "BW64", 4) == 0;
+  const bool big = std::memcmp(head, "RIFX", 4) == 0;
+  if (!rf64 && !big && std::memcmp(head, "RIFF", 4) != 0) return;
+  if (std::fseek(f.get(), 0, SEEK_END) != 0) return;
+  const long end = std::ftell(f.get());
+  if (end < 0) return;
+  const uint64_t file_size = uint64_t(end);
+  uint64_t at = 12, ds64_data = 0, byte_rate = 0;
+  // The chunks up to `data` (a bounded walk: a header is a handful of chunks).
+  for (int chunks = 0; chunks < 4096 && at + 8 <= file_size; ++chunks) {
+    unsigned char ch[8 + 16];
+    if (std::fseek(f.get(), long(at), SEEK_SET) != 0) return;
+    const size_t got = std::fread(ch, 1, sizeof ch, f.get());
+    if (got < 8) return;
+    const uint64_t size = le32(ch + 4, big);
+    const uint64_t body = at + 8;
+    if (std::memcmp(ch, "ds64", 4) == 0 && got >= 8 + 16) ds64_data = le64(ch + 16);
+    if (std::memcmp(ch, "fmt ", 4) == 0 && got >= 8 + 12) byte_rate = le32(ch + 16, big);
+    if (std::memcmp(ch, "data", 4) == 0) {
+      uint64_t promised = size;
+      if (size == 0xFFFFFFFFu) {
+        if (!rf64 || ds64_data == 0) return;  // a stream's "length unknown": nothing promised
+        promised = ds64_data;
+      }
+      const uint64_t held = file_size - body;
+      if (promised <= held) return;
+      std::string what = "truncated: its WAV header promises " + std::to_string(promised) +
+                         " bytes of audio, the file holds " + std::to_string(held);
+      if (byte_rate > 0)
+        what += " (" + seconds_text(double(promised) / double(byte_rate)) + " s promised, " +
+                seconds_text(double(held) / double(byte_rate)) + " s present)";
+      throw FormatError(path, what + "; was the copy or download interrupted?");
+    }
+    if (body + size > file_size)
+      throw FormatError(path, "truncated: its WAV header's '" + std::string(reinterpret_cast<char*>(ch), 4) +
+                                  "' chunk runs past the end of the file (no audio data follows)");
+    at = body + size + (size & 1);  // chunks are padded to even sizes
+  }
+}
+
 AudioInfo audio_info(const std::string& path) {
   SF_INFO info;
   SndPtr f = open_for_read(path, &info);
   return AudioInfo{info.channels, info.samplerate, int64_t(info.frames)};
 }
 
-static Audio decode_audio_file(const std::string& path);
+static Audio decode_audio_file(const std::string& path, double max_seconds);
 
-Audio read_audio(const std::string& path) {
-  return guard_reading(path, [&] { return decode_audio_file(path); });
+Audio read_audio(const std::string& path, double max_seconds) {
+  if (!(max_seconds >= 0)) throw Error("read_audio: max_seconds must be >= 0 (0 = the " +
+                                       seconds_text(kMaxAudioSeconds) + " s limit)");
+  if (max_seconds == 0 || max_seconds > kMaxAudioSeconds) max_seconds = kMaxAudioSeconds;
+  return guard_reading(path, [&] { return decode_audio_file(path, max_seconds); });
 }
 
-static Audio decode_audio_file(const std::string& path) {
+static Audio decode_audio_file(const std::string& path, double max_seconds) {
   if (::access(path.c_str(), F_OK) != 0) throw FormatError(path, "audio file does not exist");
+  check_wav_complete(path);
   SF_INFO info{};
   SndPtr f(sf_open(path.c_str(), SFM_READ, &info));
   if (!f) {
@@ -79,15 +146,18 @@ static Audio decode_audio_file(const std::string& path) {
     std::string sndfile_error = sf_strerror(nullptr);
     if (!sndfile_error.empty() && sndfile_error.back() == '.') sndfile_error.pop_back();
     try {
-      MediaAudio m = read_media_audio(path);
+      MediaReadOptions mo;
+      mo.max_seconds = max_seconds;
+      MediaAudio m = read_media_audio(path, mo);
       return Audio{std::move(m.samples), m.sample_rate};
     } catch (const FormatError& e) {
       std::string why = e.what();  // "<path>: <reason>"
       if (why.rfind(path + ": ", 0) == 0) why = why.substr(path.size() + 2);
+      if (why.rfind("audio longer than", 0) == 0) throw;  // FFmpeg decoded it: the limit is the reason
       throw FormatError(path, "cannot decode audio (libsndfile: " + sndfile_error + "; FFmpeg: " + why + ")");
     }
   }
-  check_info(path, info);
+  check_info(path, info, max_seconds);
   const int ch = info.channels;
   Audio out;
   out.sample_rate = info.samplerate;
@@ -113,6 +183,7 @@ static Audio decode_audio_file(const std::string& path) {
       }
       out.samples.push_back(v);
     }
+    if (double(out.samples.size()) > max_seconds * info.samplerate) throw_audio_too_long(path, max_seconds);
     if (out.samples.size() > size_t(info.frames)) break;  // never trust the header beyond
   }
   if (sf_error(f.get()) != SF_ERR_NO_ERROR) {
@@ -141,8 +212,8 @@ std::vector<float> resample(const std::vector<float>& samples, int from, int to)
   return out;
 }
 
-Audio load_speech_16k(const std::string& path) {
-  Audio a = read_audio(path);
+Audio load_speech_16k(const std::string& path, double max_seconds) {
+  Audio a = read_audio(path, max_seconds);
   a.samples = resample(a.samples, a.sample_rate, 16000);
   a.sample_rate = 16000;
   return a;

@@ -62,6 +62,7 @@ MediaAudio read_media_audio(const std::string& path, const MediaReadOptions& opt
 
 static MediaAudio decode_media_audio(const std::string& path, const MediaReadOptions& opts) {
   av_log_set_level(AV_LOG_FATAL);  // FFmpeg's own lines would repeat what the FormatError says
+  if (::access(path.c_str(), F_OK) == 0) check_wav_complete(path);
   auto fmt = open_input(path, opts.demuxer);
   int err = avformat_find_stream_info(fmt.get(), nullptr);
   if (err < 0) throw FormatError(path, "cannot read stream info: " + error_text(err));
@@ -110,7 +111,7 @@ static MediaAudio decode_media_audio(const std::string& path, const MediaReadOpt
     const int n = swr_convert(swr.get(), &o, cap, f ? const_cast<const uint8_t**>(f->extended_data) : nullptr, in);
     if (n < 0) throw FormatError(path, "resampling failed: " + error_text(n));
     if (out.samples.size() + size_t(n) > max_frames)
-      throw FormatError(path, "audio longer than " + std::to_string(static_cast<int64_t>(max_seconds)) + " s");
+      throw_audio_too_long(path, max_seconds);
     for (int i = 0; i < n; ++i) {
       // librosa.to_mono: the mean over channels in float32 (sequential sum, then / channels).
       const float* frame = &buf[size_t(i) * size_t(channels)];

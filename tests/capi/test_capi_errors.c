@@ -8,6 +8,7 @@
  * model are skipped (exit 77), or fail when CODETALKER_REQUIRE_GOLDEN=1. */
 #define _POSIX_C_SOURCE 200809L
 
+#include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -74,6 +75,20 @@ static void write_text(const char* path, const char* text) {
     exit(1);
   }
   fclose(f);
+}
+
+/* The first `bytes` bytes of `from` into `to`: a WAV cut short, its header promising more. */
+static void copy_prefix(const char* from, const char* to, size_t bytes) {
+  char buf[4096];
+  FILE* in = fopen(from, "rb");
+  FILE* out = fopen(to, "wb");
+  size_t got;
+  if (!in || !out || bytes > sizeof buf || (got = fread(buf, 1, bytes, in)) != bytes || fwrite(buf, 1, got, out) != got) {
+    fprintf(stderr, "cannot copy %s to %s\n", from, to);
+    exit(1);
+  }
+  fclose(in);
+  fclose(out);
 }
 
 static int stop_at_3(int64_t done, int64_t total, void* user) {
@@ -306,6 +321,29 @@ int main(int argc, char** argv) {
   ct_animation_free(&anim);
   CHECK(ct_load_audio(wav, &pcm, &n_pcm) == CT_OK && pcm != NULL && n_pcm == n_speech);
   ct_free(pcm);
+  pcm = NULL;
+  n_pcm = 0;
+  join(path, work, "/cut-short.wav");
+  copy_prefix(wav, path, 3000);
+  EXPECT_ERROR("audio: WAV cut short", ct_load_audio(path, &pcm, &n_pcm), CT_ERROR_FORMAT, "cut-short.wav",
+               "truncated");
+  CHECK(pcm == NULL && n_pcm == 0);
+
+  /* NaN/Inf speech or template: refused by the library, naming what is at fault. */
+  {
+    const float speech7 = speech[7], tmpl5 = tmpl[5];
+    speech[7] = NAN;
+    EXPECT_ERROR("animate: NaN speech", ct_animate(m, speech, n_speech, tmpl, n_tmpl, &style, NULL, NULL, &anim),
+                 CT_ERROR_INVALID_ARGUMENT, "speech sample 7", "NaN");
+    speech[7] = speech7;
+    tmpl[5] = INFINITY;
+    EXPECT_ERROR("animate: infinite template", ct_animate(m, speech, n_speech, tmpl, n_tmpl, &style, NULL, NULL, &anim),
+                 CT_ERROR_INVALID_ARGUMENT, "template vertex 1", "infinite");
+    EXPECT_ERROR("stream: infinite template", ct_stream_create(m, tmpl, n_tmpl, &style, NULL, &s),
+                 CT_ERROR_INVALID_ARGUMENT, "template vertex 1", "infinite");
+    CHECK(s == NULL);
+    tmpl[5] = tmpl5;
+  }
 
   /* Streams. */
   EXPECT_ERROR("stream: wrong template", ct_stream_create(m, tmpl, n_tmpl + 3, &style, NULL, &s),
@@ -331,6 +369,13 @@ int main(int argc, char** argv) {
   EXPECT_ERROR("push: NULL samples", ct_stream_push(s, NULL, 5, &frames, &nf), CT_ERROR_INVALID_ARGUMENT, "samples");
   CHECK(ct_stream_push(s, NULL, 0, &frames, &nf) == CT_OK && nf == 0 && frames == NULL);
   CHECK(ct_stream_push(s, speech, 100, &frames, &nf) == CT_OK && nf == 0);
+  {
+    const float speech3 = speech[3];
+    speech[3] = -INFINITY;
+    EXPECT_ERROR("push: infinite sample", ct_stream_push(s, speech, 100, &frames, &nf), CT_ERROR_INVALID_ARGUMENT,
+                 "speech sample 3", "infinite");
+    speech[3] = speech3;
+  }
   EXPECT_ERROR("finish: shorter than one frame", ct_stream_finish(s, &frames, &nf), CT_ERROR_INVALID_ARGUMENT, "too short");
   EXPECT_ERROR("push after finish", ct_stream_push(s, speech, 100, &frames, &nf), CT_ERROR_STATE, "finish");
   CHECK(ct_stream_finish(s, &frames, &nf) == CT_OK && nf == 0); /* a second finish: no frames */

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -366,4 +367,91 @@ TEST(Audio, MediaReaderRefusesWhatItMustNotOpen) {
   // A video container with no audio stream.
   write_text(dir, "junk.mp4", std::string("\0\0\0\x18" "ftypisom\0\0\0\0isom", 20));
   EXPECT_THROW(read_audio(dir + "/junk.mp4"), FormatError);
+}
+
+namespace {
+
+// The first `bytes` bytes of `from`, as `to`: a copy or download interrupted.
+void copy_prefix(const std::string& from, const std::string& to, size_t bytes) {
+  std::vector<uint8_t> b = read_file(from);
+  ASSERT_GT(b.size(), bytes);
+  std::ofstream(to, std::ios::binary).write(reinterpret_cast<const char*>(b.data()), std::streamsize(bytes));
+}
+
+void expect_truncated(const std::string& path, const std::function<void()>& read) {
+  try {
+    read();
+    ADD_FAILURE() << path << " was read";
+  } catch (const FormatError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find(path), std::string::npos) << what;
+    EXPECT_NE(what.find("truncated"), std::string::npos) << what;
+  }
+}
+
+}  // namespace
+
+// A WAV whose header promises more than the file holds is an error naming the file, whatever
+// its sample format and whichever decoder reads it (libsndfile, or FFmpeg directly).
+TEST(Audio, WavCutShortIsAnErrorNamingTheFile) {
+  const std::string dir = test::temp_dir("audio_cut");
+  const std::vector<float> s = sine(220, 16000, 1.0, 0.5);
+  struct Case {
+    const char* name;
+    int format;
+  };
+  for (const Case& c : {Case{"pcm16.wav", SF_FORMAT_WAV | SF_FORMAT_PCM_16}, Case{"pcm24.wav", SF_FORMAT_WAV | SF_FORMAT_PCM_24},
+                        Case{"float.wav", SF_FORMAT_WAV | SF_FORMAT_FLOAT}, Case{"ulaw.wav", SF_FORMAT_WAV | SF_FORMAT_ULAW},
+                        Case{"rf64.wav", SF_FORMAT_RF64 | SF_FORMAT_PCM_16},
+                        Case{"wavex.wav", SF_FORMAT_WAVEX | SF_FORMAT_PCM_16}}) {
+    SCOPED_TRACE(c.name);
+    const std::string whole = dir + "/" + c.name, cut = dir + "/cut-" + c.name;
+    SF_INFO info{};
+    info.samplerate = 16000;
+    info.channels = 1;
+    info.format = c.format;
+    SNDFILE* f = sf_open(whole.c_str(), SFM_WRITE, &info);
+    ASSERT_NE(f, nullptr) << sf_strerror(nullptr);
+    if (c.format & SF_FORMAT_RF64) sf_command(f, SFC_RF64_AUTO_DOWNGRADE, nullptr, SF_FALSE);
+    sf_writef_float(f, s.data(), sf_count_t(s.size()));
+    sf_close(f);
+    EXPECT_EQ(read_audio(whole).samples.size(), s.size());  // the whole file reads
+    EXPECT_NO_THROW(check_wav_complete(whole));
+    copy_prefix(whole, cut, 3000);
+    expect_truncated(cut, [&] { read_audio(cut); });
+    expect_truncated(cut, [&] { load_speech_16k(cut); });
+  }
+  // FFmpeg's reader on its own (WAVs it wrote).
+  write_media_audio(dir + "/ff.wav", voiced_stereo(16000, 0.5), 2, 16000, "pcm_s16le");
+  EXPECT_NO_THROW(read_media_audio(dir + "/ff.wav"));
+  copy_prefix(dir + "/ff.wav", dir + "/ff-cut.wav", 5000);
+  expect_truncated(dir + "/ff-cut.wav", [&] { read_media_audio(dir + "/ff-cut.wav"); });
+  // A chunk before the data that runs past the end.
+  write_text(dir, "list.wav", std::string("RIFF\x24\x08\x00\x00WAVELIST\x00\x10\x00\x00" "abcd", 24));
+  expect_truncated(dir + "/list.wav", [&] { read_audio(dir + "/list.wav"); });
+  // Other formats pass the check untouched.
+  write_wav(dir + "/a.flac", s, 16000);
+  EXPECT_NO_THROW(check_wav_complete(dir + "/a.flac"));
+}
+
+// max_seconds: longer audio is refused (from the header where it tells, else while decoding).
+TEST(Audio, MaxSecondsRefusesLongerAudio) {
+  const std::string dir = test::temp_dir("audio_max");
+  const std::vector<float> s = sine(220, 16000, 0.5, 0.5);
+  write_wav(dir + "/half.wav", s, 16000);
+  write_media_audio(dir + "/half.m4a", voiced_stereo(16000, 0.5), 2, 16000, "aac");
+  for (const char* name : {"half.wav", "half.m4a"}) {
+    SCOPED_TRACE(name);
+    const std::string p = dir + "/" + name;
+    EXPECT_NO_THROW(read_audio(p, 1.0));
+    try {
+      read_audio(p, 0.25);
+      ADD_FAILURE() << "no error";
+    } catch (const FormatError& e) {
+      EXPECT_NE(std::string(e.what()).find(p + ": audio"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("0.25 s"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(load_speech_16k(p, 0.25), FormatError);
+  }
+  EXPECT_THROW(read_audio(dir + "/half.wav", -1), Error);
 }

@@ -24,10 +24,24 @@ constexpr double kMaxAudioSeconds = 2 * 3600.0;
 // MP3, ...) and, through FFmpeg's libraries (media.h), M4A/AAC, Opus/WebM and the
 // audio track of MP4/MOV/MKV videos. Several channels are averaged to mono in
 // float32, as librosa.load does.
-// Throws FormatError naming `path` for missing/unreadable/empty files, sample
-// rates outside [kMinSampleRate, kMaxSampleRate], clips longer than
-// kMaxAudioSeconds, and non-finite samples.
-Audio read_audio(const std::string& path);
+// Throws FormatError naming `path` for missing/unreadable/empty files, WAV files
+// cut short (check_wav_complete), sample rates outside [kMinSampleRate,
+// kMaxSampleRate], clips longer than `max_seconds` (0 or more than
+// kMaxAudioSeconds: kMaxAudioSeconds), and non-finite samples. The length limit
+// is applied before decoding where the header states the length, else decoding
+// stops as soon as it is passed (a long upload costs no more than the limit).
+Audio read_audio(const std::string& path, double max_seconds = 0);
+
+// A RIFF/RIFX/RF64 WAVE file (any sample format) whose header promises more audio
+// data, or a longer chunk, than the file holds: FormatError naming `path` ("truncated:
+// ... promises N bytes ..., the file holds M"). Both decoders would otherwise read the
+// part present without a word. Files of other formats, and streamed WAVs whose data
+// size says "unknown" (0xFFFFFFFF), pass.
+void check_wav_complete(const std::string& path);
+
+// FormatError(path, "audio longer than S s; refusing more"): what both decoders throw once
+// decoding passes a length limit.
+[[noreturn]] void throw_audio_too_long(const std::string& path, double max_seconds);
 
 // Channel count, rate and frame count of a file, without decoding it.
 struct AudioInfo {
@@ -44,7 +58,7 @@ AudioInfo audio_info(const std::string& path);
 std::vector<float> resample(const std::vector<float>& samples, int from, int to);
 
 // read_audio + resample to 16 kHz (what CodeTalker's librosa.load(sr=16000) gives).
-Audio load_speech_16k(const std::string& path);
+Audio load_speech_16k(const std::string& path, double max_seconds = 0);
 
 // (x - mean) / sqrt(var + 1e-5), population variance, exactly as numpy does it
 // on float32 in transformers 4.6.1's Wav2Vec2FeatureExtractor: float32 pairwise
