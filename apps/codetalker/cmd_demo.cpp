@@ -6,6 +6,7 @@
 #include "codetalker/data/synth.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
@@ -36,21 +37,28 @@ Command demo_command() {
                            "Several speaking styles of the same clip side by side, comma-separated "
                            "(e.g. SynthFace_01,SynthFace_04); the first is written as out.npy/out.glb")
                 ->excludes(sub.get_option("--condition"));
-            sub.add_option("--out", a->out, "Output folder (out.npy, out.glb, out.mp4, speech.wav)");
+            sub.add_option("--out", a->out,
+                           "Output folder: out.npy, out.glb, out.mp4 (unless --no-video), the speech beside out.glb "
+                           "(speech.wav from eSpeak, or with --wav a copy out.<ext>), out_<style>.npy for each "
+                           "--styles style after the first");
             sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
             sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...)");
             return [a, &g]() {
               const BundledModel bundled = bundled_model();
-              const fs::path out(a->out);
-              fs::create_directories(out);
+              data::synth::Voice voice;
+              voice.name = a->voice;
+              if (a->wav.empty()) data::synth::check_voice(voice);
+              // The output folder (and --frames-dir) staged: written in full, then put in place; a
+              // failure on the way leaves neither.
+              io::OutputSet outputs;
+              const fs::path out(a->out), staged(outputs.stage(a->out));
+              const std::string frames_dir = a->frames_dir.empty() ? "" : outputs.stage(a->frames_dir);
+              fs::create_directories(staged);
               std::vector<float> speech;
               std::string wav = a->wav;
               if (wav.empty()) {
-                data::synth::Voice v;
-                v.name = a->voice;
-                data::synth::check_voice(v);
-                speech = data::synth::synthesize(a->text, v).samples;
-                wav = (out / "speech.wav").string();
+                speech = data::synth::synthesize(a->text, voice).samples;
+                wav = (staged / "speech.wav").string();
                 io::write_wav(wav, speech, 16000);
               } else {
                 speech = io::load_speech_16k(wav).samples;
@@ -81,15 +89,15 @@ Command demo_command() {
               }
               const Animation& res = results.front();
               const std::string npy = (out / "out.npy").string(), mp4 = (out / "out.mp4").string();
-              io::write_npy(npy, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              io::write_npy((staged / "out.npy").string(), io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
               // The glTF scene: speech.wav is already beside it; a --wav clip is copied as out.<ext>.
               exporter::GlbInput glb =
                   glb_input(res, face.vertices, face.faces, npy, bundled.face);
               if (a->wav.empty()) glb.audio_uri = "speech.wav";
               const std::string glb_path = (out / "out.glb").string();
-              const exporter::GlbStats gs = write_glb_file(glb, glb_path, a->wav, true);
+              const exporter::GlbStats gs = write_glb_file(glb, (staged / "out.glb").string(), a->wav);
               for (size_t i = 1; i < results.size(); ++i)
-                io::write_npy((out / ("out_" + styles[i] + ".npy")).string(),
+                io::write_npy((staged / ("out_" + styles[i] + ".npy")).string(),
                               io::Array::from_floats(results[i].vertices, {results[i].frames, results[i].vertex_dim}));
               if (!a->no_video) {
                 render::DemoVideo dv;
@@ -98,12 +106,13 @@ Command demo_command() {
                 for (size_t i = 0; i < results.size(); ++i)
                   dv.clips.push_back({results[i].vertices.data(), results[i].frames, "speaking style " + styles[i]});
                 dv.wav = wav;
-                dv.video_path = mp4;
-                dv.frames_dir = a->frames_dir;
+                dv.video_path = (staged / "out.mp4").string();
+                dv.frames_dir = frames_dir;
                 dv.fps = static_cast<int>(std::lround(res.fps));
                 dv.quiet = g.quiet;
                 render::render_demo_video(dv);
               }
+              outputs.commit();
               std::printf("animated %.1f s of speech: %lld frames at %.0f fps\n", speech.size() / 16000.0,
                           static_cast<long long>(res.frames), res.fps);
               std::printf("  vertices: %s  (T, V*3) float32\n", npy.c_str());

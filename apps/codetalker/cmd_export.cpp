@@ -7,6 +7,7 @@
 #include "codetalker/export/gltf.h"
 #include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
 #include "codetalker/render/animation.h"
 #include "command.h"
@@ -46,6 +47,8 @@ Command export_command() {
                 ->capture_default_str();
             sub.add_option("--out", a->out, "Output .glb")->required();
             return [a, &g]() {
+              io::OutputSet outputs;  // the .glb and the speech copied beside it: both or neither
+              const std::string out = outputs.stage(a->out);
               const io::Mesh mesh = io::read_mesh(a->mesh);
               const render::Animation anim = render::load_animation(a->vertices, mesh.num_vertices());
               double fps = a->fps;
@@ -72,7 +75,9 @@ Command export_command() {
               in.interpolation = exporter::parse_interpolation(a->interpolation);
               in.frames_name = a->vertices;
               in.mesh_name = a->mesh;
-              write_glb_file(in, a->out, a->wav, g.quiet);
+              const exporter::GlbStats gs = write_glb_file(in, out, a->wav);
+              outputs.commit();
+              if (!g.quiet) print_glb_written(gs, a->out, a->wav);
               return 0;
             };
           }};

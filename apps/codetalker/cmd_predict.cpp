@@ -5,6 +5,7 @@
 #include "codetalker/codetalker.h"
 #include "codetalker/io/config.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
@@ -102,6 +103,19 @@ Command predict_command() {
               if (a->wav.empty()) throw Error("no speech clip: --wav or demo_wav_path in the config");
               if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
+              // Every output staged before any work (a path that cannot be written fails now) and
+              // committed together at the end: a failure on the way leaves none of them.
+              io::OutputSet outputs;
+              const std::string out = outputs.stage(a->out);
+              const std::string glb = a->glb.empty() ? "" : outputs.stage(a->glb);
+              const std::string render = a->render.empty() ? "" : outputs.stage(a->render);
+              const std::string obj_dir = a->obj_dir.empty() ? "" : outputs.stage(a->obj_dir);
+              std::vector<int32_t> faces;
+              if (!a->obj_dir.empty() || !a->render.empty() || !a->glb.empty()) {
+                faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
+                if (faces.empty())
+                  throw Error("--obj-dir/--render/--glb need faces: give --mesh FILE.ply (or a mesh --template)");
+              }
               AnimatorOptions ao{a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides};
               ao.mode = parse_engine_mode(a->mode);
               ao.window = a->window;
@@ -122,34 +136,30 @@ Command predict_command() {
                                                 });
               progress.finish();
               const auto t_write = std::chrono::steady_clock::now();
-              if (!fs::path(a->out).parent_path().empty()) fs::create_directories(fs::path(a->out).parent_path());
-              io::write_npy(a->out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
-              std::vector<int32_t> faces;
-              if (!a->obj_dir.empty() || !a->render.empty() || !a->glb.empty()) {
-                faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
-                if (faces.empty())
-                  throw Error("--obj-dir/--render/--glb need faces: give --mesh FILE.ply (or a mesh --template)");
-              }
-              if (!a->glb.empty()) {
+              io::write_npy(out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              exporter::GlbStats glb_stats;
+              if (!glb.empty()) {
                 const std::string mesh_name =
                     !a->mesh.empty() ? a->mesh : !a->face.file.empty() ? a->face.file : a->face.templates;
-                write_glb_file(glb_input(res, tmpl, faces, a->out, mesh_name), a->glb, a->wav, g.quiet);
+                glb_stats = write_glb_file(glb_input(res, tmpl, faces, a->out, mesh_name), glb, a->wav);
               }
-              if (!a->render.empty()) {
+              if (!render.empty()) {
                 auto d = render::parse_dataset(anim.dataset());
-                render::render_video(faces, res.vertex_dim / 3, res.vertices.data(), res.frames, d, a->wav, a->render,
+                render::render_video(faces, res.vertex_dim / 3, res.vertices.data(), res.frames, d, a->wav, render,
                                      g.quiet);
-                if (!g.quiet) std::fprintf(stderr, "wrote %s\n", a->render.c_str());
               }
-              if (!a->obj_dir.empty()) {
-                fs::create_directories(a->obj_dir);
+              if (!obj_dir.empty()) {
+                fs::create_directories(obj_dir);
                 for (int64_t t = 0; t < res.frames; ++t) {
                   char name[32];
                   std::snprintf(name, sizeof name, "frame_%05lld.obj", static_cast<long long>(t));
-                  io::write_obj_vertices((fs::path(a->obj_dir) / name).string(), res.vertices.data() + t * res.vertex_dim,
+                  io::write_obj_vertices((fs::path(obj_dir) / name).string(), res.vertices.data() + t * res.vertex_dim,
                                          res.vertex_dim / 3, faces);
                 }
               }
+              outputs.commit();
+              if (!glb.empty() && !g.quiet) print_glb_written(glb_stats, a->glb, a->wav);
+              if (!render.empty() && !g.quiet) std::fprintf(stderr, "wrote %s\n", a->render.c_str());
               if (a->timings) {
                 auto secs = [](auto d) { return std::chrono::duration<double>(d).count(); };
                 std::fprintf(stderr, "timings: load %.3f s, predict %.3f s, write %.3f s, peak RSS %.0f MB\n",

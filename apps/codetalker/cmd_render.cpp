@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
 #include "codetalker/render/animation.h"
 #include "command.h"
@@ -74,6 +75,10 @@ int run_render(const RenderArgs& a, bool quiet) {
   if (a.out.empty() && a.frames_dir.empty()) throw Error("render needs --out video.mp4 and/or --frames-dir DIR");
   if (a.background != "black" && a.background != "white")
     throw Error("--background must be black or white, not '" + a.background + "'");
+  // The video and the frames appear together, or neither (a failure on the way).
+  io::OutputSet outputs;
+  const std::string video = a.out.empty() ? "" : outputs.stage(a.out);
+  const std::string frames_dir = a.frames_dir.empty() ? "" : outputs.stage(a.frames_dir);
   const std::string& mesh_path = a.meshes[0];
   io::Mesh mesh = io::read_mesh(mesh_path);
   const render::Dataset d = render::dataset_for_mesh(a.dataset, mesh.num_vertices(), mesh_path);
@@ -104,12 +109,13 @@ int run_render(const RenderArgs& a, bool quiet) {
   if (!a.rotation.empty()) job.settings.rotation = parse_rotation(a.rotation);
   job.fps = a.fps > 0 ? a.fps : render::dataset_fps(d);
   job.set_audio(a.wav);
-  job.video_path = a.out;
-  job.frames_dir = a.frames_dir;
+  job.video_path = video;
+  job.frames_dir = frames_dir;
   job.preset = a.preset;
   job.crf = a.crf;
   job.quiet = quiet;
   render::RenderSummary s = render::render_animation(job);
+  outputs.commit();
   if (!quiet) {
     std::cerr << "render: " << s.frames << " frames " << s.width << "x" << s.height << " at "
               << job.fps << " fps in " << s.seconds << " s (" << s.frames / s.seconds

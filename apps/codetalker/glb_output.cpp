@@ -19,16 +19,15 @@ exporter::GlbInput glb_input(const Animation& res, const std::vector<float>& bas
   return in;
 }
 
-exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out, const std::string& wav,
-                                  bool quiet) {
+exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out, const std::string& wav) {
   const std::filesystem::path parent = std::filesystem::path(out).parent_path();
   if (!parent.empty()) std::filesystem::create_directories(parent);
-  exporter::GlbStats s = exporter::write_glb(in, out, wav);
-  if (!quiet) {
-    std::fprintf(stderr, "%s\n", exporter::describe(s, out).c_str());
-    if (!wav.empty()) std::fprintf(stderr, "  audio: %s\n", exporter::audio_path_beside(out, wav).c_str());
-  }
-  return s;
+  return exporter::write_glb(in, out, wav);
+}
+
+void print_glb_written(const exporter::GlbStats& s, const std::string& out, const std::string& wav) {
+  std::fprintf(stderr, "%s\n", exporter::describe(s, out).c_str());
+  if (!wav.empty()) std::fprintf(stderr, "  audio: %s\n", exporter::audio_path_beside(out, wav).c_str());
 }
 
 }  // namespace codetalker::cli

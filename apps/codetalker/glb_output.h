@@ -16,9 +16,10 @@ namespace codetalker::cli {
 exporter::GlbInput glb_input(const Animation& res, const std::vector<float>& base, const std::vector<int32_t>& faces,
                              const std::string& frames_name, const std::string& mesh_name);
 
-// Creates the output's folder, writes `out` (and the audio `wav` beside it when not empty),
-// prints exporter::describe to stderr unless `quiet`. `frames`: num_frames × base.size().
-exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out, const std::string& wav,
-                                  bool quiet);
+// Creates the output's folder, writes `out` (and the audio `wav` beside it when not empty).
+// `frames`: num_frames × base.size().
+exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out, const std::string& wav);
+// exporter::describe on stderr, and where the audio went: once the file is in place at `out`.
+void print_glb_written(const exporter::GlbStats& s, const std::string& out, const std::string& wav);
 
 }  // namespace codetalker::cli

@@ -239,4 +239,83 @@ void remove_stale_temporaries(const std::string& dir) {
   }
 }
 
+// ---------------------------------------------------------------- OutputSet
+
+namespace {
+
+namespace fs = std::filesystem;
+
+std::vector<fs::path> entries_of(const fs::path& dir) {  // listed first: the loop then moves them away
+  std::vector<fs::path> out;
+  for (const auto& e : fs::directory_iterator(dir)) out.push_back(e.path());
+  return out;
+}
+
+// Moves `from` (a file or folder) to `to`, merging a folder into an existing one.
+void move_into_place(const fs::path& from, const fs::path& to) {
+  std::error_code ec;
+  if (fs::is_directory(from) && fs::is_directory(to, ec)) {
+    for (const fs::path& e : entries_of(from)) move_into_place(e, to / e.filename());
+    fs::remove(from, ec);
+    return;
+  }
+  if (std::rename(from.c_str(), to.c_str()) != 0)
+    throw FormatError(to.string(), "cannot move the finished output into place: " + errno_text());
+}
+
+}  // namespace
+
+std::string OutputSet::stage(const std::string& path) {
+  if (committed_) throw Error("OutputSet::stage after commit: " + path);
+  if (path.empty()) throw Error("OutputSet::stage: empty output path");
+  if (path.find('\0') != std::string::npos) throw FormatError(path, "output path contains a NUL byte");
+  fs::path p = fs::path(path).lexically_normal();
+  if (!p.has_filename()) p = p.parent_path();  // "out/" names the folder "out"
+  const std::string name = p.filename().string();
+  if (name.empty() || name == "." || name == "..") throw FormatError(path, "not a name an output can have");
+  const fs::path folder = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  // Create the missing folders above it one by one, remembering them for a failure's clean-up.
+  std::vector<fs::path> missing;
+  std::error_code ec;
+  for (fs::path f = folder; !f.empty() && !fs::exists(f, ec); f = f.parent_path()) {
+    missing.push_back(f);
+    if (!f.has_parent_path() || f.parent_path() == f) break;
+  }
+  for (auto it = missing.rbegin(); it != missing.rend(); ++it) {
+    if (::mkdir(it->c_str(), 0777) != 0 && errno != EEXIST)
+      throw FormatError(path, "cannot create the folder " + it->string() + ": " + errno_text());
+    created_.push_back(it->string());
+  }
+  if (!fs::is_directory(folder, ec)) throw FormatError(path, folder.string() + " is not a folder");
+  auto same = std::find_if(stagings_.begin(), stagings_.end(), [&](const Staging& s) {
+    return fs::equivalent(s.folder, folder, ec);
+  });
+  if (same == stagings_.end()) {
+    std::string staging = (folder / ".staging.tmp.XXXXXX").string();
+    if (!::mkdtemp(staging.data()))
+      throw FormatError(path, "cannot create a staging folder in " + folder.string() + ": " + errno_text());
+    stagings_.push_back({folder.string(), staging});
+    same = stagings_.end() - 1;
+  }
+  return (fs::path(same->staging) / name).string();
+}
+
+void OutputSet::commit() {
+  if (committed_) return;
+  for (const Staging& s : stagings_) {
+    for (const fs::path& e : entries_of(s.staging)) move_into_place(e, fs::path(s.folder) / e.filename());
+    std::error_code ec;
+    fs::remove(s.staging, ec);
+    fsync_parent_dir((fs::path(s.staging)).string());
+  }
+  committed_ = true;
+}
+
+OutputSet::~OutputSet() {
+  std::error_code ec;
+  for (const Staging& s : stagings_) fs::remove_all(s.staging, ec);  // after a commit: already gone
+  if (committed_) return;
+  for (auto it = created_.rbegin(); it != created_.rend(); ++it) fs::remove(*it, ec);  // only if empty
+}
+
 }  // namespace codetalker::io

@@ -225,17 +225,25 @@ Study make_study(const MakeStudyOptions& o) {
   s.questions = o.questions.empty() ? default_questions() : o.questions;
   s.max_plays = o.max_plays;
   if (s.max_plays < 1 || s.max_plays > 100) throw Error("study make: --max-plays must be 1..100");
-  const fs::path out(o.out), videos = out / "videos";
+  // Every clip's speech found before any video is rendered; the videos and study.yaml are
+  // staged and put in place together, so a failure leaves no videos/ and no study.yaml.
+  std::vector<std::string> wavs;
+  for (const std::string& name : names) wavs.push_back(find_wav(o.wav_dir, fs::path(name).stem().string()));
+  const fs::path out(o.out);
+  io::OutputSet outputs;
+  const fs::path videos = outputs.stage((out / "videos").string());
+  const std::string yaml = outputs.stage((out / "study.yaml").string());
   fs::create_directories(videos);
   s.dir = fs::absolute(out).lexically_normal().string();
 
   std::set<std::string> ids;
   Progress progress("study make", static_cast<int64_t>(names.size()) * 2, "videos", o.quiet);
-  for (const std::string& name : names) {
+  for (size_t i = 0; i < names.size(); ++i) {
+    const std::string& name = names[i];
     const std::string stem = fs::path(name).stem().string();
     std::string id = sanitize_id(stem);
     for (int k = 2; !ids.insert(id).second; ++k) id = sanitize_id(stem) + "_" + std::to_string(k);
-    const io::Audio audio = io::read_audio(find_wav(o.wav_dir, stem));
+    const io::Audio audio = io::read_audio(wavs[i]);
     StudyPair pair{id, {o.name_a, "videos/" + id + "_a.mp4"}, {o.name_b, "videos/" + id + "_b.mp4"}};
     for (int side = 0; side < 2; ++side) {
       const std::string src = (fs::path(side == 0 ? o.a_dir : o.b_dir) / name).string();
@@ -248,7 +256,7 @@ Study make_study(const MakeStudyOptions& o) {
       job.fps = render::dataset_fps(d);
       job.audio = audio.samples;
       job.audio_sample_rate = audio.sample_rate;
-      job.video_path = s.video_path(side == 0 ? pair.a : pair.b);
+      job.video_path = (videos / (id + (side == 0 ? "_a.mp4" : "_b.mp4"))).string();
       job.quiet = true;
       job.log = [](const std::string&) {};
       render::render_animation(job);
@@ -257,7 +265,8 @@ Study make_study(const MakeStudyOptions& o) {
     s.pairs.push_back(std::move(pair));
   }
   progress.finish();
-  write_study((out / "study.yaml").string(), s);
+  write_study(yaml, s);
+  outputs.commit();
   return s;
 }
 

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -316,6 +317,97 @@ TEST(CliPrepare, VocasetFromARawReleaseAndDamagedReleases) {
   EXPECT_EQ(test::run_command(cli() + " -q prepare vocaset --raw " + damaged + " --out " + work + "/o2", &log), 1) << log;
   EXPECT_NE(log.find(damaged + "/data_verts.npy"), std::string::npos) << log;
   EXPECT_TRUE(files_in(work + "/o2/vertices_npy").empty());
+}
+
+// The bundled model's files and a 1.5 s clip (for the commands below).
+struct Bundled {
+  std::string root = test::source_dir(), face = root + "/models/synth_face.ply", wav;
+  std::string predict() const {
+    return cli() + " -q predict --config " + root + "/config/synth/stage2.yaml --checkpoint " + root +
+           "/models/synth_stage2.pth.tar --vqvae " + root + "/models/synth_stage1.pth.tar --wav2vec2 " + root +
+           "/config/synth/wav2vec2 --template " + face + " --wav " + wav + " --condition SynthFace_01";
+  }
+};
+
+bool make_bundled(const std::string& dir, Bundled* b) {
+  if (!fs::exists(b->root + "/models/synth_stage2.pth.tar")) return false;
+  b->wav = dir + "/speech.wav";
+  std::vector<float> speech(24000);
+  for (size_t i = 0; i < speech.size(); ++i) speech[i] = 0.3f * float(std::sin(0.05 * double(i)) * std::sin(0.0004 * double(i)));
+  io::write_wav(b->wav, speech, 16000);
+  return true;
+}
+
+// A command's outputs appear together on success or not at all: every path is checked before
+// any work, everything is written to temporaries and put in place at the end.
+TEST(CliOutputs, AFailedCommandLeavesNoneOfItsOutputs) {
+  const std::string in = test::temp_dir("cli_outputs_in"), out = test::temp_dir("cli_outputs");
+  Bundled b;
+  if (!make_bundled(in, &b)) GTEST_SKIP() << "bundled model absent";
+  // An output that cannot be written: refused before the others are written.
+  expect_refused(b.predict() + " --out " + out + "/a.npy --glb " + out + "/a.glb --render /proc/nope/x.mp4",
+                 {"/proc/nope/x.mp4"}, out);
+  // A failure after the animation (the .glb's mesh has faces beyond the face's vertices).
+  io::Mesh m = io::read_mesh(b.face);
+  m.faces.back() = static_cast<int32_t>(m.num_vertices() + 5);
+  io::write_obj_vertices(in + "/bad_faces.obj", m.vertices.data(), m.num_vertices(), m.faces);
+  expect_refused(b.predict() + " --out " + out + "/a.npy --glb " + out + "/a.glb --mesh " + in + "/bad_faces.obj",
+                 {"out of range"}, out);
+  expect_refused(b.predict() + " --out " + out + "/sub/a.npy --obj-dir " + out + "/frames --glb " + out +
+                     "/sub/a.glb --mesh " + in + "/bad_faces.obj",
+                 {"out of range"}, out);  // nor the folders made for them
+  // demo: an unknown style after the speech is synthesised; an unknown voice.
+  expect_refused(cli() + " -q demo --condition SynthFace_09 --no-video --out " + out + "/demo", {"'SynthFace_09'"}, out);
+  expect_refused(cli() + " -q demo --voice nosuchvoice --no-video --out " + out + "/demo", {"nosuchvoice"}, out);
+  // study make: --wav-dir without the clips' speech.
+  fs::create_directories(in + "/a");
+  fs::create_directories(in + "/b");
+  fs::create_directories(in + "/nowav");
+  std::vector<float> rest(m.vertices);
+  for (int t = 1; t < 3; ++t) rest.insert(rest.end(), m.vertices.begin(), m.vertices.end());
+  for (const char* side : {"a", "b"})
+    io::write_npy(in + "/" + side + "/clip.npy", io::Array::from_floats(rest, {3, 3 * m.num_vertices()}));
+  expect_refused(cli() + " -q study make --a " + in + "/a --b " + in + "/b --names A,B --mesh " + b.face +
+                     " --wav-dir " + in + "/nowav --size 64 --out " + out + "/study",
+                 {"clip"}, out);
+  // And the same commands succeed with everything in place.
+  std::string log;
+  ASSERT_EQ(test::run_command(b.predict() + " --out " + out + "/ok/a.npy --glb " + out + "/ok/a.glb --obj-dir " + out +
+                                  "/ok/frames",
+                              &log),
+            0)
+      << log;
+  EXPECT_EQ(files_in(out + "/ok").size(), 4u) << "a.npy, a.glb, a.wav, frames/";
+  EXPECT_FALSE(files_in(out + "/ok/frames").empty());
+  fs::copy_file(b.wav, in + "/nowav/clip.wav");
+  ASSERT_EQ(test::run_command(cli() + " -q study make --a " + in + "/a --b " + in + "/b --names A,B --mesh " + b.face +
+                                  " --wav-dir " + in + "/nowav --size 64 --out " + out + "/study",
+                              &log),
+            0)
+      << log;
+  EXPECT_EQ(files_in(out + "/study/videos").size(), 2u);
+  EXPECT_TRUE(fs::exists(out + "/study/study.yaml"));
+  EXPECT_EQ(files_in(out).size(), 2u) << "ok/ and study/, no staging folder";
+}
+
+// Off a terminal (a log, CI, nohup) long work prints plain progress lines
+// (CODETALKER_PROGRESS_INTERVAL seconds apart; 0 here: every update) and its summary; -q nothing.
+TEST(CliOutputs, ProgressLinesWhenStderrIsNotATerminal) {
+  const std::string in = test::temp_dir("cli_progress_in"), out = test::temp_dir("cli_progress");
+  Bundled b;
+  if (!make_bundled(in, &b)) GTEST_SKIP() << "bundled model absent";
+  std::string log;
+  const std::string demo = cli() + " demo --wav " + b.wav + " --no-video --out " + out + "/demo";
+  ASSERT_EQ(test::run_command("CODETALKER_PROGRESS_INTERVAL=0 " + demo, &log), 0) << log;
+  EXPECT_NE(log.find("animate SynthFace_01 1/"), std::string::npos) << log;
+  EXPECT_NE(log.find("frames/s  ETA "), std::string::npos) << log;
+  EXPECT_NE(log.find("animate SynthFace_01 done: "), std::string::npos) << log;
+  EXPECT_EQ(log.find('\033'), std::string::npos) << "no terminal control codes in a log";
+  ASSERT_EQ(test::run_command("CODETALKER_PROGRESS_INTERVAL=0 " + b.predict() + " --out " + out + "/a.npy", &log), 0) << log;
+  EXPECT_EQ(log.find("predict "), std::string::npos) << "-q: " << log;
+  ASSERT_EQ(test::run_command(demo, &log), 0) << log;  // the default interval: the summary only
+  EXPECT_EQ(log.find("animate SynthFace_01 1/"), std::string::npos) << log;
+  EXPECT_NE(log.find("animate SynthFace_01 done: "), std::string::npos) << log;
 }
 
 }  // namespace

@@ -1,13 +1,17 @@
 // io::release_mapped_pages: pages of a private file mapping leave the process's resident
 // memory and read back as the file's bytes; memory that is not such a mapping is never touched.
+// io::OutputSet: a command's outputs appear together on commit, or not at all.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <string>
 #include <vector>
 
+#include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "test_support.h"
 
@@ -86,4 +90,84 @@ TEST(MappedPages, WrittenPagesInsideTheRangeKeepTheirBytes) {
   EXPECT_EQ(m.data.get()[kPage], 5);  // an untouched page reads back as the file
   EXPECT_GT(before - after, uint64_t(28) << 20) << "resident " << before << " -> " << after;
   EXPECT_GT(sum, 0u);
+}
+
+// ---------------------------------------------------------------- OutputSet
+
+namespace {
+
+std::vector<std::string> entries(const std::string& dir) {
+  std::vector<std::string> out;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir, ec))
+    out.push_back(std::filesystem::relative(e.path(), dir).string());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+void write_text_file(const std::string& path, const std::string& text) { io::write_file_atomic(path, text.data(), text.size()); }
+
+std::string read_text(const std::string& path) {
+  const std::vector<uint8_t> b = io::read_file(path);
+  return std::string(b.begin(), b.end());
+}
+
+}  // namespace
+
+TEST(OutputSet, OutputsAppearTogetherOnCommit) {
+  const std::string dir = test::temp_dir("outset_commit");
+  write_text_file(dir + "/a.npy", "old");
+  std::filesystem::create_directories(dir + "/frames");
+  write_text_file(dir + "/frames/keep.txt", "kept");
+  {
+    io::OutputSet out;
+    const std::string a = out.stage(dir + "/a.npy"), glb = out.stage(dir + "/sub/deeper/a.glb");
+    const std::string frames = out.stage(dir + "/frames/");
+    EXPECT_EQ(std::filesystem::path(a).filename(), "a.npy");
+    EXPECT_EQ(std::filesystem::path(frames).filename(), "frames");
+    write_text_file(a, "new");
+    write_text_file(glb, "glb");
+    write_text_file(std::filesystem::path(glb).replace_extension(".wav").string(), "wav");  // written beside it
+    std::filesystem::create_directories(frames);
+    write_text_file(frames + "/f0.png", "png");
+    // Nothing is in place before the commit.
+    EXPECT_FALSE(std::filesystem::exists(dir + "/sub/deeper/a.glb"));
+    EXPECT_FALSE(std::filesystem::exists(dir + "/frames/f0.png"));
+    EXPECT_EQ(read_text(dir + "/a.npy"), "old");
+    out.commit();
+  }
+  EXPECT_EQ(entries(dir), (std::vector<std::string>{"a.npy", "frames", "frames/f0.png", "frames/keep.txt", "sub",
+                                                    "sub/deeper", "sub/deeper/a.glb", "sub/deeper/a.wav"}));
+  EXPECT_EQ(read_text(dir + "/a.npy"), "new");
+}
+
+TEST(OutputSet, WithoutCommitNothingIsLeft) {
+  const std::string dir = test::temp_dir("outset_fail");
+  write_text_file(dir + "/a.npy", "old");
+  try {
+    io::OutputSet out;
+    write_text_file(out.stage(dir + "/a.npy"), "new");
+    const std::string v = out.stage(dir + "/study/videos");
+    std::filesystem::create_directories(v);
+    write_text_file(v + "/x.mp4", "mp4");
+    throw Error("a later output failed");
+  } catch (const Error&) {
+  }
+  EXPECT_EQ(entries(dir), std::vector<std::string>{"a.npy"});  // no staging folder, no study/
+  EXPECT_EQ(read_text(dir + "/a.npy"), "old");
+  // A path that cannot be made fails at stage(), naming it, and leaves nothing.
+  {
+    io::OutputSet out;
+    write_text_file(out.stage(dir + "/b.npy"), "b");
+    try {
+      out.stage("/proc/nope/x.mp4");
+      ADD_FAILURE() << "staged under /proc";
+    } catch (const FormatError& e) {
+      EXPECT_NE(std::string(e.what()).find("/proc/nope/x.mp4"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_EQ(entries(dir), std::vector<std::string>{"a.npy"});
+  write_text_file(dir + "/file", "x");
+  io::OutputSet out;
+  EXPECT_THROW(out.stage(dir + "/file/under-a-file.npy"), FormatError);
 }

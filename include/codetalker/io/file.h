@@ -46,4 +46,37 @@ void commit_temporary(const std::string& tmp, const std::string& path);
 // create_temporary_beside pattern ("<name>.tmp.XXXXXX", six letters or digits).
 void remove_stale_temporaries(const std::string& dir);
 
+// The outputs of one command, made to appear together on success or not at all. Each output
+// (a file or a folder) is written under a staging folder beside its final place
+// ("<folder>/.staging.tmp.XXXXXX/<name>": the same name, so extensions and files written beside
+// it, e.g. a .glb's speech copy, stay as they are); commit() moves everything staged there into
+// place once every output is complete. Without commit (an exception on the way), the destructor
+// removes the staging folders and the folders stage() created, so a failed command leaves
+// nothing. Usage: stage every output first (a bad path fails before any work), write to the
+// staged names, commit() last.
+class OutputSet {
+ public:
+  OutputSet() = default;
+  ~OutputSet();
+  OutputSet(const OutputSet&) = delete;
+  OutputSet& operator=(const OutputSet&) = delete;
+
+  // Where to write the file or folder `path` (created by the caller there). Creates the missing
+  // folders above `path`; FormatError naming `path` when that or the staging folder fails.
+  std::string stage(const std::string& path);
+  // Moves every staged entry into place: a file replaces one of its name, a folder merges into
+  // an existing one. FormatError naming the entry that cannot be moved.
+  void commit();
+  bool committed() const { return committed_; }
+
+ private:
+  struct Staging {
+    std::string folder;   // where the outputs go
+    std::string staging;  // the staging folder inside it
+  };
+  std::vector<Staging> stagings_;
+  std::vector<std::string> created_;  // folders stage() created, outermost first
+  bool committed_ = false;
+};
+
 }  // namespace codetalker::io
