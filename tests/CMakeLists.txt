@@ -98,6 +98,24 @@ if(TARGET codetalker_export)
   set_tests_properties(gltf_validator PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
 
+# The documentation names only what exists: repository paths, sections, and (with the CLI)
+# commands and the flags of their --help (scripts/check_docs.py).
+find_program(CODETALKER_PYTHON3 python3)
+if(CODETALKER_PYTHON3)
+  if(TARGET codetalker_cli)
+    add_test(NAME docs_check COMMAND ${CODETALKER_PYTHON3} ${PROJECT_SOURCE_DIR}/scripts/check_docs.py
+                                     --root ${PROJECT_SOURCE_DIR} --cli $<TARGET_FILE:codetalker_cli>)
+    # The checker itself: each kind of stale reference in tests/docs/stale.md found, no false alarm.
+    add_test(NAME docs_check_selftest COMMAND ${CODETALKER_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/docs/test_check_docs.py
+                                              ${PROJECT_SOURCE_DIR} $<TARGET_FILE:codetalker_cli>)
+    set_tests_properties(docs_check_selftest PROPERTIES TIMEOUT 120)
+  else()
+    add_test(NAME docs_check COMMAND ${CODETALKER_PYTHON3} ${PROJECT_SOURCE_DIR}/scripts/check_docs.py
+                                     --root ${PROJECT_SOURCE_DIR})
+  endif()
+  set_tests_properties(docs_check PROPERTIES TIMEOUT 120)
+endif()
+
 if(TARGET codetalker_shared)
   # The C API through libcodetalker.so only (its C++ symbols included): the example against
   # the golden predictions and `codetalker predict`, C vs C++ frames, offline and streaming.

@@ -18,7 +18,7 @@ void ServeBenchArgs::add_to(CLI::App& sub) {
                "Instead: load-test `codetalker serve` (a child process on a loopback port, the bundled model "
                "unless --serve-args say otherwise) at 1, 4 and 16 concurrent clients, then its RSS over "
                "--serve-rss requests");
-  sub.add_option("--serve-wav", wav, "--serve: the clip each request sends (default: a 2 s eSpeak sentence)");
+  sub.add_option("--serve-wav", wav, "--serve: the clip each request sends (default: a 2.8 s eSpeak sentence)");
   sub.add_option("--serve-query", query, "--serve: path and query of each request")->capture_default_str();
   sub.add_option("--serve-args", server_args, "--serve: extra `codetalker serve` flags, space-separated (e.g. \"--workers 2\")");
   sub.add_option("--serve-requests", requests, "--serve: requests per concurrency level")->capture_default_str()
