@@ -1,4 +1,4 @@
-// codetalker study make|serve|report: the user study (SPEC §7, supplement Fig. 3).
+// codetalker study make|serve|report: the user study (supplement Fig. 3; docs/STUDY.md).
 #include <csignal>
 #include <iostream>
 #include <memory>

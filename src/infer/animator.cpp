@@ -30,7 +30,7 @@ void check_finite_speech(const float* x, size_t n) {
 void check_finite_template(const float* v, size_t n) {
   for (size_t i = 0; i < n; ++i)
     if (!std::isfinite(v[i]))
-      throw Error("template vertex " + std::to_string(i / 3) + " has a " + (std::isnan(v[i]) ? "NaN" : "infinite") +
+      throw Error("template vertex " + std::to_string(i / 3) + (std::isnan(v[i]) ? " has a NaN" : " has an infinite") +
                   " coordinate: the face must be finite");
 }
 

@@ -348,14 +348,18 @@ TEST(CliOutputs, AFailedCommandLeavesNoneOfItsOutputs) {
   expect_refused(b.predict() + " --out " + out + "/a.npy --glb " + out + "/a.glb --render /proc/nope/x.mp4",
                  {"/proc/nope/x.mp4"}, out);
   // A failure after the animation (the .glb's mesh has faces beyond the face's vertices).
-  io::Mesh m = io::read_mesh(b.face);
-  m.faces.back() = static_cast<int32_t>(m.num_vertices() + 5);
-  io::write_obj_vertices(in + "/bad_faces.obj", m.vertices.data(), m.num_vertices(), m.faces);
-  expect_refused(b.predict() + " --out " + out + "/a.npy --glb " + out + "/a.glb --mesh " + in + "/bad_faces.obj",
-                 {"out of range"}, out);
+  const io::Mesh m = io::read_mesh(b.face);
+  {
+    std::ofstream obj(in + "/bad_faces.obj");
+    for (size_t i = 0; i < m.vertices.size(); i += 3)
+      obj << "v " << m.vertices[i] << " " << m.vertices[i + 1] << " " << m.vertices[i + 2] << "\n";
+    obj << "f 1 2 " << m.num_vertices() + 6 << "\n";
+  }
+  const std::string bad_mesh = in + "/bad_faces.obj";
+  expect_refused(b.predict() + " --out " + out + "/a.npy --glb " + out + "/a.glb --mesh " + bad_mesh, {bad_mesh}, out);
   expect_refused(b.predict() + " --out " + out + "/sub/a.npy --obj-dir " + out + "/frames --glb " + out +
-                     "/sub/a.glb --mesh " + in + "/bad_faces.obj",
-                 {"out of range"}, out);  // nor the folders made for them
+                     "/sub/a.glb --mesh " + bad_mesh,
+                 {bad_mesh}, out);  // nor the folders made for them
   // demo: an unknown style after the speech is synthesised; an unknown voice.
   expect_refused(cli() + " -q demo --condition SynthFace_09 --no-video --out " + out + "/demo", {"'SynthFace_09'"}, out);
   expect_refused(cli() + " -q demo --voice nosuchvoice --no-video --out " + out + "/demo", {"nosuchvoice"}, out);
@@ -368,7 +372,7 @@ TEST(CliOutputs, AFailedCommandLeavesNoneOfItsOutputs) {
   for (const char* side : {"a", "b"})
     io::write_npy(in + "/" + side + "/clip.npy", io::Array::from_floats(rest, {3, 3 * m.num_vertices()}));
   expect_refused(cli() + " -q study make --a " + in + "/a --b " + in + "/b --names A,B --mesh " + b.face +
-                     " --wav-dir " + in + "/nowav --size 64 --out " + out + "/study",
+                     " --wav-dir " + in + "/nowav --dataset vocaset --size 64 --out " + out + "/study",
                  {"clip"}, out);
   // And the same commands succeed with everything in place.
   std::string log;
@@ -381,7 +385,7 @@ TEST(CliOutputs, AFailedCommandLeavesNoneOfItsOutputs) {
   EXPECT_FALSE(files_in(out + "/ok/frames").empty());
   fs::copy_file(b.wav, in + "/nowav/clip.wav");
   ASSERT_EQ(test::run_command(cli() + " -q study make --a " + in + "/a --b " + in + "/b --names A,B --mesh " + b.face +
-                                  " --wav-dir " + in + "/nowav --size 64 --out " + out + "/study",
+                                  " --wav-dir " + in + "/nowav --dataset vocaset --size 64 --out " + out + "/study",
                               &log),
             0)
       << log;

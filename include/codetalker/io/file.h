@@ -52,8 +52,8 @@ void remove_stale_temporaries(const std::string& dir);
 // it, e.g. a .glb's speech copy, stay as they are); commit() moves everything staged there into
 // place once every output is complete. Without commit (an exception on the way), the destructor
 // removes the staging folders and the folders stage() created, so a failed command leaves
-// nothing. Usage: stage every output first (a bad path fails before any work), write to the
-// staged names, commit() last.
+// nothing (a process killed meanwhile leaves its hidden ".staging.tmp.*" folder). Usage: stage
+// every output first (a bad path fails before any work), write to the staged names, commit() last.
 class OutputSet {
  public:
   OutputSet() = default;
