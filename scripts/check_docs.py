@@ -21,6 +21,7 @@ Exit status 1 with one line per finding (FILE:LINE: what), 0 when clean.
 """
 
 import argparse
+import concurrent.futures
 import glob
 import os
 import re
@@ -168,7 +169,13 @@ class Checker:
         return out
 
     def _commands(self):
-        return self.subcommands(self.help([]))
+        commands = self.subcommands(self.help([]))
+        # Every command's --help at once (each is a process start): seconds, not tens of them.
+        with concurrent.futures.ThreadPoolExecutor(max_workers=8) as pool:
+            list(pool.map(lambda c: self.help([c]), sorted(commands)))
+            nested = [[c, s] for c in sorted(commands) for s in sorted(self.subcommands(self.help([c])))]
+            list(pool.map(self.help, nested))
+        return commands
 
     def flags_of(self, words):
         h = self.help(words)
