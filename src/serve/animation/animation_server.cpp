@@ -223,6 +223,8 @@ struct AnimationServer::Impl {
     io::Audio decoded;
     try {
       decoded = io::read_audio(f.path, options.max_seconds);
+    } catch (const io::AudioTooLong&) {
+      throw HttpError{413, what + " is longer than the server's limit of " + std::to_string(options.max_seconds) + " s"};
     } catch (const Error& e) {
       throw HttpError{400, rename_source(e.what(), f.path, what)};
     }
