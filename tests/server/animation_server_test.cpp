@@ -610,8 +610,7 @@ TEST(AnimationServer, StreamPushesAreBoundedCheckedFirstAndIdleStreamsExpire) {
 TEST(AnimationServer, LongAudioIsRefusedWithoutDecodingIt) {
   const std::string flac = test::temp_dir("serve-flac") + "/silence.flac";
   io::write_wav(flac, std::vector<float>(300 * 16000, 0.0f), 16000);  // 300 s of silence, a small file
-  const io::Audio head = io::read_audio(flac, 1.0);
-  EXPECT_EQ(head.samples.size(), 16001u) << "decoding stopped one sample past 1 s";
+  EXPECT_THROW(io::read_audio(flac, 1.0), io::AudioTooLong) << "the 1 s limit refuses it (from its header)";
   serve::AnimationServerOptions o;
   o.max_seconds = 1;
   Server s(o);
