@@ -72,6 +72,9 @@ Command ablate_command() {
                     std::fprintf(stderr, "%s: variant %s failed: %s\n", experiments::table_name(t.table),
                                  row.name.c_str(),
                                  (row.stage1.state == "failed" ? row.stage1.error : row.stage2.error).c_str());
+                  else if (!row.degenerate.empty())
+                    std::fprintf(stderr, "%s: variant %s is %s\n", experiments::table_name(t.table), row.name.c_str(),
+                                 row.degenerate.c_str());
                 for (const auto& f : t.files) std::printf("wrote %s\n", f.c_str());
               }
               return r.failed_variants ? 1 : 0;

@@ -19,7 +19,7 @@ Command lipdist_command() {
               int64_t upper = -1, lower = -1, stride = 1;
               double fps = 30;
               std::string out, mesh, region, title = "Lip distance";
-              bool one_based = false;
+              bool one_based = false, allow_length = false;
             };
             auto a = std::make_shared<Args>();
             sub.add_option("--seq", a->seqs, "PATH.npy[:LABEL] of shape (T, V*3) or (T, V, 3); repeat (first = GT)")
@@ -33,8 +33,13 @@ Command lipdist_command() {
             sub.add_option("--lip-region", a->region, "Region for --mesh (.txt, .npy or FLAME_masks.pkl:KEY)");
             sub.add_flag("--one-based", a->one_based, "--lip-region indices are 1-based");
             sub.add_option("--fps", a->fps, "Frame rate of the sequences (30 VOCASET, 25 BIWI)")->check(CLI::PositiveNumber);
-            sub.add_option("--stride", a->stride, "Keep every N-th frame of every sequence (2 for raw 60 fps VOCASET)")
+            sub.add_option("--stride", a->stride,
+                           "Keep every N-th frame of the ground truth (the first --seq; 2 for raw 60 fps VOCASET "
+                           "files): predictions are at the dataset's frame rate already")
                 ->check(CLI::PositiveNumber);
+            sub.add_flag("--allow-length-mismatch", a->allow_length,
+                         "Plot sequences more than one frame longer or shorter than the ground truth (after "
+                         "--stride) instead of failing");
             sub.add_option("--title", a->title, "Plot title");
             sub.add_option("--out", a->out, "Output figure FIG.png or FIG.svg: writes FIG.png, FIG.svg and FIG.csv")
                 ->required();
@@ -55,7 +60,11 @@ Command lipdist_command() {
                   label = spec.substr(colon + 1);
                 }
                 if (label.empty()) label = fs::path(path).stem().string();
-                motions.push_back(eval::load_motion(path, motions.empty() ? 0 : motions[0].vertices, a->stride));
+                const bool gt = motions.empty();
+                motions.push_back(eval::load_motion(path, gt ? 0 : motions[0].vertices, gt ? a->stride : 1));
+                // The rule of eval (eval/metrics.h): a sequence at another frame rate than the
+                // ground truth is an error, not a curve squeezed onto its time axis.
+                if (!gt) eval::compared_frames(motions[0].frames, motions.back().frames, a->allow_length, path);
                 labels.push_back(label);
               }
               const int64_t V = motions[0].vertices;

@@ -124,11 +124,63 @@ std::vector<SubjectInfo> plan_subjects(const SynthOptions& o) {
 ConfigParams config_params(const SynthOptions& o) {
   ConfigParams p;
   p.data_root = o.out;
+  p.laplacian_mesh = (fs::path(o.out) / "synth_face.ply").string();
   for (const auto& s : plan_subjects(o))
     (s.split == "train" ? p.train_subjects : s.split == "val" ? p.val_subjects : p.test_subjects).push_back(s.name);
   p.vertex_dim = static_cast<int64_t>(make_face(FaceShape{}).mesh.vertices.size());
   p.train_sequences = static_cast<int64_t>(p.train_subjects.size()) * o.sentences;
   return p;
+}
+
+const std::string& wav2vec2_config_json() {
+  static const std::string json = R"JSON({
+  "_comment": "Tiny wav2vec 2.0 architecture for the synthetic demo model (trained from scratch in stage II; no pretrained weights). Same layout as facebook/wav2vec2-base-960h with small widths.",
+  "architectures": ["Wav2Vec2ForCTC"],
+  "model_type": "wav2vec2",
+  "activation_dropout": 0.0,
+  "apply_spec_augment": true,
+  "attention_dropout": 0.1,
+  "conv_bias": false,
+  "conv_dim": [64, 64, 64, 64, 64, 64, 64],
+  "conv_kernel": [10, 3, 3, 3, 3, 2, 2],
+  "conv_stride": [5, 2, 2, 2, 2, 2, 2],
+  "do_stable_layer_norm": false,
+  "feat_extract_activation": "gelu",
+  "feat_extract_dropout": 0.0,
+  "feat_extract_norm": "group",
+  "feat_proj_dropout": 0.1,
+  "final_dropout": 0.1,
+  "hidden_act": "gelu",
+  "hidden_dropout": 0.1,
+  "hidden_size": 64,
+  "initializer_range": 0.02,
+  "intermediate_size": 128,
+  "layer_norm_eps": 1e-05,
+  "layerdrop": 0.0,
+  "mask_feature_length": 10,
+  "mask_feature_prob": 0.0,
+  "mask_time_length": 10,
+  "mask_time_prob": 0.05,
+  "num_attention_heads": 4,
+  "num_conv_pos_embedding_groups": 16,
+  "num_conv_pos_embeddings": 128,
+  "num_feat_extract_layers": 7,
+  "num_hidden_layers": 2,
+  "pad_token_id": 0,
+  "vocab_size": 32
+}
+)JSON";
+  return json;
+}
+
+void ConfigParams::dataset_folder_paths() {
+  data_root = ".";
+  laplacian_mesh = "synth_face.ply";
+  wav2vec2 = "wav2vec2";
+  stage1_checkpoint = "runs/stage1/model/model.pth.tar";
+  stage2_checkpoint = "runs/stage2/model/model.pth.tar";
+  save_prefix = "runs/stage";
+  test_paths = true;
 }
 
 std::string config_yaml(int stage, const ConfigParams& p) {
@@ -155,7 +207,7 @@ std::string config_yaml(int stage, const ConfigParams& p) {
     y << "LOSS:\n  quant_loss_weight: 1.0\n"
       << "  # Not in the released recipe (default 0): keeps the decoded displacement smooth over the skin\n"
       << "  # (models/README.md).\n"
-      << "  laplacian_weight: " << kLaplacianWeight << "\n  laplacian_mesh: " << p.data_root << "/synth_face.ply\n\n";
+      << "  laplacian_weight: " << kLaplacianWeight << "\n  laplacian_mesh: " << p.laplacian_mesh << "\n\n";
   else
     y << "LOSS:\n  loss: MSE\n  motion_weight: 1.0\n  reg_weight: 1.0\n\n";
   y << "NETWORK:\n  arch: " << (stage == 1 ? "stage1_vocaset" : "stage2") << "\n  in_dim: " << p.vertex_dim
@@ -167,8 +219,8 @@ std::string config_yaml(int stage, const ConfigParams& p) {
   y << "\nVQuantizer:\n  n_embed: 64\n  zquant_dim: 16\n\n";
   if (stage == 2)
     y << "PREDICTOR:\n  feature_dim: 64\n  vertice_dim: " << p.vertex_dim << "\n  device: cpu\n  period: 30\n"
-      << "  vqvae_pretrained_path: models/synth_stage1.pth.tar\n"
-      << "  wav2vec2model_path: config/synth/wav2vec2\n  teacher_forcing: True\n  num_layers: 2\n  n_head: 4\n\n";
+      << "  vqvae_pretrained_path: " << p.stage1_checkpoint << "\n"
+      << "  wav2vec2model_path: " << p.wav2vec2 << "\n  teacher_forcing: True\n  num_layers: 2\n  n_head: 4\n\n";
   const int64_t eval_freq = std::max<int64_t>(1, epochs / 3);
   y << "TRAIN:\n  use_sgd: False\n  sync_bn: False\n  train_gpu: [0]\n  workers: 0\n  batch_size: 1\n"
     << "  batch_size_val: 1\n  base_lr: " << (stage == 1 ? "0.001" : "0.0005") << "\n"
@@ -180,12 +232,14 @@ std::string config_yaml(int stage, const ConfigParams& p) {
     y << "  # Not in the released recipe (default False): the decoder's output layer starts at zero\n"
       << "  # (models/README.md).\n  zero_init_output: True\n";
   y << "  manual_seed: 131\n  print_freq: 10\n  save_freq: 1\n"
-    << "  save_path: runs/synth/stage" << stage << "\n\n  weight:\n  resume:\n  evaluate: True\n"
+    << "  save_path: " << p.save_prefix << stage << "\n\n  weight:\n  resume:\n  evaluate: True\n"
     << "  eval_freq: " << eval_freq << "\n\n";
   y << "Distributed:\n  dist_url: tcp://127.0.0.1:6701\n  dist_backend: 'nccl'\n"
     << "  multiprocessing_distributed: True\n  world_size: 1\n  rank: 0\n\n";
-  y << "TEST:\n  test_workers: 0\n  test_gpu: [0]\n  test_batch_size: 1\n  save: True\n  model_path:\n"
-    << "  save_folder:\n";
+  const std::string run = p.save_prefix + std::to_string(stage);
+  y << "TEST:\n  test_workers: 0\n  test_gpu: [0]\n  test_batch_size: 1\n  save: True\n  model_path:"
+    << (p.test_paths ? " " + run + "/model/model.pth.tar" : "") << "\n  save_folder:"
+    << (p.test_paths ? " " + run + "/result" : "") << "\n";
   return y.str();
 }
 
@@ -200,7 +254,7 @@ std::string demo_yaml(const ConfigParams& p) {
   const auto net = s2.find("NETWORK:"), train = s2.find("TRAIN:");
   y << s2.substr(net, train - net);
   const std::string test = p.test_subjects.empty() ? "" : p.test_subjects.front();
-  y << "DEMO:\n  model_path: models/synth_stage2.pth.tar\n  condition: "
+  y << "DEMO:\n  model_path: " << p.stage2_checkpoint << "\n  condition: "
     << (p.train_subjects.empty() ? "" : p.train_subjects.front()) << "\n  subject: " << test
     << "\n  demo_wav_path: " << p.data_root << "/wav/" << stem_of(test, 21) << ".wav\n"
     << "  demo_output_path: demo/output/\n  demo_npy_save_folder: demo/npy/\n  fps: 30\n"
@@ -242,7 +296,7 @@ SynthReport write_synth_dataset(const SynthOptions& o) {
 
   const fs::path root(o.out);
   make_dir(root, o.out);
-  for (const char* sub : {"wav", "vertices_npy", "phonemes", "regions", "faces"}) make_dir(root / sub, o.out);
+  for (const char* sub : {"wav", "vertices_npy", "phonemes", "regions", "faces", "wav2vec2"}) make_dir(root / sub, o.out);
 
   SynthReport rep;
   rep.out = o.out;
@@ -298,8 +352,9 @@ SynthReport write_synth_dataset(const SynthOptions& o) {
   for (size_t i = 0; i < subs.size(); ++i) io::write_ply((root / "faces" / (subs[i].name + ".ply")).string(), faces[i].mesh);
   write_text(root / "regions" / "lve.txt", region_text(faces.front().lips));
   write_text(root / "regions" / "fdd.txt", region_text(faces.front().upper_face));
+  write_text(root / "wav2vec2" / "config.json", wav2vec2_config_json());
   ConfigParams p;
-  p.data_root = o.out;
+  p.dataset_folder_paths();
   p.train_subjects = rep.train_subjects;
   p.val_subjects = rep.val_subjects;
   p.test_subjects = rep.test_subjects;

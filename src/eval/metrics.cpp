@@ -194,19 +194,47 @@ std::vector<double> mean_vertex_error(const Motion& gt, const Motion& pred) {
   return out;
 }
 
-SequenceMetrics evaluate_sequence(const Motion& gt, const Motion& pred_in, const std::vector<float>& template_v,
+double mean_frame_change(const Motion& m) {
+  if (m.frames < 2) return 0.0;
+  double sum = 0;
+  for (int64_t t = 1; t < m.frames; ++t) {
+    const float *a = m.frame(t - 1), *b = m.frame(t);
+    for (int64_t v = 0; v < m.vertices; ++v) sum += std::sqrt(sq3(a + 3 * v, b + 3 * v));
+  }
+  return sum / (static_cast<double>(m.frames - 1) * static_cast<double>(m.vertices));
+}
+
+bool motionless(double pred_change, double gt_change) {
+  return gt_change > 0 && pred_change < kMotionlessRatio * gt_change;
+}
+
+int64_t compared_frames(int64_t gt_frames, int64_t pred_frames, bool allow_mismatch, const std::string& pred_name,
+                        int64_t shortfall) {
+  if (pred_frames >= gt_frames) {
+    if (pred_frames - gt_frames <= 1 || allow_mismatch) return gt_frames;
+  } else if (gt_frames - pred_frames <= std::max<int64_t>(1, shortfall) || allow_mismatch) {
+    return pred_frames;
+  }
+  throw FormatError(pred_name, "has " + std::to_string(pred_frames) + " frames, the ground truth " +
+                                   std::to_string(gt_frames) +
+                                   " (at the dataset's frame rate): further apart than the one frame the rule "
+                                   "allows, so not the same clip at the same rate (pass --allow-length-mismatch to compare the shorter length)");
+}
+
+SequenceMetrics evaluate_sequence(const Motion& gt_in, const Motion& pred_in, const std::vector<float>& template_v,
                                   const std::vector<int64_t>& lip, const std::vector<int64_t>& upper,
-                                  const std::string& pred_name) {
-  if (pred_in.vertices != gt.vertices)
+                                  const std::string& pred_name, bool allow_length_mismatch) {
+  if (pred_in.vertices != gt_in.vertices)
     throw FormatError(pred_name, "has " + std::to_string(pred_in.vertices) + " vertices per frame, ground truth " +
-                                     std::to_string(gt.vertices));
-  if (pred_in.frames < gt.frames)
-    throw FormatError(pred_name, "has " + std::to_string(pred_in.frames) + " frames, fewer than the " +
-                                     std::to_string(gt.frames) + " of the ground truth");
-  const Motion cut = pred_in.frames == gt.frames ? Motion() : head(pred_in, gt.frames);
-  const Motion& pred = pred_in.frames == gt.frames ? pred_in : cut;
+                                     std::to_string(gt_in.vertices));
+  const int64_t n = compared_frames(gt_in.frames, pred_in.frames, allow_length_mismatch, pred_name);
+  const Motion gt_cut = gt_in.frames == n ? Motion() : head(gt_in, n);
+  const Motion pred_cut = pred_in.frames == n ? Motion() : head(pred_in, n);
+  const Motion& gt = gt_in.frames == n ? gt_in : gt_cut;
+  const Motion& pred = pred_in.frames == n ? pred_in : pred_cut;
   SequenceMetrics s;
-  s.frames = gt.frames;
+  s.frames = n;
+  s.gt_frames = gt_in.frames;
   s.pred_frames = pred_in.frames;
   for (double d : lip_max_sq_error(gt, pred, lip)) s.lve_sum += d;
   s.lve = s.lve_sum / static_cast<double>(s.frames);
@@ -215,22 +243,28 @@ SequenceMetrics evaluate_sequence(const Motion& gt, const Motion& pred_in, const
   s.fdd = s.s_gt - s.s_pred;
   for (double d : mean_vertex_error(gt, pred)) s.mve_sum += d;
   s.mve = s.mve_sum / static_cast<double>(s.frames);
+  s.gt_change = mean_frame_change(gt);
+  s.pred_change = mean_frame_change(pred);
   return s;
 }
 
 Aggregate aggregate(const std::vector<SequenceMetrics>& seqs) {
   Aggregate a;
-  double lve = 0, mve = 0, fdd = 0;
+  double lve = 0, mve = 0, fdd = 0, gc = 0, pc = 0;
   for (const auto& s : seqs) {
     a.frames += s.frames;
     lve += s.lve_sum;
     mve += s.mve_sum;
     fdd += s.fdd;
+    gc += s.gt_change * static_cast<double>(s.frames);
+    pc += s.pred_change * static_cast<double>(s.frames);
   }
   a.sequences = static_cast<int64_t>(seqs.size());
   if (a.frames > 0) {
     a.lve = lve / static_cast<double>(a.frames);
     a.mve = mve / static_cast<double>(a.frames);
+    a.gt_change = gc / static_cast<double>(a.frames);
+    a.pred_change = pc / static_cast<double>(a.frames);
   }
   if (a.sequences > 0) a.fdd = fdd / static_cast<double>(a.sequences);
   return a;
@@ -274,393 +308,6 @@ const char* dataset_name(Dataset d) {
 Dataset dataset_from_vertices(int64_t v) {
   const auto* t = data::dataset_traits_for_vertices(v);
   return !t ? Dataset::Auto : t == &data::biwi_traits() ? Dataset::BIWI : Dataset::Vocaset;
-}
-
-// ------------------------------------------------------------------ folder evaluation
-
-namespace {
-
-struct Stem {
-  std::string stem, path;
-};
-
-// *.npy files of `dir` (sorted by stem), filtered by subject list and sentence range.
-std::vector<Stem> list_npy(const std::string& dir, const std::vector<std::string>& subjects, int lo, int hi) {
-  if (!fs::is_directory(dir)) throw FormatError(dir, "not a directory");
-  std::set<std::string> want(subjects.begin(), subjects.end());
-  std::vector<Stem> out;
-  for (const auto& e : fs::directory_iterator(dir)) {
-    if (!e.is_regular_file() || e.path().extension() != ".npy") continue;
-    std::string stem = e.path().stem().string();
-    if (!want.empty() && !want.count(subject_of(stem))) continue;
-    int sent = sentence_of(stem);
-    if (sent >= 0 ? (sent < lo || sent > hi) : (lo > 0 || hi < (1 << 30))) continue;
-    out.push_back({stem, e.path().string()});
-  }
-  std::sort(out.begin(), out.end(), [](const Stem& a, const Stem& b) { return a.stem < b.stem; });
-  return out;
-}
-
-void require_subjects(const std::vector<Stem>& files, const std::vector<std::string>& subjects,
-                      const std::string& dir) {
-  std::set<std::string> have;
-  for (const auto& f : files) have.insert(subject_of(f.stem));
-  std::string none;
-  for (const auto& s : subjects)
-    if (!have.count(s)) none += (none.empty() ? "" : " ") + s;
-  if (!none.empty()) throw FormatError(dir, "no ground-truth .npy for subject(s) " + none + " in the sentence range");
-}
-
-std::map<std::string, std::vector<float>> load_templates(const std::string& spec, int64_t verts) {
-  std::map<std::string, std::vector<float>> out;
-  auto add = [&](const std::string& name, std::vector<float> v, const std::string& src) {
-    if (static_cast<int64_t>(v.size()) != verts * 3)
-      throw FormatError(src, "template '" + name + "' has " + std::to_string(v.size() / 3) + " vertices, expected " +
-                                 std::to_string(verts));
-    for (float f : v)
-      if (!std::isfinite(f)) throw FormatError(src, "template '" + name + "' holds a NaN/Inf");
-    out[name] = std::move(v);
-  };
-  if (fs::is_directory(spec)) {
-    for (const auto& e : fs::directory_iterator(spec)) {
-      std::string ext = e.path().extension().string();
-      if (ext != ".ply" && ext != ".obj") continue;
-      add(e.path().stem().string(), io::read_mesh(e.path().string()).vertices, e.path().string());
-    }
-    if (out.empty()) throw FormatError(spec, "no <subject>.ply / .obj templates in this folder");
-  } else {
-    if (!fs::exists(spec)) throw FormatError(spec, "templates file does not exist");
-    for (auto& kv : io::pickle::load_array_dict(spec)) {
-      const io::Array& a = kv.second;
-      if (!io::dtype_is_float(a.dtype)) throw FormatError(spec, "template '" + kv.first + "' is not a float array");
-      add(kv.first, a.to_floats(), spec);
-    }
-  }
-  return out;
-}
-
-const std::vector<float>& template_for(const std::map<std::string, std::vector<float>>& t, const std::string& subject,
-                                       const std::string& src) {
-  auto it = t.find(subject);
-  if (it == t.end()) throw FormatError(src, "no template for subject '" + subject + "'");
-  return it->second;
-}
-
-// The dataset root: the folder holding vertices_npy/ (the ground-truth folder's parent).
-fs::path data_root(const std::string& gt_dir) {
-  fs::path g = fs::path(gt_dir).lexically_normal();
-  if (g.filename().empty()) g = g.parent_path();
-  return g.parent_path();
-}
-
-std::string default_region(const std::string& gt_dir, const char* file, const char* flag, const char* what) {
-  fs::path p = data_root(gt_dir) / "regions" / file;
-  if (!fs::exists(p))
-    throw Error(std::string("no ") + flag + " given and the default " + p.string() + " does not exist; pass " + flag +
-                " with the " + what + " (a .txt index list such as CodeTalker's BIWI/regions/" + file +
-                ", a .npy index array, or FLAME_masks.pkl:KEY)");
-  return p.string();
-}
-
-std::string join_missing(const std::vector<std::string>& m) {
-  std::string s;
-  for (const auto& x : m) s += "\n  " + x;
-  return s;
-}
-
-}  // namespace
-
-EvalResult evaluate(const EvalOptions& o) {
-  std::vector<Stem> gts = list_npy(o.gt_dir, o.subjects, o.sentence_min, o.sentence_max);
-  if (gts.empty()) throw FormatError(o.gt_dir, "no ground-truth .npy files match the subjects/sentences");
-  require_subjects(gts, o.subjects, o.gt_dir);
-  if (!fs::is_directory(o.pred_dir)) throw FormatError(o.pred_dir, "prediction folder does not exist");
-
-  EvalResult r;
-  // Vertex count from the first ground truth; dataset from it unless given.
-  io::Array first = io::read_npy(gts[0].path);
-  int64_t verts = first.ndim() == 3 ? first.shape[1] : (first.ndim() == 2 ? first.shape[1] / 3 : 0);
-  r.dataset = o.dataset == Dataset::Auto ? dataset_from_vertices(verts) : o.dataset;
-  r.gt_stride = r.dataset == Dataset::Vocaset ? 2 : 1;
-
-  // Which prediction files to evaluate, before any heavy work.
-  struct Job {
-    const Stem* gt;
-    std::string condition, pred;
-  };
-  std::vector<Job> jobs;
-  for (const Stem& g : gts) {
-    std::string subject = subject_of(g.stem);
-    if (o.condition == "all") {
-      const std::string prefix = g.stem + "_condition_";
-      std::vector<Job> found;
-      for (const auto& e : fs::directory_iterator(o.pred_dir)) {
-        std::string name = e.path().filename().string();
-        if (name.size() > prefix.size() + 4 && name.compare(0, prefix.size(), prefix) == 0 &&
-            e.path().extension() == ".npy")
-          found.push_back({&g, e.path().stem().string().substr(prefix.size()), e.path().string()});
-      }
-      std::sort(found.begin(), found.end(), [](const Job& a, const Job& b) { return a.condition < b.condition; });
-      if (found.empty()) r.missing.push_back((fs::path(o.pred_dir) / (prefix + "*.npy")).string());
-      jobs.insert(jobs.end(), found.begin(), found.end());
-    } else {
-      std::string cond = o.condition == "self" ? subject : o.condition;
-      std::string p = (fs::path(o.pred_dir) / (g.stem + "_condition_" + cond + ".npy")).string();
-      if (fs::exists(p))
-        jobs.push_back({&g, cond, p});
-      else
-        r.missing.push_back(p);
-    }
-  }
-  if (!r.missing.empty() && !o.allow_missing)
-    throw Error(std::to_string(r.missing.size()) + " of " + std::to_string(gts.size()) +
-                " ground-truth sequences have no prediction (pass --allow-missing to evaluate the rest):" +
-                join_missing(r.missing));
-  if (jobs.empty()) throw Error("no predictions to evaluate in " + o.pred_dir);
-
-  r.lip_region = o.lip_region.empty() ? default_region(o.gt_dir, "lve.txt", "--lip-region", "lip vertices (LVE)")
-                                      : o.lip_region;
-  r.upper_region = o.upper_region.empty()
-                       ? default_region(o.gt_dir, "fdd.txt", "--upper-region", "upper-face vertices (FDD)")
-                       : o.upper_region;
-  std::vector<int64_t> lip = read_region(r.lip_region, o.one_based, verts);
-  std::vector<int64_t> upper = read_region(r.upper_region, o.one_based, verts);
-  r.lip_vertices = static_cast<int64_t>(lip.size());
-  r.upper_vertices = static_cast<int64_t>(upper.size());
-  std::string tsrc = o.templates.empty() ? (data_root(o.gt_dir) / "templates.pkl").string() : o.templates;
-  auto templates = load_templates(tsrc, verts);
-
-  const Stem* loaded_for = nullptr;
-  Motion gt;
-  int64_t done = 0;
-  for (const Job& j : jobs) {
-    if (o.progress) o.progress(done, static_cast<int64_t>(jobs.size()));
-    if (loaded_for != j.gt) {
-      gt = load_motion(j.gt->path, verts, r.gt_stride);
-      loaded_for = j.gt;
-    }
-    const std::string subject = subject_of(j.gt->stem);
-    Motion pred = load_motion(j.pred, verts, 1);
-    SequenceMetrics s = evaluate_sequence(gt, pred, template_for(templates, subject, tsrc), lip, upper, j.pred);
-    s.stem = j.gt->stem;
-    s.subject = subject;
-    s.condition = j.condition;
-    s.pred_path = j.pred;
-    r.sequences.push_back(std::move(s));
-    ++done;
-  }
-  if (o.progress) o.progress(done, static_cast<int64_t>(jobs.size()));
-  r.total = aggregate(r.sequences);
-  std::map<std::string, std::vector<SequenceMetrics>> by_subject, by_condition;
-  for (const auto& s : r.sequences) {
-    by_subject[s.subject].push_back(s);
-    by_condition[s.condition].push_back(s);
-  }
-  for (const auto& kv : by_subject) r.per_subject[kv.first] = aggregate(kv.second);
-  for (const auto& kv : by_condition) r.per_condition[kv.first] = aggregate(kv.second);
-  return r;
-}
-
-namespace {
-
-nlohmann::json agg_json(const Aggregate& a) {
-  return {{"lve", a.lve}, {"fdd", a.fdd}, {"mve", a.mve}, {"frames", a.frames}, {"sequences", a.sequences}};
-}
-
-double lve_scale(Dataset d) { return d == Dataset::BIWI ? 1e4 : 1e5; }
-
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
-}
-
-}  // namespace
-
-std::string eval_result_json(const EvalResult& r) {
-  nlohmann::json j = agg_json(r.total);
-  j["dataset"] = dataset_name(r.dataset);
-  j["units"] = "raw, dataset units (unscaled)";
-  j["definitions"] = {
-      {"lve", "mean over all frames of all sequences of max over lip vertices of squared L2 distance (no sqrt)"},
-      {"fdd", "mean over sequences of s_gt - s_pred, s = mean over upper-face vertices of std over time "
-              "(population) of the squared L2 norm of (vertex - template)"},
-      {"mve", "mean over all frames and all vertices of the L2 distance"}};
-  j["lip_region"] = r.lip_region;
-  j["upper_region"] = r.upper_region;
-  j["lip_vertices"] = r.lip_vertices;
-  j["upper_vertices"] = r.upper_vertices;
-  j["gt_stride"] = r.gt_stride;
-  j["missing"] = r.missing;
-  nlohmann::json ps = nlohmann::json::object(), pc = nlohmann::json::object(), seq = nlohmann::json::array();
-  for (const auto& kv : r.per_subject) ps[kv.first] = agg_json(kv.second);
-  for (const auto& kv : r.per_condition) pc[kv.first] = agg_json(kv.second);
-  for (const auto& s : r.sequences)
-    seq.push_back({{"stem", s.stem}, {"subject", s.subject}, {"condition", s.condition}, {"prediction", s.pred_path},
-                   {"frames", s.frames}, {"pred_frames", s.pred_frames}, {"lve", s.lve}, {"fdd", s.fdd},
-                   {"s_gt", s.s_gt}, {"s_pred", s.s_pred}, {"mve", s.mve}});
-  j["per_subject"] = ps;
-  j["per_condition"] = pc;
-  j["per_sequence"] = seq;
-  return j.dump(2) + "\n";
-}
-
-std::string format_eval_table(const EvalResult& r) {
-  const double ls = lve_scale(r.dataset), fs_ = 1e5;
-  const std::string lu = r.dataset == Dataset::BIWI ? "x1e-4" : "x1e-5";
-  std::ostringstream o;
-  o << "dataset " << dataset_name(r.dataset) << ": " << r.total.sequences << " sequences, " << r.total.frames
-    << " frames; lip region " << r.lip_vertices << " vertices, upper face " << r.upper_vertices << " vertices\n";
-  if (!r.missing.empty()) o << "skipped " << r.missing.size() << " ground-truth sequences without a prediction\n";
-  char line[256];
-  std::snprintf(line, sizeof line, "%-28s %8s %12s %12s %12s\n", "", "seqs", ("LVE " + lu).c_str(), "FDD x1e-5",
-                "MVE");
-  o << line;
-  auto row = [&](const std::string& name, const Aggregate& a) {
-    std::snprintf(line, sizeof line, "%-28s %8lld %12.4f %12.4f %12.4e\n", name.c_str(),
-                  static_cast<long long>(a.sequences), a.lve * ls, a.fdd * fs_, a.mve);
-    o << line;
-  };
-  for (const auto& kv : r.per_subject) row("subject " + kv.first, kv.second);
-  bool cross = std::any_of(r.sequences.begin(), r.sequences.end(),
-                           [](const SequenceMetrics& s) { return s.condition != s.subject; });
-  if (cross)
-    for (const auto& kv : r.per_condition) row("condition " + kv.first, kv.second);
-  row("all", r.total);
-  o << "raw: LVE " << fmt("%.6e", r.total.lve) << "  FDD " << fmt("%.6e", r.total.fdd) << "  MVE "
-    << fmt("%.6e", r.total.mve) << "\n";
-  return o.str();
-}
-
-// ------------------------------------------------------------------ reconstruction
-
-ReconResult evaluate_recon(const ReconOptions& o) {
-  ReconResult r;
-  std::string pdir = o.pred_dir;
-  if (fs::is_directory(fs::path(pdir) / "npy")) pdir = (fs::path(pdir) / "npy").string();
-  if (!fs::is_directory(pdir)) throw FormatError(o.pred_dir, "prediction folder does not exist");
-  if (!fs::is_directory(o.gt_dir)) throw FormatError(o.gt_dir, "ground-truth folder does not exist");
-  const bool filtered = !o.subjects.empty() || o.sentence_min > 0 || o.sentence_max < (1 << 30);
-  struct Job {
-    std::string stem, gt, pred;
-  };
-  std::vector<Job> jobs;
-  std::vector<std::string> missing_gt;
-  if (filtered) {
-    std::vector<Stem> gts = list_npy(o.gt_dir, o.subjects, o.sentence_min, o.sentence_max);
-    if (gts.empty()) throw FormatError(o.gt_dir, "no ground-truth .npy files match the subjects/sentences");
-    require_subjects(gts, o.subjects, o.gt_dir);
-    for (const auto& g : gts) {
-      std::string p = (fs::path(pdir) / (g.stem + ".npy")).string();
-      if (fs::exists(p))
-        jobs.push_back({g.stem, g.path, p});
-      else
-        r.missing.push_back(p);
-    }
-  } else {
-    for (const auto& p : list_npy(pdir, {}, 0, 1 << 30)) {
-      std::string g = (fs::path(o.gt_dir) / (p.stem + ".npy")).string();
-      if (fs::exists(g))
-        jobs.push_back({p.stem, g, p.path});
-      else
-        missing_gt.push_back(g);
-    }
-    if (!missing_gt.empty())
-      throw Error(std::to_string(missing_gt.size()) + " predictions in " + pdir + " have no ground truth:" +
-                  join_missing(missing_gt));
-  }
-  if (!r.missing.empty() && !o.allow_missing)
-    throw Error(std::to_string(r.missing.size()) + " ground-truth sequences have no reconstruction " +
-                "(pass --allow-missing to evaluate the rest):" + join_missing(r.missing));
-  if (jobs.empty()) throw Error("no reconstructions to evaluate in " + pdir);
-
-  double l1 = 0, se = 0, l2 = 0;
-  int64_t coords = 0, vcount = 0;
-  int64_t done = 0;
-  for (const Job& j : jobs) {
-    if (o.progress) o.progress(done, static_cast<int64_t>(jobs.size()));
-    Motion pred = load_motion(j.pred);
-    if (r.sequences.empty()) {
-      r.dataset = o.dataset == Dataset::Auto ? dataset_from_vertices(pred.vertices) : o.dataset;
-      r.gt_stride = r.dataset == Dataset::Vocaset ? 2 : 1;
-    }
-    Motion gt = load_motion(j.gt, pred.vertices, r.gt_stride);
-    ReconSequence s;
-    s.stem = j.stem;
-    s.pred_path = j.pred;
-    s.gt_frames = gt.frames;
-    s.pred_frames = pred.frames;
-    s.frames = std::min(gt.frames, pred.frames);
-    double a1 = 0, a2 = 0, a3 = 0;
-    for (int64_t t = 0; t < s.frames; ++t) {
-      const float* g = gt.frame(t);
-      const float* p = pred.frame(t);
-      for (int64_t v = 0; v < gt.vertices; ++v) {
-        double d2 = 0;
-        for (int k = 0; k < 3; ++k) {
-          double d = double(p[3 * v + k]) - g[3 * v + k];
-          a1 += std::fabs(d);
-          d2 += d * d;
-        }
-        a2 += d2;
-        a3 += std::sqrt(d2);
-      }
-    }
-    const int64_t nc = s.frames * gt.vertices * 3, nv = s.frames * gt.vertices;
-    s.l1 = a1 / static_cast<double>(nc);
-    s.mse = a2 / static_cast<double>(nc);
-    s.l2 = a3 / static_cast<double>(nv);
-    l1 += a1;
-    se += a2;
-    l2 += a3;
-    coords += nc;
-    vcount += nv;
-    r.frames += s.frames;
-    r.sequences.push_back(s);
-    ++done;
-  }
-  if (o.progress) o.progress(done, static_cast<int64_t>(jobs.size()));
-  r.l1 = l1 / static_cast<double>(coords);
-  r.mse = se / static_cast<double>(coords);
-  r.l2 = l2 / static_cast<double>(vcount);
-  return r;
-}
-
-std::string recon_result_json(const ReconResult& r) {
-  nlohmann::json j = {{"l1", r.l1},
-                      {"mse", r.mse},
-                      {"l2", r.l2},
-                      {"frames", r.frames},
-                      {"sequences", static_cast<int64_t>(r.sequences.size())},
-                      {"dataset", dataset_name(r.dataset)},
-                      {"gt_stride", r.gt_stride},
-                      {"missing", r.missing}};
-  j["definitions"] = {
-      {"l1", "mean over frames*V*3 coordinates of |pred - gt| (the stage-I training loss)"},
-      {"mse", "mean over frames*V*3 coordinates of (pred - gt)^2"},
-      {"l2", "mean over frames*V vertices of the Euclidean distance ||pred_v - gt_v||"},
-      {"frames", "per sequence min(gt frames after the stride, prediction frames); totals are frame-weighted"}};
-  nlohmann::json seq = nlohmann::json::array();
-  for (const auto& s : r.sequences)
-    seq.push_back({{"stem", s.stem}, {"prediction", s.pred_path}, {"gt_frames", s.gt_frames},
-                   {"pred_frames", s.pred_frames}, {"frames", s.frames}, {"l1", s.l1}, {"mse", s.mse}, {"l2", s.l2}});
-  j["per_sequence"] = seq;
-  return j.dump(2) + "\n";
-}
-
-std::string format_recon_table(const ReconResult& r) {
-  std::ostringstream o;
-  o << "stage-I reconstruction, dataset " << dataset_name(r.dataset) << " (ground truth stride " << r.gt_stride
-    << "): " << r.sequences.size() << " sequences, " << r.frames << " frames\n";
-  int64_t cut = 0;
-  for (const auto& s : r.sequences) cut += (s.gt_frames != s.pred_frames);
-  if (cut) o << cut << " sequences differ in length; each was cut to the shorter one\n";
-  if (!r.missing.empty()) o << "skipped " << r.missing.size() << " sequences without a reconstruction\n";
-  o << "  L1  (mean |d| per coordinate)        " << fmt("%.6e", r.l1) << "\n"
-    << "  MSE (mean d^2 per coordinate)        " << fmt("%.6e", r.mse) << "  = " << fmt("%.4f", r.mse * 1e5)
-    << " x1e-5\n"
-    << "  L2  (mean per-vertex distance)       " << fmt("%.6e", r.l2) << "\n";
-  return o.str();
 }
 
 // ------------------------------------------------------------------ bench

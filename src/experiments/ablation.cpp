@@ -192,18 +192,18 @@ class Runner {
 };
 
 io::Config Runner::base_config(const std::string& path, int stage) const {
-  io::Config c = io::Config::load(path);
+  io::Config c = io::Config::load(path);  // every path absolute (io/config.h)
   register_extra_keys(c);
+  // --data-root moves every path inside the config's data root (the meshes, regions,
+  // templates a config names beside its data), not data_root alone.
+  const std::string old_root = c.get_string("data_root", "");
+  if (!old_root.empty()) c.rebase_paths(old_root, abs_path(o_.data_root));
   set_string(c, "data_root", abs_path(o_.data_root));
   if (o_.dataset == "BIWI") {
     // The supplement reports BIWI-Test-A: the training subjects' sentences 37-40.
     set_string(c, "test_subjects", c.get_string("train_subjects"));
   }
   apply_common(c, stage);
-  if (stage == 2) {  // the run folders' configs hold absolute paths: they work from any directory
-    const std::string w2v = resolve_config_path(c, c.get_string("wav2vec2model_path", ""));
-    if (!w2v.empty() && fs::exists(w2v)) set_string(c, "wav2vec2model_path", abs_path(w2v));
-  }
   return c;
 }
 
@@ -342,9 +342,10 @@ void Runner::build_configs(Plan& p) {
 
 // A run folder made with another config cannot be reused or resumed: name the first differing key.
 // Only the length of the run (epochs, max_steps) may change.
+// A folder whose run never saved anything holds nothing to reuse: its config is replaced.
 void check_existing_config(const io::Config& cfg, const std::string& dir) {
   const fs::path file = fs::path(dir) / "config.yaml";
-  if (!fs::exists(file)) return;
+  if (!fs::exists(file) || !fs::exists(fs::path(dir) / "model" / "train_state.json")) return;
   io::Config old = io::Config::load(file.string());
   register_extra_keys(old);
   static const std::set<std::string> free_keys = {"epochs", "max_steps", "resume"};
@@ -447,6 +448,7 @@ void Runner::validate(const std::vector<AblationTable>& tables) {
         throw FormatError(p.cfg1.source(), "n_embed must be at least 2, got " + std::to_string(p.cfg1.get_int("n_embed")));
       torch::NoGradGuard ng;
       { VQAutoEncoder check(vq_config_from(p.cfg1)); }  // every stage-I consistency check
+      Stage1Objective::from_config(p.cfg1, p.cfg1.get_int("in_dim"));  // its laplacian_mesh, if any
       if (p.stage2_skip.empty()) {
         if (p.cfg2.has("decoder")) {
           const std::string dec = p.cfg2.get_string("decoder");
@@ -581,8 +583,16 @@ StageOutcome& Runner::stage1(const std::string& name) {
     set_string(t, "model_path", ckpt);
     set_string(t, "save_folder", (fs::path(p.stage1_dir) / "result").string());
     const ReconstructionReport r = test_stage1(t, {true});
-    std::map<std::string, double> m = {{"recon_l1", r.l1}, {"recon_mse", r.mse}, {"recon_vertex_l2", r.vertex_l2},
-                                       {"test_sequences", double(r.sequences)}, {"test_frames", double(r.frames)}};
+    eval::ReconOptions ro;  // how much the reconstructions move (as `eval --recon` reads them)
+    ro.pred_dir = (fs::path(p.stage1_dir) / "result").string();
+    const eval::ReconResult moves = eval::evaluate_recon(ro);
+    std::map<std::string, double> m = {{"recon_l1", r.l1},
+                                       {"recon_mse", r.mse},
+                                       {"recon_vertex_l2", r.vertex_l2},
+                                       {"test_sequences", double(r.sequences)},
+                                       {"test_frames", double(r.frames)},
+                                       {"gt_frame_change", moves.gt_change},
+                                       {"pred_frame_change", moves.pred_change}};
     // Codebook usage over the training split (what the prior has learnt to use).
     const auto indices = collect_code_indices(t, ckpt, data::Split::Train, true);
     const auto u = eval::codebook_usage(indices, t.get_int("n_embed"));
@@ -619,35 +629,18 @@ StageOutcome& Runner::stage2(const std::string& name) {
     set_string(t, "model_path", ckpt);
     set_string(t, "save_folder", pred);
     test_stage2(t, {true});
-    // `eval` over the test split's predictions (SPEC §5). The prediction's length comes
-    // from the audio (T = int(T50 / 50 * 30) for VOCASET-style data), which can be a
-    // frame short of the motion: each pair is cut to the shorter (as the bundled-model gate does).
-    const data::DatasetSpec spec = dataset_spec_from(t);
-    data::Dataset ds(spec);
-    const int64_t verts = ds.vertex_dim() / 3, stride = spec.is_vocaset() ? 2 : 1;
-    const fs::path regions = fs::path(spec.data_root) / "regions";
-    const auto lip = eval::read_region((regions / "lve.txt").string(), false, verts);
-    const auto upper = eval::read_region((regions / "fdd.txt").string(), false, verts);
-    const auto subjects = t.get_string_list("train_subjects");
-    std::vector<eval::SequenceMetrics> seqs;
-    for (const auto& s : ds.samples(data::Split::Test)) {
-      const eval::Motion gt_full = eval::load_motion(s.vertices_file, verts, stride);
-      const std::vector<float> tmpl = ds.template_of(s.subject).to_floats();
-      for (int c : ds.conditions_for(s.subject)) {  // unseen subjects: one prediction per training subject
-        const std::string file =
-            (fs::path(pred) / (s.stem + "_condition_" + subjects[static_cast<size_t>(c)] + ".npy")).string();
-        const eval::Motion got = eval::load_motion(file, verts);
-        eval::Motion gt = gt_full;
-        if (got.frames < gt.frames) gt.frames = got.frames, gt.data.resize(static_cast<size_t>(gt.frames * verts * 3));
-        seqs.push_back(eval::evaluate_sequence(gt, got, tmpl, lip, upper, file));
-      }
-    }
-    const eval::Aggregate r = eval::aggregate(seqs);
+    // `eval` over what `test` wrote (its test.json: the dataset's ground-truth stride, the
+    // conditions of unseen subjects; the frame-count rule of eval/metrics.h; docs/EVALUATION.md).
+    eval::EvalOptions eo;
+    eo.pred_dir = pred;
+    const eval::Aggregate r = eval::evaluate(eo).total;
     return std::map<std::string, double>{{"lve", r.lve},
                                          {"fdd", r.fdd},
                                          {"mve", r.mve},
                                          {"test_predictions", double(r.sequences)},
-                                         {"test_frames", double(r.frames)}};
+                                         {"test_frames", double(r.frames)},
+                                         {"gt_frame_change", r.gt_change},
+                                         {"pred_frame_change", r.pred_change}};
   };
   return s2_[name] = run_stage(p.cfg2, p.stage2_dir, 2, name, measure, p.stage1_dir);
 }
@@ -672,9 +665,19 @@ Published published(AblationTable t, const std::string& dataset) {
   return p;
 }
 
+// "degenerate" when a stage's outputs do not move (eval::motionless): a still face scores
+// plausible-looking numbers that measure nothing.
+std::string still_note(const StageOutcome& s, const char* what) {
+  const auto p = s.metrics.find("pred_frame_change"), g = s.metrics.find("gt_frame_change");
+  if (p == s.metrics.end() || g == s.metrics.end() || !eval::motionless(p->second, g->second)) return "";
+  return std::string("degenerate (") + what + "): the outputs do not move (mean frame-to-frame change " +
+         fmt(p->second, "%.2e") + ", the ground truth's " + fmt(g->second, "%.2e") + ")";
+}
+
 std::string status_of(const VariantResult& r) {
   if (r.stage1.state == "failed") return "failed (stage I): " + r.stage1.error;
   if (r.stage2.state == "failed") return "failed (stage II): " + r.stage2.error;
+  if (!r.degenerate.empty()) return r.degenerate;
   if (r.stage2.state == "skipped") return "ok; no stage II: " + r.stage2.error;
   return "ok";
 }
@@ -851,7 +854,7 @@ AblationReport Runner::run() {
   }
   progress_ = std::make_unique<Progress>("ablate", stages, "stages", o_.quiet);
   AblationReport rep;
-  std::set<std::string> failed;
+  std::set<std::string> failed, degenerate;
   for (AblationTable t : o_.tables) {
     TableResult tr;
     tr.table = t;
@@ -865,7 +868,10 @@ AblationReport Runner::run() {
       r.stage2_dir = p.stage2_skip.empty() ? p.stage2_dir : "";
       r.stage1 = stage1(p.name);
       r.stage2 = stage2(p.name);
+      r.degenerate = still_note(r.stage1, "stage I");
+      if (r.degenerate.empty()) r.degenerate = still_note(r.stage2, "stage II");
       if (r.failed()) failed.insert(r.name);
+      if (!r.failed() && !r.degenerate.empty()) degenerate.insert(r.name);
       tr.rows.push_back(std::move(r));
     }
     tr.files = write_table(t, tr.rows);
@@ -874,6 +880,7 @@ AblationReport Runner::run() {
   progress_->finish();
   rep.stage_runs_trained = trained_;
   rep.failed_variants = static_cast<int64_t>(failed.size());
+  rep.degenerate_variants = static_cast<int64_t>(degenerate.size());
   return rep;
 }
 

@@ -681,7 +681,7 @@ Config Config::from_string(const std::string& text, const std::string& name) {
                                       "' and section '" + section + "' (keys share one flat namespace)");
         }
         cfg.order_.push_back(key);
-        cfg.entries_[key] = Entry{section, std::move(v), name, std::nullopt};
+        cfg.entries_[key] = Entry{section, std::move(v), name, std::nullopt, std::nullopt};
       }
     }
   } catch (const FormatError&) {
@@ -695,7 +695,10 @@ Config Config::from_string(const std::string& text, const std::string& name) {
 Config Config::load(const std::string& path) {
   const std::vector<uint8_t> bytes = read_file(path, kMaxBytes + 1);
   if (bytes.size() > kMaxBytes) throw FormatError(path, "config file larger than " + std::to_string(kMaxBytes) + " bytes");
-  return from_string(std::string(bytes.begin(), bytes.end()), path);
+  Config cfg = from_string(std::string(bytes.begin(), bytes.end()), path);
+  const std::string base = path_base(path);
+  for (auto& kv : cfg.entries_) resolve_path(kv.first, kv.second, base);
+  return cfg;
 }
 
 // ------------------------------------------------------------------- access
@@ -817,6 +820,8 @@ void Config::set(const std::string& full_key, const std::string& text) {
   if (e.declared && *e.declared == ConfigType::Float && v.type == ConfigType::Int) v = ConfigValue::of_float(double(v.i));
   e.value = std::move(v);
   e.origin = origin;
+  e.written.reset();
+  resolve_path(key, e, "");  // relative to the working directory
 }
 
 void Config::merge_overrides(const std::vector<std::string>& tokens) {
@@ -831,7 +836,7 @@ void Config::set_value(const std::string& key, ConfigValue v, const std::string&
   auto it = entries_.find(key);
   if (it == entries_.end()) {
     order_.push_back(key);
-    entries_[key] = Entry{section, std::move(v), "default", std::nullopt};
+    entries_[key] = Entry{section, std::move(v), "default", std::nullopt, std::nullopt};
   } else {
     it->second.value = std::move(v);
   }
@@ -844,7 +849,7 @@ void Config::declare(const std::string& key, ConfigType type, ConfigValue def, c
       throw Error("declare('" + key + "'): default " + def.repr() + " is not " + describe_expected(type));
     }
     order_.push_back(key);
-    entries_[key] = Entry{section, std::move(def), "default", type};
+    entries_[key] = Entry{section, std::move(def), "default", type, std::nullopt};
     return;
   }
   require(key, type, /*nullable=*/true);

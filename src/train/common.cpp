@@ -37,6 +37,17 @@ data::DatasetSpec dataset_spec_from(const io::Config& cfg) {
   return s;
 }
 
+eval::TestManifest test_manifest_for(const data::Dataset& ds, int stage) {
+  const data::DatasetSpec& s = ds.spec();
+  eval::TestManifest m;
+  m.stage = stage;
+  m.dataset = s.is_vocaset() ? eval::Dataset::Vocaset : eval::Dataset::BIWI;
+  m.gt_stride = s.is_vocaset() ? 2 : 1;  // what Dataset::load_vertices keeps
+  m.gt_dir = fs::absolute(fs::path(s.data_root) / s.vertices_path).lexically_normal().string();
+  m.templates = fs::absolute(fs::path(s.data_root) / s.template_file).lexically_normal().string();
+  return m;
+}
+
 namespace {
 std::string opt_string(const io::Config& cfg, const std::string& key) {
   return cfg.has(key) && !cfg.is_null(key) ? cfg.get_string(key) : std::string();
@@ -87,6 +98,9 @@ void TrainLoop::resume_if_asked(torch::nn::Module& model, torch::optim::Optimize
   load_state_dict(model, read_state_dict_file(rs.checkpoint), rs.checkpoint, lo);
   start_epoch_ = rs.at.epoch;
   step_ = rs.at.step;
+  start_position_ = rs.at.epoch_position;
+  start_sums_ = rs.at.epoch_sums;
+  start_count_ = rs.at.epoch_count;
   if (!quiet_) std::fprintf(stderr, "resumed from %s at epoch %lld, step %lld\n", resume.c_str(),
                             static_cast<long long>(start_epoch_), static_cast<long long>(step_));
 }
@@ -104,9 +118,11 @@ void TrainLoop::log(const std::string& kind, int64_t epoch, const StepLog& value
 }
 
 void TrainLoop::save_all(torch::optim::Optimizer& opt, const std::function<void(const std::string&)>& save,
-                         int64_t epochs_done) {
+                         const TrainPoint& at) {
   if (dist_ && dist_->rank() != 0) return;
-  save_train_state((fs::path(save_path_) / "model").string(), opt, {epochs_done, step_}, save);
+  TrainPoint p = at;
+  p.step = step_;
+  save_train_state((fs::path(save_path_) / "model").string(), opt, p, save);
 }
 
 StepLog TrainLoop::reduced_means(StepLog sums, int64_t* count) {
@@ -130,18 +146,26 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
   for (const auto& g : opt.param_groups())
     for (const auto& p : g.params()) params.push_back(p);
   if (dist_) dist_->broadcast_module(model);  // every rank starts from rank 0's weights
+  if (start_position_ > n)
+    throw FormatError(fs::path(save_path_).string(), "the training state to resume is at position " +
+                                                         std::to_string(start_position_) + " of an epoch, but the "
+                                                         "training split has " + std::to_string(n) + " samples");
   const int64_t per_epoch = EpochSampler(n, seed_, 0, world, rank, grad_accum_).steps();
-  const int64_t total = max_steps_ > 0 ? std::min(max_steps_, (epochs_ - start_epoch_) * per_epoch + step_)
-                                       : (epochs_ - start_epoch_) * per_epoch + step_;
+  const int64_t left_in_first = EpochSampler(n, seed_, start_epoch_, world, rank, grad_accum_, start_position_).steps();
+  const int64_t planned = std::max<int64_t>(0, (epochs_ - start_epoch_ - 1) * per_epoch + left_in_first) + step_;
+  const int64_t total = max_steps_ > 0 ? std::min(max_steps_, planned) : planned;
   Progress progress("train", total, "steps", quiet_);
   for (int64_t epoch = start_epoch_; epoch < epochs_; ++epoch) {
     const double lr = lr_for_epoch(epoch);
     for (auto& g : opt.param_groups()) g.options().set_lr(lr);
-    const EpochSampler sampler(n, seed_, epoch, world, rank, grad_accum_);
+    // A run resumed inside this epoch continues its order where the stop left it.
+    const bool resumed_inside = epoch == start_epoch_ && start_position_ > 0;
+    const EpochSampler sampler(n, seed_, epoch, world, rank, grad_accum_, resumed_inside ? start_position_ : 0);
     model.train();
-    StepLog sum;
-    int64_t count = 0;
+    StepLog sum = resumed_inside && rank == 0 ? start_sums_ : StepLog{};
+    int64_t count = resumed_inside && rank == 0 ? start_count_ : 0;
     bool stop = false;
+    int64_t position = resumed_inside ? start_position_ : 0;  // of the epoch order, taken so far
     for (int64_t j = 0; j < sampler.steps(); ++j) {
       opt.zero_grad();
       const double scale = 1.0 / static_cast<double>(sampler.step_samples(j));
@@ -158,6 +182,7 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
       if (dist_) dist_->allreduce_gradients(params);
       opt.step();
       ++step_;
+      position = sampler.end_of(j);
       for (const auto& kv : step_sum) sum[kv.first] += kv.second;
       count += step_count;
       if (!quiet_) {
@@ -177,17 +202,30 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
         break;
       }
     }
+    const int64_t epoch_log = epoch + 1;
+    if (stop && position < n) {
+      // Stopped inside the epoch: the state says where its order continues and carries the
+      // sums of the values logged so far over all ranks (rank 0 resumes with them, the others
+      // from zero); the epoch is logged when a resumed run completes it.
+      TrainPoint at;
+      at.epoch = epoch;
+      at.epoch_position = position;
+      at.epoch_count = count;
+      at.epoch_sums = reduced_means(sum, &at.epoch_count);
+      for (auto& kv : at.epoch_sums) kv.second *= static_cast<double>(at.epoch_count);
+      save_all(opt, save, at);
+      break;
+    }
     StepLog mean = reduced_means(sum, &count);
     mean["lr"] = lr;
     if (dist_) mean["grad_sync_s"] = dist_->gradient_sync_seconds();  // rank 0's, since the start
-    log("epoch", epoch + 1, mean);
-    const int64_t epoch_log = epoch + 1;
+    log("epoch", epoch_log, mean);
     if (stop) {
-      save_all(opt, save, epoch_log);  // a resumed run continues with the next epoch
+      save_all(opt, save, {epoch_log, 0});  // a resumed run continues with the next epoch
       break;
     }
     // Saved before validation: a crash there loses nothing.
-    if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, epoch_log);
+    if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, {epoch_log, 0});
     if (evaluate_ && epoch_log % eval_freq_ == 0) {
       model.eval();
       ValidationSums vs;

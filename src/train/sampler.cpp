@@ -17,25 +17,32 @@ std::vector<int64_t> epoch_order(int64_t n, uint64_t seed, int64_t epoch) {
   return order;
 }
 
-EpochSampler::EpochSampler(int64_t n, uint64_t seed, int64_t epoch, int64_t world, int64_t rank, int64_t accum)
-    : n_(n), world_(world), rank_(rank), accum_(accum) {
+EpochSampler::EpochSampler(int64_t n, uint64_t seed, int64_t epoch, int64_t world, int64_t rank, int64_t accum,
+                           int64_t start)
+    : n_(n), world_(world), rank_(rank), accum_(accum), start_(start) {
   if (world < 1 || rank < 0 || rank >= world)
     throw Error("sampler: rank " + std::to_string(rank) + " outside a world of " + std::to_string(world));
   if (accum < 1) throw Error("grad_accum must be at least 1, got " + std::to_string(accum));
+  if (start < 0 || start > n)
+    throw Error("sampler: start position " + std::to_string(start) + " outside an epoch of " + std::to_string(n));
   order_ = epoch_order(n, seed, epoch);
   const int64_t per_step = world * accum;
-  steps_ = (n + per_step - 1) / per_step;
+  steps_ = (n - start + per_step - 1) / per_step;
 }
 
 int64_t EpochSampler::step_samples(int64_t step) const {
   const int64_t per_step = world_ * accum_;
-  return std::max<int64_t>(0, std::min(per_step, n_ - step * per_step));
+  return std::max<int64_t>(0, std::min(per_step, n_ - start_ - step * per_step));
+}
+
+int64_t EpochSampler::end_of(int64_t step) const {
+  return std::min(n_, start_ + (step + 1) * world_ * accum_);
 }
 
 std::vector<MicroBatch> EpochSampler::micro_batches(int64_t step) const {
   std::vector<MicroBatch> out;
   for (int64_t k = 0; k < accum_; ++k) {
-    const int64_t pos = step * world_ * accum_ + k * world_ + rank_;
+    const int64_t pos = start_ + step * world_ * accum_ + k * world_ + rank_;
     if (pos < n_) out.push_back({pos, order_[static_cast<size_t>(pos)]});
   }
   return out;

@@ -170,7 +170,10 @@ ReconstructionReport test_stage1(const io::Config& cfg, const RunOptions& opts) 
   model->eval();
   torch::NoGradGuard ng;
   fs::create_directories(fs::path(out_dir) / "npy");
+  fs::remove(fs::path(out_dir) / eval::kTestManifestFile);  // written again once every output is
   const auto& test = ds.samples(data::Split::Test);
+  eval::TestManifest manifest = test_manifest_for(ds, 1);
+  manifest.frame_window = int64_t(1) << vc.quant_factor;  // sample_tensors' cut
   ReconstructionReport r;
   double l1 = 0, se = 0, l2 = 0;
   Progress progress("test", static_cast<int64_t>(test.size()), "seq", opts.quiet);
@@ -178,6 +181,7 @@ ReconstructionReport test_stage1(const io::Config& cfg, const RunOptions& opts) 
     auto [v, t] = sample_tensors(ds, test[i], vc);
     auto recon = model->forward(v, t).recon.squeeze(0);
     io::write_npy((fs::path(out_dir) / "npy" / (test[i].stem + ".npy")).string(), from_tensor(recon));
+    manifest.sequences.push_back({test[i].stem, {}});
     auto d = recon - v.squeeze(0);
     l1 += d.abs().sum().item<double>();
     se += d.pow(2).sum().item<double>();
@@ -187,6 +191,7 @@ ReconstructionReport test_stage1(const io::Config& cfg, const RunOptions& opts) 
     progress.update(static_cast<int64_t>(i + 1));
   }
   progress.finish();
+  eval::write_test_manifest(out_dir, manifest);
   if (r.frames) {
     const double coords = static_cast<double>(r.frames) * static_cast<double>(vc.in_dim);
     r.l1 = l1 / coords;

@@ -89,21 +89,26 @@ int64_t run_stage2_test(const io::Config& cfg, const RunOptions& opts, const dat
   const std::string out_dir = cfg.get_string("save_folder", "");
   torch::NoGradGuard ng;
   fs::create_directories(out_dir);
+  fs::remove(fs::path(out_dir) / eval::kTestManifestFile);  // written again once every output is
   const auto& test = ds.samples(data::Split::Test);
   const auto subjects = cfg.get_string_list("train_subjects");
+  eval::TestManifest manifest = test_manifest_for(ds, 2);
   int64_t written = 0, total = 0;
   for (const auto& s : test) total += static_cast<int64_t>(ds.conditions_for(s.subject).size());
   Progress progress("test", total, "predictions", opts.quiet);
   for (const auto& s : test) {
     auto x = load_sample(ds, s);
+    manifest.sequences.push_back({s.stem, {}});
     for (int c : ds.conditions_for(s.subject)) {
       auto pred = predict(x, c);
-      const std::string name = s.stem + "_condition_" + subjects[static_cast<size_t>(c)] + ".npy";
-      io::write_npy((fs::path(out_dir) / name).string(), from_tensor(pred));
+      const std::string& condition = subjects[static_cast<size_t>(c)];
+      io::write_npy((fs::path(out_dir) / (s.stem + "_condition_" + condition + ".npy")).string(), from_tensor(pred));
+      manifest.sequences.back().conditions.push_back(condition);
       progress.update(++written);
     }
   }
   progress.finish();
+  eval::write_test_manifest(out_dir, manifest);
   return written;
 }
 

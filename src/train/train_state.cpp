@@ -118,6 +118,9 @@ void save_train_state(const std::string& model_dir, const torch::optim::Optimize
   const nlohmann::json rec = {{"format", kFormat},
                               {"epoch", at.epoch},
                               {"step", at.step},
+                              {"epoch_position", at.epoch_position},
+                              {"epoch_sums", at.epoch_sums},
+                              {"epoch_count", at.epoch_count},
                               {"optimizer", optimizer_kind(opt)},
                               {"params", params.size()},
                               {"checkpoint", {{"file", ckpt_rel}, {"bytes", cs.bytes}, {"crc32", cs.crc32}}},
@@ -166,6 +169,10 @@ ResumeState load_train_state(const std::string& model_dir, torch::optim::Optimiz
     if (rec.at("format") != kFormat) throw FormatError(rec_path, "unknown format " + rec.at("format").dump());
     r.at.epoch = rec.at("epoch").get<int64_t>();
     r.at.step = rec.at("step").get<int64_t>();
+    // Records written before a run could stop inside an epoch have none of these.
+    r.at.epoch_position = rec.value("epoch_position", int64_t(0));
+    if (rec.contains("epoch_sums")) r.at.epoch_sums = rec.at("epoch_sums").get<std::map<std::string, double>>();
+    r.at.epoch_count = rec.value("epoch_count", int64_t(0));
     kind = rec.at("optimizer").get<std::string>();
     nparams = rec.at("params").get<uint64_t>();
     ckpt_rel = rec.at("checkpoint").at("file").get<std::string>();
@@ -177,7 +184,8 @@ ResumeState load_train_state(const std::string& model_dir, torch::optim::Optimiz
   } catch (const std::exception& e) {
     throw FormatError(rec_path, std::string("malformed training state: ") + e.what());
   }
-  if (r.at.epoch < 0 || r.at.step < 0) throw FormatError(rec_path, "negative epoch or step");
+  if (r.at.epoch < 0 || r.at.step < 0 || r.at.epoch_position < 0 || r.at.epoch_count < 0)
+    throw FormatError(rec_path, "negative epoch, step or position");
   for (const std::string* rel : {&ckpt_rel, &state_rel})
     if (rel->rfind("state/", 0) != 0 || rel->find("..") != std::string::npos || rel->find('\0') != std::string::npos)
       throw FormatError(rec_path, "state file outside model/state/: '" + *rel + "'");

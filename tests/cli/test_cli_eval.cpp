@@ -5,6 +5,8 @@
 #include <fstream>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include "codetalker/io/array.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/io/pickle.h"
@@ -47,8 +49,8 @@ TEST(CliEval, TableJsonAndMissingPredictions) {
   save_seq(d + "/vertices_npy/F2_e38.npy", 3, V, 0.f);
   save_seq(d + "/pred/F2_e37_condition_F2.npy", 4, V, 0.01f);
   std::string out;
-  std::string cmd = cli() + " eval --pred " + d + "/pred --gt " + d + "/vertices_npy --sentences 37-40 --json " + d +
-                    "/m.json";
+  std::string cmd = cli() + " eval --pred " + d + "/pred --gt " + d + "/vertices_npy --sentences 37-40 --dataset BIWI --json " +
+                    d + "/m.json";
   EXPECT_EQ(test::run_command(cmd, &out), 1) << out;
   EXPECT_NE(out.find("F2_e38_condition_F2.npy"), std::string::npos) << out;
   EXPECT_NE(out.find("--allow-missing"), std::string::npos) << out;
@@ -89,4 +91,56 @@ TEST(CliLipdist, WritesPngSvgCsv) {
   // Unknown topology without vertices: a clear error.
   EXPECT_EQ(test::run_command(cli() + " lipdist --seq " + d + "/gt.npy --out " + d + "/x.png", &out), 1) << out;
   EXPECT_NE(out.find("--upper-lip"), std::string::npos) << out;
+}
+
+// `--stride` decimates the ground truth (the first --seq) only: the predictions are at the
+// dataset's frame rate already (before, every sequence was decimated: predictions came out at
+// half their rate on the ground truth's time axis). A sequence at another rate is an error.
+TEST(CliLipdist, StrideAppliesToTheGroundTruthOnly) {
+  std::string d = test::temp_dir("cli_lipdist_stride");
+  const int V = 3;
+  std::vector<float> gt(6 * V * 3, 0.f), pred(3 * V * 3, 0.f);
+  for (int t = 0; t < 6; ++t) gt[static_cast<size_t>(t * V * 3 + 3 * 1 + 1)] = static_cast<float>(t);  // 60 fps
+  for (int t = 0; t < 3; ++t) pred[static_cast<size_t>(t * V * 3 + 3 * 1 + 1)] = static_cast<float>(2 * t);  // 30 fps
+  io::write_npy(d + "/gt.npy", io::Array::from_floats(gt, {6, V * 3}));
+  io::write_npy(d + "/p.npy", io::Array::from_floats(pred, {3, V * 3}));
+  const std::string base = cli() + " lipdist --seq " + d + "/gt.npy:GT --upper-lip 1 --lower-lip 2 --fps 30 --out " + d +
+                           "/fig.png --seq " + d + "/p.npy:ours";
+  std::string out;
+  EXPECT_EQ(test::run_command(base + " --stride 2", &out), 0) << out;
+  EXPECT_EQ(slurp(d + "/fig.csv"),
+            "frame,time_s,GT,ours\n0,0.000000,0,0\n1,0.033333,2,2\n2,0.066667,4,4\n");
+  // Without the stride the 60 fps ground truth is twice as long as the prediction: an error.
+  EXPECT_EQ(test::run_command(base, &out), 1) << out;
+  EXPECT_NE(out.find("p.npy: has 3 frames, the ground truth 6"), std::string::npos) << out;
+}
+
+// Issue 31: train, test and eval on a synth-data folder in a temporary directory, run from
+// another working directory, with the configs synth-data wrote there and no path on the
+// command line: every path in them is relative to the config's folder (io/config.h), and
+// `eval` scores `test`'s outputs with no flag (its test.json names the dataset and stride).
+TEST(CliEval, TrainTestEvalOnASynthDataFolderFromAnotherWorkingDirectory) {
+  const std::string d = test::temp_dir("cli_synth_paths"), data = d + "/data", elsewhere = d + "/elsewhere";
+  fs::create_directories(elsewhere);
+  std::string out;
+  // 3 subjects (train, val, test), sentences 1..21: sentence 21 is the test split's.
+  ASSERT_EQ(test::run_command(cli() + " -q synth-data --out " + data + " --subjects 3 --sentences 21 --heldout 0", &out),
+            0)
+      << out;
+  const std::string in = "cd " + elsewhere + " && " + cli() + " -q ";
+  const std::string quick = " epochs 1 max_steps 3 evaluate False";
+  ASSERT_EQ(test::run_command(in + "train --config " + data + "/stage1.yaml" + quick, &out), 0) << out;
+  EXPECT_TRUE(fs::exists(data + "/runs/stage1/model/model.pth.tar"));
+  ASSERT_EQ(test::run_command(in + "test --config " + data + "/stage1.yaml", &out), 0) << out;
+  ASSERT_EQ(test::run_command(in + "eval --recon --pred " + data + "/runs/stage1/result", &out), 0) << out;
+  EXPECT_NE(out.find("dataset vocaset (ground truth stride 2)"), std::string::npos) << out;
+  ASSERT_EQ(test::run_command(in + "train --config " + data + "/stage2.yaml" + quick, &out), 0) << out;
+  ASSERT_EQ(test::run_command(in + "test --config " + data + "/stage2.yaml", &out), 0) << out;
+  ASSERT_EQ(test::run_command(in + "eval --pred " + data + "/runs/stage2/result --json m.json", &out), 0) << out;
+  EXPECT_NE(out.find("dataset vocaset: 1 sequences"), std::string::npos) << out;  // SynthFace_03_sentence21
+  const auto j = nlohmann::json::parse(slurp(elsewhere + "/m.json"));
+  EXPECT_EQ(j["gt_stride"], 2);
+  EXPECT_EQ(j["sequences"], 1);
+  for (const auto& s : j["per_sequence"]) EXPECT_LE(std::abs(s["gt_frames"].get<int>() - s["pred_frames"].get<int>()), 1);
+  EXPECT_FALSE(fs::exists(elsewhere + "/runs"));  // nothing went to the working directory
 }

@@ -539,15 +539,18 @@ TEST(SynthConfig, CommittedConfigsMatchTheGenerator) {
   EXPECT_EQ(slurp(root + "stage2.yaml"), synth::config_yaml(2, p)) << "regenerate config/synth/stage2.yaml";
   EXPECT_EQ(slurp(root + "demo.yaml"), synth::demo_yaml(p)) << "regenerate config/synth/demo.yaml";
   const io::Config s1 = io::Config::load(root + "stage1.yaml"), s2 = io::Config::load(root + "stage2.yaml");
-  EXPECT_EQ(s1.get_string("data_root"), "data/synth");
+  // As written (the loader makes them absolute: relative to the checkout, the released layout).
+  EXPECT_EQ(s1.as_written("data_root").s, "data/synth");
+  EXPECT_EQ(s1.get_string("data_root"), test::source_dir() + "/data/synth");
+  EXPECT_EQ(slurp(root + "wav2vec2/config.json"), synth::wav2vec2_config_json()) << "regenerate config/synth/wav2vec2";
   EXPECT_EQ(s1.get_string_list("train_subjects").size(), 6u);
   // About 2400 (stage I, the learning rate x0.4 five times) and 1500 (stage II) steps of batch 1.
   const double seqs = 6.0 * 40.0;
   EXPECT_NEAR(seqs * s1.get_int("epochs"), 2400, 150);
   EXPECT_EQ(s1.get_int("epochs") / s1.get_int("step_size"), 5);
   EXPECT_NEAR(seqs * s2.get_int("epochs"), 1500, 150);
-  EXPECT_EQ(s2.get_string("wav2vec2model_path"), "config/synth/wav2vec2");
-  EXPECT_EQ(s2.get_string("vqvae_pretrained_path"), "models/synth_stage1.pth.tar");
+  EXPECT_EQ(s2.as_written("wav2vec2model_path").s, "config/synth/wav2vec2");
+  EXPECT_EQ(s2.as_written("vqvae_pretrained_path").s, "models/synth_stage1.pth.tar");
   EXPECT_EQ(s2.get_int("hidden_size"), s2.get_int("face_quan_num") * s2.get_int("zquant_dim"));
   const io::Config demo = io::Config::load(root + "demo.yaml");
   const io::Config ref = io::Config::load(test::source_dir() + "/config/vocaset/demo.yaml");

@@ -6,6 +6,7 @@
 #include <random>
 #include <sstream>
 
+#include "codetalker/eval/manifest.h"
 #include "codetalker/eval/metrics.h"
 #include "codetalker/eval/region.h"
 #include "codetalker/io/array.h"
@@ -133,20 +134,58 @@ TEST(EvalMetrics, FddIsSignedDifferenceOfUpperFaceStd) {
   EXPECT_NEAR(r.fdd, -1.25, 1e-9);  // signed, no absolute value
 }
 
-TEST(EvalMetrics, PredictionIsCutToGroundTruthAndMustNotBeShorter) {
-  Motion gt = make(3, 2), pred = make(5, 2);
-  for (int k = 0; k < 2; ++k) at(pred, 3 + k, 0, 0) = 100.f;  // beyond the cut
+TEST(EvalMetrics, PredictionIsCutToGroundTruthAndOneFrameShortIsComparedOverItsFrames) {
+  Motion gt = make(3, 2), pred = make(4, 2);
+  at(pred, 3, 0, 0) = 100.f;  // beyond the cut
   at(pred, 1, 0, 0) = 3.f;
   at(pred, 1, 0, 1) = 4.f;
   std::vector<float> tmpl(6, 0.f);
   SequenceMetrics s = evaluate_sequence(gt, pred, tmpl, {0}, {0});
   EXPECT_EQ(s.frames, 3);
-  EXPECT_EQ(s.pred_frames, 5);
+  EXPECT_EQ(s.pred_frames, 4);
   EXPECT_NEAR(s.lve, 25.0 / 3, 1e-6);
   EXPECT_NEAR(s.mve, 5.0 / 2 / 3, 1e-6);
-  EXPECT_THROW(evaluate_sequence(pred, gt, tmpl, {0}, {0}, "short.npy"), FormatError);
+  // One frame short (60 fps ground truth at stride 2 against the speech's frame count).
+  SequenceMetrics r = evaluate_sequence(pred, gt, tmpl, {0}, {0}, "short.npy");
+  EXPECT_EQ(r.frames, 3);
+  EXPECT_EQ(r.gt_frames, 4);
   Motion other = make(3, 4);
   EXPECT_THROW(evaluate_sequence(gt, other, tmpl, {0}, {0}, "v.npy"), FormatError);
+}
+
+// One rule for every dataset (compared_frames): within one frame the shorter length, further
+// apart an error naming the file and both lengths, unless asked for.
+TEST(EvalMetrics, FrameCountsMoreThanOneFrameApartAreAnErrorUnlessAskedFor) {
+  EXPECT_EQ(compared_frames(31, 30, false, "p.npy"), 30);
+  EXPECT_EQ(compared_frames(30, 31, false, "p.npy"), 30);
+  EXPECT_EQ(compared_frames(30, 30, false, "p.npy"), 30);
+  try {
+    compared_frames(61, 30, false, "recon.npy");  // 30 fps against 60 fps
+    FAIL();
+  } catch (const FormatError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("recon.npy"), std::string::npos) << m;
+    EXPECT_NE(m.find("30 frames, the ground truth 61"), std::string::npos) << m;
+    EXPECT_NE(m.find("--allow-length-mismatch"), std::string::npos) << m;
+  }
+  EXPECT_THROW(compared_frames(30, 32, false, "p.npy"), FormatError);
+  EXPECT_EQ(compared_frames(61, 30, true, "p.npy"), 30);
+  EXPECT_EQ(compared_frames(63, 60, false, "p.npy", 3), 60);  // stage I, quant_factor 2
+  EXPECT_THROW(compared_frames(64, 60, false, "p.npy", 3), FormatError);
+  Motion gt = make(5, 2), pred = make(3, 2);
+  EXPECT_THROW(evaluate_sequence(gt, pred, std::vector<float>(6, 0.f), {0}, {0}, "short.npy"), FormatError);
+  EXPECT_EQ(evaluate_sequence(gt, pred, std::vector<float>(6, 0.f), {0}, {0}, "short.npy", true).frames, 3);
+}
+
+TEST(EvalMetrics, FrameChangeAndMotionless) {
+  Motion m = make(3, 2);
+  at(m, 1, 0, 0) = 3.f;
+  at(m, 1, 0, 1) = 4.f;  // frame 0 -> 1: vertex 0 moves 5, frame 1 -> 2: 5 back
+  EXPECT_NEAR(mean_frame_change(m), (5.0 + 5.0) / (2 * 2), 1e-9);
+  EXPECT_EQ(mean_frame_change(make(1, 2)), 0.0);
+  EXPECT_TRUE(motionless(1e-8, 1e-3));
+  EXPECT_FALSE(motionless(5e-4, 1e-3));
+  EXPECT_FALSE(motionless(0, 0));  // a still ground truth: nothing to compare with
 }
 
 TEST(EvalMetrics, LoadMotionShapesStrideAndNaN) {
@@ -230,6 +269,7 @@ TEST(EvalFolder, FrameWeightedLveSequenceMeanFddAndMissingFiles) {
   o.pred_dir = f.pred;
   o.sentence_min = 37;
   o.sentence_max = 40;
+  o.dataset = Dataset::BIWI;  // 6 vertices say nothing about the frame rate
   EvalResult r = evaluate(o);
   ASSERT_EQ(r.sequences.size(), 3u);
   EXPECT_EQ(r.total.frames, 8);
@@ -239,7 +279,7 @@ TEST(EvalFolder, FrameWeightedLveSequenceMeanFddAndMissingFiles) {
   EXPECT_NEAR(r.total.mve, (2 * 1.0 + 4 * 2.0) / 6 / 8, 1e-9);
   EXPECT_TRUE(r.lip_region.find("regions/lve.txt") != std::string::npos);
   std::string table = format_eval_table(r);
-  EXPECT_NE(table.find("LVE x1e-5"), std::string::npos) << table;  // 6 vertices: not BIWI
+  EXPECT_NE(table.find("LVE x1e-4"), std::string::npos) << table;  // BIWI's unit
   std::string json = eval_result_json(r);
   EXPECT_NE(json.find("\"per_sequence\""), std::string::npos);
 
@@ -276,6 +316,7 @@ TEST(EvalFolder, ConditionAllAndNamedAndMissingRegionDefaults) {
   o.gt_dir = f.gt;
   o.pred_dir = f.pred;
   o.condition = "all";
+  o.dataset = Dataset::BIWI;
   EvalResult r = evaluate(o);
   ASSERT_EQ(r.sequences.size(), 2u);
   EXPECT_EQ(r.per_condition.size(), 2u);
@@ -310,7 +351,7 @@ TEST(EvalFolder, AgreesWithNumpyRecomputation) {
   int frames[] = {5, 9, 7};
   const char* stems[] = {"F2_e37", "F2_e40", "M3_e38"};
   for (int i = 0; i < 3; ++i) {
-    Motion g = make(frames[i], Fixture::V), p = make(frames[i] + i, Fixture::V);
+    Motion g = make(frames[i], Fixture::V), p = make(frames[i] + i % 2, Fixture::V);
     for (auto& x : g.data) x = nd(rng);
     for (auto& x : p.data) x = nd(rng);
     save(f.gt + "/" + stems[i] + ".npy", g);
@@ -320,6 +361,7 @@ TEST(EvalFolder, AgreesWithNumpyRecomputation) {
   o.gt_dir = f.gt;
   o.pred_dir = f.pred;
   o.templates = f.root + "/templates.pkl";
+  o.dataset = Dataset::BIWI;
   EvalResult r = evaluate(o);
   write_text(f.root + "/ours.json", eval_result_json(r));
   const std::string py = R"PY(
@@ -386,9 +428,21 @@ TEST(EvalRecon, L1MseAndL2AgainstDecimatedGroundTruth) {
   EXPECT_NEAR(r.mse, 3 * 0.25 / 12, 1e-7);
   EXPECT_NEAR(r.l2, 3 * 0.5 / 4, 1e-7);
   EXPECT_NE(recon_result_json(r).find("\"mse\""), std::string::npos);
-  // BIWI stride 1: 9 gt frames vs 4 predicted, frame 1 of gt is 1 vs 2 -> differs.
+  // BIWI stride 1: 9 ground-truth frames against 4 reconstructed is not the same clip at the
+  // same rate: an error naming the file, not a silently larger error (issue 31).
   o.dataset = Dataset::BIWI;
+  try {
+    evaluate_recon(o);
+    FAIL();
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("FaceTalk_x_TA_sentence21.npy: has 4 frames, the ground truth 9"),
+              std::string::npos)
+        << e.what();
+  }
+  o.allow_length_mismatch = true;  // asked for: cut to the shorter
   EXPECT_GT(evaluate_recon(o).l1, r.l1);
+  o.allow_length_mismatch = false;
+  o.dataset = Dataset::Vocaset;
   // Filtered by sentence: a GT without a reconstruction is listed.
   save(d + "/gt/FaceTalk_x_TA_sentence22.npy", g);
   o.sentence_min = 21;
@@ -399,4 +453,148 @@ TEST(EvalRecon, L1MseAndL2AgainstDecimatedGroundTruth) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("sentence22.npy"), std::string::npos) << e.what();
   }
+}
+
+// ---------------------------------------------------------------- what `test` wrote
+
+namespace {
+
+// A VOCASET-layout root (60 fps files) with a test record as `codetalker test` writes it: a
+// training subject A_TA (its own condition) and an unseen subject T_TA (one prediction per
+// training subject), predictions one frame shorter than the ground truth at stride 2.
+struct TestRun {
+  std::string root, gt, pred;
+  static constexpr int64_t V = 6;
+  explicit TestRun(const std::string& name) {
+    root = test::temp_dir(name);
+    gt = root + "/vertices_npy";
+    pred = root + "/run/result";
+    fs::create_directories(gt);
+    fs::create_directories(pred);
+    fs::create_directories(root + "/regions");
+    write_text(root + "/regions/lve.txt", "1, 2");
+    write_text(root + "/regions/fdd.txt", "0, 4");
+    std::vector<double> zeros(V * 3, 0.0);
+    io::pickle::save_array_dict(root + "/templates.pkl", {{"A_TA", io::Array::from_doubles(zeros, {V, 3})},
+                                                          {"B_TA", io::Array::from_doubles(zeros, {V, 3})},
+                                                          {"T_TA", io::Array::from_doubles(zeros, {V, 3})}});
+    // 61 frames at 60 fps: 31 at stride 2; the speech gives 30.
+    for (const char* stem : {"A_TA_sentence22", "T_TA_sentence21", "A_TA_sentence01", "B_TA_sentence02"}) {
+      Motion g = make(61, V);
+      for (int t = 0; t < 61; ++t) at(g, t, 1, 2) = 0.001f * static_cast<float>(t % 7);
+      save(gt + "/" + stem + ".npy", g);
+    }
+    Motion p = make(30, V);
+    for (int t = 0; t < 30; ++t) at(p, t, 1, 2) = 0.002f * static_cast<float>((2 * t) % 7);
+    save(pred + "/A_TA_sentence22_condition_A_TA.npy", p);
+    save(pred + "/T_TA_sentence21_condition_A_TA.npy", p);
+    save(pred + "/T_TA_sentence21_condition_B_TA.npy", p);
+    TestManifest m;
+    m.stage = 2;
+    m.dataset = Dataset::Vocaset;
+    m.gt_stride = 2;
+    m.gt_dir = gt;
+    m.templates = root + "/templates.pkl";
+    m.sequences = {{"A_TA_sentence22", {"A_TA"}}, {"T_TA_sentence21", {"A_TA", "B_TA"}}};
+    write_test_manifest(pred, m);
+  }
+};
+
+}  // namespace
+
+TEST(EvalFolder, ScoresWhatTestWroteWithNoFlagsFromItsRecord) {
+  TestRun run("eval_record");
+  EvalOptions o;
+  o.pred_dir = run.pred;  // nothing else: the record names the rest
+  EvalResult r = evaluate(o);
+  EXPECT_EQ(r.manifest, run.pred + "/test.json");
+  EXPECT_EQ(r.dataset, Dataset::Vocaset);
+  EXPECT_EQ(r.gt_stride, 2);
+  ASSERT_EQ(r.sequences.size(), 3u);  // the seen subject once, the unseen one per training subject
+  for (const auto& s : r.sequences) {
+    EXPECT_EQ(s.gt_frames, 31) << s.pred_path;
+    EXPECT_EQ(s.frames, 30) << s.pred_path;  // one frame short: compared over its frames
+  }
+  EXPECT_EQ(r.per_condition.size(), 2u);
+  EXPECT_FALSE(r.total.motionless());
+  // The same from a README-style call with --gt (and the rest defaulted).
+  o.gt_dir = run.gt;
+  EXPECT_EQ(evaluate(o).sequences.size(), 3u);
+  // A --dataset that contradicts the record is an error, not another stride.
+  o.dataset = Dataset::BIWI;
+  EXPECT_THROW(evaluate(o), FormatError);
+  o.dataset = Dataset::Auto;
+  // A prediction the record lists and the folder lacks is reported by name.
+  fs::remove(run.pred + "/T_TA_sentence21_condition_B_TA.npy");
+  try {
+    evaluate(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("T_TA_sentence21_condition_B_TA.npy"), std::string::npos) << e.what();
+  }
+}
+
+TEST(EvalFolder, WithoutARecordTheStrideIsNeverGuessedAndAutoFindsTheConditions) {
+  TestRun run("eval_norecord");
+  fs::remove(run.pred + "/test.json");
+  EvalOptions o;
+  o.pred_dir = run.pred;
+  o.gt_dir = run.gt;
+  o.sentence_min = 21;
+  o.sentence_max = 40;
+  try {
+    evaluate(o);  // 6 vertices: neither VOCASET nor BIWI, and no record
+    FAIL();
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("--dataset vocaset"), std::string::npos) << e.what();
+  }
+  o.dataset = Dataset::Vocaset;
+  const EvalResult r = evaluate(o);  // auto: A's own condition, every condition of T
+  EXPECT_EQ(r.sequences.size(), 3u);
+  EXPECT_TRUE(r.manifest.empty());
+}
+
+TEST(EvalFolder, StillPredictionsAreFlaggedDegenerate) {
+  TestRun run("eval_still");
+  for (const char* f : {"A_TA_sentence22_condition_A_TA", "T_TA_sentence21_condition_A_TA",
+                        "T_TA_sentence21_condition_B_TA"})
+    save(run.pred + "/" + f + ".npy", make(30, TestRun::V, 0.01f));
+  EvalOptions o;
+  o.pred_dir = run.pred;
+  const EvalResult r = evaluate(o);
+  EXPECT_TRUE(r.total.motionless());
+  EXPECT_EQ(r.total.pred_change, 0.0);
+  EXPECT_GT(r.total.gt_change, 0.0);
+  EXPECT_NE(format_eval_table(r).find("DEGENERATE"), std::string::npos) << format_eval_table(r);
+  EXPECT_NE(eval_result_json(r).find("\"motionless\": true"), std::string::npos);
+}
+
+TEST(EvalManifest, RoundTripsAndRefusesNamesOutsideTheFolder) {
+  const std::string d = test::temp_dir("eval_manifest");
+  TestManifest m;
+  m.stage = 1;
+  m.dataset = Dataset::BIWI;
+  m.gt_stride = 1;
+  m.frame_window = 4;
+  m.gt_dir = "/data/BIWI/vertices_npy";
+  m.templates = "/data/BIWI/templates.pkl";
+  m.sequences = {{"F2_e37", {}}};
+  fs::create_directories(d + "/save/npy");
+  write_test_manifest(d + "/save", m);
+  std::string path;
+  const auto back = find_test_manifest(d + "/save/npy", &path);  // a stage-I npy/ folder
+  ASSERT_TRUE(back.has_value());
+  EXPECT_EQ(path, d + "/save/test.json");
+  EXPECT_EQ(back->stage, 1);
+  EXPECT_EQ(back->dataset, Dataset::BIWI);
+  EXPECT_EQ(back->frame_window, 4);
+  EXPECT_EQ(back->gt_dir, m.gt_dir);
+  ASSERT_EQ(back->sequences.size(), 1u);
+  EXPECT_EQ(back->sequences[0].stem, "F2_e37");
+  EXPECT_FALSE(find_test_manifest(d).has_value());
+  m.sequences = {{"../../etc/passwd", {}}};
+  write_test_manifest(d + "/save", m);
+  EXPECT_THROW(find_test_manifest(d + "/save"), FormatError);
+  write_text(d + "/save/test.json", "{\"format\": \"something else\"}");
+  EXPECT_THROW(find_test_manifest(d + "/save"), FormatError);
 }

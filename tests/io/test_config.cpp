@@ -63,7 +63,9 @@ TEST(Config, ShippedConfigsMatchReference) {
     EXPECT_EQ(ours.keys(), ref.keys()) << pair[0];
     for (const auto& k : ref.keys()) {
       ASSERT_TRUE(ours.has(k)) << pair[0] << " lacks " << k;
-      EXPECT_EQ(ours.get(k), ref.get(k)) << pair[0] << ": " << k << " = " << ours.get(k).repr() << " vs " << ref.get(k).repr();
+      // As written: paths are made absolute against each file's own folder (see below).
+      EXPECT_EQ(ours.as_written(k), ref.as_written(k))
+          << pair[0] << ": " << k << " = " << ours.as_written(k).repr() << " vs " << ref.as_written(k).repr();
       EXPECT_EQ(ours.section_of(k), ref.section_of(k)) << k;
     }
   }
@@ -232,13 +234,15 @@ TEST(Config, OverridesCoerceLikeTheOriginal) {
                      "StepLR", "False", "dist_backend", "gloo", "weight", "None", "resume", "'quoted path'"});
   EXPECT_EQ(c.get("base_lr").type, ConfigType::Float);
   EXPECT_EQ(c.get_double("base_lr"), 1e-3);
-  EXPECT_EQ(c.get_string("save_path"), "out/");
+  // Paths on the command line are relative to the working directory (the path rule below).
+  EXPECT_EQ(c.get_string("save_path"), std::filesystem::current_path().string() + "/out/");
+  EXPECT_EQ(c.as_written("save_path").s, "out/");
   EXPECT_EQ(c.get_int_list("train_gpu"), (std::vector<int64_t>{0, 1}));
   EXPECT_EQ(c.get_int("epochs"), 5);
   EXPECT_FALSE(c.get_bool("StepLR"));
   EXPECT_EQ(c.get_string("dist_backend"), "gloo");
   EXPECT_TRUE(c.is_null("weight"));
-  EXPECT_EQ(c.get_string("resume"), "quoted path");
+  EXPECT_EQ(c.as_written("resume").s, "quoted path");
   expect_error([&] { c.set("epochs", "1.5"); }, {"epochs", "int", "float"});
   expect_error([&] { c.set("base_lr", "1"); }, {"base_lr", "float", "int"});  // the original refuses int -> float
   expect_error([&] { c.set("StepLR", "true"); }, {"StepLR", "True/False"});
@@ -349,4 +353,57 @@ TEST(Config, SaveRoundTrips) {
   EXPECT_EQ(text.rfind("DATA:\n  dataset: vocaset\n", 0), 0u) << text.substr(0, 80);
   EXPECT_NE(text.find("\nTRAIN:\n"), std::string::npos);
   EXPECT_NE(text.find("  train_gpu: [0]\n"), std::string::npos);
+}
+
+// One rule for every path a config holds (config.h): relative to the config file's folder,
+// or to <root> for the released layout <root>/config/<dataset>/; overrides relative to the
+// working directory; a saved config holds absolute paths.
+TEST(Config, PathsAreRelativeToTheConfigFileNotTheWorkingDirectory) {
+  namespace fs = std::filesystem;
+  const std::string d = test::temp_dir("config_paths");
+  fs::create_directories(d + "/data/set");
+  fs::create_directories(d + "/root/config/synth");
+  const std::string yaml =
+      "DATA:\n  dataset: vocaset\n  data_root: data/set\n  wav_path: wav\n  template_file: templates.pkl\n"
+      "LOSS:\n  laplacian_mesh: data/set/face.ply\n"
+      "PREDICTOR:\n  wav2vec2model_path: ../w2v\n  vqvae_pretrained_path: /abs/s1.pth.tar\n"
+      "TRAIN:\n  save_path: runs/s1\n  weight:\n  resume: auto\n"
+      "DEMO:\n  demo_output_path: demo/output/\n";
+  std::ofstream(d + "/stage1.yaml") << yaml;
+  std::ofstream(d + "/root/config/synth/stage1.yaml") << yaml;
+  const Config c = Config::load(d + "/stage1.yaml");
+  EXPECT_EQ(c.get_string("data_root"), d + "/data/set");
+  EXPECT_EQ(c.as_written("data_root").s, "data/set");
+  EXPECT_EQ(c.get_string("laplacian_mesh"), d + "/data/set/face.ply");
+  EXPECT_EQ(c.get_string("wav2vec2model_path"), fs::path(d).parent_path().string() + "/w2v");
+  EXPECT_EQ(c.get_string("vqvae_pretrained_path"), "/abs/s1.pth.tar");
+  EXPECT_EQ(c.get_string("save_path"), d + "/runs/s1");
+  EXPECT_EQ(c.get_string("demo_output_path"), d + "/demo/output/");
+  EXPECT_TRUE(c.is_null("weight"));
+  EXPECT_EQ(c.get_string("resume"), "auto");         // a word, not a path
+  EXPECT_EQ(c.get_string("wav_path"), "wav");        // relative to data_root, as the released loader joins it
+  EXPECT_EQ(c.get_string("template_file"), "templates.pkl");
+  // The released layout: relative to the folder that holds config/.
+  const Config r = Config::load(d + "/root/config/synth/stage1.yaml");
+  EXPECT_EQ(r.get_string("data_root"), d + "/root/data/set");
+  EXPECT_EQ(Config::path_base(d + "/root/config/synth/stage1.yaml"), d + "/root");
+  // Overrides: relative to the working directory.
+  Config o = c;
+  o.set("save_path", "elsewhere/run");
+  EXPECT_EQ(o.get_string("save_path"), (fs::current_path() / "elsewhere/run").string());
+  o.set("resume", "auto");
+  EXPECT_EQ(o.get_string("resume"), "auto");
+  // Saved, the config means the same from anywhere.
+  fs::create_directories(d + "/copy");
+  o.save(d + "/copy/config.yaml");
+  const Config back = Config::load(d + "/copy/config.yaml");
+  EXPECT_EQ(back.get_string("data_root"), d + "/data/set");
+  EXPECT_EQ(back.get_string("laplacian_mesh"), d + "/data/set/face.ply");
+  // A dataset moved elsewhere takes every path inside it along; others stay.
+  Config m = c;
+  m.rebase_paths(d + "/data/set/", "/tmp/moved");
+  EXPECT_EQ(m.get_string("data_root"), "/tmp/moved");
+  EXPECT_EQ(m.get_string("laplacian_mesh"), "/tmp/moved/face.ply");
+  EXPECT_EQ(m.get_string("save_path"), d + "/runs/s1");
+  EXPECT_EQ(m.get_string("vqvae_pretrained_path"), "/abs/s1.pth.tar");
 }

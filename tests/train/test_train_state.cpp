@@ -3,6 +3,11 @@
 // resumed each time ends with the weights of an uninterrupted run, and no file under a
 // final name is ever incomplete; the resume reader refuses mismatched or foreign state
 // with an error naming the file.
+//
+// No kill depends on timing luck: a kill aimed at a save waits until the process sits in a
+// save's commit, held there for the longest delay the fault injection allows (10 s), and a
+// random kill waits for a random number of new lines in the run's log (a step each), so a
+// run never finishes before its kill however loaded the machine is.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -37,7 +42,7 @@ std::vector<std::string> train_args(const std::string& root, const std::string& 
   std::vector<std::string> a = {test::cli_path(), "-q", "train", "--config", test::source_dir() + "/config/vocaset/stage1.yaml"};
   auto o = test::tiny_overrides(root, out);
   o.insert(o.end(), {"in_dim", std::to_string(test::kTinyVerts * 3), "base_lr", "0.001", "epochs", "40", "dropout",
-                     "0", "save_freq", "1", "eval_freq", "5", "print_freq", "1000"});
+                     "0", "save_freq", "1", "eval_freq", "5", "print_freq", "1"});
   if (!resume.empty()) o.insert(o.end(), {"resume", resume});
   a.insert(a.end(), o.begin(), o.end());
   return a;
@@ -57,6 +62,8 @@ pid_t spawn(const std::vector<std::string>& args, int commit_delay_ms = 0) {
   envp.push_back(nullptr);
   const pid_t pid = fork();
   if (pid == 0) {
+    // Below the test's own priority: on a loaded machine the trainer waits, not the killer.
+    if (nice(5) == -1) _exit(126);
     execve(argv[0], argv.data(), envp.data());
     _exit(127);
   }
@@ -126,6 +133,24 @@ bool kill_when_a_save_starts(pid_t pid, const std::vector<std::string>& dirs, co
   return started;
 }
 
+// Lines in the run's log (print_freq 1: one per optimizer step, plus epoch/val lines).
+int64_t log_lines(const std::string& run) {
+  std::ifstream f(run + "/train_log.jsonl");
+  int64_t n = 0;
+  for (std::string line; std::getline(f, line);) ++n;
+  return n;
+}
+
+// SIGKILLs `pid` once the run's log has `lines` lines (after a further `extra_ms`, so the kill
+// lands anywhere inside a step), or after `timeout_s` (a run that failed or finished).
+void kill_at_log_lines(pid_t pid, const std::string& run, int64_t lines, int extra_ms, double timeout_s) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (log_lines(run) < lines && std::chrono::steady_clock::now() < end)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  std::this_thread::sleep_for(std::chrono::milliseconds(extra_ms));
+  ::kill(pid, SIGKILL);
+}
+
 std::map<std::string, torch::Tensor> weights(const std::string& ckpt) {
   std::map<std::string, torch::Tensor> w;
   for (auto& kv : read_state_dict_file(ckpt)) w[kv.first] = to_tensor(kv.second);
@@ -143,23 +168,24 @@ TEST(TrainState, SigkilledTenTimesAndResumedEndsWithTheUninterruptedWeights) {
   const double full_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   std::mt19937 rng(7);
-  std::uniform_real_distribution<double> when(0.05, 1.0);
+  // A random kill lands after 0..8 new log lines (0: during the process start), so ten of them
+  // take at most ~90 of the run's 240 steps: the run cannot end before the tenth.
+  std::uniform_int_distribution<int> lines_ahead(0, 8), extra_ms(0, 4);
   int kills = 0, launches = 0, in_save = 0, aimed = 0, aimed_inside = 0;
   for (; launches < 40; ++launches) {
     const bool resumable = fs::exists(run + "/model/train_state.json");
     // Every third kill is aimed at a save (and the last one too if none was yet): the
-    // process holds each save's temporary 300 ms before committing it, and is killed then.
+    // process holds each save's temporary (up to 10 s) before committing it, and is killed then.
     const bool aim = kills < 10 && resumable && (kills % 3 == 2 || (kills == 9 && aimed == 0));
     const std::vector<std::string> dirs = {run + "/model", run + "/model/state"};
     const auto leftovers = temporaries(dirs);
-    const pid_t pid = spawn(train_args(root, run, resumable ? run + "/model/model.pth.tar" : ""), aim ? 300 : 0);
+    const int64_t lines_before = log_lines(run);
+    const pid_t pid = spawn(train_args(root, run, resumable ? run + "/model/model.pth.tar" : ""), aim ? 10000 : 0);
     if (kills < 10) {
       if (aim) {
         aimed += kill_when_a_save_starts(pid, dirs, leftovers, 3 * full_s + 5) ? 1 : 0;
       } else {
-        // A random moment in the run (the process start included, so saves and steps both get hit).
-        std::this_thread::sleep_for(std::chrono::duration<double>(when(rng) * full_s * 0.5));
-        ::kill(pid, SIGKILL);
+        kill_at_log_lines(pid, run, lines_before + lines_ahead(rng), extra_ms(rng), 3 * full_s + 5);
       }
       const int rc = wait_exit(pid);
       if (rc == -SIGKILL) {

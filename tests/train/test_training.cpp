@@ -134,6 +134,45 @@ TEST(Training, MaxStepsStopsAndACheckpointIsAlwaysComplete) {
     EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << "temporary left: " << e.path();
 }
 
+// Issue 31: a run stopped by max_steps inside an epoch and resumed continues that epoch's
+// sample order (train_state.json's epoch_position), so it ends with the weights of the
+// uninterrupted run, bit for bit (same process, same threads), and logs each epoch once.
+// Before, the resumed run started the next epoch and skipped the rest of the stopped one.
+TEST(Training, ResumedFromAMaxStepsStopEqualsTheUninterruptedRun) {
+  const std::string root = make_dataset("train-data-resume");
+  const std::string ref = test::temp_dir("train-s1-ref"), run = test::temp_dir("train-s1-stopped");
+  // 6 training sequences an epoch: stop at step 4 (inside epoch 1), resume to 10 (inside epoch 2).
+  train_stage1(stage1_config(root, ref, {"epochs", "100", "max_steps", "10"}), {true});
+  train_stage1(stage1_config(root, run, {"epochs", "100", "max_steps", "4"}), {true});
+  const std::string ckpt = run + "/model/model.pth.tar";
+  train_stage1(stage1_config(root, run, {"epochs", "100", "max_steps", "10", "resume", ckpt}), {true});
+  const auto a = read_state_dict_file(ref + "/model/model.pth.tar"), b = read_state_dict_file(ckpt);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(a[i].first, b[i].first);
+    EXPECT_TRUE(torch::equal(to_tensor(a[i].second), to_tensor(b[i].second))) << a[i].first << " differs";
+  }
+  auto epochs = [](const std::vector<nlohmann::json>& log) {
+    std::vector<nlohmann::json> e;
+    for (const auto& j : log)
+      if (j["kind"] == "epoch") e.push_back(j);
+    return e;
+  };
+  const auto ea = epochs(read_log(ref)), eb = epochs(read_log(run));
+  ASSERT_EQ(ea.size(), 1u);  // epoch 1 complete; epoch 2 stopped inside
+  ASSERT_EQ(eb.size(), 1u);
+  EXPECT_EQ(eb[0]["epoch"], 1);
+  EXPECT_EQ(eb[0]["step"], 6);
+  EXPECT_NEAR(eb[0]["loss"].get<double>(), ea[0]["loss"].get<double>(), 1e-9 * std::fabs(ea[0]["loss"].get<double>()));
+  auto state = [](const std::string& d) {
+    std::ifstream f(d + "/model/train_state.json");
+    return nlohmann::json::parse(f);
+  };
+  EXPECT_EQ(state(run)["epoch"], 1);  // epochs completed
+  EXPECT_EQ(state(run)["epoch_position"], 4);
+  EXPECT_EQ(state(run)["step"], 10);
+}
+
 TEST(Training, StageTwoTrainsFromAHuggingFaceFolderAndPredictsTheTestSplit) {
   const std::string root = make_dataset("train-data-3");
   const std::string out = test::temp_dir("train-s2");

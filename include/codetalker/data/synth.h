@@ -169,8 +169,21 @@ SynthReport write_synth_dataset(const SynthOptions& o);
 // The stage-1 / stage-2 / demo YAML text for a generation: the released key
 // set of config/vocaset/*.yaml with tiny sizes; epochs chosen so that
 // (#train sequences x epochs) is about 3000 steps (stage I) and 1500 (stage II).
+// The configs' paths are relative to the config file's folder (io/config.h): the defaults are
+// config/synth/'s (the released layout: relative to the checkout); a dataset folder's own
+// configs use dataset_folder_paths().
 struct ConfigParams {
   std::string data_root = "data/synth";
+  std::string laplacian_mesh = "data/synth/synth_face.ply";
+  std::string wav2vec2 = "config/synth/wav2vec2";
+  std::string stage1_checkpoint = "models/synth_stage1.pth.tar";  // stage II's vqvae_pretrained_path
+  std::string stage2_checkpoint = "models/synth_stage2.pth.tar";  // demo's model_path
+  std::string save_prefix = "runs/synth/stage";                   // save_path = <prefix>1 / <prefix>2
+  bool test_paths = false;  // TEST model_path/save_folder = <save_path>/model/model.pth.tar, <save_path>/result
+  // The configs synth-data writes into the dataset folder: every path inside it (the data
+  // itself, wav2vec2/ written beside it, runs/stage1 and runs/stage2 for the trained models),
+  // so `train --config DATA/stage1.yaml`, then stage2.yaml, works from any working directory.
+  void dataset_folder_paths();
   std::vector<std::string> train_subjects, val_subjects, test_subjects;
   int64_t vertex_dim = 0;      // V*3
   int64_t train_sequences = 0; // #train subjects x sentences
@@ -181,6 +194,10 @@ ConfigParams config_params(const SynthOptions& o);  // for the default face, no 
 // Writes stage1.yaml, stage2.yaml and demo.yaml for `o` (data_root = o.out) into `dir`
 // (how config/synth/*.yaml are made: `codetalker synth-data --write-configs config/synth`).
 void write_configs(const SynthOptions& o, const std::string& dir);
+
+// config/synth/wav2vec2/config.json: the tiny speech-encoder architecture of the synthetic
+// model, also written into each dataset folder (wav2vec2/config.json).
+const std::string& wav2vec2_config_json();
 
 // Times each phase for `n` sequences of one subject (nothing written) and
 // returns a small table.

@@ -45,31 +45,54 @@ double displacement_roughness(const Motion& m, const std::vector<float>& templat
 double mean_acceleration(const Motion& m);
 // Per frame: mean over all vertices of ||gt - pred||.
 std::vector<double> mean_vertex_error(const Motion& gt, const Motion& pred);
+// Mean over frames 1..T-1 and all vertices of ||M_t - M_{t-1}|| (0 when T < 2): how much a
+// sequence moves from frame to frame.
+double mean_frame_change(const Motion& m);
+// Predictions that move less than this fraction of the ground truth's frame-to-frame change
+// are degenerate (a model that outputs a still face): reported as such, never as a result.
+constexpr double kMotionlessRatio = 0.01;
+bool motionless(double pred_change, double gt_change);
+
+// The frame-count rule of every comparison (eval, eval --recon, ablate, lipdist; docs/EVALUATION.md):
+// the released evaluation cuts the prediction to the ground-truth length, and a prediction
+// one frame shorter is compared over its own frames (VOCASET: the ground truth keeps
+// ceil(T60 / 2) frames of the 60 fps capture, the speech gives int(T50 / 50 * 30)). A
+// difference of more than one frame means the two are not the same clip at the same frame
+// rate: FormatError naming pred_name and both lengths, unless allow_mismatch (then the
+// shorter length). A stage-I model with quant_factor P codes windows of 2^P frames and cuts
+// its reconstruction to a multiple of that: `shortfall` = 2^P - 1 then (eval/manifest.h).
+// Returns the number of frames to compare.
+int64_t compared_frames(int64_t gt_frames, int64_t pred_frames, bool allow_mismatch, const std::string& pred_name,
+                        int64_t shortfall = 1);
 
 struct SequenceMetrics {
   std::string stem;       // ground-truth file stem, e.g. "F2_e37"
   std::string subject;    // "F2"
   std::string condition;  // training subject the prediction was conditioned on
   std::string pred_path;
-  int64_t frames = 0;       // frames evaluated (= ground-truth frames)
+  int64_t frames = 0;       // frames evaluated (compared_frames)
+  int64_t gt_frames = 0;    // frames of the ground truth (after the dataset's stride)
   int64_t pred_frames = 0;  // frames in the prediction file before the cut
   double lve = 0;           // mean over this sequence's frames of the per-frame lip max
   double lve_sum = 0;       // sum of the per-frame lip max (for frame-weighted totals)
   double s_gt = 0, s_pred = 0, fdd = 0;  // fdd = s_gt - s_pred
   double mve = 0, mve_sum = 0;
+  double gt_change = 0, pred_change = 0;  // mean_frame_change of both over the compared frames
 };
 
-// Evaluates one pair: the prediction is cut to the ground-truth length (it
-// must not be shorter: FormatError naming pred_name).
+// Evaluates one pair over compared_frames(...) frames (FormatError naming pred_name beyond
+// the rule's one frame unless allow_length_mismatch).
 SequenceMetrics evaluate_sequence(const Motion& gt, const Motion& pred, const std::vector<float>& template_v,
                                   const std::vector<int64_t>& lip, const std::vector<int64_t>& upper,
-                                  const std::string& pred_name = "prediction");
+                                  const std::string& pred_name = "prediction", bool allow_length_mismatch = false);
 
 struct Aggregate {
   int64_t frames = 0, sequences = 0;
   double lve = 0;  // frame-weighted: mean over all frames of all sequences
   double fdd = 0;  // mean over sequences of (s_gt - s_pred)
   double mve = 0;  // frame-weighted
+  double gt_change = 0, pred_change = 0;  // frame-weighted mean_frame_change
+  bool motionless() const { return eval::motionless(pred_change, gt_change); }
 };
 Aggregate aggregate(const std::vector<SequenceMetrics>& seqs);
 
@@ -79,21 +102,30 @@ const char* dataset_name(Dataset d);
 // Vocaset for 5023 vertices, BIWI for 23370, else Auto.
 Dataset dataset_from_vertices(int64_t v);
 
+// `codetalker test` writes <save_folder>/test.json (eval/manifest.h) beside its outputs:
+// evaluate() and evaluate_recon() then take the dataset (its ground-truth stride), the
+// ground-truth folder and templates (when not given), and the sequences and conditions to
+// score from it. Without one, the dataset is `dataset`, else the ground truth's vertex count
+// (5023 VOCASET, 23370 BIWI), else an Error: the stride is never guessed.
 struct EvalOptions {
-  std::string pred_dir, gt_dir;
+  std::string pred_dir, gt_dir;  // gt_dir "" = test.json's
   std::string templates;  // templates.pkl, or a folder of <subject>.ply/.obj
   std::string lip_region, upper_region;  // specs for read_region ("" = dataset default next to gt_dir)
   bool one_based = false;
   std::vector<std::string> subjects;  // empty: every subject in gt_dir
   int sentence_min = 0, sentence_max = 1 << 30;
-  std::string condition = "self";  // "self", "all", or a training subject
+  // "auto": what `test` wrote (test.json; without it: the sequence's own subject when that
+  // file exists, else every condition found), "self", "all", or a training subject.
+  std::string condition = "auto";
   bool allow_missing = false;
+  bool allow_length_mismatch = false;  // compared_frames: cut any difference to the shorter
   Dataset dataset = Dataset::Auto;  // Vocaset: ground truth decimated [::2]
   std::function<void(int64_t done, int64_t total)> progress;
 };
 
 struct EvalResult {
   Dataset dataset = Dataset::Auto;
+  std::string manifest;  // the test.json used ("" = none)
   std::string lip_region, upper_region;  // what was used
   int64_t lip_vertices = 0, upper_vertices = 0, gt_stride = 1;
   std::vector<SequenceMetrics> sequences;
@@ -116,25 +148,29 @@ std::string format_eval_table(const EvalResult& r);
 
 struct ReconSequence {
   std::string stem, pred_path;
-  int64_t gt_frames = 0, pred_frames = 0, frames = 0;  // frames = min(gt, pred)
+  int64_t gt_frames = 0, pred_frames = 0, frames = 0;  // frames = compared_frames(gt, pred)
   double l1 = 0;   // mean |pred - gt| over frames * V * 3 coordinates (the stage-I training loss)
   double mse = 0;  // mean (pred - gt)^2 over frames * V * 3 coordinates
   double l2 = 0;   // mean over frames * V of ||pred_v - gt_v|| (Euclidean)
+  double gt_change = 0, pred_change = 0;  // mean_frame_change over the compared frames
 };
 struct ReconResult {
   Dataset dataset = Dataset::Auto;
   int64_t gt_stride = 1;
+  std::string manifest;  // the test.json used ("" = none)
   std::vector<ReconSequence> sequences;
   int64_t frames = 0;
   double l1 = 0, mse = 0, l2 = 0;  // frame-weighted over all sequences
+  double gt_change = 0, pred_change = 0;  // frame-weighted
   std::vector<std::string> missing;
 };
 struct ReconOptions {
   std::string pred_dir;  // a stage-I `test` save folder (its npy/ subfolder) or a folder of <stem>.npy
-  std::string gt_dir;
+  std::string gt_dir;    // "" = test.json's
   std::vector<std::string> subjects;
   int sentence_min = 0, sentence_max = 1 << 30;
   bool allow_missing = false;
+  bool allow_length_mismatch = false;
   Dataset dataset = Dataset::Auto;
   std::function<void(int64_t done, int64_t total)> progress;
 };

@@ -74,6 +74,9 @@ struct VariantResult {
   std::map<std::string, std::string> params;  // what distinguishes it (IN, P, H, N, decoder, weights)
   std::string stage1_dir, stage2_dir;  // run folders (stage1_dir may belong to another variant)
   StageOutcome stage1, stage2;
+  // Non-empty: its outputs do not move (eval::motionless), so its numbers measure nothing;
+  // the row's status says so instead of "ok".
+  std::string degenerate;
   bool failed() const { return stage1.state == "failed" || stage2.state == "failed"; }
 };
 
@@ -87,6 +90,7 @@ struct AblationReport {
   std::vector<TableResult> tables;
   int64_t stage_runs_trained = 0;  // stages trained or resumed in this call (0 when everything was reused)
   int64_t failed_variants = 0;
+  int64_t degenerate_variants = 0;
 };
 
 // Validates everything (throws Error before anything is trained or written when a

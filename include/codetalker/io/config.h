@@ -10,6 +10,20 @@
 // decoding, then _check_and_coerce_cfg_value_type (same type; any value when
 // the current one is None; list <-> tuple). Every error is a FormatError that
 // names the file (or "command line") and the key.
+//
+// Paths. Every key that holds a path (is_path_key: data_root, laplacian_mesh,
+// vqvae_pretrained_path, wav2vec2model_path, model_path, weight, resume, save_path,
+// save_folder, demo_wav_path, demo_output_path, demo_npy_save_folder) is made absolute when
+// it is read, by one rule:
+//   - a relative path in a config file is relative to that file's folder, except in the
+//     released layout <root>/config/<dataset>/<file>.yaml, where it is relative to <root>
+//     (the original runs from the repository root: `data_root: ./vocaset/`);
+//   - a relative path given on the command line (an override) is relative to the working
+//     directory, as a shell user means it.
+// So a config works from any working directory, and a saved config (to_yaml) holds
+// absolute paths that mean the same wherever it is copied. wav_path, vertices_path and
+// template_file stay relative to data_root (the released loader joins them to it);
+// `resume auto` is a word, not a path. as_written() gives the value the file had.
 #pragma once
 
 #include <cstdint>
@@ -78,6 +92,16 @@ class Config {
   const std::string& section_of(const std::string& key) const;
   const std::string& source() const { return source_; }
 
+  // The keys that hold paths (see the file comment).
+  static bool is_path_key(const std::string& key);
+  // The folder relative paths of the config file `file` are relative to (absolute).
+  static std::string path_base(const std::string& file);
+  // The value of `key` as the file or override wrote it (a path before it was made absolute).
+  const ConfigValue& as_written(const std::string& key) const;
+  // Every path value inside folder `from` moves to the same place inside `to` (both absolute
+  // or relative to the working directory): a dataset copied elsewhere, all its paths with it.
+  void rebase_paths(const std::string& from, const std::string& to);
+
   // Typed getters: throw FormatError naming the source and key when the key is
   // missing or has another type. get_double accepts ints. get_string_list
   // splits a string on whitespace (train_subjects) or takes a list of strings;
@@ -124,7 +148,10 @@ class Config {
     ConfigValue value;
     std::string origin;  // file name, "command line" or "default"
     std::optional<ConfigType> declared;
+    std::optional<ConfigValue> written;  // a path's value before it was made absolute
   };
+  // Makes `e`'s value absolute against `base` when it is a relative path (is_path_key).
+  static void resolve_path(const std::string& key, Entry& e, const std::string& base);
   const Entry& entry(const std::string& key) const;
   [[noreturn]] void type_error(const std::string& key, const char* expected) const;
   std::string suggest(const std::string& key) const;

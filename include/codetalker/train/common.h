@@ -11,13 +11,19 @@
 #include <string>
 
 #include "codetalker/data/dataset.h"
+#include "codetalker/eval/manifest.h"
 #include "codetalker/io/config.h"
 #include "codetalker/models/state_dict.h"
+#include "codetalker/train/train_state.h"
 
 namespace codetalker {
 
 // DATA keys → dataset spec (data_root resolved relative to the working directory, as the original).
 data::DatasetSpec dataset_spec_from(const io::Config& cfg);
+
+// The record `test` leaves beside its outputs for `eval` (eval/manifest.h): the dataset, its
+// ground-truth stride, folder and templates (absolute); the caller adds the sequences.
+eval::TestManifest test_manifest_for(const data::Dataset& ds, int stage);
 
 using StepLog = std::map<std::string, double>;
 
@@ -64,8 +70,9 @@ class TrainLoop {
   void log(const std::string& kind, int64_t epoch, const StepLog& values);
   // Means of `sums` over `count` items, both summed over the ranks first.
   StepLog reduced_means(StepLog sums, int64_t* count);
+  // The training state at `at` (its step is this loop's).
   void save_all(torch::optim::Optimizer& opt, const std::function<void(const std::string&)>& save,
-                int64_t epochs_done);
+                const TrainPoint& at);
   double lr_for_epoch(int64_t epoch) const;
 
   const io::Config& cfg_;
@@ -74,6 +81,9 @@ class TrainLoop {
   int64_t grad_accum_;
   std::string save_path_;
   int64_t epochs_, start_epoch_ = 0, step_ = 0, max_steps_;
+  // Resumed inside start_epoch_ (train_state.h): where its order continues, its sums so far.
+  int64_t start_position_ = 0, start_count_ = 0;
+  StepLog start_sums_;
   int64_t eval_freq_, save_freq_, print_freq_;
   bool step_lr_, evaluate_;
   int64_t step_size_;

@@ -15,6 +15,10 @@
 // The gradient of a step is the mean over the samples of that step (each micro-batch's
 // loss is scaled by 1/step_samples(j) and the ranks' gradients are summed), the same in
 // both settings.
+//
+// A run resumed inside an epoch (stopped by max_steps) continues that epoch's order from the
+// first position no step had taken (`start`): steps then take [start + j·W·K, ...), whatever W
+// and K the resumed run uses.
 #pragma once
 
 #include <cstdint>
@@ -32,15 +36,17 @@ struct MicroBatch {
 
 class EpochSampler {
  public:
-  // Throws Error for world < 1, rank outside [0, world) or accum < 1.
-  EpochSampler(int64_t n, uint64_t seed, int64_t epoch, int64_t world, int64_t rank, int64_t accum);
+  // Throws Error for world < 1, rank outside [0, world), accum < 1 or start outside [0, n].
+  EpochSampler(int64_t n, uint64_t seed, int64_t epoch, int64_t world, int64_t rank, int64_t accum,
+               int64_t start = 0);
   int64_t steps() const { return steps_; }                     // optimizer steps in the epoch
   int64_t step_samples(int64_t step) const;                    // samples of `step` over all ranks
   std::vector<MicroBatch> micro_batches(int64_t step) const;   // this rank's, in accumulation order
+  int64_t end_of(int64_t step) const;                          // the first position after `step`
 
  private:
   std::vector<int64_t> order_;
-  int64_t n_, world_, rank_, accum_, steps_;
+  int64_t n_, world_, rank_, accum_, start_, steps_;
 };
 
 // The seed the random generator is set to before the forward pass of the sample at

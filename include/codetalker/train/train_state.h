@@ -17,6 +17,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 
 namespace codetalker {
@@ -24,6 +25,11 @@ namespace codetalker {
 struct TrainPoint {
   int64_t epoch = 0;  // epochs completed
   int64_t step = 0;   // optimizer steps taken
+  // A run stopped inside epoch `epoch` (max_steps): the positions of its order already taken
+  // (sampler.h), and the sums of the values logged so far in it (for the epoch's mean).
+  int64_t epoch_position = 0;
+  std::map<std::string, double> epoch_sums;
+  int64_t epoch_count = 0;
 };
 
 // Writes the unit described above; save_model(path) writes the weights to `path`.
