@@ -220,7 +220,9 @@ EvalResult evaluate(const EvalOptions& o) {
     bool must_exist = true;
     if (o.condition == "all" || (o.condition == "auto" && !m && !fs::exists(file_for(g, subject)))) {
       conds = found_conditions(g);
-      if (conds.empty()) r.missing.push_back((fs::path(o.pred_dir) / (g.stem + "_condition_*.npy")).string());
+      if (conds.empty())
+        r.missing.push_back(o.condition == "all" ? (fs::path(o.pred_dir) / (g.stem + "_condition_*.npy")).string()
+                                                 : file_for(g, subject) + " (nor any " + g.stem + "_condition_*.npy)");
       must_exist = false;
     } else if (o.condition == "auto") {
       conds = m ? recorded.at(g.stem) : std::vector<std::string>{subject};

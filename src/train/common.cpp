@@ -49,6 +49,13 @@ eval::TestManifest test_manifest_for(const data::Dataset& ds, int stage) {
 }
 
 namespace {
+// The training point after `epochs` whole epochs.
+TrainPoint completed(int64_t epochs) {
+  TrainPoint p;
+  p.epoch = epochs;
+  return p;
+}
+
 std::string opt_string(const io::Config& cfg, const std::string& key) {
   return cfg.has(key) && !cfg.is_null(key) ? cfg.get_string(key) : std::string();
 }
@@ -221,11 +228,11 @@ void TrainLoop::run(torch::nn::Module& model, torch::optim::Optimizer& opt, int6
     if (dist_) mean["grad_sync_s"] = dist_->gradient_sync_seconds();  // rank 0's, since the start
     log("epoch", epoch_log, mean);
     if (stop) {
-      save_all(opt, save, {epoch_log, 0});  // a resumed run continues with the next epoch
+      save_all(opt, save, completed(epoch_log));  // a resumed run continues with the next epoch
       break;
     }
     // Saved before validation: a crash there loses nothing.
-    if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, {epoch_log, 0});
+    if (epoch_log % save_freq_ == 0 || epoch_log == epochs_) save_all(opt, save, completed(epoch_log));
     if (evaluate_ && epoch_log % eval_freq_ == 0) {
       model.eval();
       ValidationSums vs;

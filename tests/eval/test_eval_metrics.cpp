@@ -3,6 +3,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
 #include <sstream>
 
@@ -233,18 +234,19 @@ namespace {
 struct Fixture {
   std::string root, gt, pred;
   static constexpr int64_t V = 6;
-  explicit Fixture(const std::string& name) {
+  explicit Fixture(const std::string& name, const std::vector<std::string>& subjects = {"F2", "M3"},
+                   const std::string& pred_folder = "pred") {
     root = test::temp_dir(name);
     gt = root + "/vertices_npy";
-    pred = root + "/pred";
+    pred = root + "/" + pred_folder;
     fs::create_directories(gt);
     fs::create_directories(pred);
     fs::create_directories(root + "/regions");
     write_text(root + "/regions/lve.txt", "1, 2");
     write_text(root + "/regions/fdd.txt", "0, 4");
-    std::vector<double> zeros(V * 3, 0.0);
-    io::pickle::save_array_dict(root + "/templates.pkl", {{"F2", io::Array::from_doubles(zeros, {V, 3})},
-                                                          {"M3", io::Array::from_doubles(zeros, {V, 3})}});
+    std::map<std::string, io::Array> templates;
+    for (const auto& s : subjects) templates[s] = io::Array::from_doubles(std::vector<double>(V * 3, 0.0), {V, 3});
+    io::pickle::save_array_dict(root + "/templates.pkl", templates);
   }
 };
 
@@ -462,22 +464,8 @@ namespace {
 // A VOCASET-layout root (60 fps files) with a test record as `codetalker test` writes it: a
 // training subject A_TA (its own condition) and an unseen subject T_TA (one prediction per
 // training subject), predictions one frame shorter than the ground truth at stride 2.
-struct TestRun {
-  std::string root, gt, pred;
-  static constexpr int64_t V = 6;
-  explicit TestRun(const std::string& name) {
-    root = test::temp_dir(name);
-    gt = root + "/vertices_npy";
-    pred = root + "/run/result";
-    fs::create_directories(gt);
-    fs::create_directories(pred);
-    fs::create_directories(root + "/regions");
-    write_text(root + "/regions/lve.txt", "1, 2");
-    write_text(root + "/regions/fdd.txt", "0, 4");
-    std::vector<double> zeros(V * 3, 0.0);
-    io::pickle::save_array_dict(root + "/templates.pkl", {{"A_TA", io::Array::from_doubles(zeros, {V, 3})},
-                                                          {"B_TA", io::Array::from_doubles(zeros, {V, 3})},
-                                                          {"T_TA", io::Array::from_doubles(zeros, {V, 3})}});
+struct TestRun : Fixture {
+  explicit TestRun(const std::string& name) : Fixture(name, {"A_TA", "B_TA", "T_TA"}, "run/result") {
     // 61 frames at 60 fps: 31 at stride 2; the speech gives 30.
     for (const char* stem : {"A_TA_sentence22", "T_TA_sentence21", "A_TA_sentence01", "B_TA_sentence02"}) {
       Motion g = make(61, V);

@@ -155,7 +155,7 @@ TEST(Config, MatchesPyYamlFlattening) {
       std::getline(ls, type, '\t');
       std::getline(ls, repr);
       ASSERT_TRUE(c.has(k)) << k;
-      const ConfigValue& v = c.get(k);
+      const ConfigValue& v = c.as_written(k);  // paths are made absolute after parsing
       EXPECT_EQ(config_type_name(v.type), type) << pair[0] << ": " << k;
       if (v.type == ConfigType::Float) EXPECT_EQ(v.f, std::strtod(repr.c_str(), nullptr)) << k;
       else EXPECT_EQ(v.repr(), repr) << k;

@@ -16,6 +16,7 @@
 #include "codetalker/experiments/ablation.h"
 #include "codetalker/io/config.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/mesh.h"
 #include "codetalker/train/stage1.h"
 #include "test_support.h"
 #include "tiny_dataset.h"
@@ -168,6 +169,37 @@ TEST(Ablation, TableTwoAndCodebookProduceEveryRowAndFinishedRunsAreReused) {
       }
     }
   EXPECT_EQ(read_text(out + "/table2.md"), md);
+}
+
+// Issue 31: config/synth's stage I names `laplacian_mesh: data/synth/synth_face.ply` (inside its
+// data root, relative to the checkout): --data-root must move it with the data, and a row whose
+// outputs do not move (learning rate 0: the zero-initialised output layer keeps the template,
+// the zero-initialised feat_map one code) is reported degenerate, not "ok".
+TEST(Ablation, DataRootMovesEveryDataPathAndStillRowsAreDegenerate) {
+  const std::string root = test::make_tiny_dataset("ablate-data-synth");
+  io::Mesh face;  // a strip of triangles over the tiny dataset's 30 vertices
+  face.vertices.assign(test::kTinyVerts * 3, 0.f);
+  for (int32_t i = 0; i + 2 < test::kTinyVerts; ++i) face.faces.insert(face.faces.end(), {i, i + 1, i + 2});
+  io::write_ply(root + "/synth_face.ply", face);
+  const std::string out = test::temp_dir("ablate-synth") + "/out";
+  AblationOptions o = tiny_options(root, out, {AblationTable::Table2}, 1);
+  o.dataset = "synth";
+  o.stage1_config = test::source_dir() + "/config/synth/stage1.yaml";
+  o.stage2_config = test::source_dir() + "/config/synth/stage2.yaml";
+  o.overrides.insert(o.overrides.end(), {"base_lr", "0.0"});
+  const AblationReport r = run_ablation(o);
+  EXPECT_EQ(r.failed_variants, 0);
+  const io::Config c = io::Config::load(out + "/base/stage1/config.yaml");
+  EXPECT_EQ(c.get_string("laplacian_mesh"), fs::absolute(root + "/synth_face.ply").lexically_normal().string());
+  EXPECT_GT(c.get_double("laplacian_weight"), 0);
+  EXPECT_EQ(r.degenerate_variants, 2);
+  for (const auto& row : table(r, AblationTable::Table2).rows) {
+    EXPECT_FALSE(row.failed()) << row.name << ": " << row.stage1.error << row.stage2.error;
+    EXPECT_NE(row.degenerate.find("the outputs do not move"), std::string::npos) << row.name << ": " << row.degenerate;
+  }
+  const std::string md = read_text(out + "/table2.md");
+  EXPECT_EQ(md.find("| ok |"), std::string::npos) << md;
+  EXPECT_NE(md.find("degenerate (stage I)"), std::string::npos) << md;
 }
 
 TEST(Ablation, AnInterruptedRunIsResumedAndAStageTwoFollowsItsStageOne) {
