@@ -231,7 +231,9 @@ TEST(TrainState, ResumeRefusesMismatchedForeignAndOldState) {
   loss.backward();
   opt.step();
   auto save = [&](const std::string& p) { write_state_dict_file(p, state_dict(*lin)); };
-  save_train_state(dir, opt, {1, 1}, save);
+  TrainPoint one;
+  one.epoch = one.step = 1;
+  save_train_state(dir, opt, one, save);
   const auto exp_avg = dynamic_cast<torch::optim::AdamParamState&>(*opt.state().begin()->second).exp_avg().clone();
 
   // Round trip: the moments and the RNG come back.

@@ -14,7 +14,9 @@
 //   <out>/synth_face.ply                         template mesh (faces for rendering)
 //   <out>/faces/<subject>.ply                    each subject's rest face
 //   <out>/regions/lve.txt, regions/fdd.txt       lip / upper-face vertex indices (0-based, ", ")
-//   <out>/stage1.yaml, <out>/stage2.yaml          configs for this dataset (released key set)
+//   <out>/stage1.yaml, <out>/stage2.yaml          configs for this dataset (released key set; every
+//                                                path relative to <out>: runs go to <out>/runs/stage{1,2})
+//   <out>/wav2vec2/config.json                   the speech-encoder architecture stage2.yaml names
 //
 // Sentences 1..N (N <= 40) are written for every subject, so the VOCASET
 // split rules apply (train 1-40, val/test 21-40). Train subjects also get
