@@ -271,8 +271,9 @@ TEST(CliTrainTest, TestPredictionsArePredictsOutputs) {
                               &log),
             0)
       << log;
-  // SubjTest_TA sentences 21-22, every training subject's style.
-  EXPECT_EQ(files_in(out + "/pred").size(), 2u * test::tiny_train_subjects().size());
+  // SubjTest_TA sentences 21-22, every training subject's style; and test.json, the record `eval` reads.
+  EXPECT_EQ(files_in(out + "/pred").size(), 2u * test::tiny_train_subjects().size() + 1);
+  EXPECT_TRUE(std::filesystem::exists(out + "/pred/test.json"));
   const std::string stem = "SubjTest_TA_sentence21", subject = test::tiny_train_subjects()[1];
   ASSERT_EQ(test::run_command(cli() + " -q predict --config " + cfg + s2 + " --checkpoint " + model + " --wav " + root +
                                   "/wav/" + stem + ".wav --templates " + root + "/templates.pkl --subject SubjTest_TA" +
