@@ -131,8 +131,10 @@ const char* const kMveHead = "MVE (×10⁻³ mm)";
 const char* const kReconL1Head = "recon L1 (×10⁻⁵ mm)";
 const char* const kReconL2Head = "recon vertex L2 (×10⁻⁵ mm)";
 
-// --quick: the synthetic configs' network sizes and a few hundred steps per stage.
-constexpr int64_t kQuickHidden = 64, kQuickSteps1 = 200, kQuickSteps2 = 100;
+// --quick: the synthetic configs' network sizes and a few hundred steps per stage. At 100
+// stage-II steps the cross-entropy decoder still predicts one code per head (a still face,
+// reported degenerate); at 300 every Table 3 row moved (issue 31, on synth-data output).
+constexpr int64_t kQuickHidden = 64, kQuickSteps1 = 400, kQuickSteps2 = 300;
 
 // ------------------------------------------------------------------ plans
 
