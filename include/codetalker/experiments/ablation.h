@@ -53,7 +53,7 @@ struct AblationOptions {
   std::string stage1_config, stage2_config;  // base configs (config/<dataset>/stage{1,2}.yaml)
   std::string out;
   int64_t epochs_stage1 = 0, epochs_stage2 = 0;  // > 0: override the configs' epochs
-  bool quick = false;                        // tiny sizes, few steps (about ten minutes a table on 2 cores)
+  bool quick = false;                        // tiny sizes, 400 stage-I / 300 stage-II steps
   std::string grid;                          // codebook grid (parse_codebook_grid); "" = default
   // KEY VALUE pairs applied to every variant, to each stage config that has the key
   // (a key neither has is an error), after the --quick sizes and before the variant's own keys.
@@ -74,6 +74,9 @@ struct VariantResult {
   std::map<std::string, std::string> params;  // what distinguishes it (IN, P, H, N, decoder, weights)
   std::string stage1_dir, stage2_dir;  // run folders (stage1_dir may belong to another variant)
   StageOutcome stage1, stage2;
+  // Non-empty: its outputs do not move (eval::motionless), so its numbers measure nothing;
+  // the row's status says so instead of "ok".
+  std::string degenerate;
   bool failed() const { return stage1.state == "failed" || stage2.state == "failed"; }
 };
 
@@ -87,6 +90,7 @@ struct AblationReport {
   std::vector<TableResult> tables;
   int64_t stage_runs_trained = 0;  // stages trained or resumed in this call (0 when everything was reused)
   int64_t failed_variants = 0;
+  int64_t degenerate_variants = 0;
 };
 
 // Validates everything (throws Error before anything is trained or written when a
