@@ -42,9 +42,10 @@ FLAG_RE = re.compile(r"(?<![\w-])--[a-z0-9][a-z0-9-]*")
 DOC_DEFAULT_RE = re.compile(r"`(--[a-z0-9][a-z0-9-]*)(?: [^`]*)?`\s*\(default ([^),;\s]+)")
 HELP_OPTION_RE = re.compile(r"^\s+(?:-\w,)?(--[a-z0-9][a-z0-9-]*)((?: \S+)*)", re.M)  # up to the description
 GLOBAL_FLAGS = {"--help", "--version"}
-# Options of other programs the docs quote on their own (torchrun's, in DISTRIBUTED.md).
+# Options of other programs the docs quote on their own (torchrun's, in DISTRIBUTED.md; pip's and
+# venv's, in README.md's Python section).
 FOREIGN_FLAGS = {"--redirects", "--max-restarts", "--nproc-per-node", "--nnodes", "--node-rank", "--master-addr",
-                 "--master-port", "--no-python"}
+                 "--master-port", "--no-python", "--no-build-isolation", "--system-site-packages"}
 
 
 def slug(heading):
