@@ -25,6 +25,7 @@ PACKAGES=(
   python3-scipy                         # optional: prepare tests compare wav bytes with scipy.io.wavfile
   libboost-dev libsqlite3-dev           # both servers: Boost.Beast (HTTP) + SQLite (WAL) study database
   libcpp-httplib-dev                    # HTTP client of the server tests and of `bench --serve`
+  nginx-light curl                      # serve_nginx test: docs/examples/nginx-codetalker.conf in front of `serve`
   chromium nodejs                       # study_browser test: headless Chromium driven by Node (playwright-core);
                                         # gltf_validator test: the Khronos glTF validator under Node
   pybind11-dev python3-dev              # the Python package (build/python/codetalker/) for Debian's python3

@@ -92,6 +92,13 @@ if(CODETALKER_WITH_TORCH)
     GTest::gtest_main PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
   gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
+  # docs/examples/nginx-codetalker.conf in front of `codetalker serve` (docs/SERVING.md,
+  # "Behind a reverse proxy"): nginx-light from scripts/setup.sh; skipped (77) without nginx.
+  add_test(NAME serve_nginx
+    COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/server/test_nginx.sh $<TARGET_FILE:codetalker_cli>
+            ${PROJECT_SOURCE_DIR}/docs/examples/nginx-codetalker.conf ${PROJECT_BINARY_DIR}/test-tmp)
+  set_tests_properties(serve_nginx PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+
   file(GLOB TEST_MODEL_SOURCES CONFIGURE_DEPENDS models/*.cpp train/*.cpp cli/*.cpp)
   if(TEST_MODEL_SOURCES)
     add_executable(test_models ${TEST_MODEL_SOURCES} support/runtime_threads.cpp)
