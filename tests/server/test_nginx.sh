@@ -12,7 +12,11 @@ mkdir -p "$work"
 tmp=$(mktemp -d "$work/nginx.XXXXXX")
 server_pid=
 cleanup() {
-  [ -f "$tmp/nginx.pid" ] && kill "$(cat "$tmp/nginx.pid")" 2>/dev/null || true
+  if [ -f "$tmp/nginx.pid" ]; then  # nginx runs as a daemon: stop it and wait up to 5 s
+    pid=$(cat "$tmp/nginx.pid")
+    kill "$pid" 2>/dev/null || true
+    for _ in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  fi
   [ -n "$server_pid" ] && kill "$server_pid" 2>/dev/null && wait "$server_pid" 2>/dev/null || true
   rm -rf "$tmp"
 }
