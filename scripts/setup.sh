@@ -76,7 +76,7 @@ if [ ! -d tests/gltf/node_modules/gltf-validator ]; then
 fi
 
 # One thread pool: LibTorch's intra-op pool does the parallel work, so OpenBLAS
-# must not spin up its own threads on top (see docs/PERFORMANCE.md).
+# must not spin up its own threads on top (README.md, "Threads").
 BUILD_DIR=${BUILD_DIR:-build}
 cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_CXX_COMPILER_LAUNCHER=ccache >/dev/null

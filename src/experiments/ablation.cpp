@@ -725,7 +725,7 @@ std::vector<std::string> Runner::write_table(AblationTable t, const std::vector<
   const std::string units =
       "Units as the paper: raw values in the data's units (metres for VOCASET/BIWI) times the stated power "
       "of ten. Recon L1 = mean |recon - gt| per coordinate, vertex L2 = mean per-vertex distance (as `eval "
-      "--recon`); LVE/FDD/MVE as `eval` (SPEC §5), over every prediction of the test split (unseen subjects: "
+      "--recon`); LVE/FDD/MVE as `eval` (docs/EVALUATION.md), over every prediction of the test split (unseen subjects: "
       "one per training-subject condition).";
   if (t == AblationTable::Table2) {
     title = "Table 2: stage I with and without InstanceNorm";
