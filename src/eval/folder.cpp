@@ -8,6 +8,7 @@
 #include <set>
 #include <sstream>
 
+#include "codetalker/eval/format.h"
 #include "codetalker/eval/manifest.h"
 #include "codetalker/eval/region.h"
 #include "codetalker/io/error.h"
@@ -288,12 +289,6 @@ EvalResult evaluate(const EvalOptions& o) {
 
 namespace {
 
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
-}
-
 nlohmann::json agg_json(const Aggregate& a) {
   return {{"lve", a.lve},       {"fdd", a.fdd},
           {"mve", a.mve},       {"frames", a.frames},
@@ -308,8 +303,8 @@ std::string length_and_motion_notes(int64_t differ, int64_t beyond_one, double p
     o << differ << " pairs differ in length" << (beyond_one ? "" : " by one frame") << "; each was compared over "
       << (beyond_one ? "the shorter length (--allow-length-mismatch)" : "the shorter one (the released rule)") << "\n";
   if (motionless(pred_change, gt_change))
-    o << "DEGENERATE: the predictions do not move (mean frame-to-frame change " << fmt("%.3e", pred_change)
-      << ", the ground truth's " << fmt("%.3e", gt_change) << "): these numbers describe a still face\n";
+    o << "DEGENERATE: the predictions do not move (mean frame-to-frame change " << format_number("%.3e", pred_change)
+      << ", the ground truth's " << format_number("%.3e", gt_change) << "): these numbers describe a still face\n";
   return o.str();
 }
 
@@ -375,8 +370,8 @@ std::string format_eval_table(const EvalResult& r) {
   if (cross)
     for (const auto& kv : r.per_condition) row("condition " + kv.first, kv.second);
   row("all", r.total);
-  o << "raw: LVE " << fmt("%.6e", r.total.lve) << "  FDD " << fmt("%.6e", r.total.fdd) << "  MVE "
-    << fmt("%.6e", r.total.mve) << "\n";
+  o << "raw: LVE " << format_number("%.6e", r.total.lve) << "  FDD " << format_number("%.6e", r.total.fdd) << "  MVE "
+    << format_number("%.6e", r.total.mve) << "\n";
   return o.str();
 }
 
@@ -525,10 +520,10 @@ std::string format_recon_table(const ReconResult& r) {
   }
   o << length_and_motion_notes(differ, beyond, r.pred_change, r.gt_change);
   if (!r.missing.empty()) o << "skipped " << r.missing.size() << " sequences without a reconstruction\n";
-  o << "  L1  (mean |d| per coordinate)        " << fmt("%.6e", r.l1) << "\n"
-    << "  MSE (mean d^2 per coordinate)        " << fmt("%.6e", r.mse) << "  = " << fmt("%.4f", r.mse * 1e5)
+  o << "  L1  (mean |d| per coordinate)        " << format_number("%.6e", r.l1) << "\n"
+    << "  MSE (mean d^2 per coordinate)        " << format_number("%.6e", r.mse) << "  = " << format_number("%.4f", r.mse * 1e5)
     << " x1e-5\n"
-    << "  L2  (mean per-vertex distance)       " << fmt("%.6e", r.l2) << "\n";
+    << "  L2  (mean per-vertex distance)       " << format_number("%.6e", r.l2) << "\n";
   return o.str();
 }
 

@@ -16,6 +16,7 @@
 
 #include "codetalker/data/dataset.h"
 #include "codetalker/eval/codebook.h"
+#include "codetalker/eval/format.h"
 #include "codetalker/eval/metrics.h"
 #include "codetalker/eval/plot.h"
 #include "codetalker/eval/region.h"
@@ -111,10 +112,7 @@ std::string last_component(const std::string& key) {
 }
 
 std::string fmt(double v, const char* f = "%.4f") {
-  if (!std::isfinite(v)) return "nan";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
+  return std::isfinite(v) ? eval::format_number(f, v) : "nan";
 }
 
 std::string first_line(const std::string& s, size_t max = 240) {

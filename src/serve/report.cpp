@@ -10,6 +10,7 @@
 #include <set>
 #include <sstream>
 
+#include "codetalker/eval/format.h"
 #include "codetalker/eval/plot.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
@@ -99,13 +100,7 @@ StudyReport analyse_study(const Study& study, const StudyData& data, double min_
 
 namespace {
 
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
-}
-
-std::string p_text(double p) { return p < 1e-4 ? fmt("%.2e", p) : fmt("%.4f", p); }
+std::string p_text(double p) { return p < 1e-4 ? eval::format_number("%.2e", p) : eval::format_number("%.4f", p); }
 
 std::string csv_field(const std::string& s) {
   if (s.find_first_of(",\"\n") == std::string::npos) return s;
@@ -127,16 +122,16 @@ std::string format_report_markdown(const StudyReport& r) {
   o << "# User study: " << md_cell(r.title) << "\n\n";
   o << "Participants: " << r.participants_total << " started, " << r.participants_kept << " counted; "
     << r.discarded_unfinished << " did not finish and " << r.discarded_too_fast << " finished in under "
-    << fmt("%g", r.min_duration) << " s (discarded).";
-  if (r.participants_kept) o << " Median duration of those counted: " << fmt("%.0f", r.median_duration_kept) << " s.";
+    << eval::format_number("%g", r.min_duration) << " s (discarded).";
+  if (r.participants_kept) o << " Median duration of those counted: " << eval::format_number("%.0f", r.median_duration_kept) << " s.";
   o << "\n\nPreference per judgement with the Wilson 95% interval; p: exact two-sided binomial test against 50%.\n\n";
   o << "| A | B | Question | A preferred | 95% CI (A) | B preferred | 95% CI (B) | p | Participants | Judgements |\n";
   o << "|---|---|---|---:|---:|---:|---:|---:|---:|---:|\n";
   for (const auto& row : r.rows) {
     o << "| " << md_cell(row.method_a) << " | " << md_cell(row.method_b) << " | " << md_cell(row.question_text)
-      << " | " << fmt("%.1f%%", row.pct_a) << " | " << fmt("%.1f", 100 * row.ci_a.lo) << "–"
-      << fmt("%.1f%%", 100 * row.ci_a.hi) << " | " << fmt("%.1f%%", row.pct_b) << " | "
-      << fmt("%.1f", 100 * row.ci_b.lo) << "–" << fmt("%.1f%%", 100 * row.ci_b.hi) << " | " << p_text(row.p_value)
+      << " | " << eval::format_number("%.1f%%", row.pct_a) << " | " << eval::format_number("%.1f", 100 * row.ci_a.lo) << "–"
+      << eval::format_number("%.1f%%", 100 * row.ci_a.hi) << " | " << eval::format_number("%.1f%%", row.pct_b) << " | "
+      << eval::format_number("%.1f", 100 * row.ci_b.lo) << "–" << eval::format_number("%.1f%%", 100 * row.ci_b.hi) << " | " << p_text(row.p_value)
       << " | " << row.participants << " | " << row.judgements << " |\n";
   }
   o << "\nChart: study.png / study.svg. Data: study.csv, study.json.\n";
@@ -155,9 +150,9 @@ void write_study_report(const std::string& out_dir, const StudyReport& r) {
   for (const auto& row : r.rows) {
     csv << csv_field(row.method_a) << ',' << csv_field(row.method_b) << ',' << row.question << ','
         << csv_field(row.question_text) << ',' << row.judgements << ',' << row.votes_a << ','
-        << row.judgements - row.votes_a << ',' << fmt("%.6f", row.pct_a) << ',' << fmt("%.6f", row.pct_b) << ','
-        << fmt("%.6f", row.ci_a.lo) << ',' << fmt("%.6f", row.ci_a.hi) << ',' << fmt("%.6f", row.ci_b.lo) << ','
-        << fmt("%.6f", row.ci_b.hi) << ',' << fmt("%.9g", row.p_value) << ',' << row.participants << '\n';
+        << row.judgements - row.votes_a << ',' << eval::format_number("%.6f", row.pct_a) << ',' << eval::format_number("%.6f", row.pct_b) << ','
+        << eval::format_number("%.6f", row.ci_a.lo) << ',' << eval::format_number("%.6f", row.ci_a.hi) << ',' << eval::format_number("%.6f", row.ci_b.lo) << ','
+        << eval::format_number("%.6f", row.ci_b.hi) << ',' << eval::format_number("%.9g", row.p_value) << ',' << row.participants << '\n';
   }
   const std::string c = csv.str();
   io::write_file_atomic((out / "study.csv").string(), c.data(), c.size());
