@@ -209,10 +209,17 @@ void load_stage2_weights(torch::nn::Module& model, VQAutoEncoder& autoencoder, W
       load_state_dict(model, arrays, paths.stage2, opts);
     } catch (const FormatError& e) {
       const std::string what = e.what();
-      if (what.find("missing key") == std::string::npos && what.find("unexpected key") == std::string::npos) throw;
-      throw FormatError("", what + "; the config selects decoder " + decoder_name(stage2_decoder(cfg)) +
-                                ": was the checkpoint trained with the other decoder (key `decoder` in " +
-                                cfg.source() + ")?");
+      if (what.find("missing key") != std::string::npos || what.find("unexpected key") != std::string::npos)
+        throw FormatError("", what + "; the config selects decoder " + decoder_name(stage2_decoder(cfg)) +
+                                  ": was the checkpoint trained with the other decoder (key `decoder` in " +
+                                  cfg.source() + ")?");
+      // The speech encoder's shape comes from the wav2vec2 folder's config.json; without one the
+      // built-in base-960h architecture stands in, which a smaller encoder's checkpoint does not fit.
+      if (what.find("'audio_encoder.") != std::string::npos && !fs::exists(fs::path(w2v) / "config.json"))
+        throw FormatError("", what + "; no wav2vec2 folder was found at '" + w2v + "' (wav2vec2model_path in " +
+                                  cfg.source() + ", or --wav2vec2), so the built-in wav2vec2-base-960h "
+                                  "architecture was assumed: name the folder the checkpoint was trained with");
+      throw;
     }
   } else {
     if (!fs::is_directory(w2v))

@@ -203,6 +203,25 @@ TEST_F(CliGolden, StreamReproducesTheOriginalsLoop) {
                  {"'Nobody'"}, dir);
 }
 
+// A config copied away from its wav2vec2 folder: the error names the missing folder, not only the
+// speech encoder's shape mismatch that the built-in base-960h architecture then meets.
+TEST(CliBundled, ACopiedConfigWithoutItsWav2vec2FolderNamesIt) {
+  const std::string root = test::source_dir();
+  if (!fs::exists(root + "/models/synth_stage2.pth.tar")) GTEST_SKIP() << "bundled model absent";
+  const std::string out = test::temp_dir("cli_w2v_missing");
+  fs::copy_file(root + "/config/synth/stage2.yaml", out + "/stage2.yaml");
+  std::string log;
+  EXPECT_NE(test::run_command(cli() + " -q predict --config " + out + "/stage2.yaml --checkpoint " + root +
+                                  "/models/synth_stage2.pth.tar --vqvae " + root + "/models/synth_stage1.pth.tar --template " +
+                                  root + "/models/synth_face.ply --wav " + root + "/models/synth_face.ply --condition SynthFace_01 --out " +
+                                  out + "/anim.npy",
+                              &log),
+            0);
+  EXPECT_NE(log.find("no wav2vec2 folder was found at '" + out + "/config/synth/wav2vec2'"), std::string::npos) << log;
+  EXPECT_NE(log.find("wav2vec2model_path in " + out + "/stage2.yaml"), std::string::npos) << log;
+  EXPECT_FALSE(fs::exists(out + "/anim.npy"));
+}
+
 // The bundled model: OBJ frames equal the animation, the video exists; the demo.
 TEST(CliBundled, PredictWritesObjFramesAndVideoAndTheDemoRuns) {
   const std::string root = test::source_dir();
