@@ -170,15 +170,21 @@ try {
   await page.click('#pause');
 
   // ---- record from the (fake) microphone ----
+  // The clip's length is the time between the recorder starting and stop being pressed; on a
+  // loaded machine that can exceed the 2.5 s slept here, so it is measured, not assumed.
   await page.click('#record');
+  await page.waitForFunction(() => /recording/.test(document.getElementById('status').textContent), null, { timeout: 30000 });
+  const recordStart = Date.now();
   await sleep(2500);
   await page.click('#stop');
+  const recordedFor = (Date.now() - recordStart) / 1000;
   await page.waitForFunction(() => /animated in/.test(document.getElementById('status').textContent) ||
     /refused|no microphone/.test(document.getElementById('status').textContent), null, { timeout: 60000 });
   const recorded = await page.textContent('#status');
   check(/animated in/.test(recorded), 'the recording was animated: ' + recorded);
   const rs = await page.evaluate(() => window.viewer.state());
-  check(rs.loaded && rs.duration > 1.5 && rs.duration < 4, 'the recorded clip lasts ' + rs.duration.toFixed(2) + ' s');
+  check(rs.loaded && rs.duration > 1.5 && rs.duration < recordedFor + 1.0,
+    'the recorded clip lasts ' + rs.duration.toFixed(2) + ' s (recorded for ' + recordedFor.toFixed(2) + ' s)');
   await sleep(500);
   await page.locator('#view').screenshot({ path: path.join(work, 'viewer_recorded.png') });
 
