@@ -17,6 +17,9 @@ For README.md, docs/*.md and models/README.md:
     subcommand, and each --flag on it is in `codetalker CMD --help`; a flag quoted on its own
     (`--quick`) exists in some command's --help, and a default stated for it ("`--port`
     (default 8080)") is the one its --help shows.
+For the sources (include/, src/, apps/, python/, tests/, scripts/, web/ *.h *.cpp *.py *.mjs *.js
+*.sh, CMake files; or those given with --source): their comments cite nothing outside the
+repository (SPEC as above) and every docs/*.md they name exists.
 Exit status 1 with one line per finding (FILE:LINE: what), 0 when clean.
 """
 
@@ -30,6 +33,10 @@ import subprocess
 import sys
 
 DOCS = ["README.md", "models/README.md"]  # + docs/*.md
+SOURCE_DIRS = ["include", "src", "apps", "python", "tests", "scripts", "web", "cmake", "examples"]
+SOURCE_EXT = (".h", ".hpp", ".cpp", ".c", ".py", ".pyi", ".mjs", ".js", ".sh", ".cmake", "CMakeLists.txt")
+SOURCE_SKIP = ("node_modules", "tests/docs/", "scripts/check_docs.py")  # fixtures, the patterns themselves
+DOC_PATH_RE = re.compile(r"(?<![\w./-])docs/[A-Za-z0-9_]+\.md\b")
 
 # A path-like word: letters, digits, _ . - / { } , * (brace and glob forms).
 PATH_RE = re.compile(r"(?<![\w./{}-])((?:\.\./|\./)?[A-Za-z0-9_.{},*-]+(?:/[A-Za-z0-9_.{},*-]*)+|[A-Za-z0-9_-]+\.md)")
@@ -307,6 +314,20 @@ class Checker:
                             if f not in self.every_flag() and f not in FOREIGN_FLAGS:
                                 self.find(doc, n, f"`{f}`: no command has this option")
 
+    # ---- one source file: citations in its comments and strings
+    def check_source(self, src):
+        try:
+            text = open(os.path.join(self.root, src), encoding="utf-8").read()
+        except (OSError, UnicodeDecodeError):
+            return
+        for n, line in enumerate(text.splitlines(), 1):
+            if SPEC_RE.search(line):
+                self.find(src, n, "cites ../shared/SPEC.md, which is not in the repository "
+                                  "(cite the repository's own docs)")
+            for d in DOC_PATH_RE.findall(line):
+                if not os.path.isfile(os.path.join(self.root, d)):
+                    self.find(src, n, f"names {d}, which is not in the repository")
+
     def check_link(self, doc, n, target, base_dir, own):
         if "://" in target or target.startswith("mailto:"):
             return
@@ -325,19 +346,36 @@ class Checker:
                 self.find(doc, n, f"links to #{anchor}, which is not a heading of {file_part or doc}")
 
 
+def list_sources(root):
+    out = []
+    for top in SOURCE_DIRS:
+        for dirpath, dirnames, filenames in os.walk(os.path.join(root, top)):
+            dirnames[:] = [d for d in dirnames if d != "node_modules" and not d.startswith(".")]
+            for f in filenames:
+                rel = os.path.relpath(os.path.join(dirpath, f), root)
+                if f.endswith(SOURCE_EXT) and not any(k in rel for k in SOURCE_SKIP):
+                    out.append(rel)
+    return sorted(out)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     ap.add_argument("--cli", default="", help="the codetalker binary: check commands and flags too")
+    ap.add_argument("--source", action="append", default=[],
+                    help="a source file to check (repeatable; default with no documents: every source)")
     ap.add_argument("docs", nargs="*", help="documents to check (default: README.md, docs/*.md, models/README.md)")
     a = ap.parse_args()
     docs = a.docs or DOCS + sorted(os.path.relpath(p, a.root) for p in glob.glob(os.path.join(a.root, "docs", "*.md")))
+    sources = a.source or ([] if a.docs else list_sources(a.root))
     c = Checker(a.root, a.cli)
     for d in docs:
         c.check_doc(d)
+    for src in sources:
+        c.check_source(src)
     for f in c.findings:
         print(f)
-    print(f"check_docs: {len(docs)} documents, {len(c.findings)} findings", file=sys.stderr)
+    print(f"check_docs: {len(docs)} documents, {len(sources)} sources, {len(c.findings)} findings", file=sys.stderr)
     return 1 if c.findings else 0
 
 

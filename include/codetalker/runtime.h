@@ -15,7 +15,7 @@ struct RuntimeInfo {
   int cores = 0;              // online CPUs
 };
 
-// Threads policy (measured on 2 cores, see docs/PERFORMANCE.md): LibTorch keeps
+// Threads policy (measured on 2 cores, see docs/ARCHITECTURE.md, Threads): LibTorch keeps
 // one intra-op thread and the pthread OpenBLAS its own pool of one thread per
 // core, so matrix products use every core without the two pools fighting.
 // `threads` > 0 (or else $CODETALKER_THREADS, see requested_threads) sets the BLAS pool size

@@ -1,6 +1,6 @@
 // BIWI: faces/<subject>/<sentence>/*.vl (or per-sentence tar archives) +
 // rigid_scans/<subject>.obj + videos/<subject>_<sentence>.flv
-// -> vertices_npy/, wav/, templates.pkl, BIWI.ply (SPEC §8).
+// -> vertices_npy/, wav/, templates.pkl, BIWI.ply (the released preprocessing).
 #include <archive.h>
 #include <archive_entry.h>
 

@@ -121,7 +121,7 @@ std::string first_line(const std::string& s, size_t max = 240) {
   return l;
 }
 
-// Units of the tables (SPEC §5/§7): values are raw dataset units scaled by these.
+// Units of the tables (docs/ABLATIONS.md): values are raw dataset units scaled by these.
 constexpr double kLveScale = 1e4, kFddScale = 1e5, kMveScale = 1e3, kReconScale = 1e5;
 const char* const kLveHead = "LVE (×10⁻⁴ mm)";
 const char* const kFddHead = "FDD (×10⁻⁵ mm)";
@@ -652,7 +652,7 @@ struct Published {
   std::map<std::string, std::string> by_plan;
 };
 
-// SPEC §7 (the supplement's numbers) for the datasets they were measured on.
+// The supplement's numbers for the datasets they were measured on.
 Published published(AblationTable t, const std::string& dataset) {
   Published p;
   if (t == AblationTable::Table2 && dataset == "vocaset")

@@ -100,7 +100,7 @@ CodeTalker random_model(const std::string& config, uint64_t seed) {
   register_extra_keys(cfg);
   // The wav2vec2 architecture as `predict` resolves it (the config's folder when it exists, else
   // the built-in base-960h), so the saved checkpoints load there.
-  const std::string w2v = resolve_config_path(cfg, cfg.get_string("wav2vec2model_path", ""));
+  const std::string w2v = cfg.get_string("wav2vec2model_path", "");
   CodeTalkerConfig mc = codetalker_config_from(cfg, std::filesystem::is_directory(w2v) ? w2v : std::string());
   torch::manual_seed(seed);
   CodeTalker model(mc);

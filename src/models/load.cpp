@@ -94,14 +94,6 @@ VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoi
   return m;
 }
 
-std::string resolve_config_path(const io::Config& cfg, const std::string& path) {
-  if (path.empty() || fs::path(path).is_absolute() || fs::exists(path)) return path;
-  // config/<dataset>/<file>.yaml → the folder that holds config/.
-  const fs::path root = fs::path(cfg.source()).parent_path().parent_path().parent_path();
-  const fs::path alt = root / path;
-  return fs::exists(alt) ? alt.string() : path;
-}
-
 CodeTalkerConfig codetalker_config_from(const io::Config& cfg, const std::string& wav2vec2_dir) {
   CodeTalkerConfig c;
   c.vq = vq_config_from(cfg);
@@ -161,13 +153,14 @@ struct ResolvedPaths {
 
 ResolvedPaths resolve_stage2_paths(const io::Config& cfg, const StageIIPaths& paths) {
   ResolvedPaths r;
-  r.w2v = resolve_config_path(cfg, !paths.wav2vec2.empty() ? paths.wav2vec2 : cfg.get_string("wav2vec2model_path", ""));
+  // Config paths arrive absolute (io::Config's rule); a flag's is relative to the working directory.
+  r.w2v = !paths.wav2vec2.empty() ? paths.wav2vec2 : cfg.get_string("wav2vec2model_path", "");
   // A folder the caller names must be one (the config's default may be absent: the built-in
   // base-960h architecture is used then, as documented).
   if (!paths.wav2vec2.empty() && !fs::exists(fs::path(r.w2v) / "config.json"))
     throw FormatError(paths.wav2vec2, fs::is_directory(r.w2v) ? "not a Hugging Face wav2vec2 folder (no config.json)"
                                                                : "wav2vec2 folder not found");
-  r.vq = resolve_config_path(cfg, !paths.vqvae.empty() ? paths.vqvae : cfg.get_string("vqvae_pretrained_path", ""));
+  r.vq = !paths.vqvae.empty() ? paths.vqvae : cfg.get_string("vqvae_pretrained_path", "");
   if (r.vq.empty() || !fs::exists(r.vq))
     throw FormatError(cfg.source(), "stage-I checkpoint not found: '" + r.vq + "' (vqvae_pretrained_path or --vqvae)");
   return r;

@@ -161,7 +161,7 @@ void train_stage2(const io::Config& cfg, const RunOptions& opts) {
 
 int64_t test_stage2(const io::Config& cfg, const RunOptions& opts) {
   const StageIIDecoder decoder = stage2_decoder(cfg);
-  const std::string model_path = resolve_config_path(cfg, cfg.get_string("model_path", ""));
+  const std::string model_path = cfg.get_string("model_path", "");
   const std::string out_dir = cfg.get_string("save_folder", "");
   if (model_path.empty()) throw FormatError(cfg.source(), "test needs model_path (pass: model_path FILE)");
   if (out_dir.empty()) throw FormatError(cfg.source(), "test needs save_folder (pass: save_folder DIR)");

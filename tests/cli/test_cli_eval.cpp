@@ -1,4 +1,4 @@
-// End-to-end checks of `codetalker eval` and `codetalker lipdist`.
+// End-to-end checks of `codetalker eval`, `codetalker lipdist` and `ablate` from another folder.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -143,4 +143,37 @@ TEST(CliEval, TrainTestEvalOnASynthDataFolderFromAnotherWorkingDirectory) {
   EXPECT_EQ(j["sequences"], 1);
   for (const auto& s : j["per_sequence"]) EXPECT_LE(std::abs(s["gt_frames"].get<int>() - s["pred_frames"].get<int>()), 1);
   EXPECT_FALSE(fs::exists(elsewhere + "/runs"));  // nothing went to the working directory
+}
+
+// Issue 31 item 1: the three tables of `ablate` on a synth-data folder in a temporary
+// directory, run from another working directory with the configs synth-data wrote there:
+// every variant trains and is measured (no path resolves against the checkout or the working
+// directory), the tables are written, and `eval` re-scores a variant's test output with no flag.
+TEST(CliAblate, TheThreeTablesOnASynthDataFolderFromAnotherWorkingDirectory) {
+  const std::string d = test::temp_dir("cli_ablate_paths"), data = d + "/data", elsewhere = d + "/elsewhere";
+  fs::create_directories(elsewhere);
+  std::string out;
+  ASSERT_EQ(test::run_command(cli() + " -q synth-data --out " + data + " --subjects 3 --sentences 21 --heldout 0", &out),
+            0)
+      << out;
+  // --quick's sizes, 3 steps a stage (the overrides come last), a two-variant codebook grid.
+  const std::string cmd = "cd " + elsewhere + " && " + cli() + " -q ablate --table all --data-root ../data --config-dir " +
+                          data + " --quick --grid \"N=16,32\" --out runs max_steps 3";
+  ASSERT_EQ(test::run_command(cmd, &out), 0) << out;
+  for (const char* t : {"table2", "table3", "codebook"}) {
+    const std::string csv = slurp(elsewhere + "/runs/" + t + ".csv");
+    EXPECT_FALSE(csv.empty()) << t;
+    EXPECT_EQ(csv.find("failed"), std::string::npos) << t << ":\n" << csv;
+  }
+  EXPECT_FALSE(fs::exists(elsewhere + "/data"));  // nothing resolved against the working directory
+  // A variant's stage-II test output, re-scored by eval with no flag beyond --pred.
+  std::string result;
+  for (const auto& e : fs::recursive_directory_iterator(elsewhere + "/runs"))
+    if (e.is_directory() && e.path().filename() == "result" && e.path().parent_path().filename() == "stage2") {
+      result = e.path().string();
+      break;
+    }
+  ASSERT_FALSE(result.empty()) << "no stage2/result folder under runs/";
+  ASSERT_EQ(test::run_command("cd " + elsewhere + " && " + cli() + " eval --pred " + result, &out), 0) << out;
+  EXPECT_NE(out.find("dataset vocaset: 1 sequences"), std::string::npos) << out;
 }

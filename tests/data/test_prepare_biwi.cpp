@@ -289,7 +289,7 @@ TEST(PrepareBiwi, OutputsReadableByPython) {
   PrepareOptions o = quiet();
   o.biwi_vertex_dtype = io::DType::F64;
   data::prepare_biwi(raw.dir, out, o);
-  // numpy reimplementation of SPEC §8 on the raw .vl files vs our output.
+  // numpy reimplementation of the released preprocessing on the raw .vl files vs our output.
   const std::string script =
       "import numpy as np, pickle, sys, glob\n"
       "raw, out = sys.argv[1], sys.argv[2]\n"

@@ -218,7 +218,7 @@ TEST(PrepareVocaset, MatchesReleasedScriptInPython) {
   const std::string out = ct::test::temp_dir("prepare_voca_py_out");
   const std::string ref = ct::test::temp_dir("prepare_voca_py_ref");
   ct::data::prepare_vocaset(raw.dir, out, quiet());
-  // process_voca_data.py, frames sorted (SPEC §8: "the rows in frame order").
+  // process_voca_data.py, frames sorted (the released preprocessing: the rows in frame order).
   const std::string script =
       "import numpy as np, pickle, os, sys\n"
       "from scipy.io import wavfile\n"

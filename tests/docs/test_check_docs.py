@@ -30,6 +30,20 @@ if not any("--bogus-continued-flag" in f for f in found.get(continued, [])):
 if r.returncode != 1:
     failures.append(f"exit status {r.returncode}, expected 1")
 print(r.stdout)
+
+# Sources: the comments' citations (stale_source.h, the same BAD/OK convention).
+src = "tests/docs/stale_source.h"
+rs = subprocess.run([sys.executable, os.path.join(root, "scripts", "check_docs.py"), "--root", root, "--source", src,
+                     "tests/docs/empty.md"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+reported = {int(f.split(":")[1]) for f in rs.stdout.splitlines() if f.startswith(src + ":")}
+for n, line in enumerate(open(os.path.join(root, src), encoding="utf-8").read().splitlines(), 1):
+    if "BAD:" in line and n not in reported:
+        failures.append(f"{src} line {n} not reported: {line}")
+    if "OK:" in line and n in reported:
+        failures.append(f"{src} line {n} reported: {line}")
+if rs.returncode != 1:
+    failures.append(f"sources: exit status {rs.returncode}, expected 1")
+print(rs.stdout)
 for f in failures:
     print("FAIL:", f)
 sys.exit(1 if failures else 0)

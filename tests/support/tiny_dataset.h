@@ -1,4 +1,4 @@
-// A tiny dataset in the VOCASET layout of SPEC §1, generated in the test (with the LVE/FDD
+// A tiny dataset in the VOCASET layout, generated in the test (with the LVE/FDD
 // region files), and the config overrides that fit tiny models to it. Header-only and
 // LibTorch-based: for test_models.
 #pragma once

@@ -1,5 +1,5 @@
 // Training, resuming and testing both stages end to end on a small dataset
-// generated here in the VOCASET layout of SPEC §1.
+// generated here in the VOCASET layout.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 

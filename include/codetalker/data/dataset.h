@@ -1,4 +1,4 @@
-// The CodeTalker dataset layout, splits and conditioning (SPEC §1):
+// The CodeTalker dataset layout, splits and conditioning (the released data loader's):
 // <root>/<wav_path>/<subject>_<sentence>.wav, <root>/<vertices_path>/<same>.npy,
 // <root>/<template_file> (pickle of subject -> (V,3) array).
 #pragma once

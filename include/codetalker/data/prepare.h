@@ -1,4 +1,4 @@
-// Dataset preparation from the raw VOCASET and BIWI releases (SPEC §8, §1):
+// Dataset preparation from the raw VOCASET and BIWI releases (the released preprocessing):
 // turns the distributed files into the training layout
 //   <out>/vertices_npy/<subject>_<sentence>.npy   (T, V*3)
 //   <out>/wav/<subject>_<sentence>.wav
@@ -35,7 +35,7 @@ struct PrepareOptions {
   bool normalise_templates = false;
   // BIWI: dtype of vertices_npy (F32 or F64); templates.pkl is always float64.
   io::DType biwi_vertex_dtype = io::DType::F32;
-  // BIWI: sample rate of the extracted wav files (SPEC §8: 44.1 kHz).
+  // BIWI: sample rate of the extracted wav files (the released preprocessing: 44.1 kHz).
   int biwi_sample_rate = 44100;
 };
 
@@ -94,7 +94,7 @@ std::vector<uint8_t> vl_bytes(const std::vector<float>& xyz, int header_bytes = 
 
 // Total surface area of a triangle mesh (xyz: V*3, faces: F*3), in double.
 double surface_area(const std::vector<double>& xyz, const std::vector<int32_t>& faces);
-// SPEC §8: rotate by pi about x (y, z negated), centre on the vertex mean,
+// As the released preprocessing: rotate by pi about x (y, z negated), centre on the vertex mean,
 // divide by sqrt(total surface area). In place. Throws Error for a zero area.
 void normalise_biwi_mesh(std::vector<double>& xyz, const std::vector<int32_t>& faces);
 

@@ -1,4 +1,4 @@
-// A synthetic talking-face dataset in the VOCASET layout (SPEC §1), made
+// A synthetic talking-face dataset in the VOCASET layout, made
 // entirely by the project: speech from eSpeak NG with its phoneme events, a
 // procedurally generated head (skull, jaw, neck, ears, eyelids over eyeballs,
 // nose, lips with volume around a mouth slit that the jaw opens, a mouth

@@ -1,5 +1,5 @@
 // What a dataset's name implies, in one place: frame rate, how speech maps onto frames,
-// the streaming/encoding granularity and the mesh size (SPEC §1, §4).
+// the streaming/encoding granularity and the mesh size.
 #pragma once
 
 #include <cctype>

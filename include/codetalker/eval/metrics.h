@@ -1,5 +1,5 @@
 // Quantitative evaluation as the released CodeTalker script computes it
-// (SPEC §5): LVE, FDD, plus MVE; and the stage-I reconstruction error.
+// (docs/EVALUATION.md): LVE, FDD, plus MVE; and the stage-I reconstruction error.
 //
 // All sequences are (T, V*3) or (T, V, 3) float arrays in the dataset's units
 // (BIWI/VOCASET: metres after the released preprocessing). Values are raw
@@ -178,8 +178,8 @@ ReconResult evaluate_recon(const ReconOptions& opts);
 std::string recon_result_json(const ReconResult& r);
 std::string format_recon_table(const ReconResult& r);
 
-// ---- naming helpers (SPEC §1) ----
-// subject_of / sentence_of: the dataset rules of SPEC §1, shared with the loader.
+// ---- naming helpers (the dataset layout) ----
+// subject_of / sentence_of: the datasets' naming rules, shared with the loader.
 using data::sentence_of;
 using data::subject_of;
 // "37-40" or "37" -> [min, max]; FormatError("--sentences", ...) otherwise.

@@ -27,7 +27,7 @@ struct BenchOptions {
   std::vector<int64_t> deviation_windows;
 };
 
-// Deviation of window mode from exact mode in the units of SPEC §5 (squared L2
+// Deviation of window mode from exact mode in the units of docs/EVALUATION.md (squared L2
 // distance per vertex, max over the lip vertices — all vertices when `lip` is empty).
 struct Deviation {
   std::string mode;  // window or cached

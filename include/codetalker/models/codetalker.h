@@ -1,4 +1,4 @@
-// Stage II of CodeTalker (SPEC §4): wav2vec2 speech features drive a causal
+// Stage II of CodeTalker: wav2vec2 speech features drive a causal
 // cross-modal transformer decoder, conditioned on a speaking style, that
 // predicts stage-I code features; the frozen stage-I quantizer and decoder turn
 // them into vertices. Names follow the released `models/stage2.py`.

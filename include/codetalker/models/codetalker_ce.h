@@ -1,5 +1,5 @@
 // The cross-entropy alternative cross-modal decoder of the CodeTalker supplement
-// (Table 3, SPEC §7; docs/CE_DECODER.md): instead of regressing stage-I code
+// (Table 3; docs/CE_DECODER.md): instead of regressing stage-I code
 // features from the past motion, it reads the past motion *codes* (the H code
 // indices of the previous frame, embedded) and classifies, per frame and per
 // factor head, the next code among the N codebook entries. Same speech encoder,

@@ -20,10 +20,6 @@ void register_extra_keys(io::Config& cfg);
 // Builds the model and loads an official-format checkpoint with strict key and shape checks.
 VQAutoEncoder load_vq_autoencoder(const VQConfig& c, const std::string& checkpoint);
 
-// A path from a config: as given when it exists from the working directory (the
-// original's rule), else relative to the folder holding config/<dataset>/.
-std::string resolve_config_path(const io::Config& cfg, const std::string& path);
-
 // NETWORK/PREDICTOR/VQuantizer keys (+ the wav2vec2 folder's config.json, or the
 // built-in base-960h when it has none) → model config.
 CodeTalkerConfig codetalker_config_from(const io::Config& cfg, const std::string& wav2vec2_dir);

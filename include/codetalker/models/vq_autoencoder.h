@@ -1,4 +1,4 @@
-// Stage I of CodeTalker: the VQ motion autoencoder (SPEC §2), as the released
+// Stage I of CodeTalker: the VQ motion autoencoder, as the released
 // `models/stage1_vocaset.py` / `stage1_BIWI.py`, with the released state-dict names.
 #pragma once
 

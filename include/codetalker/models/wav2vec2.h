@@ -1,5 +1,5 @@
 // wav2vec 2.0 speech encoder with Hugging Face's module names (transformers
-// 4.6.1 `Wav2Vec2Model`) and CodeTalker's modified forward (SPEC §3): the
+// 4.6.1 `Wav2Vec2Model`) and CodeTalker's modified forward (its models/wav2vec.py): the
 // 50 Hz conv features are interpolated to 30 fps (VOCASET) or cut to an even
 // length (BIWI) before the feature projection.
 #pragma once

@@ -1,7 +1,7 @@
 // Incremental wav2vec2 for streaming (issue 21): each piece of audio runs through the
 // model once, instead of re-encoding a window of past audio around every chunk. It reads the
 // weights of a Wav2Vec2Model in place (nothing copied) and computes CodeTalker's forward
-// (SPEC §3) piece by piece:
+// piece by piece:
 //  * conv feature extractor: every conv layer keeps the tail of its input that its next outputs
 //    still need and computes only the new outputs. The first layer's GroupNorm (one group per
 //    channel, over the whole clip in the offline model) uses running per-channel statistics of

@@ -11,7 +11,7 @@
 
 namespace codetalker::nn {
 
-// Sinusoids of SPEC §2: pe[pos, 2k] = sin(pos·div_k), pe[pos, 2k+1] = cos(pos·div_k),
+// Sinusoids of the original PositionalEncoding: pe[pos, 2k] = sin(pos·div_k), pe[pos, 2k+1] = cos(pos·div_k),
 // div_k = exp(-ln(10000)·2k/d). Computed in float32 as the original does.
 torch::Tensor sinusoid_table(int64_t positions, int64_t d);
 

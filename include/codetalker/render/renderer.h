@@ -1,5 +1,5 @@
 // Headless OpenGL rendering of face meshes as in the released CodeTalker demo
-// (SPEC §6): pyrender-style metallic-roughness shading, IntrinsicsCamera,
+// (the released demo's): pyrender-style metallic-roughness shading, IntrinsicsCamera,
 // five directional lights of intensity 2, ambient 0.2, smooth normals
 // recomputed per frame, no back-face culling, MSAA anti-aliasing.
 //

@@ -1,4 +1,4 @@
-// A user study (SPEC §7, supplement Fig. 3): pairs of videos of two methods'
+// A user study (supplement Fig. 3; docs/STUDY.md): pairs of videos of two methods'
 // animations of the same clip, judged by participants with A/B questions.
 // study.yaml describes it; `make_study` renders the videos and writes it.
 #pragma once

@@ -1,5 +1,5 @@
 // Stage I training, testing and single-sequence reconstruction (the released
-// train_vq.py / test_vq.py recipe, SPEC §2).
+// train_vq.py / test_vq.py recipe).
 #pragma once
 
 #include <torch/nn/module.h>

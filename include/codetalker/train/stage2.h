@@ -1,5 +1,5 @@
 // Stage II set-up from released-style configs, training and test-set prediction
-// (the released main/train_pred.py and test_pred.py recipe, SPEC §4).
+// (the released main/train_pred.py and test_pred.py recipe).
 #pragma once
 
 #include <memory>
