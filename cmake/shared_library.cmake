@@ -15,7 +15,7 @@ target_include_directories(codetalker_shared PUBLIC
   $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_options(codetalker_shared PRIVATE ${CODETALKER_WARNINGS})
 # PRIVATE: the static libraries go inside the .so; its users need only the .so.
-target_link_libraries(codetalker_shared PRIVATE codetalker)
+target_link_libraries(codetalker_shared PRIVATE codetalker codetalker_retarget codetalker_rig)
 target_link_options(codetalker_shared PRIVATE -Wl,--version-script=${CODETALKER_EXPORTS_MAP} -Wl,--no-undefined)
 add_library(codetalker::codetalker ALIAS codetalker_shared)
 

@@ -157,6 +157,14 @@ if(TARGET codetalker_shared)
   add_dependencies(test_capi codetalker_cli ct_animate_c)
   gtest_discover_tests(test_capi DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
+  # Retargets and rigs through the C API against the C++ classes (linked statically for the
+  # reference numbers; the .so's copies are hidden by its version script).
+  add_executable(test_capi_characters capi/test_capi_characters.cpp)
+  target_compile_options(test_capi_characters PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(test_capi_characters PRIVATE codetalker_shared codetalker_rig codetalker_retarget
+    codetalker_test_support GTest::gtest_main)
+  gtest_discover_tests(test_capi_characters DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
   # Every error path, from C (exit 77 = skipped: no shared/golden).
   add_executable(test_capi_errors capi/test_capi_errors.c)
   set_target_properties(test_capi_errors PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)

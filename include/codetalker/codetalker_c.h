@@ -276,6 +276,129 @@ CT_API ct_status ct_load_face(const char* path, const char* subject, ct_face* fa
 /* Releases a face's buffers and zeroes *face. NULL or a zeroed face is fine. */
 CT_API void ct_face_free(ct_face* face);
 
+/* ------------------------------------------------------------------ retargeting */
+
+/* A FIT file loaded once (codetalker/retarget.h, docs/RETARGET.md): the source template's
+ * per-frame motion (frame minus the source template) mapped onto a target head of another
+ * topology by one precomputed sparse operator. Make a FIT with `codetalker retarget fit`.
+ * Immutable: every function taking a `const ct_retarget*` may run on any number of
+ * threads at once. */
+typedef struct ct_retarget ct_retarget;
+
+/* Reads a FIT file; *retarget receives the handle (NULL on failure), released with
+ * ct_retarget_destroy. Errors: NULL arguments → CT_ERROR_INVALID_ARGUMENT; a missing or
+ * unreadable file → CT_ERROR_FILE; a file that is no FIT, of another version or altered →
+ * CT_ERROR_FORMAT (the message names the file). Thread-safe. */
+CT_API ct_status ct_retarget_open(const char* fit_path, ct_retarget** retarget);
+
+/* Releases a retarget. NULL is ignored. Must not run while another thread uses it. */
+CT_API void ct_retarget_destroy(ct_retarget* retarget);
+
+/* Floats per source frame (Vs*3: the model's vertex_dim the fit was made for) and per
+ * target frame (Vt*3); 0 for NULL. */
+CT_API int64_t ct_retarget_source_dim(const ct_retarget* retarget);
+CT_API int64_t ct_retarget_target_dim(const ct_retarget* retarget);
+
+/* The target's rest mesh (the FIT's copy: vertices Vt*3 and its triangles), for rendering
+ * or export. *face is zeroed first; on CT_OK release it with ct_face_free. Errors: NULL
+ * arguments → CT_ERROR_INVALID_ARGUMENT. Thread-safe. */
+CT_API ct_status ct_retarget_target_face(const ct_retarget* retarget, ct_face* face);
+
+/* Maps a clip: n_frames source frames of `width` floats each (read, not copied), template
+ * included, e.g. ct_animate's output. *out is zeroed first and, on CT_OK, holds n_frames
+ * target frames of vertex_dim = Vt*3 floats in the target's coordinates (release with
+ * ct_animation_free); out->fps is 0 (a retarget maps frames: the rate stays the caller's).
+ * Errors (CT_ERROR_INVALID_ARGUMENT, the message naming the FIT file): NULL retarget/
+ * frames/out, n_frames < 1, a width other than ct_retarget_source_dim, a NaN or infinite
+ * value. Thread-safe. */
+CT_API ct_status ct_retarget_apply(const ct_retarget* retarget, const float* frames, int64_t n_frames, int64_t width,
+                                   ct_animation* out);
+
+/* Maps one streamed frame into a buffer of the caller's (no allocation kept): source_len
+ * must be ct_retarget_source_dim and target_len ct_retarget_target_dim. The numbers of
+ * ct_retarget_apply for that frame. Errors as ct_retarget_apply; on failure *target is
+ * left as it was. Thread-safe (frames need no order: a retarget keeps no state). */
+CT_API ct_status ct_retarget_apply_frame(const ct_retarget* retarget, const float* source, size_t source_len,
+                                         float* target, size_t target_len);
+
+/* ------------------------------------------------------------------ rigs */
+
+/* A blendshape rig (codetalker/rig.h, docs/RIG.md): per frame of its mesh's vertices, the
+ * weights in [0, 1] of its K morph targets whose pose reproduces the frame (bounded least
+ * squares with temporal smoothness and a small sparsity term, each frame warm-started
+ * from the one before). Thread safety: ct_rig_solve and the accessors may run on any
+ * number of threads at once; the streaming solve (ct_rig_solve_next, ct_rig_reset) keeps
+ * the handle's one stream and is used by one thread at a time (alongside ct_rig_solve
+ * calls, which do not touch it). Open the file twice for two streams. */
+typedef struct ct_rig ct_rig;
+
+typedef struct ct_rig_options {
+  const char* mesh;   /* the rig's mesh (name or index); NULL or "" = the mesh with the most morph targets */
+  double smooth;      /* weight on (w_t - w_{t-1})^2 per target (>= 0); default 0.01 */
+  double sparsity;    /* L1 pull towards 0, in weight units (>= 0); default 0.0005 */
+  int max_iterations; /* projected Newton steps per frame (>= 1); default 100 */
+  double tolerance;   /* stop when no weight moves more than this (> 0); default 1e-7 */
+} ct_rig_options;
+
+/* Fills *options with the defaults above (those of codetalker/rig.h). NULL is ignored. */
+CT_API void ct_rig_options_init(ct_rig_options* options);
+
+/* Reads a rig: a glTF (.gltf/.glb, meshopt/Draco/quantized), FBX, DAE, ... scene whose
+ * chosen mesh has morph targets, in scene (world) coordinates; options NULL = defaults.
+ * *rig receives the handle (NULL on failure), released with ct_rig_destroy. Errors: NULL
+ * path/rig, options out of range → CT_ERROR_INVALID_ARGUMENT; a missing or unreadable file
+ * → CT_ERROR_FILE; a malformed file, an unknown mesh, a mesh without morph targets →
+ * CT_ERROR_FORMAT (the message names the file). Thread-safe. */
+CT_API ct_status ct_rig_open(const char* path, const ct_rig_options* options, ct_rig** rig);
+
+/* Releases a rig. NULL is ignored. Must not run while another thread uses it. */
+CT_API void ct_rig_destroy(ct_rig* rig);
+
+/* Floats per frame (V*3 of the rig's mesh) and the number of targets K; 0 for NULL. */
+CT_API int64_t ct_rig_vertex_dim(const ct_rig* rig);
+CT_API int64_t ct_rig_target_count(const ct_rig* rig);
+
+/* The K target names as the rig spells them, and per target its ARKit name (jawOpen,
+ * eyeBlinkLeft, ...; "" for a name that is no ARKit name, or one an earlier target took),
+ * each a NULL-terminated array of K strings owned by the rig; NULL for a NULL rig. */
+CT_API const char* const* ct_rig_names(const ct_rig* rig);
+CT_API const char* const* ct_rig_arkit_names(const ct_rig* rig);
+
+/* Solved weights: frames × targets floats in [0, 1], row-major, in the order of
+ * ct_rig_names (released with ct_weights_free), and how well they reproduce the frames. */
+typedef struct ct_weights {
+  int64_t frames;
+  int64_t targets;
+  float* weights;
+  double residual_percent; /* 100 |pose(weights) - frames| / |frames - base| over the clip */
+  double at_zero_percent;  /* weights of the moving targets at 0, % */
+  double at_one_percent;   /* ... at 1 */
+} ct_weights;
+
+/* Solves a clip: n_frames frames of `width` floats (read, not copied) of the rig mesh's
+ * vertices (e.g. ct_retarget_apply's output onto it), the first solved from rest, each
+ * next from the one before. *out is zeroed first; on CT_OK release it with
+ * ct_weights_free. Errors (CT_ERROR_INVALID_ARGUMENT, the message naming the rig file):
+ * NULL rig/frames/out, n_frames < 1, a width other than ct_rig_vertex_dim, a NaN or
+ * infinite value. Thread-safe; it leaves the stream of ct_rig_solve_next alone. */
+CT_API ct_status ct_rig_solve(const ct_rig* rig, const float* frames, int64_t n_frames, int64_t width,
+                              ct_weights* out);
+
+/* Releases a solution's weights and zeroes *weights. NULL or a zeroed one is fine. */
+CT_API void ct_weights_free(ct_weights* weights);
+
+/* Streaming: solves one frame (frame_len = ct_rig_vertex_dim floats) after the previous
+ * one given since ct_rig_open or ct_rig_reset, into weights (weights_len =
+ * ct_rig_target_count floats of the caller's): frame by frame the numbers of ct_rig_solve
+ * on the whole clip. Errors as ct_rig_solve (a wrong weights_len too); a failed frame
+ * leaves the stream and *weights as they were. One thread at a time per rig. */
+CT_API ct_status ct_rig_solve_next(ct_rig* rig, const float* frame, size_t frame_len, float* weights,
+                                   size_t weights_len);
+
+/* Starts the stream over: the next ct_rig_solve_next frame is solved from rest. NULL is
+ * ignored. */
+CT_API void ct_rig_reset(ct_rig* rig);
+
 #ifdef __cplusplus
 }
 #endif

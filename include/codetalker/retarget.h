@@ -120,7 +120,8 @@ class Retarget {
   const Fit& fit() const;
   // One frame: source vertices (Vs*3, template included) -> target vertices (Vt*3).
   void apply_frame(const float* source, float* target) const;
-  // (T, width) frames, width must be Vs*3 (else Error naming `name`) -> (T, Vt*3).
+  // (T, width) frames, width must be Vs*3 and every value finite (else FormatError naming
+  // `name`) -> (T, Vt*3).
   std::vector<float> apply(const float* frames, int64_t num_frames, int64_t width,
                            const std::string& name = "animation") const;
 

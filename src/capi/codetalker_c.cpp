@@ -1,5 +1,6 @@
 // The C API (codetalker_c.h): a thin layer over the C++ API of codetalker.h. Every entry
-// point catches everything (guarded) and turns it into a status and a thread-local message.
+// point catches everything (guarded, capi_support.h) and turns it into a status and a
+// thread-local message. Retargets and rigs: characters_c.cpp.
 #include "codetalker/codetalker_c.h"
 
 #include <unistd.h>
@@ -11,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "capi_support.h"
 #include "codetalker/codetalker.h"
 
 struct ct_model {
@@ -31,57 +33,7 @@ struct ct_stream {
 
 namespace {
 
-thread_local std::string t_error;
-
-ct_status fail(ct_status status, const char* message) noexcept {
-  try {
-    t_error = message;
-  } catch (...) {
-    // No memory for the message: keep the status, say what little we can.
-    t_error.clear();
-  }
-  return status;
-}
-
-// A failure the C layer itself detects, with its own status.
-struct CError {
-  ct_status status;
-  std::string message;
-};
-
-[[noreturn]] void throw_status(ct_status status, std::string message) { throw CError{status, std::move(message)}; }
-
-void need(const void* p, const char* fn, const char* what) {
-  if (!p) throw_status(CT_ERROR_INVALID_ARGUMENT, std::string(fn) + ": " + what + " is NULL");
-}
-
-// Runs f; every exception becomes a status and ct_last_error's message. `error_status`
-// is what a plain codetalker::Error means for this call (files → FORMAT, values → INVALID).
-template <class F>
-ct_status guarded(ct_status error_status, F&& f) noexcept {
-  try {
-    f();
-    return CT_OK;
-  } catch (const CError& e) {
-    return fail(e.status, e.message.c_str());
-  } catch (const codetalker::Cancelled& e) {
-    return fail(CT_CANCELLED, e.what());
-  } catch (const codetalker::FormatError& e) {
-    // The file at fault cannot be opened at all, or it is there and malformed.
-    const bool unreadable = !e.path().empty() && ::access(e.path().c_str(), R_OK) != 0;
-    return fail(unreadable ? CT_ERROR_FILE : CT_ERROR_FORMAT, e.what());
-  } catch (const codetalker::Error& e) {
-    return fail(error_status, e.what());
-  } catch (const std::bad_alloc&) {
-    return fail(CT_ERROR_OUT_OF_MEMORY, "out of memory");
-  } catch (const std::exception& e) {
-    return fail(CT_ERROR_INTERNAL, e.what());
-  } catch (...) {
-    return fail(CT_ERROR_INTERNAL, "unknown exception");
-  }
-}
-
-std::string str(const char* s) { return s ? s : ""; }
+using namespace codetalker::capi;
 
 codetalker::EngineMode engine_mode(ct_mode m, const char* fn) {
   const char* name = ct_mode_name(m);
@@ -94,28 +46,6 @@ codetalker::StyleChoice style_of(const ct_style* s, const char* fn) {
   need(s, fn, "style");
   need(s->condition, fn, "style->condition");
   return {s->condition, str(s->condition2), s->weight};
-}
-
-// A malloc'ed copy (released with ct_free / free); NULL for an empty vector.
-template <class T>
-T* malloc_copy(const std::vector<T>& v) {
-  if (v.empty()) return nullptr;
-  T* p = static_cast<T*>(std::malloc(v.size() * sizeof(T)));
-  if (!p) throw std::bad_alloc();
-  std::memcpy(p, v.data(), v.size() * sizeof(T));
-  return p;
-}
-
-// Accessors without a status: 0 / NULL and the message for a NULL handle.
-template <class H>
-bool have(const H* h, const char* fn) noexcept {
-  if (h) return true;
-  try {
-    t_error = std::string(fn) + ": NULL handle";
-  } catch (...) {
-    t_error.clear();
-  }
-  return false;
 }
 
 void set_frames(ct_stream* s, std::vector<float> frames, const float** out, int64_t* n) {

@@ -5,6 +5,8 @@
 // rotated and scaled into the target's frame, fading out far from the source.
 #include <Eigen/Sparse>
 
+#include <cmath>
+
 #include "codetalker/io/error.h"
 #include "codetalker/retarget.h"
 
@@ -68,6 +70,9 @@ std::vector<float> Retarget::apply(const float* frames, int64_t num_frames, int6
     throw FormatError(name, "frames have " + std::to_string(width) + " values, the fit's source " +
                                 std::to_string(source_vertices()) + " vertices (" + std::to_string(3 * source_vertices()) +
                                 " values): the animation is not of the fit's source mesh");
+  for (int64_t i = 0; i < num_frames * width; ++i)
+    if (!std::isfinite(frames[i]))
+      throw FormatError(name, "frame " + std::to_string(i / width) + " has a NaN or infinite value");
   const size_t out_width = static_cast<size_t>(3 * target_vertices());
   std::vector<float> out(static_cast<size_t>(num_frames) * out_width);
   for (int64_t t = 0; t < num_frames; ++t)
