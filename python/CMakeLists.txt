@@ -15,14 +15,14 @@ set(CODETALKER_PYTHON_FILES __init__.py __init__.pyi _types.py py.typed)
 # No link-time optimisation (pybind11 adds it to Release modules by default): one translation
 # unit gains nothing, and GCC warns about its serial LTRANS jobs.
 set(CMAKE_INTERPROCEDURAL_OPTIMIZATION OFF)
-pybind11_add_module(codetalker_python MODULE codetalker_module.cpp)
+pybind11_add_module(codetalker_python MODULE codetalker_module.cpp characters_module.cpp)
 set_target_properties(codetalker_python PROPERTIES
   OUTPUT_NAME _codetalker
   LIBRARY_OUTPUT_DIRECTORY ${CODETALKER_PYTHON_PACKAGE})
 target_compile_options(codetalker_python PRIVATE ${CODETALKER_WARNINGS})
 # The static libraries are position-independent (top-level CMAKE_POSITION_INDEPENDENT_CODE):
 # the module holds the library itself and needs only Debian's shared libraries at run time.
-target_link_libraries(codetalker_python PRIVATE codetalker_export codetalker codetalker_io)
+target_link_libraries(codetalker_python PRIVATE codetalker_export codetalker codetalker_retarget codetalker_rig codetalker_io)
 
 # Earlier builds made the module build/python/codetalker*.so, which the package now replaces.
 file(GLOB stale_module ${PROJECT_BINARY_DIR}/python/codetalker.*.so)

@@ -1,5 +1,5 @@
 // The Python module `codetalker` (pybind11): the public C++ API of codetalker.h with
-// numpy arrays in and out. The GIL is released while models load and while frames are
+// numpy arrays in and out (retargets and rigs: characters_module.cpp). The GIL is released while models load and while frames are
 // computed (re-acquired only to call a progress callback), so Python threads sharing one
 // Animator run in parallel, as the C++ threads of the header's thread-safety note do.
 #include <pybind11/numpy.h>
@@ -23,13 +23,13 @@
 
 #include "codetalker/codetalker.h"
 #include "codetalker/export/gltf.h"
+#include "module_support.h"
 
-namespace py = pybind11;
 using namespace codetalker;
+using namespace codetalker::python;
 
 namespace {
 
-using FloatIn = py::array_t<float, py::array::c_style | py::array::forcecast>;
 using Path = std::filesystem::path;
 
 // 1-D speech samples (float32, or anything numpy converts to it); otherwise codetalker::Error,
@@ -44,21 +44,8 @@ FloatIn speech_arg(const FloatIn& a, const char* what) {
 // A template of shape (V, 3) or (V*3,); the library checks V against the model.
 FloatIn template_arg(const FloatIn& a) {
   const bool ok = (a.ndim() == 1 && a.shape(0) % 3 == 0) || (a.ndim() == 2 && a.shape(1) == 3);
-  if (!ok) {
-    std::string shape;
-    for (py::ssize_t i = 0; i < a.ndim(); ++i) shape += (i ? ", " : "") + std::to_string(a.shape(i));
-    throw Error("template must have shape (V, 3) or (V*3,), got (" + shape + (a.ndim() == 1 ? ",)" : ")"));
-  }
+  if (!ok) throw Error("template must have shape (V, 3) or (V*3,), got " + shape_of(a));
   return a;
-}
-
-// A float32 array of `rows` × `cols` owning `values` (moved, not copied).
-template <typename T>
-py::array_t<T> to_array(std::vector<T>&& values, py::ssize_t rows, py::ssize_t cols) {
-  if (values.empty()) return py::array_t<T>(std::vector<py::ssize_t>{rows, cols});
-  auto* owned = new std::vector<T>(std::move(values));
-  py::capsule base(owned, [](void* p) { delete static_cast<std::vector<T>*>(p); });
-  return py::array_t<T>({rows, cols}, owned->data(), base);
 }
 
 py::array_t<float> frames_array(std::vector<float>&& v, int64_t vertex_dim) {
@@ -232,8 +219,6 @@ auto locked(PyStream& s, F&& f) {
   return f(s.stream);
 }
 
-using IntIn = py::array_t<int32_t, py::array::c_style | py::array::forcecast>;
-
 // export_glb / glb_bytes arguments as the exporter's input; the arrays stay owned by the caller.
 struct GlbArgs {
   FloatIn frames, vertices;
@@ -321,6 +306,7 @@ PYBIND11_MODULE(_codetalker, m) {
   e.cancelled = new_error_type(m, "Cancelled", "Raised by Animator.animate when its progress callback returned False.",
                                {e.error});
   py::register_exception_translator(translate_errors);
+  bind_characters(m);
 
   py::class_<PyStream>(m, "Stream", R"doc(One live speech stream (made by Animator.stream).
 
@@ -489,10 +475,7 @@ Regression decoder only (a `decoder ce` model raises codetalker.Error). Thread-s
           py::gil_scoped_release nogil;
           s = load_audio(path.string());
         }
-        const auto n = static_cast<py::ssize_t>(s.size());
-        auto* owned = new std::vector<float>(std::move(s));
-        py::capsule base(owned, [](void* p) { delete static_cast<std::vector<float>*>(p); });
-        return py::array_t<float>({n}, owned->data(), base);
+        return to_array(std::move(s));
       },
       py::arg("path"),
       R"doc(Reads speech as people record it: WAV/FLAC/OGG/MP3, M4A/AAC, Opus/WebM or the audio track

@@ -192,6 +192,18 @@ if(TARGET codetalker_python)
       ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;CODETALKER_SHARED_DEFAULT=${CODETALKER_SHARED_DIR};CODETALKER_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
       SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
   endforeach()
+  # Retarget and Rig (tests/python/test_characters.py) against the C++ classes' outputs, which
+  # write_character_fixtures makes with the C++ tests' support.
+  add_executable(write_character_fixtures python/write_character_fixtures.cpp)
+  target_compile_options(write_character_fixtures PRIVATE ${CODETALKER_WARNINGS})
+  target_link_libraries(write_character_fixtures PRIVATE codetalker_rig codetalker_retarget codetalker_test_support)
+  foreach(cls Retarget Rig)
+    add_test(NAME python.${cls}
+             COMMAND ${PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_characters.py -v ${cls})
+    set_tests_properties(python.${cls} PROPERTIES TIMEOUT 300
+      ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;CODETALKER_SHARED_DEFAULT=${CODETALKER_SHARED_DIR};CODETALKER_SOURCE_DIR=${PROJECT_SOURCE_DIR};CODETALKER_CHARACTER_FIXTURES=$<TARGET_FILE:write_character_fixtures>"
+      SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
+  endforeach()
 endif()
 
 add_subdirectory(packaging)  # the wheel and the .deb (tests/packaging/)

@@ -13,6 +13,14 @@ numpy in and out; the GIL is released while models load and frames are computed:
 
 Your own model: Animator(config=..., checkpoint=..., vqvae=..., wav2vec2=...).
 
+Your own head and a blendshape rig (docs/RETARGET.md, docs/RIG.md):
+
+    r = codetalker.Retarget("head.fit")                # made by `codetalker retarget fit`
+    head = r.apply(v)                                  # float32 (T, Vt*3) on the target's vertices
+    rig = codetalker.Rig("character.glb")              # its mesh with morph targets
+    weights, names = rig.solve(head)                   # float32 (T, K) in [0, 1]; rig.arkit_names
+    w = rig.solve_next(r.apply_frame(frame))           # streaming: (K,) per frame; rig.reset()
+
 Errors are codetalker.Error (a RuntimeError) with the library's message, the text the CLI
 prints; each is also the built-in exception Python code expects: MissingFileError is a
 FileNotFoundError, FileError an OSError (a file that cannot be read), FormatError (a
@@ -24,15 +32,15 @@ stops animate between frames.
 import pathlib
 from typing import Optional
 
-from ._codetalker import (Animator, BadValueError, Cancelled, Error, FileError, FormatError, MissingFileError, Stream,
-                          __version__, export_glb, glb_bytes, load_audio, load_face)
+from ._codetalker import (Animator, BadValueError, Cancelled, Error, FileError, FormatError, MissingFileError, Retarget,
+                          Rig, Stream, __version__, export_glb, glb_bytes, load_audio, load_face)
 from ._types import BundledFiles, GlbStats
 
-__all__ = ["Animator", "Stream", "Error", "FileError", "MissingFileError", "FormatError", "BadValueError", "Cancelled",
+__all__ = ["Animator", "Stream", "Retarget", "Rig", "Error", "FileError", "MissingFileError", "FormatError", "BadValueError", "Cancelled",
            "load_audio", "load_face", "export_glb", "glb_bytes", "bundled_files", "BundledFiles", "GlbStats",
            "__version__"]
 
-for _t in (Animator, Stream, BundledFiles, GlbStats):
+for _t in (Animator, Stream, Retarget, Rig, BundledFiles, GlbStats):
     _t.__module__ = __name__
 
 
