@@ -30,5 +30,18 @@ def animate(wav: pathlib.Path, out: pathlib.Path) -> int:
     return 0
 
 
+def characters(fit: pathlib.Path, rig_file: pathlib.Path, frames: npt.NDArray[np.float32]) -> list[str]:
+    """Typed only (not run: it needs a FIT and a rig): Retarget and Rig as their docs use them."""
+    retarget = codetalker.Retarget(fit)
+    head: npt.NDArray[np.float32] = retarget.apply(frames)
+    rig = codetalker.Rig(rig_file, mesh="head", smooth=0.02, max_iterations=50)
+    weights, names = rig.solve(head)
+    streamed = [rig.solve_next(retarget.apply_frame(f)) for f in frames]
+    rig.reset()
+    arkit = [a for a in rig.arkit_names if a is not None]
+    print(weights.shape, len(streamed), retarget.target_faces.shape, rig.pose(weights[0]).shape)
+    return names + arkit
+
+
 if __name__ == "__main__":
     sys.exit(animate(pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])))
