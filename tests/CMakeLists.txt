@@ -185,25 +185,26 @@ endif()
 # The Python module (python/): tests/python/test_module.py, one CTest entry per unittest
 # class, run by the interpreter the module is built for (Debian's /usr/bin/python3).
 if(TARGET codetalker_python)
-  foreach(cls Golden Streaming Threads Errors Interrupt Export Files Bundled TemplatePickle)
-    add_test(NAME python.${cls}
-             COMMAND ${PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_module.py -v ${cls})
-    set_tests_properties(python.${cls} PROPERTIES TIMEOUT 600
-      ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;CODETALKER_SHARED_DEFAULT=${CODETALKER_SHARED_DIR};CODETALKER_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
-      SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
-  endforeach()
-  # Retarget and Rig (tests/python/test_characters.py) against the C++ classes' outputs, which
+  # python.CLASS for each unittest class of tests/python/SCRIPT; ARGN: the classes, then
+  # optionally ENV followed by more VAR=VALUE settings.
+  function(codetalker_python_tests script timeout)
+    cmake_parse_arguments(PARSE_ARGV 2 arg "" "" "ENV")
+    set(env PYTHONPATH=${PROJECT_BINARY_DIR}/python CODETALKER_SHARED_DEFAULT=${CODETALKER_SHARED_DIR}
+            CODETALKER_SOURCE_DIR=${PROJECT_SOURCE_DIR} ${arg_ENV})
+    foreach(cls ${arg_UNPARSED_ARGUMENTS})
+      add_test(NAME python.${cls} COMMAND ${PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/${script} -v ${cls})
+      set_tests_properties(python.${cls} PROPERTIES TIMEOUT ${timeout} ENVIRONMENT "${env}"
+        SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
+    endforeach()
+  endfunction()
+  codetalker_python_tests(test_module.py 600 Golden Streaming Threads Errors Interrupt Export Files Bundled TemplatePickle)
+  # Retarget and Rig (test_characters.py) against the C++ classes' outputs, which
   # write_character_fixtures makes with the C++ tests' support.
   add_executable(write_character_fixtures python/write_character_fixtures.cpp)
   target_compile_options(write_character_fixtures PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(write_character_fixtures PRIVATE codetalker_rig codetalker_retarget codetalker_test_support)
-  foreach(cls Retarget Rig)
-    add_test(NAME python.${cls}
-             COMMAND ${PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_characters.py -v ${cls})
-    set_tests_properties(python.${cls} PROPERTIES TIMEOUT 300
-      ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;CODETALKER_SHARED_DEFAULT=${CODETALKER_SHARED_DIR};CODETALKER_SOURCE_DIR=${PROJECT_SOURCE_DIR};CODETALKER_CHARACTER_FIXTURES=$<TARGET_FILE:write_character_fixtures>"
-      SKIP_REGULAR_EXPRESSION "skipped 'shared/ material absent")
-  endforeach()
+  codetalker_python_tests(test_characters.py 300 Retarget Rig
+    ENV CODETALKER_CHARACTER_FIXTURES=$<TARGET_FILE:write_character_fixtures>)
 endif()
 
 add_subdirectory(packaging)  # the wheel and the .deb (tests/packaging/)

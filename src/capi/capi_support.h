@@ -78,6 +78,21 @@ T* malloc_copy(const std::vector<T>& v) {
   return p;
 }
 
+// A ct_face of malloc'ed copies of `vertices` and `triangles` (released with ct_face_free).
+inline ct_face face_of(const std::vector<float>& vertices, const std::vector<int32_t>& triangles) {
+  ct_face out{};
+  out.vertices = malloc_copy(vertices);
+  try {
+    out.triangles = malloc_copy(triangles);
+  } catch (...) {
+    std::free(out.vertices);
+    throw;
+  }
+  out.vertices_len = vertices.size();
+  out.triangles_len = triangles.size();
+  return out;
+}
+
 // Accessors without a status: 0 / NULL and the message for a NULL handle.
 template <class H>
 bool have(const H* h, const char* fn) noexcept {

@@ -87,18 +87,7 @@ ct_status ct_retarget_target_face(const ct_retarget* r, ct_face* face) {
   return guarded(CT_ERROR_INVALID_ARGUMENT, [&] {
     need(r, "ct_retarget_target_face", "retarget");
     need(face, "ct_retarget_target_face", "face");
-    const codetalker::retarget::Fit& fit = r->retarget.fit();
-    ct_face out{};
-    out.vertices = malloc_copy(fit.target_rest);
-    try {
-      out.triangles = malloc_copy(fit.target_triangles);
-    } catch (...) {
-      std::free(out.vertices);
-      throw;
-    }
-    out.vertices_len = fit.target_rest.size();
-    out.triangles_len = fit.target_triangles.size();
-    *face = out;
+    *face = face_of(r->retarget.fit().target_rest, r->retarget.fit().target_triangles);
   });
 }
 

@@ -291,17 +291,7 @@ ct_status ct_load_face(const char* path, const char* subject, ct_face* face) {
     need(path, "ct_load_face", "path");
     need(face, "ct_load_face", "face");
     const codetalker::Face f = codetalker::load_face(path, str(subject));
-    ct_face out{};
-    out.vertices = malloc_copy(f.vertices);
-    try {
-      out.triangles = malloc_copy(f.faces);
-    } catch (...) {
-      std::free(out.vertices);
-      throw;
-    }
-    out.vertices_len = f.vertices.size();
-    out.triangles_len = f.faces.size();
-    *face = out;
+    *face = face_of(f.vertices, f.faces);
   });
 }
 
