@@ -1,6 +1,7 @@
 /* codetalker C API: speech-driven 3D facial animation (CodeTalker, CVPR 2023).
  *
- * A thin C99 layer over the C++ API of codetalker.h, for callers that need a C ABI
+ * A thin C99 layer over the C++ API of codetalker.h (and of retarget.h / rig.h: a head of
+ * any topology, a blendshape rig), for callers that need a C ABI
  * (game-engine plugins, other languages' FFI). Link with -lcodetalker
  * (pkg-config codetalker, or find_package(codetalker) → codetalker::codetalker).
  *
@@ -20,6 +21,15 @@
  *   ... a.vertices: a.frames × a.vertex_dim floats at a.fps, template included ...
  *   ct_animation_free(&a);  ct_free(pcm);  ct_face_free(&face);  ct_model_destroy(m);
  *
+ * The same animation on a head of another topology (a FIT of `codetalker retarget fit`),
+ * then as the weights of a blendshape rig (e.g. ARKit's 52):
+ *   ct_retarget* r;  ct_retarget_open("head.fit", &r);
+ *   ct_animation head;  ct_retarget_apply(r, a.vertices, a.frames, a.vertex_dim, &head);
+ *   ct_rig* rig;  ct_rig_open("character.glb", NULL, &rig);
+ *   ct_weights w;  ct_rig_solve(rig, head.vertices, head.frames, head.vertex_dim, &w);
+ *   ... w.weights: w.frames × w.targets in [0, 1], named by ct_rig_names / ct_rig_arkit_names ...
+ *   ct_weights_free(&w);  ct_animation_free(&head);  ct_rig_destroy(rig);  ct_retarget_destroy(r);
+ *
  * Conventions (every function):
  * - Functions that can fail return a ct_status: CT_OK (0) on success, a non-zero status
  *   otherwise. On failure ct_last_error() gives a message naming the file or value at
@@ -30,12 +40,13 @@
  *   (any scale: it is normalised inside). A template ("neutral face") is V*3 floats
  *   (x0 y0 z0 x1 ...). Frames are vertex_dim = V*3 floats each, the template added.
  * - Buffers this library allocates for the caller are released with the function named
- *   in the comment (ct_free, ct_animation_free, ct_face_free); buffers a handle owns are
+ *   in the comment (ct_free, ct_animation_free, ct_face_free, ct_weights_free); buffers a handle owns are
  *   valid until the next call on that handle, or its destruction.
  * - Thread safety: a ct_model is immutable after ct_model_create; every function taking
  *   a `const ct_model*` may be called from any number of threads at once. A ct_stream
- *   is used by one thread at a time; streams of one model may run in parallel.
- *   ct_last_error() is per thread.
+ *   is used by one thread at a time; streams of one model may run in parallel. A
+ *   ct_retarget is immutable; a ct_rig too, but for its one stream (ct_rig_solve_next,
+ *   ct_rig_reset: one thread at a time). ct_last_error() is per thread.
  */
 #ifndef CODETALKER_CODETALKER_C_H
 #define CODETALKER_CODETALKER_C_H
