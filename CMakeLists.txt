@@ -171,7 +171,7 @@ if(CODETALKER_WITH_TORCH)
   add_library(codetalker_server STATIC ${CODETALKER_SERVER_SOURCES} ${CODETALKER_VIEWER_CPP})
   target_include_directories(codetalker_server PUBLIC include PRIVATE src src/serve)
   target_compile_options(codetalker_server PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render
+  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render codetalker_retarget
     PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)

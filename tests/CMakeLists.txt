@@ -80,6 +80,15 @@ if(CODETALKER_WITH_TORCH)
     COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/viewer_e2e.mjs
             --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/viewer_browser)
   set_tests_properties(viewer_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+  # The landmark picker (/retarget): clicks on the template and the facecap rig record the
+  # vertices clicked, the fit runs on the server, the downloads work with `codetalker retarget`.
+  add_test(NAME retarget_browser
+    COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/retarget_e2e.mjs
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/retarget_browser
+            --source ${PROJECT_SOURCE_DIR}/models/synth_face.ply
+            --target ${CODETALKER_SHARED_DIR}/data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb
+            --flame ${CODETALKER_SHARED_DIR}/data/TimoBolkart+voca/template/FLAME_sample.ply)
+  set_tests_properties(retarget_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
 gtest_discover_tests(test_serve DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 

@@ -24,6 +24,9 @@
 //   DELETE /v1/streams/<id>                     204, the stream is dropped
 //   GET    /                                    the web viewer (plays a .glb with its audio; records
 //                                               the microphone to /v1/animate), when built with it
+//   GET    /retarget, /v1/retarget/...          the landmark picker and its endpoints (a mesh read as the
+//                                               fit reads it, a fit, a FIT applied to the sample sentence;
+//                                               src/serve/animation/retarget_routes.h), when the face has triangles
 // Errors are {"error": "..."}: 400 bad parameter / undecodable audio / unknown condition (the
 // message lists the valid ones) / text that is not UTF-8 / a parameter or part given twice /
 // ambiguous framing, 403 a cross-origin change or a Host name not allowed, 404 unknown stream,

@@ -18,6 +18,8 @@
 
 #include "../assets.h"
 #include "../http_util.h"
+#include "retarget_routes.h"
+#include "route_util.h"
 #include "codetalker/data/synth.h"
 #include "codetalker/io/array.h"
 #include "codetalker/runtime.h"
@@ -69,57 +71,6 @@ class Admission {
   std::condition_variable free_;
 };
 
-// A private temporary folder for uploads (decoders read files), removed with the server.
-class TempDir {
- public:
-  explicit TempDir(const std::string& parent) {
-    std::string base = parent;
-    if (base.empty()) {
-      const char* t = std::getenv("TMPDIR");
-      base = t && *t ? t : "/tmp";
-    }
-    std::string tmpl = (fs::path(base) / "codetalker-serve-XXXXXX").string();
-    if (!::mkdtemp(tmpl.data())) throw Error("serve: cannot create a temporary folder in " + base);
-    path_ = tmpl;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  // A new file name inside (the caller removes it; FileGuard does).
-  std::string file(const std::string& ext) { return (fs::path(path_) / ("u" + std::to_string(++n_) + ext)).string(); }
-
- private:
-  std::string path_;
-  std::atomic<uint64_t> n_{0};
-};
-
-struct FileGuard {
-  std::string path;
-  ~FileGuard() {
-    std::error_code ec;
-    if (!path.empty()) fs::remove(path, ec);
-  }
-};
-
-void write_bytes(const std::string& path, const std::string& bytes) {
-  std::FILE* f = std::fopen(path.c_str(), "wb");
-  if (!f) throw HttpError{500, "cannot write a temporary file"};
-  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
-  if (std::fclose(f) != 0 || !ok) throw HttpError{500, "cannot write a temporary file"};
-}
-
-std::string read_bytes(const std::string& path) {
-  const std::vector<uint8_t> b = io::read_file(path);
-  return std::string(b.begin(), b.end());
-}
-
-// "<temp path>: reason" → "<what>: reason": clients never see server paths.
-std::string rename_source(std::string message, const std::string& path, const std::string& what) {
-  for (size_t at; (at = message.find(path)) != std::string::npos;) message.replace(at, path.size(), what);
-  return message;
-}
-
 std::string iso_now() {
   const auto now = std::chrono::system_clock::now();
   const std::time_t t = std::chrono::system_clock::to_time_t(now);
@@ -130,19 +81,6 @@ std::string iso_now() {
   std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
                 tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms));
   return buf;
-}
-
-// The query parameters a route accepts; anything else is a 400 naming it.
-void check_params(const Request& req, std::initializer_list<const char*> allowed) {
-  for (const auto& kv : req.params) {
-    bool ok = false;
-    for (const char* a : allowed) ok |= kv.first == a;
-    if (!ok) {
-      std::string list;
-      for (const char* a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
-      throw HttpError{400, "unknown parameter '" + utf8_prefix(kv.first, 64) + "' (accepted: " + list + ")"};
-    }
-  }
 }
 
 // `count` rows of `dim` floats as a JSON array of arrays.
@@ -172,6 +110,7 @@ struct AnimationServer::Impl {
   TempDir temp;
   std::mutex streams_mutex;
   std::map<std::string, std::shared_ptr<StreamSession>> streams;
+  std::unique_ptr<RetargetRoutes> retarget_page;  // the landmark picker (/retarget)
 
   ~Impl() {
     http.stop();
@@ -539,19 +478,6 @@ struct AnimationServer::Impl {
               {"max_streams", options.max_streams}}}};
   }
 
-  // Runs a handler: a library Error → 400 (bad input it found). HttpError and anything else
-  // are answered by HttpServer (500 with the message logged, not sent).
-  template <typename F>
-  static void guarded(F&& f) {
-    try {
-      f();
-    } catch (const HttpError&) {
-      throw;
-    } catch (const Error& e) {
-      throw HttpError{400, e.what()};
-    }
-  }
-
   // Streams idle for stream_idle_s are dropped on a timer, not only when another is opened.
   void reap_idle_streams() {
     const auto period = std::chrono::duration<double>(std::clamp(options.stream_idle_s / 4, 0.05, 1.0));
@@ -577,6 +503,33 @@ struct AnimationServer::Impl {
   bool reaper_stop = false;
   std::thread reaper;
 
+  // The landmark picker's page and endpoints (retarget_routes.h): it picks on the face's triangles.
+  void add_retarget_routes() {
+    if (face.faces.empty()) return;
+    RetargetContext rc;
+    rc.face = &face;
+    rc.temp_dir = options.temp_dir;
+    rc.max_body = options.max_body;
+    rc.admitted = [this](const std::function<void()>& work) {
+      if (!admission.enter()) throw HttpError{429, "every worker is busy and the queue is full; retry later"};
+      struct Leave {
+        Admission& admission;
+        ~Leave() { admission.leave(); }
+      } leave{admission};
+      work();
+    };
+    rc.sample_animation = [this] {
+      FileGuard wav{temp.file(".wav")};
+      write_bytes(wav.path, sample_wav());
+      const std::vector<float> speech = load_audio(wav.path);
+      StyleChoice style;
+      if (!model.conditions().empty()) style.condition = model.conditions().front();
+      return model.animate(speech.data(), speech.size(), face.vertices.data(), face.vertices.size(), style);
+    };
+    retarget_page = std::make_unique<RetargetRoutes>(std::move(rc));
+    retarget_page->add_to(http);
+  }
+
   void routes() {
     // three.js's addons import the bare specifier 'three'; an import map would need an inline
     // script, which the Content-Security-Policy forbids: the addons get the module's URL instead.
@@ -591,6 +544,7 @@ struct AnimationServer::Impl {
         res.set_content("codetalker serve: this build has no web viewer (three.js was not found at build time: "
                         "run scripts/setup.sh, then rebuild). The API is at /v1/.\n", "text/plain");
       }, /*quick=*/true);
+    add_retarget_routes();
     http.get("/healthz", [](const Request&, Response& res) { res.set_content("ok", "text/plain"); }, /*quick=*/true);
     http.get("/v1/models", [this](const Request&, Response& res) { send_json(res, 200, models_json()); }, true);
     http.get("/v1/status", [this](const Request&, Response& res) {
