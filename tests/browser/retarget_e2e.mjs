@@ -54,6 +54,8 @@ function cleanup() {
 process.on('exit', cleanup);
 const watchdog = setTimeout(() => { console.error('retarget_e2e: timed out'); cleanup(); process.exit(1); }, 285000);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+const t0 = Date.now();
+const elapsed = () => `[${((Date.now() - t0) / 1000).toFixed(1)} s]`;
 
 const work = path.resolve(args.work);
 fs.rmSync(work, { recursive: true, force: true });
@@ -100,8 +102,8 @@ function announce(route, length) {
   r = await announce('/v1/retarget/mesh', 21 << 20);
   check(r.status === 413 && /body/.test(r.error), `a 21 MB upload (--max-body 20): ${r.status} ${r.error}`);
   r = await post('/v1/retarget/mesh', form([{ name: 'mesh', filename: 'FLAME_sample.ply', bytes: fs.readFileSync(args.flame) }]));
-  check(r.status === 200 && r.json.vertices === 5023 && r.json.positions.length === 5023 * 3 && r.json.faces.length % 3 === 0,
-    `FLAME_sample.ply reads as ${r.json && r.json.vertices} vertices`);
+  check(r.status === 200 && r.json.vertices === 5023 && r.json.positions.length === 5023 * 3 && r.json.faces.length % 3 === 0 &&
+    r.json.name === 'FLAME_sample.ply', `FLAME_sample.ply reads as ${r.json && r.json.vertices} vertices, mesh ${r.json && r.json.name}`);
   const far = [{ name: 'a', source: 0, target: 0 }, { name: 'b', source: 1, target: 1 }, { name: 'c', source: 2, target: 999999 }];
   r = await post('/v1/retarget/fit', form([{ name: 'target', filename: 'FLAME_sample.ply', bytes: fs.readFileSync(args.flame) },
     { name: 'landmarks', filename: 'landmarks.json', bytes: Buffer.from(JSON.stringify(far)) }]));
@@ -196,6 +198,7 @@ try {
   check(st0.source.vertices === sourceMesh.vertices && st0.source.vertices > 1000,
     `the page shows the server's template: ${st0.source.vertices} vertices`);
 
+  console.log(elapsed());
   // ---- 2. upload the target; an automatic fit; a second fit meanwhile is refused ----
   await page.setInputFiles('#target-file', targetFile);
   await page.waitForFunction(() => window.picker.state().target, null, { timeout: 30000 });
@@ -214,9 +217,10 @@ try {
   check(second.status === 503 && /one at a time/.test(errorOf(second)), `a second fit meanwhile: ${second.status} ${errorOf(second)}`);
   await page.waitForFunction(() => /fitted in|failed/.test(window.picker.state().status), null, { timeout: 120000 });
   const auto = await page.evaluate(() => window.picker.state());
-  check(/fitted in/.test(auto.status) && auto.report && auto.report.face.mean < 1.5,
-    `the automatic fit: ${auto.status}; face residual ${auto.report && auto.report.face.mean.toFixed(3)} % of the diagonal`);
+  check(/fitted in/.test(auto.status) && auto.report && auto.report.face.mean_percent < 1.5,
+    `the automatic fit: ${auto.status}; face residual ${auto.report && auto.report.face.mean_percent.toFixed(3)} % of the diagonal`);
 
+  console.log(elapsed());
   // ---- 3. click known vertices on both meshes ----
   // Source points spread over the face; each one's target: the target vertex nearest to where
   // the automatic fit put it.
@@ -267,6 +271,7 @@ try {
   check(st2.landmarks.every((l, i) => l.name === `point ${i + 1}`), 'the rows carry the names typed in');
   await page.locator('.views').screenshot({ path: path.join(work, 'retarget_picked.png') });
 
+  console.log(elapsed());
   // ---- 4. the fit with the landmarks, the downloads, the clip ----
   await page.click('#fit');
   await page.waitForFunction(() => /fitted in|failed/.test(window.picker.state().status), null, { timeout: 120000 });
@@ -295,15 +300,29 @@ try {
     paused: document.getElementById('audio').paused }));
   check(clip.s.clip && clip.s.clip.duration > 1 && !clip.paused && clip.audio > 0.2,
     `the sample plays on the target: ${clip.s.status} (audio at ${clip.audio.toFixed(2)} s)`);
-  check(clip.s.clip && Math.abs(clip.s.clip.time - clip.audio) < 0.1,
-    `the clip follows the audio clock (${clip.s.clip && clip.s.clip.time.toFixed(3)} vs ${clip.audio.toFixed(3)} s)`);
+  // Paused at some time, the next frames show the clip at the audio's time.
+  const held = await page.evaluate(async () => {
+    const a = document.getElementById('audio');
+    a.pause();
+    await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+    return { clip: window.picker.state().clip.time, audio: a.currentTime };
+  });
+  check(held.audio > 0.3 && Math.abs(held.clip - held.audio) < 1e-3,
+    `the clip follows the audio clock (${held.clip.toFixed(3)} vs ${held.audio.toFixed(3)} s)`);
   await page.locator('.views').screenshot({ path: path.join(work, 'retarget_clip.png') });
   check(errors.length === 0, 'no errors in the page' + (errors.length ? ': ' + errors.join(' | ') : ''));
 
+  console.log(elapsed());
   // ---- 5. the downloads work with the CLI ----
   const fit = spawnSync(cli, ['-q', 'retarget', 'fit', '--source', path.resolve(args.source), '--target', targetFile,
     '--landmarks', landmarksPath, '--no-png', '--out', path.join(work, 'cli.fit')], { encoding: 'utf8' });
   check(fit.status === 0, `codetalker retarget fit --landmarks <downloaded>: exit ${fit.status} ${fit.stderr}`);
+  // The meshes the page drew are the CLI's: its FIT holds them as it read them.
+  const cliFit = JSON.parse(fs.readFileSync(path.join(work, 'cli.fit'), 'utf8'));
+  const same = (a, b) => a.length === b.length && a.every((x, i) => Math.fround(x) === Math.fround(b[i]));
+  check(same(cliFit.target_rest, targetMesh.positions) && same(cliFit.target_triangles, targetMesh.faces) &&
+    same(cliFit.source_rest, sourceMesh.positions),
+    `the vertices the page drew are those of the CLI's fit (${cliFit.target_rest.length / 3} target, ${cliFit.source_rest.length / 3} source)`);
   const speech = await (await fetch(base + '/v1/sample.wav')).arrayBuffer();
   const anim = await post('/v1/animate?format=npy', Buffer.from(speech), { 'Content-Type': 'audio/wav' });
   fs.writeFileSync(path.join(work, 'sample.npy'), anim.bytes);

@@ -26,6 +26,9 @@ class View {
     this.scene.background = new THREE.Color(0x202124);
     this.camera = new THREE.PerspectiveCamera(25, canvas.clientWidth / canvas.clientHeight, 0.001, 100);
     this.controls = new OrbitControls(this.camera, canvas);
+    // Drawn only when something changed (SwiftShader and laptops: no busy loop at rest).
+    this.dirty = true;
+    this.controls.addEventListener('change', () => { this.dirty = true; });
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 1.0));
     this.light = new THREE.DirectionalLight(0xffffff, 1.6);
     this.scene.add(this.light);
@@ -46,6 +49,7 @@ class View {
     this.mesh = new THREE.Mesh(g, new THREE.MeshStandardMaterial({ color: 0xc9a08a, roughness: 0.6, side: THREE.DoubleSide }));
     this.scene.add(this.mesh);
     this.frame(g.boundingBox);
+    this.dirty = true;
   }
 
   frame(box) {
@@ -100,16 +104,20 @@ class View {
       s.position.copy(this.vertex(index));
       this.markers.add(s);
     }
+    this.dirty = true;
   }
 
   setExtra(object) {
     if (this.extra) this.scene.remove(this.extra);
     this.extra = object;
     if (object) this.scene.add(object);
+    this.dirty = true;
   }
 
   render() {
     this.controls.update();
+    if (!this.dirty) return;
+    this.dirty = false;
     this.renderer.render(this.scene, this.camera);
   }
 }
@@ -136,6 +144,7 @@ function clearFit() {
   state.clip = null;
   views.target.setExtra(null);
   if (views.target.mesh) views.target.mesh.visible = true;
+  views.target.dirty = true;
   $('report').textContent = '';
   for (const id of ['download-fit', 'play', 'show-fit']) $(id).disabled = true;
   audio.pause();
@@ -361,6 +370,7 @@ async function playClip() {
     const mixer = new THREE.AnimationMixer(gltf.scene);
     const animation = gltf.animations[0];
     if (animation) mixer.clipAction(animation).play();
+    mixer.setTime(0);
     state.clip = { mixer, duration: animation ? animation.duration : 0 };
     views.target.mesh.visible = false;
     views.target.setMarkers([]);
@@ -377,7 +387,10 @@ async function playClip() {
 $('play').addEventListener('click', playClip);
 
 function tick() {
-  if (state.clip) state.clip.mixer.setTime(Math.min(audio.currentTime, Math.max(state.clip.duration - 1e-4, 0)));
+  if (state.clip) {  // the clip's time is the audio's
+    const t = Math.min(audio.currentTime, Math.max(state.clip.duration - 1e-4, 0));
+    if (t !== state.clip.mixer.time) { state.clip.mixer.setTime(t); views.target.dirty = true; }
+  }
   views.source.render();
   views.target.render();
   requestAnimationFrame(tick);

@@ -112,6 +112,10 @@ struct RetargetRoutes::Impl {
     try {
       io::Scene scene = io::read_scene(f.path);
       if (scene.meshes.empty()) throw HttpError{400, what + " holds no triangle mesh"};
+      // A PLY/OBJ mesh is named after its file: the upload's name, not the temporary's.
+      const std::string temp_name = std::filesystem::path(f.path).filename().string();
+      for (io::SceneMesh& m : scene.meshes)
+        if (m.name == temp_name) m.name = utf8_prefix(std::filesystem::path(part.filename).filename().string(), 128);
       return scene;
     } catch (const Error& e) {
       throw HttpError{400, rename_source(e.what(), f.path, what)};
