@@ -99,6 +99,7 @@ if(CODETALKER_WITH_TORCH)
   target_compile_options(test_server PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(test_server PRIVATE codetalker_server codetalker_render codetalker_test_support
     GTest::gtest_main PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+  target_include_directories(test_server PRIVATE ${PROJECT_SOURCE_DIR}/src/serve)  # the picker's routes alone
   gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
   # docs/examples/nginx-codetalker.conf in front of `codetalker serve` (docs/SERVING.md,
