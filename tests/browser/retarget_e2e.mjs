@@ -25,7 +25,7 @@ import fs from 'node:fs';
 import http from 'node:http';
 import path from 'node:path';
 
-import { checker, parseArgs, requireArgs, startServer, unavailable } from '../support/e2e.mjs';
+import { browserOrSkip, checker, CHROMIUM_FLAGS, parseArgs, requireArgs, startServer, stopServer } from '../support/e2e.mjs';
 
 const args = parseArgs(process.argv);
 requireArgs(args, 'retarget_e2e', ['cli', 'source', 'target', 'flame', 'work']);
@@ -35,16 +35,7 @@ for (const f of [args.target, args.flame]) {
   console.log('*** retarget_browser SKIPPED: shared file absent: ' + f + ' ***');
   process.exit(77);
 }
-const CHROMIUM = process.env.CODETALKER_CHROMIUM || '/usr/bin/chromium';
-const INSTALL = './scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser)';
-if (!fs.existsSync(CHROMIUM)) unavailable('retarget_browser', CHROMIUM + ' not found', INSTALL, 'CODETALKER_SKIP_BROWSER_TEST');
-let chromium;
-try {
-  ({ chromium } = await import('playwright-core'));
-} catch (e) {
-  unavailable('retarget_browser', 'node module playwright-core not found (tests/browser/node_modules): ' + e.message, INSTALL,
-    'CODETALKER_SKIP_BROWSER_TEST');
-}
+const { chromium, executablePath } = await browserOrSkip('retarget_browser', () => import('playwright-core'));
 
 const { check, fail, failures } = checker();
 let server = null, context = null, base = '';
@@ -180,13 +171,11 @@ async function clickable(page, side, m, v, normals, nb) {
 try {
   const profile = fs.mkdtempSync(path.join(work, 'profile-'));
   context = await chromium.launchPersistentContext(profile, {
-    executablePath: CHROMIUM,
+    executablePath,
     headless: true,
     acceptDownloads: true,
     viewport: { width: 1600, height: 1200 },
-    args: ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run', '--disable-background-networking',
-      '--disable-component-update', '--disable-sync', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
-      '--autoplay-policy=no-user-gesture-required'],
+    args: CHROMIUM_FLAGS,
   });
   const page = context.pages()[0] || await context.newPage();
   const errors = [];
@@ -345,12 +334,11 @@ try {
 }
 
 // ---- the access log has the picker's requests ----
-cleanup();
-await new Promise((r) => (server.exitCode !== null ? r() : server.once('exit', r)));
+const exitCode = await stopServer(server);
 const lines = fs.readFileSync(path.join(work, 'access.jsonl'), 'utf8').trim().split('\n').map((l) => JSON.parse(l));
 check(lines.some((l) => l.path === '/v1/retarget/fit' && l.status === 200) && lines.some((l) => l.path === '/v1/retarget/fit' && l.status === 503),
   `the access log has the fits, the refused one included (${lines.length} lines)`);
-check(server.exitCode === 0, 'serve exits 0 on SIGTERM (' + server.exitCode + ')');
+check(exitCode === 0, `serve exits 0 on SIGTERM (${exitCode})`);
 clearTimeout(watchdog);
 console.log(failures() ? `retarget_e2e: ${failures()} check(s) FAILED` : 'retarget_e2e: all checks passed');
 process.exit(failures() ? 1 : 0);

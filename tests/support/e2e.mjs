@@ -2,6 +2,7 @@
 // flags, the skip-or-fail rule for missing tools, pass/fail bookkeeping, and starting a
 // codetalker server on a free loopback port.
 import { spawn } from 'node:child_process';
+import fs from 'node:fs';
 import readline from 'node:readline';
 
 // --key value pairs; keys in `lists` may repeat and collect into arrays.
@@ -54,4 +55,32 @@ export function startServer(cli, argv) {
     });
     child.once('exit', (code) => reject(new Error(argv.join(' ') + ' exited with ' + code)));
   });
+}
+
+// Headless Debian Chromium driven by playwright-core, or unavailable()'s skip-or-fail when one
+// is missing. `load` imports playwright-core from the caller's folder (tests/browser/node_modules).
+export async function browserOrSkip(test, load) {
+  const executablePath = process.env.CODETALKER_CHROMIUM || '/usr/bin/chromium';
+  const install = './scripts/setup.sh installs both (apt: chromium; npm ci in tests/browser)';
+  if (!fs.existsSync(executablePath)) unavailable(test, executablePath + ' not found', install, 'CODETALKER_SKIP_BROWSER_TEST');
+  try {
+    const { chromium } = await load();
+    return { chromium, executablePath };
+  } catch (e) {
+    unavailable(test, 'node module playwright-core not found (tests/browser/node_modules): ' + e.message, install,
+      'CODETALKER_SKIP_BROWSER_TEST');
+  }
+  return null;
+}
+
+// Chromium's flags for the tests: headless, nothing from the network, WebGL through SwiftShader,
+// media allowed to play without a gesture.
+export const CHROMIUM_FLAGS = ['--headless', '--no-sandbox', '--disable-quic', '--no-first-run',
+  '--disable-background-networking', '--disable-component-update', '--disable-sync', '--use-angle=swiftshader',
+  '--enable-unsafe-swiftshader', '--autoplay-policy=no-user-gesture-required'];
+
+// SIGTERM to a server from startServer; resolves to its exit code once it has exited.
+export function stopServer(child) {
+  if (child.exitCode === null) child.kill('SIGTERM');
+  return new Promise((r) => (child.exitCode !== null ? r(child.exitCode) : child.once('exit', () => r(child.exitCode))));
 }
