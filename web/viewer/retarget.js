@@ -266,7 +266,7 @@ async function loadTarget(file, mesh) {
   clearFit();
   try {
     const m = await uploadMesh(file, mesh);
-    state.target = { name: file.name, file, mesh: m.name, meshes: m.meshes, vertices: m.vertices };
+    state.target = { name: file.name, file, mesh: m.name, index: m.index, meshes: m.meshes, vertices: m.vertices };
     views.target.setMesh(m.positions, m.faces);
     const select = $('target-mesh');
     select.replaceChildren(...m.meshes.map((s) => new Option(`${s.name}: ${s.vertices} vertices` +
@@ -329,7 +329,9 @@ async function runFit() {
   form.append('target', state.target.file, state.target.file.name);
   if (chosen.length) form.append('landmarks', new Blob([landmarksJson()], { type: 'application/json' }), 'landmarks.json');
   if (state.source.file) form.append('source', state.source.file, state.source.file.name);
-  const query = new URLSearchParams({ target_mesh: state.target.mesh });
+  // The mesh by name, as `--target-mesh` takes it; by index when another mesh has its name.
+  const named = state.target.meshes.filter((x) => x.name === state.target.mesh).length === 1;
+  const query = new URLSearchParams({ target_mesh: named ? state.target.mesh : String(state.target.index) });
   if ($('force').checked) query.set('force', '1');
   clearFit();
   $('fit').disabled = true;

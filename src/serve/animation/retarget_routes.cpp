@@ -28,6 +28,7 @@ namespace {
 // What the picker accepts: the formats io::read_scene reads without Assimp (the readers
 // fuzzed in tests/fuzz), so an upload never reaches a parser that was not built for strangers.
 const char* const kMeshFormats[] = {".glb", ".gltf", ".ply", ".obj"};
+const char* const kBusy = "a fit is running already (one at a time); retry when it ends";
 
 std::string lower_extension(const std::string& filename) {
   return lower_ascii(std::filesystem::path(filename).extension().string());
@@ -179,6 +180,7 @@ struct RetargetRoutes::Impl {
     const Parts parts = multipart_parts(req, {"target", "landmarks", "source"});
     const FormPart* target_part = parts.find("target");
     if (!target_part) throw HttpError{400, "the multipart body has no part 'target' (the mesh to fit onto)"};
+    if (busy()) throw HttpError{503, kBusy};  // before reading the uploads (checked again below)
     auto job = std::make_shared<FitJob>();
     job->options.quiet = true;
     job->options.force = force == "1";
@@ -209,9 +211,7 @@ struct RetargetRoutes::Impl {
     }
 
     std::unique_lock<std::mutex> lock(fit_mutex);
-    if (fitting) {
-      throw HttpError{503, "a fit is running already (one at a time); retry when it ends"};
-    }
+    if (fitting) throw HttpError{503, kBusy};
     if (fit_thread.joinable()) fit_thread.join();  // the last one has ended: fitting is false
     fitting = true;
     fit_thread = std::thread([this, job] {
@@ -299,15 +299,15 @@ struct RetargetRoutes::Impl {
     });
   }
 
+  bool busy() {
+    std::lock_guard<std::mutex> lock(fit_mutex);
+    return fitting;
+  }
+
   json info() {
-    bool busy;
-    {
-      std::lock_guard<std::mutex> lock(fit_mutex);
-      busy = fitting;
-    }
     json formats = json::array();
     for (const char* f : kMeshFormats) formats.push_back(f);
-    return {{"fitting", busy},
+    return {{"fitting", busy()},
             {"formats", formats},
             {"limits",
              {{"max_body", context.max_body}, {"max_vertices", context.max_vertices}, {"fit_timeout_s", context.fit_timeout_s}}}};
