@@ -2,7 +2,7 @@
 // server over loopback, with limits small enough to reach: a mesh over max_vertices is a 413
 // naming both counts, a fit past fit_timeout_s is a 503 saying so while it goes on alone, and a
 // fit asked for meanwhile is a 503 (one at a time). No model: the sample animation is the
-// template standing still. (The page itself and the fits that succeed: tests/browser/retarget_e2e.mjs.)
+// template standing still. The template comes with its default landmarks. (The page itself and the fits that succeed: tests/browser/retarget_e2e.mjs.)
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
@@ -49,6 +49,7 @@ TEST(RetargetRoutes, LimitsOnVerticesTimeAndOneFitAtATime) {
   c.face = &face;
   c.admitted = [](const std::function<void()>& work) { work(); };
   c.sample_animation = [&face] { return Animation{1, static_cast<int64_t>(face.vertices.size()), 30, face.vertices}; };
+  c.landmarks = {{"nose_tip", 2073}, {"chin", 1116}};
   c.max_vertices = 5000;
   c.fit_timeout_s = 0.2;  // the template's fit onto itself takes seconds
   serve::HttpServer http("test");
@@ -66,6 +67,14 @@ TEST(RetargetRoutes, LimitsOnVerticesTimeAndOneFitAtATime) {
   ASSERT_TRUE(info);
   EXPECT_EQ(info->status, 200);
   EXPECT_EQ(json::parse(info->body)["limits"]["max_vertices"], 5000);
+  // The template as the fit reads it, with its default landmarks for the page's rows.
+  const auto source = client.Get("/v1/retarget/source");
+  ASSERT_TRUE(source);
+  const json sj = json::parse(source->body);
+  EXPECT_EQ(sj["vertices"], face.vertices.size() / 3);
+  EXPECT_EQ(sj["positions"].get<std::vector<float>>(), face.vertices);
+  EXPECT_EQ(sj["faces"].get<std::vector<int32_t>>(), face.faces);
+  EXPECT_EQ(sj["landmarks"], json::parse(R"([{"name": "nose_tip", "source": 2073}, {"name": "chin", "source": 1116}])"));
 
   // 80 × 80 = 6,400 vertices: over the limit, and the answer names both counts.
   const auto big = client.Post("/v1/retarget/mesh", httplib::MultipartFormDataItems{{"mesh", grid_obj(80), "grid.obj", ""}});

@@ -10,9 +10,10 @@ const $ = (id) => document.getElementById(id);
 const status = (text) => { $('status').textContent = text; };
 const audio = $('audio');
 
-// Subject's left and right, as anatomy names them.
-const DEFAULT_NAMES = ['right eye outer corner', 'right eye inner corner', 'left eye inner corner',
-  'left eye outer corner', 'nose tip', 'mouth right corner', 'mouth left corner', 'chin'];
+// The rows a template without a default landmark set starts with: the names of the bundled
+// sets (models/landmarks), the subject's left and right as anatomy names them.
+const DEFAULT_NAMES = ['right_eye_outer', 'right_eye_inner', 'left_eye_inner', 'left_eye_outer', 'nose_tip',
+  'mouth_right', 'mouth_left', 'upper_lip', 'lower_lip', 'chin'];
 const COLORS = [0xe6194b, 0x3cb44b, 0xffe119, 0x4363d8, 0xf58231, 0x911eb4, 0x46f0f0, 0xf032e6, 0xbcf60c, 0xfabebe];
 
 // One picking view: a canvas, its scene, camera and controls, the mesh as the server sent it.
@@ -306,6 +307,8 @@ async function loadTemplate() {
   if (!reply.ok) throw new Error(`${reply.status}: ${await errorOf(reply)}`);
   const m = await reply.json();
   state.source = { name: m.name, vertices: m.vertices };
+  // The template's default set (when the server has one): the source ends are picked already.
+  if (m.landmarks && m.landmarks.length) state.landmarks = m.landmarks.map((l) => ({ name: l.name, source: l.source, target: null }));
   views.source.setMesh(m.positions, m.faces);
   $('source-name').textContent = `${m.name} (${m.vertices} vertices)`;
   refreshLandmarks();

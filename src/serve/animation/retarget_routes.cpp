@@ -91,6 +91,9 @@ struct RetargetRoutes::Impl {
 
   explicit Impl(RetargetContext c) : context(std::move(c)), temp(context.temp_dir) {
     if (!context.face) throw Error("serve: the landmark picker needs the server's face");
+    for (const auto& l : context.landmarks)
+      if (l.second < 0 || l.second >= static_cast<int64_t>(context.face->vertices.size() / 3))
+        throw Error("serve: the default landmark '" + l.first + "' is not a vertex of the server's face");
   }
   ~Impl() {  // the fit's thread takes fit_mutex to end: joined without holding it
     std::thread running;
@@ -143,6 +146,8 @@ struct RetargetRoutes::Impl {
   void source(Response& res) {
     json j = mesh_arrays(context.face->vertices, context.face->faces);
     j["name"] = "the server's template";
+    j["landmarks"] = json::array();
+    for (const auto& [name, vertex] : context.landmarks) j["landmarks"].push_back({{"name", name}, {"source", vertex}});
     send_json(res, 200, j);
   }
 

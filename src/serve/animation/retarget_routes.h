@@ -4,7 +4,8 @@
 //   GET  /retarget                 the page
 //   GET  /v1/retarget              {"fitting", "limits", "formats"}
 //   GET  /v1/retarget/source       the server's template as the fit reads it: {"name", "vertices",
-//                                  "triangles", "positions": [x0,y0,z0,...], "faces": [...]}
+//                                  "triangles", "positions": [x0,y0,z0,...], "faces": [...],
+//                                  "landmarks": [{"name", "source"}]}
 //   POST /v1/retarget/mesh[?mesh=NAME|INDEX]   multipart part `mesh` (.glb/.gltf/.ply/.obj) →
 //                                  {"file", "meshes": [{"index","name","vertices","triangles",
 //                                  "morph_targets"}], "index", "name", "vertices", "triangles",
@@ -27,6 +28,8 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "codetalker/codetalker.h"
 #include "../http_util.h"
@@ -40,6 +43,8 @@ struct RetargetContext {
   std::function<void(const std::function<void()>& work)> admitted;
   // The server's sample sentence animated on `face`: (T, Vs*3), template included.
   std::function<Animation()> sample_animation;
+  // The template's default landmarks (name, vertex of `face`): the page's rows start with them.
+  std::vector<std::pair<std::string, int64_t>> landmarks;
   size_t max_body = 20u << 20;    // bytes of an upload (413 beyond)
   int64_t max_vertices = 100000;  // vertices of a mesh to pick on or fit (413 beyond)
   double fit_timeout_s = 120;     // a fit still running then is answered 503 (it finishes alone)
