@@ -171,9 +171,11 @@ if(CODETALKER_WITH_TORCH)
   add_library(codetalker_server STATIC ${CODETALKER_SERVER_SOURCES} ${CODETALKER_VIEWER_CPP})
   target_include_directories(codetalker_server PUBLIC include PRIVATE src src/serve)
   target_compile_options(codetalker_server PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render codetalker_retarget
+  target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render
     PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 
+  # The landmark picker's fits (src/serve/animation/retarget_routes.cpp).
+  target_link_libraries(codetalker_server PRIVATE codetalker_retarget)
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
