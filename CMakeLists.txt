@@ -174,6 +174,8 @@ if(CODETALKER_WITH_TORCH)
   target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render
     PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 
+  # The landmark picker's fits (src/serve/animation/retarget_routes.cpp).
+  target_link_libraries(codetalker_server PRIVATE codetalker_retarget)
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)

@@ -80,6 +80,15 @@ if(CODETALKER_WITH_TORCH)
     COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/viewer_e2e.mjs
             --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/viewer_browser)
   set_tests_properties(viewer_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+  # The landmark picker (/retarget): clicks on the template and the facecap rig record the
+  # vertices clicked, the fit runs on the server, the downloads work with `codetalker retarget`.
+  add_test(NAME retarget_browser
+    COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/retarget_e2e.mjs
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/retarget_browser
+            --source ${PROJECT_SOURCE_DIR}/models/synth_face.ply
+            --target ${CODETALKER_SHARED_DIR}/data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb
+            --flame ${CODETALKER_SHARED_DIR}/data/TimoBolkart+voca/template/FLAME_sample.ply)
+  set_tests_properties(retarget_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
 gtest_discover_tests(test_serve DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -90,6 +99,7 @@ if(CODETALKER_WITH_TORCH)
   target_compile_options(test_server PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(test_server PRIVATE codetalker_server codetalker_render codetalker_test_support
     GTest::gtest_main PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+  target_include_directories(test_server PRIVATE ${PROJECT_SOURCE_DIR}/src/serve)  # the picker's routes alone
   gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
   # docs/examples/nginx-codetalker.conf in front of `codetalker serve` (docs/SERVING.md,
