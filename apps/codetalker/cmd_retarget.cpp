@@ -10,6 +10,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/io/scene.h"
 #include "codetalker/retarget.h"
+#include "checkout.h"
 #include "command.h"
 
 namespace codetalker::cli {
@@ -21,7 +22,7 @@ bool ends_with(const std::string& s, const std::string& e) {
 }
 
 int run_fit(const std::string& source_path, const std::string& target_path, const std::string& target_mesh,
-            const std::string& landmarks, bool force, bool no_png, const std::string& out, bool quiet) {
+            const std::string& landmarks, bool force, bool no_cut, bool no_png, const std::string& out, bool quiet) {
   const io::Scene source_scene = io::read_scene(source_path);
   const io::Scene target_scene = io::read_scene(target_path);
   const io::SceneMesh& source = source_scene.meshes[io::pick_scene_mesh(source_scene, "")];
@@ -29,8 +30,14 @@ int run_fit(const std::string& source_path, const std::string& target_path, cons
   retarget::FitOptions options;
   options.force = force;
   options.quiet = quiet;
-  if (!landmarks.empty())
-    options.landmarks = retarget::read_landmarks(landmarks, source.num_vertices(), target.num_vertices());
+  options.cut = !no_cut;
+  if (!landmarks.empty()) {  // entries naming only a target take their source from the template's default set
+    const std::filesystem::path root = checkout_root_with("models/landmarks");
+    const std::vector<retarget::Landmark> defaults =
+        root.empty() ? std::vector<retarget::Landmark>{}
+                     : retarget::default_landmarks((root / "models/landmarks").string(), source.num_vertices());
+    options.landmarks = retarget::read_landmarks(landmarks, source.num_vertices(), target.num_vertices(), defaults);
+  }
   if (!quiet)
     std::fprintf(stderr, "fitting %s (%lld vertices) onto %s mesh %s (%lld vertices)...\n", source_path.c_str(),
                  static_cast<long long>(source.num_vertices()), target_path.c_str(), target.name.c_str(),
@@ -124,7 +131,7 @@ Command retarget_command() {
             fit->add_option("--landmarks", a->landmarks, "JSON list of {name, source, target}: vertex index or [x,y,z]")
                 ->check(CLI::ExistingFile);
             fit->add_flag("--force", a->force, "Keep the fit even when the target does not look like a head");
-            fit->add_flag("--no-cut", a->no_cut, "Keep joined lips as they are (the mouth seam is never cut yet)");
+            fit->add_flag("--no-cut", a->no_cut, "Keep joined lips as they are (by default the mouth seam is cut along the fitted source's lip line)");
             fit->add_flag("--no-png", a->no_png, "Do not render FIT.png");
             fit->add_option("--out", a->out, "FIT file to write (FIT.json, the report, beside it)")->required();
             CLI::App* apply = sub.add_subcommand("apply", "Move a source animation onto the target of a FIT");
@@ -139,7 +146,7 @@ Command retarget_command() {
             apply->add_option("--preview", a->preview, "PNG of the frame that moves most, front and side");
             return [a, &g, fit, apply]() {
               if (fit->parsed())
-                return run_fit(a->source, a->target, a->target_mesh, a->landmarks, a->force, a->no_png, a->out, g.quiet);
+                return run_fit(a->source, a->target, a->target_mesh, a->landmarks, a->force, a->no_cut, a->no_png, a->out, g.quiet);
               if (apply->parsed())
                 return run_apply(a->fit, a->vertices, a->out, a->obj_dir, a->wav, a->preview, a->fps, g.quiet);
               return 1;

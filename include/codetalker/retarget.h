@@ -43,14 +43,33 @@ struct Landmark {
 // Reads a landmarks file: a JSON list of {"name", "source": index | [x,y,z],
 // "target": index | [x,y,z]}; indices are checked against the two vertex counts.
 std::vector<Landmark> read_landmarks(const std::string& path, int64_t source_vertices, int64_t target_vertices);
+// The same, where an entry may give only {"name", "target"}: its source is the landmark of
+// that name in `defaults` (a name it lacks is an error naming the file and the name).
+std::vector<Landmark> read_landmarks(const std::string& path, int64_t source_vertices, int64_t target_vertices,
+                                     const std::vector<Landmark>& defaults);
+// The default source landmarks of a template (the bundled sets: models/landmarks/*.json,
+// {"template", "vertices", "landmarks": {name: vertex index}}): the set in folder `dir`
+// whose "vertices" is `source_vertices` (name and source vertex; target unset); empty when
+// no set there is for a template of that size.
+std::vector<Landmark> default_landmarks(const std::string& dir, int64_t source_vertices);
 
 struct FitOptions {
   std::vector<Landmark> landmarks;
   bool force = false;  // keep a fit whose target does not look like a head
   bool quiet = false;
+  bool cut = true;     // cut the mouth seam of a target whose lips are joined (--no-cut: false)
 };
 
 struct Residuals { double mean = 0, p95 = 0, max = 0; int64_t vertices = 0; };  // % of the target's diagonal
+
+// The mouth the fit found on the target, at the fitted source's lip line.
+struct MouthReport {
+  std::string state = "not found";  // "open slit", "lips joined" or "not found"
+  bool cut = false;                 // the joined lips were cut along the fitted source's lip line
+  int64_t cut_vertices = 0;         // vertices the cut added (copies of the seam's vertices)
+  int64_t upper = 0, lower = 0;     // target vertices held to the source's upper / lower lip
+  double width = 0;                 // corner to corner, % of the target's diagonal
+};
 
 struct FitReport {
   Residuals face, overall;     // target vertex -> fitted source surface
@@ -65,6 +84,7 @@ struct FitReport {
   bool head_like = true;
   std::string verdict;         // why it is or is not taken for a head
   double seconds = 0, align_seconds = 0, register_seconds = 0;  // whole fit, similarity, non-rigid
+  MouthReport mouth;
 };
 
 // What the FIT file holds.
@@ -72,8 +92,13 @@ struct Fit {
   MeshIdentity source, target;
   std::string source_name, target_name, target_mesh;  // files and the chosen mesh's name
   std::vector<float> source_rest;        // Vs*3
+  // The target mesh the animation is written on: the original target, or, when its mouth
+  // seam was cut, the cut mesh: the original vertices first, then one copy per cut seam
+  // vertex (cut_copies[k]: the original vertex that vertex target.vertices + k copies).
+  // `target` (the identity) stays the original mesh's; Vt below = target_rest.size() / 3.
   std::vector<float> target_rest;        // Vt*3
   std::vector<int32_t> target_triangles; // Ft*3
+  std::vector<int32_t> cut_copies;       // Vt - target.vertices
   // Per target vertex: the three source vertices of its triangle, their weights, the
   // offset along the fitted normal (target units) and the motion weight in [0, 1].
   std::vector<int32_t> corner;           // Vt*3
@@ -116,7 +141,7 @@ class Retarget {
   Retarget& operator=(Retarget&&) noexcept;
 
   int64_t source_vertices() const;
-  int64_t target_vertices() const;
+  int64_t target_vertices() const;  // of the mesh written (the cut mesh when the fit cut the mouth)
   const Fit& fit() const;
   // One frame: source vertices (Vs*3, template included) -> target vertices (Vt*3).
   void apply_frame(const float* source, float* target) const;

@@ -11,6 +11,7 @@
 #include "codetalker/retarget.h"
 #include "geometry/align.h"
 #include "geometry/nonrigid.h"
+#include "retarget/fit_mouth.h"
 
 namespace codetalker::retarget {
 
@@ -99,21 +100,53 @@ geometry::AlignResult checked_alignment(const geometry::Surface& src, const geom
   return candidates[best];
 }
 
-// The fitted source point of every target vertex. Where source sheets touch (lips that
-// meet at rest, closed eyelids) a target vertex is as close to one as to the other: its
-// target neighbours vote for the sheet (the candidate whose corners are, or neighbour, the
-// corners of most neighbours' choices), twice over so votes spread along a seam.
+// The fitted source restricted to one lip's side: the triangles with no vertex on the
+// other lip (their indices into the source's triangles in `index`).
+struct SideSurface {
+  geometry::Surface surface;
+  std::vector<int> index;
+};
+SideSurface side_surface(const geometry::Surface& fitted, const std::vector<geometry::LipSide>& side, geometry::LipSide other) {
+  std::vector<int32_t> tris;
+  std::vector<int> index;
+  const auto& all = fitted.triangles();
+  for (size_t t = 0; t + 2 < all.size(); t += 3) {
+    if (side[static_cast<size_t>(all[t])] == other || side[static_cast<size_t>(all[t + 1])] == other ||
+        side[static_cast<size_t>(all[t + 2])] == other)
+      continue;
+    tris.insert(tris.end(), {all[t], all[t + 1], all[t + 2]});
+    index.push_back(static_cast<int>(t / 3));
+  }
+  return {geometry::Surface(fitted.vertices(), std::move(tris)), std::move(index)};
+}
+
+// The fitted source point of every target vertex. A target vertex on one lip's side (near
+// the mouth, fit_mouth.cpp) looks only at the source's triangles off the other lip: where
+// the lips nearly meet, the other lip may be nearer in space. Where source sheets touch
+// (lips that meet at rest, closed eyelids) a target vertex is as close to one as to the
+// other: its target neighbours vote for the sheet (the candidate whose corners are, or
+// neighbour, the corners of most neighbours' choices), twice over so votes spread along a seam.
 std::vector<geometry::SurfacePoint> correspondences(const geometry::Surface& fitted, const io::Mesh& source,
-                                                    const io::Mesh& target, double diag) {
-  const size_t nt = static_cast<size_t>(target.num_vertices());
+                                                    const MouthFit& mouth, double diag) {
+  const size_t nt = mouth.target.size();
   std::vector<std::vector<geometry::SurfacePoint>> cand(nt);
   std::vector<size_t> pick(nt, 0);
+  const SideSurface upper = side_surface(fitted, mouth.source_side, geometry::kLower),
+                    lower = side_surface(fitted, mouth.source_side, geometry::kUpper);
   for (size_t j = 0; j < nt; ++j) {
-    const Eigen::Vector3d q(target.vertices[3 * j], target.vertices[3 * j + 1], target.vertices[3 * j + 2]);
+    const Eigen::Vector3d& q = mouth.target[j];
     cand[j] = fitted.closest_candidates(q, 5e-3 * diag);
+    const geometry::LipSide side = mouth.target_side[j];
+    if (side == geometry::kEither) continue;
+    const SideSurface& own = side == geometry::kUpper ? upper : lower;
+    std::vector<geometry::SurfacePoint> c = own.surface.closest_candidates(q, 5e-3 * diag);
+    // A lip's own side much farther than the nearest point: the side was misjudged.
+    if (c.empty() || c[0].distance > cand[j][0].distance + 0.02 * diag) continue;
+    for (auto& p : c) p.triangle = own.index[static_cast<size_t>(p.triangle)];
+    cand[j] = std::move(c);
   }
   const auto source_ring = io::vertex_neighbours(source.faces, source.num_vertices());
-  const auto target_ring = io::vertex_neighbours(target.faces, target.num_vertices());
+  const auto target_ring = io::vertex_neighbours(mouth.target_triangles, static_cast<int64_t>(nt));
   auto touches = [&](int t, int u) {  // a corner of triangle t is, or neighbours, a corner of u
     for (int a = 0; a < 3; ++a) {
       const int32_t va = source.faces[static_cast<size_t>(t) * 3 + a];
@@ -197,14 +230,20 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   f.target = identity_of(target);
   f.source_name = source_name, f.target_name = target_name, f.target_mesh = target_mesh;
   f.source_rest = source.vertices;
-  f.target_rest = target.vertices;
-  f.target_triangles = target.faces;
   f.scale = al.transform.scale;
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) f.rotation[r * 3 + c] = al.transform.rotation(r, c);
-  const size_t nt = tp.size();
+  // The mouth: lip sides, and joined lips cut (the target written is then the cut mesh).
+  const MouthFit mouth = fit_mouth(sp, source.faces, nr.vertices, tgt, al.transform.rotation.col(1), options.cut);
+  f.target_rest = geometry::to_floats(mouth.target);
+  std::copy(target.vertices.begin(), target.vertices.end(), f.target_rest.begin());  // bit-exact originals
+  f.target_triangles = mouth.target_triangles;
+  f.cut_copies = mouth.copies;
+  f.report.mouth = mouth.report;
+  const Points& tp_out = mouth.target;
+  const size_t nt = tp_out.size();
   f.corner.resize(nt * 3), f.bary.resize(nt * 3), f.offset.resize(nt), f.weight.resize(nt);
-  const std::vector<geometry::SurfacePoint> chosen = correspondences(fitted, source, target, diag);
+  const std::vector<geometry::SurfacePoint> chosen = correspondences(fitted, source, mouth, diag);
   std::vector<double> all, face;
   int64_t moving = 0;
   for (size_t j = 0; j < nt; ++j) {
@@ -216,7 +255,7 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
       f.bary[3 * j + static_cast<size_t>(k)] = static_cast<float>(c.bary[static_cast<size_t>(k)]);
       z += c.bary[static_cast<size_t>(k)] * sp[static_cast<size_t>(tri[k])].z();
     }
-    f.offset[j] = static_cast<float>((tp[j] - c.point).dot(fitted.normal_at(c)));
+    f.offset[j] = static_cast<float>((tp_out[j] - c.point).dot(fitted.normal_at(c)));
     f.weight[j] = static_cast<float>(smooth_falloff(c.distance / diag));
     moving += f.weight[j] > 0;
     all.push_back(c.distance);

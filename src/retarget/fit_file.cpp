@@ -1,7 +1,9 @@
 // FIT files: one JSON object, versioned, with both meshes' identities, the target's rest
 // mesh and the per-vertex correspondence; read back with every size and index checked.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 
 #include "codetalker/io/error.h"
@@ -19,8 +21,14 @@ json residuals_json(const Residuals& r) {
   return {{"mean_percent", r.mean}, {"p95_percent", r.p95}, {"max_percent", r.max}, {"vertices", r.vertices}};
 }
 
+json mouth_json(const MouthReport& m) {
+  return {{"state", m.state}, {"cut", m.cut}, {"cut_vertices", m.cut_vertices}, {"upper_lip_vertices", m.upper},
+          {"lower_lip_vertices", m.lower}, {"width_percent", m.width}};
+}
+
 json report_object(const FitReport& r) {
-  return {{"face", residuals_json(r.face)},
+  return {{"mouth", mouth_json(r.mouth)},
+          {"face", residuals_json(r.face)},
           {"overall", residuals_json(r.overall)},
           {"alignment_residual_percent", r.alignment_residual},
           {"deformation_percent", r.deformation},
@@ -103,24 +111,66 @@ void put_identities(json& j, const Fit& f) {
 }  // namespace
 
 std::vector<Landmark> read_landmarks(const std::string& path, int64_t source_vertices, int64_t target_vertices) {
+  return read_landmarks(path, source_vertices, target_vertices, {});
+}
+
+std::vector<Landmark> read_landmarks(const std::string& path, int64_t source_vertices, int64_t target_vertices,
+                                     const std::vector<Landmark>& defaults) {
   const json j = read_json(path, uint64_t(1) << 26, "landmarks file");
   if (!j.is_array()) throw FormatError(path, "landmarks must be a JSON list of {\"name\", \"source\", \"target\"}");
   std::vector<Landmark> out;
   for (size_t i = 0; i < j.size(); ++i) {
     const json& e = j[i];
     const std::string where = "landmark " + std::to_string(i);
-    if (!e.is_object() || !e.contains("source") || !e.contains("target"))
-      throw FormatError(path, where + ": needs \"source\" and \"target\"");
+    if (!e.is_object() || !e.contains("target") || (!e.contains("source") && !e.contains("name")))
+      throw FormatError(path, where + ": needs \"target\" and \"source\" (or a \"name\" of the template's default landmarks)");
     for (const auto& [key, value] : e.items())
       if (key != "name" && key != "source" && key != "target") throw FormatError(path, where + ": unknown field \"" + key + "\"");
+    if (e.contains("name") && !e["name"].is_string()) throw FormatError(path, where + ": \"name\" must be a string");
     Landmark l;
-    l.name = e.contains("name") && e["name"].is_string() ? e["name"].get<std::string>() : where;
-    landmark_end(e["source"], where + " (" + l.name + ") source", source_vertices, &l.source_vertex, l.source_point, path);
+    l.name = e.contains("name") ? e["name"].get<std::string>() : where;
+    if (e.contains("source")) {
+      landmark_end(e["source"], where + " (" + l.name + ") source", source_vertices, &l.source_vertex, l.source_point, path);
+    } else {  // by name, from the template's default set
+      const auto d = std::find_if(defaults.begin(), defaults.end(), [&](const Landmark& x) { return x.name == l.name; });
+      if (d == defaults.end())
+        throw FormatError(path, where + ": no source given and \"" + l.name + "\" is not a default landmark of the source template" +
+                                    (defaults.empty() ? " (the source has no default set)" : ""));
+      if (d->source_vertex < 0 || d->source_vertex >= source_vertices)
+        throw FormatError(path, where + " (" + l.name + "): the default source vertex is out of range");
+      l.source_vertex = d->source_vertex;
+    }
     landmark_end(e["target"], where + " (" + l.name + ") target", target_vertices, &l.target_vertex, l.target_point, path);
     out.push_back(l);
   }
   if (!out.empty() && out.size() < 3) throw FormatError(path, "give at least 3 landmarks (or none)");
   return out;
+}
+
+std::vector<Landmark> default_landmarks(const std::string& dir, int64_t source_vertices) {
+  std::error_code ec;
+  std::vector<std::string> files;
+  for (const auto& entry : std::filesystem::directory_iterator(dir, ec))
+    if (entry.path().extension() == ".json") files.push_back(entry.path().string());
+  std::sort(files.begin(), files.end());
+  for (const std::string& file : files) {
+    const json j = read_json(file, uint64_t(1) << 22, "default landmark set");
+    if (!j.is_object() || !j.contains("vertices") || !j["vertices"].is_number_integer() || !j.contains("landmarks") ||
+        !j["landmarks"].is_object())
+      throw FormatError(file, "a default landmark set needs \"vertices\" (integer) and \"landmarks\" ({name: vertex})");
+    if (j["vertices"].get<int64_t>() != source_vertices) continue;
+    std::vector<Landmark> out;
+    for (const auto& [name, v] : j["landmarks"].items()) {
+      if (!v.is_number_integer() || v.get<int64_t>() < 0 || v.get<int64_t>() >= source_vertices)
+        throw FormatError(file, "landmark \"" + name + "\": not a vertex index in [0, " + std::to_string(source_vertices) + ")");
+      Landmark l;
+      l.name = name;
+      l.source_vertex = v.get<int64_t>();
+      out.push_back(l);
+    }
+    return out;
+  }
+  return {};
 }
 
 std::string report_json(const Fit& f) {
@@ -143,6 +193,17 @@ std::string describe(const FitReport& r) {
                 static_cast<long long>(r.overall.vertices), static_cast<long long>(r.moving_vertices),
                 r.head_like ? "a head" : "NOT a head", r.landmark_error > 0 ? "" : "", r.verdict.c_str(), r.seconds, r.align_seconds, r.register_seconds);
   std::string out = buf;
+  const MouthReport& m = r.mouth;
+  if (m.state == "not found")
+    out += "mouth: not found on the target (its lips follow the nearest source points)\n";
+  else {
+    std::snprintf(buf, sizeof buf, "mouth: %s, %.1f %% of the diagonal wide%s; %lld / %lld target vertices follow the upper / lower lip\n",
+                  m.state.c_str(), m.width,
+                  m.cut ? (", cut along the fitted source's lip line (" + std::to_string(m.cut_vertices) + " new vertices)").c_str()
+                  : m.state == "lips joined" ? ", not cut (--no-cut): it cannot open" : "",
+                  static_cast<long long>(m.upper), static_cast<long long>(m.lower));
+    out += buf;
+  }
   if (r.landmark_error > 0) {
     std::snprintf(buf, sizeof buf, "landmark error: mean %.3f %% of the diagonal\n", r.landmark_error);
     out += buf;
@@ -161,6 +222,7 @@ void write_fit(const std::string& path, const Fit& f) {
   j["source_rest"] = f.source_rest;
   j["target_rest"] = f.target_rest;
   j["target_triangles"] = f.target_triangles;
+  j["cut_copies"] = f.cut_copies;
   j["corner"] = f.corner;
   j["bary"] = f.bary;
   j["offset"] = f.offset;
@@ -182,7 +244,15 @@ Fit read_fit(const std::string& path) {
   f.source_name = j["source"].value("file", "");
   f.target_name = j["target"].value("file", "");
   f.target_mesh = j["target"].value("mesh", "");
-  const size_t vs = static_cast<size_t>(f.source.vertices), vt = static_cast<size_t>(f.target.vertices);
+  const size_t vs = static_cast<size_t>(f.source.vertices), vt_original = static_cast<size_t>(f.target.vertices);
+  if (j.contains("cut_copies")) {  // the mouth cut's new vertices (absent in FITs of no cut)
+    if (!j["cut_copies"].is_array() || j["cut_copies"].size() > vt_original)
+      throw FormatError(path, "FIT cut_copies is not a list of at most the target's vertex count");
+    f.cut_copies = array_of<int32_t>(j, "cut_copies", j["cut_copies"].size(), path);
+    for (int32_t c : f.cut_copies)
+      if (c < 0 || static_cast<size_t>(c) >= vt_original) throw FormatError(path, "FIT cut_copies names a vertex out of range");
+  }
+  const size_t vt = vt_original + f.cut_copies.size();
   if (!j.contains("scale") || !j["scale"].is_number() || !(j["scale"].get<double>() > 0))
     throw FormatError(path, "FIT scale missing or not positive");
   f.scale = j["scale"].get<double>();
@@ -203,7 +273,16 @@ Fit read_fit(const std::string& path) {
   f.bary = array_of<float>(j, "bary", vt * 3, path);
   f.offset = array_of<float>(j, "offset", vt, path);
   f.weight = array_of<float>(j, "weight", vt, path);
-  if (identity_of(io::Mesh{f.target_rest, f.target_triangles}).hash != f.target.hash)
+  // The identity is the original target's: the cut mesh mapped back (copies -> originals).
+  io::Mesh original{std::vector<float>(f.target_rest.begin(), f.target_rest.begin() + static_cast<std::ptrdiff_t>(3 * vt_original)),
+                    f.target_triangles};
+  for (int32_t& t : original.faces)
+    if (static_cast<size_t>(t) >= vt_original) t = f.cut_copies[static_cast<size_t>(t) - vt_original];
+  for (size_t k = 0; k < f.cut_copies.size(); ++k)  // a copy starts where its original is
+    for (size_t c = 0; c < 3; ++c)
+      if (f.target_rest[3 * (vt_original + k) + c] != f.target_rest[3 * static_cast<size_t>(f.cut_copies[k]) + c])
+        throw FormatError(path, "FIT cut vertex does not lie on the vertex it copies (the file was altered)");
+  if (identity_of(original).hash != f.target.hash)
     throw FormatError(path, "FIT target mesh does not match its recorded hash (the file was altered)");
   if (j.contains("report") && j["report"].is_object()) {
     const json& r = j["report"];
@@ -211,6 +290,12 @@ Fit read_fit(const std::string& path) {
     f.report.seconds = r.value("seconds", 0.0);
     f.report.verdict = r.value("verdict", "");
     f.report.head_like = r.value("head_like", true);
+    if (r.contains("mouth") && r["mouth"].is_object()) {
+      const json& m = r["mouth"];
+      f.report.mouth.state = m.value("state", f.report.mouth.state);
+      f.report.mouth.cut = m.value("cut", false);
+      f.report.mouth.cut_vertices = m.value("cut_vertices", int64_t(0));
+    }
   }
   return f;
 }

@@ -18,7 +18,7 @@ struct Retarget::Impl {
 namespace {
 
 Eigen::SparseMatrix<float, Eigen::RowMajor> build_operator(const Fit& f) {
-  const int64_t vt = f.target.vertices, vs = f.source.vertices;
+  const int64_t vt = static_cast<int64_t>(f.target_rest.size() / 3), vs = f.source.vertices;
   std::vector<Eigen::Triplet<float>> t;
   t.reserve(static_cast<size_t>(vt) * 27);
   for (int64_t j = 0; j < vt; ++j) {
@@ -50,7 +50,7 @@ Retarget::Retarget(Retarget&&) noexcept = default;
 Retarget& Retarget::operator=(Retarget&&) noexcept = default;
 
 int64_t Retarget::source_vertices() const { return impl_->fit.source.vertices; }
-int64_t Retarget::target_vertices() const { return impl_->fit.target.vertices; }
+int64_t Retarget::target_vertices() const { return static_cast<int64_t>(impl_->fit.target_rest.size() / 3); }
 const Fit& Retarget::fit() const { return impl_->fit; }
 
 void Retarget::apply_frame(const float* source, float* target) const {
