@@ -14,6 +14,8 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
+}  // namespace
+
 std::vector<std::vector<int>> adjacency(const std::vector<int32_t>& triangles, size_t n) {
   std::vector<std::vector<int>> adj(n);
   for (size_t t = 0; t + 2 < triangles.size(); t += 3)
@@ -25,24 +27,7 @@ std::vector<std::vector<int>> adjacency(const std::vector<int32_t>& triangles, s
   return adj;
 }
 
-// Surface (edge-path) distance from the seeds, up to `radius` (beyond: infinity).
-std::vector<double> distances_from(const Points& v, const std::vector<std::vector<int>>& adj, const std::vector<int>& seeds,
-                                   double radius) {
-  std::vector<double> d(v.size(), kInf);
-  using Item = std::pair<double, int>;
-  std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
-  for (int s : seeds) d[static_cast<size_t>(s)] = 0, queue.push({0, s});
-  while (!queue.empty()) {
-    const auto [dist, a] = queue.top();
-    queue.pop();
-    if (dist > d[static_cast<size_t>(a)]) continue;
-    for (int b : adj[static_cast<size_t>(a)]) {
-      const double nd = dist + (v[static_cast<size_t>(a)] - v[static_cast<size_t>(b)]).norm();
-      if (nd < d[static_cast<size_t>(b)] && nd <= radius) d[static_cast<size_t>(b)] = nd, queue.push({nd, b});
-    }
-  }
-  return d;
-}
+namespace {
 
 // `n` points along the polyline through `pts`, evenly by length.
 Points resample(const Points& pts, int n) {
@@ -61,6 +46,31 @@ Points resample(const Points& pts, int n) {
 }
 
 }  // namespace
+
+std::vector<double> distances_from(const Points& v, const std::vector<std::vector<int>>& adj, const std::vector<int>& seeds,
+                                   double radius, std::vector<int>* nearest_seed) {
+  std::vector<double> d(v.size(), kInf);
+  if (nearest_seed) nearest_seed->assign(v.size(), -1);
+  using Item = std::pair<double, int>;
+  std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
+  for (int s : seeds) {
+    d[static_cast<size_t>(s)] = 0, queue.push({0, s});
+    if (nearest_seed) (*nearest_seed)[static_cast<size_t>(s)] = s;
+  }
+  while (!queue.empty()) {
+    const auto [dist, a] = queue.top();
+    queue.pop();
+    if (dist > d[static_cast<size_t>(a)]) continue;
+    for (int b : adj[static_cast<size_t>(a)]) {
+      const double nd = dist + (v[static_cast<size_t>(a)] - v[static_cast<size_t>(b)]).norm();
+      if (nd < d[static_cast<size_t>(b)] && nd <= radius) {
+        d[static_cast<size_t>(b)] = nd, queue.push({nd, b});
+        if (nearest_seed) (*nearest_seed)[static_cast<size_t>(b)] = (*nearest_seed)[static_cast<size_t>(a)];
+      }
+    }
+  }
+  return d;
+}
 
 std::vector<std::vector<int>> boundary_loops(const std::vector<int32_t>& triangles, size_t num_vertices) {
   std::map<std::pair<int, int>, int> uses;  // undirected edge -> count
@@ -111,12 +121,17 @@ LipLine find_template_mouth(const Points& v, const std::vector<int32_t>& triangl
     if (c.z() > best_z) best_z = c.z(), best = &loop;
   }
   if (!best) return line;
-  const std::vector<int>& loop = *best;
+  return split_loop(*best, v, Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY());
+}
+
+LipLine split_loop(const std::vector<int>& loop, const Points& v, const Eigen::Vector3d& across, const Eigen::Vector3d& up) {
+  LipLine line;
   size_t l = 0, r = 0;
   for (size_t k = 1; k < loop.size(); ++k) {
-    if (v[static_cast<size_t>(loop[k])].x() < v[static_cast<size_t>(loop[l])].x()) l = k;
-    if (v[static_cast<size_t>(loop[k])].x() > v[static_cast<size_t>(loop[r])].x()) r = k;
+    if (v[static_cast<size_t>(loop[k])].dot(across) < v[static_cast<size_t>(loop[l])].dot(across)) l = k;
+    if (v[static_cast<size_t>(loop[k])].dot(across) > v[static_cast<size_t>(loop[r])].dot(across)) r = k;
   }
+  if (l == r) return line;
   std::vector<int> a, b;  // left -> right one way round, and the other
   for (size_t k = l;; k = (k + 1) % loop.size()) {
     a.push_back(loop[k]);
@@ -126,14 +141,33 @@ LipLine find_template_mouth(const Points& v, const std::vector<int32_t>& triangl
     b.push_back(loop[k]);
     if (k == r) break;
   }
-  auto mean_y = [&](const std::vector<int>& s) {
+  auto mean_up = [&](const std::vector<int>& s) {
     double y = 0;
-    for (int i : s) y += v[static_cast<size_t>(i)].y();
+    for (int i : s) y += v[static_cast<size_t>(i)].dot(up);
     return y / static_cast<double>(s.size());
   };
-  if (mean_y(a) < mean_y(b)) std::swap(a, b);
+  if (mean_up(a) < mean_up(b)) std::swap(a, b);
   line.upper = a, line.lower = b, line.left = loop[l], line.right = loop[r];
   return line;
+}
+
+Eigen::Vector3d LipLine::at(const Points& v, bool upper_lip, double s) const {
+  const std::vector<int>& ids = upper_lip ? upper : lower;
+  std::vector<double> len(ids.size(), 0);
+  for (size_t i = 1; i < ids.size(); ++i) len[i] = len[i - 1] + (v[static_cast<size_t>(ids[i])] - v[static_cast<size_t>(ids[i - 1])]).norm();
+  const double target = std::clamp(s, 0.0, 1.0) * len.back();
+  size_t k = 1;
+  while (k + 1 < ids.size() && len[k] < target) ++k;
+  const double seg = len[k] - len[k - 1], u = seg > 0 ? std::clamp((target - len[k - 1]) / seg, 0.0, 1.0) : 0.0;
+  return (1 - u) * v[static_cast<size_t>(ids[k - 1])] + u * v[static_cast<size_t>(ids[k])];
+}
+
+int LipLine::vertex_at(const Points& v, bool upper_lip, double s) const {
+  const Eigen::Vector3d p = at(v, upper_lip, s);
+  int best = -1;
+  for (int i : upper_lip ? upper : lower)
+    if (best < 0 || (v[static_cast<size_t>(i)] - p).squaredNorm() < (v[static_cast<size_t>(best)] - p).squaredNorm()) best = i;
+  return best;
 }
 
 std::vector<LipSide> lip_sides_from(const Points& v, const std::vector<int32_t>& triangles, const std::vector<int>& upper,

@@ -17,6 +17,13 @@
 
 namespace codetalker::geometry {
 
+// The vertices joined to each vertex by an edge (sorted).
+std::vector<std::vector<int>> adjacency(const std::vector<int32_t>& triangles, size_t num_vertices);
+// Distance along the edges from the nearest seed, up to `radius` (beyond: infinity), and
+// that seed (-1 beyond) when nearest_seed is given.
+std::vector<double> distances_from(const Points& vertices, const std::vector<std::vector<int>>& adjacency,
+                                   const std::vector<int>& seeds, double radius, std::vector<int>* nearest_seed = nullptr);
+
 // Every open border of a triangle mesh as a closed loop of vertices in order.
 std::vector<std::vector<int>> boundary_loops(const std::vector<int32_t>& triangles, size_t num_vertices);
 
@@ -24,7 +31,15 @@ struct LipLine {
   std::vector<int> upper, lower;  // vertices along the upper / lower lip's border, corner to corner (same order)
   int left = -1, right = -1;      // the corners (first and last of both lists)
   bool found() const { return left >= 0; }
+  // The point at fraction s of one lip's border (by length, from `left`), and the border
+  // vertex nearest it; v: the positions (of any pose of the mesh).
+  Eigen::Vector3d at(const Points& v, bool upper_lip, double s) const;
+  int vertex_at(const Points& v, bool upper_lip, double s) const;
 };
+
+// A closed loop of vertices split at its extremes along `across` into the half that lies
+// higher along `up` (upper) and the other, both ordered from the `across`-lowest corner.
+LipLine split_loop(const std::vector<int>& loop, const Points& vertices, const Eigen::Vector3d& across, const Eigen::Vector3d& up);
 
 // The mouth opening of a template in the datasets' frame (y up, facing +z): the open
 // border that lies in front, centred across x, and is wider than 10 % of the head; split

@@ -233,8 +233,12 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   f.scale = al.transform.scale;
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) f.rotation[r * 3 + c] = al.transform.rotation(r, c);
-  // The mouth: lip sides, and joined lips cut (the target written is then the cut mesh).
-  const MouthFit mouth = fit_mouth(sp, source.faces, nr.vertices, tgt, al.transform.rotation.col(1), options.cut);
+  // The mouth: the source's lip line, the target's opening near the fitted one, lip sides,
+  // and joined lips cut (the target written is then the cut mesh).
+  const geometry::LipLine source_lips = geometry::find_template_mouth(sp, source.faces);
+  const geometry::LipLine target_lips =
+      find_target_mouth(source_lips, nr.vertices, tgt, al.transform.rotation.col(1), al.transform.rotation.col(0));
+  const MouthFit mouth = fit_mouth(sp, source.faces, source_lips, nr.vertices, tgt, target_lips, al.transform.rotation.col(1), options.cut);
   f.target_rest = geometry::to_floats(mouth.target);
   std::copy(target.vertices.begin(), target.vertices.end(), f.target_rest.begin());  // bit-exact originals
   f.target_triangles = mouth.target_triangles;
@@ -261,6 +265,7 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     all.push_back(c.distance);
     if (z > zmid && f.weight[j] > 0) face.push_back(c.distance);
   }
+
 
   FitReport& r = f.report;
   r.overall = stats(all, diag);

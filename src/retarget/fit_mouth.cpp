@@ -15,54 +15,79 @@ using geometry::Points;
 // are too close to tell (the corners), how far a target vertex must lie above or below
 // the line to seed its side, the neighbourhood the joined-lips probe and the cut look at.
 constexpr double kSideRadius = 0.4, kTie = 0.03, kSeedHeight = 0.08, kJoinedProbe = 0.12, kCutBand = 0.15;
+// The target's opening: its centre this near the fitted source's (fraction of the width),
+// its width within this factor of the source's.
+constexpr double kMouthOffset = 0.5, kMouthWidthFactor = 2.0;
 
-// The lip line between the upper and the lower lip's borders (they coincide where the lips
-// meet at rest), corner to corner, in the fitted source's positions.
-geometry::Polyline midline(const geometry::LipLine& lips, const Points& fitted) {
-  auto along = [&](const std::vector<int>& ids, double s) {  // point at fraction s of the border's length
-    std::vector<double> at(ids.size(), 0);
-    for (size_t i = 1; i < ids.size(); ++i)
-      at[i] = at[i - 1] + (fitted[static_cast<size_t>(ids[i])] - fitted[static_cast<size_t>(ids[i - 1])]).norm();
-    const double target = s * at.back();
-    size_t k = 1;
-    while (k + 1 < ids.size() && at[k] < target) ++k;
-    const double len = at[k] - at[k - 1], u = len > 0 ? std::clamp((target - at[k - 1]) / len, 0.0, 1.0) : 0.0;
-    return Eigen::Vector3d((1 - u) * fitted[static_cast<size_t>(ids[k - 1])] + u * fitted[static_cast<size_t>(ids[k])]);
-  };
+// The lip line halfway between the upper and the lower lip's border (they coincide where
+// the lips meet at rest), corner to corner, in positions v.
+geometry::Polyline midline(const geometry::LipLine& lips, const Points& v) {
   geometry::Polyline line;
-  for (int k = 0; k <= 40; ++k) line.points.push_back(0.5 * (along(lips.upper, k / 40.0) + along(lips.lower, k / 40.0)));
+  for (int k = 0; k <= 40; ++k) line.points.push_back(0.5 * (lips.at(v, true, k / 40.0) + lips.at(v, false, k / 40.0)));
   return line;
+}
+
+double width_of(const geometry::LipLine& lips, const Points& v) {
+  return (v[static_cast<size_t>(lips.left)] - v[static_cast<size_t>(lips.right)]).norm();
 }
 
 }  // namespace
 
-MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_triangles, const Points& fitted,
-                   const geometry::Surface& target, const Eigen::Vector3d& up, bool cut) {
+geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const Points& fitted, const geometry::Surface& target,
+                                    const Eigen::Vector3d& up, const Eigen::Vector3d& across) {
+  if (!source_lips.found()) return {};
+  const Points& v = target.vertices();
+  const double width = width_of(source_lips, fitted);
+  const Eigen::Vector3d centre = 0.5 * (fitted[static_cast<size_t>(source_lips.left)] + fitted[static_cast<size_t>(source_lips.right)]);
+  geometry::LipLine best;
+  double best_offset = kMouthOffset * width;
+  for (const auto& loop : geometry::boundary_loops(target.triangles(), v.size())) {
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    double lo = 1e300, hi = -1e300;
+    for (int i : loop) c += v[static_cast<size_t>(i)], lo = std::min(lo, v[static_cast<size_t>(i)].dot(across)), hi = std::max(hi, v[static_cast<size_t>(i)].dot(across));
+    c /= static_cast<double>(loop.size());
+    const double offset = (c - centre).norm();
+    if (offset >= best_offset || hi - lo < width / kMouthWidthFactor || hi - lo > width * kMouthWidthFactor) continue;
+    const geometry::LipLine lips = geometry::split_loop(loop, v, across, up);
+    if (lips.found()) best = lips, best_offset = offset;
+  }
+  return best;
+}
+
+MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_triangles, const geometry::LipLine& lips,
+                   const Points& fitted, const geometry::Surface& target, const geometry::LipLine& target_lips,
+                   const Eigen::Vector3d& up, bool cut) {
   MouthFit m;
   m.target = target.vertices();
   m.target_triangles = target.triangles();
   m.source_side.assign(source.size(), geometry::kEither);
   m.target_side.assign(m.target.size(), geometry::kEither);
-  const geometry::LipLine lips = geometry::find_template_mouth(source, source_triangles);
   if (!lips.found()) return m;  // a template without a mouth opening: nearest points only
-  const double source_width = (source[static_cast<size_t>(lips.left)] - source[static_cast<size_t>(lips.right)]).norm();
+  const double source_width = width_of(lips, source);
   m.source_side = geometry::lip_sides_from(source, source_triangles, lips.upper, lips.lower, kSideRadius * source_width,
                                            kTie * source_width);
 
   const geometry::Polyline line = midline(lips, fitted);
   const double width = (line.points.front() - line.points.back()).norm();
   m.report.width = 100 * width / target.diagonal();
-  const bool joined = geometry::lips_joined(target, line, up, kJoinedProbe * width);
-  m.report.state = joined ? "lips joined" : "open slit";
-  if (joined && cut) {
-    geometry::cut_along(m.target, m.target_triangles, line, up, kCutBand * width, &m.copies);
-    m.report.cut = !m.copies.empty();
-    m.report.cut_vertices = static_cast<int64_t>(m.copies.size());
-  }
-  // Target sides: vertices clearly above or below the fitted lip line (between its
-  // corners) seed them; the rest near the mouth take the side nearer along the target's
-  // surface, which an opening (or the cut) separates.
+  // Seeds of the target's sides: its opening's two borders, else (joined lips) the cut's
+  // two sides; and the vertices clearly above or below the fitted lip line (between its
+  // corners). The rest near the mouth take the side nearer along the target's surface,
+  // which an opening (or the cut) separates.
   std::vector<int> above, below;
+  if (target_lips.found()) {
+    m.report.state = "open slit";
+    above = target_lips.upper, below = target_lips.lower;
+  } else if (geometry::lips_joined(target, line, up, kJoinedProbe * width)) {
+    m.report.state = "lips joined";
+    if (cut) {
+      const std::vector<int> path = geometry::cut_along(m.target, m.target_triangles, line, up, kCutBand * width, &m.copies);
+      m.report.cut = !m.copies.empty();
+      m.report.cut_vertices = static_cast<int64_t>(m.copies.size());
+      for (size_t k = 1; k + 1 < path.size(); ++k) above.push_back(path[k]);  // the originals keep the upper side
+      for (int32_t k = 0; k < static_cast<int32_t>(m.copies.size()); ++k) below.push_back(static_cast<int>(target.vertices().size()) + k);
+    }
+  }
   for (size_t j = 0; j < m.target.size(); ++j) {
     double t = 0;
     Eigen::Vector3d q;

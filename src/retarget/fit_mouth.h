@@ -1,16 +1,24 @@
 // The mouth in a fit (src/retarget/fit.cpp): the source template's lip line and the lip
-// side of its vertices, the target's mouth found at the fitted source's lip line (an open
-// slit, or lips joined and then cut along that line), and the lip side of every target
+// side of its vertices; the target's mouth opening found near the fitted source's; joined
+// lips (no opening there) cut along the fitted source's lip line; and the lip side of every target
 // vertex, so that the upper lip of the target follows the upper lip of the source and the
 // lower the lower (docs/RETARGET.md).
 #pragma once
 
+#include <utility>
 #include <vector>
 
 #include "codetalker/retarget.h"
 #include "geometry/mouth.h"
 
 namespace codetalker::retarget {
+
+// The target's mouth opening: the open border of the target nearest the fitted source's
+// lip line, about as wide, split into its upper and lower lip's border (the source's up
+// and across axes, in the target's frame). Not found: no such border (joined lips, or a
+// source without a mouth opening).
+geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const geometry::Points& fitted_source,
+                                    const geometry::Surface& target, const Eigen::Vector3d& up, const Eigen::Vector3d& across);
 
 struct MouthFit {
   MouthReport report;
@@ -20,9 +28,11 @@ struct MouthFit {
   std::vector<geometry::LipSide> source_side, target_side;  // kEither everywhere when no mouth was found
 };
 
-// source: the template (its datasets' frame, y up, facing +z); fitted: it registered onto
-// the target; up: the source's y in the target's frame.
-MouthFit fit_mouth(const geometry::Points& source, const std::vector<int32_t>& source_triangles, const geometry::Points& fitted,
-                   const geometry::Surface& target, const Eigen::Vector3d& up, bool cut);
+// source: the template (its datasets' frame, y up, facing +z) and source_lips its lip
+// line; fitted: it registered onto the target; target_lips: find_target_mouth's answer;
+// up: the source's y in the target's frame.
+MouthFit fit_mouth(const geometry::Points& source, const std::vector<int32_t>& source_triangles,
+                   const geometry::LipLine& source_lips, const geometry::Points& fitted, const geometry::Surface& target,
+                   const geometry::LipLine& target_lips, const Eigen::Vector3d& up, bool cut);
 
 }  // namespace codetalker::retarget
