@@ -14,10 +14,11 @@ using geometry::Points;
 // are decided (the lips, the chin's top, the nose's base), the band where the two sides
 // are too close to tell (the corners), how far a target vertex must lie above or below
 // the line to seed its side, the neighbourhood the joined-lips probe and the cut look at.
-constexpr double kSideRadius = 0.4, kTie = 0.03, kSeedHeight = 0.08, kJoinedProbe = 0.12, kCutBand = 0.15;
+constexpr double kSideRadius = 0.4, kTie = 0.03, kSeedHeight = 0.08, kJoinedProbe = 0.25, kCutBand = 0.15;
 // The target's opening: its centre this near the fitted source's (fraction of the width),
 // its width within this factor of the source's.
-constexpr double kMouthOffset = 0.5, kMouthWidthFactor = 2.0;
+// its border on average this near the fitted lip line.
+constexpr double kMouthOffset = 0.5, kMouthWidthFactor = 2.0, kMouthDepth = 0.25;
 
 // The lip line halfway between the upper and the lower lip's border (they coincide where
 // the lips meet at rest), corner to corner, in positions v.
@@ -39,6 +40,7 @@ geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const 
   const Points& v = target.vertices();
   const double width = width_of(source_lips, fitted);
   const Eigen::Vector3d centre = 0.5 * (fitted[static_cast<size_t>(source_lips.left)] + fitted[static_cast<size_t>(source_lips.right)]);
+  const geometry::Polyline line = midline(source_lips, fitted);
   geometry::LipLine best;
   double best_offset = kMouthOffset * width;
   for (const auto& loop : geometry::boundary_loops(target.triangles(), v.size())) {
@@ -48,6 +50,9 @@ geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const 
     c /= static_cast<double>(loop.size());
     const double offset = (c - centre).norm();
     if (offset >= best_offset || hi - lo < width / kMouthWidthFactor || hi - lo > width * kMouthWidthFactor) continue;
+    double off_line = 0;  // an opening at the lip line, not one inside the mouth behind joined lips
+    for (int i : loop) off_line += line.distance(v[static_cast<size_t>(i)]);
+    if (off_line / static_cast<double>(loop.size()) > kMouthDepth * width) continue;
     const geometry::LipLine lips = geometry::split_loop(loop, v, across, up);
     if (lips.found()) best = lips, best_offset = offset;
   }
@@ -78,7 +83,9 @@ MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_tria
   if (target_lips.found()) {
     m.report.state = "open slit";
     above = target_lips.upper, below = target_lips.lower;
-  } else if (geometry::lips_joined(target, line, up, kJoinedProbe * width)) {
+  } else if (!geometry::lips_joined(target, line, up, kJoinedProbe * width)) {
+    m.report.state = "open slit";  // lips apart, their opening's border away from the line
+  } else {
     m.report.state = "lips joined";
     if (cut) {
       const std::vector<int> path = geometry::cut_along(m.target, m.target_triangles, line, up, kCutBand * width, &m.copies);
