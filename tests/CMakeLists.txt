@@ -51,7 +51,7 @@ gtest_discover_tests(test_retarget DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 file(GLOB TEST_RIG_SOURCES CONFIGURE_DEPENDS rig/*.cpp)
 add_executable(test_rig ${TEST_RIG_SOURCES})
 target_compile_options(test_rig PRIVATE ${CODETALKER_WARNINGS})
-target_link_libraries(test_rig PRIVATE codetalker_rig codetalker_test_support GTest::gtest_main
+target_link_libraries(test_rig PRIVATE codetalker_rig codetalker_retarget codetalker_test_support GTest::gtest_main
   Eigen3::Eigen nlohmann_json::nlohmann_json)
 if(TARGET codetalker_cli)
   add_dependencies(test_rig codetalker_cli)

@@ -43,9 +43,13 @@ double correlation(const std::vector<double>& a, const std::vector<double>& b) {
   return sab / std::sqrt(saa * sbb);
 }
 
-// joined_lips: a target whose lips are one sheet (BIWI.ply) cannot open its mouth until the
-// mouth seam is cut (not done yet, docs/RETARGET.md): its aperture is not checked.
-void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false) {
+// joined_lips: a target whose lips are one sheet (BIWI.ply): its mouth is cut, but the
+// registration leaves the fitted lip line above BIWI's lips (docs/RETARGET.md, Limits), so
+// its aperture is not checked.
+// max_stretch: the largest an edge of the target may stretch at the most open frame (a
+// target vertex of one lip that followed the other lip stretches its triangles across the
+// opened mouth into strands); 0: not checked.
+void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false, double max_stretch = 0) {
   const synth::Face face = synth::make_face(synth::FaceShape{});
   const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
   ASSERT_EQ(bundled.num_vertices(), face.mesh.num_vertices());  // the bundled head is the default synthetic face
@@ -90,6 +94,16 @@ void check_real_head(const std::string& path, const std::string& mesh_name, bool
   ASSERT_GE(upper, 0);
   for (int t = 0; t < frames; ++t)
     target_gap.push_back(dist(&out[static_cast<size_t>(t * 3 * vt + 3 * upper)], &out[static_cast<size_t>(t * 3 * vt + 3 * lower)]));
+  if (max_stretch > 0) {
+    double most = 0;
+    for (size_t t = 0; t < f.target_triangles.size(); t += 3)
+      for (size_t k = 0; k < 3; ++k) {
+        const int64_t a = f.target_triangles[t + k], b = f.target_triangles[t + (k + 1) % 3];
+        const double rest = dist(&f.target_rest[static_cast<size_t>(3 * a)], &f.target_rest[static_cast<size_t>(3 * b)]);
+        if (rest > 0) most = std::max(most, dist(&out[static_cast<size_t>(open * 3 * vt + 3 * a)], &out[static_cast<size_t>(open * 3 * vt + 3 * b)]) / rest);
+      }
+    EXPECT_LE(most, max_stretch) << "triangles stretched across the opened lips";
+  }
   if (!joined_lips) {
     EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
     EXPECT_GE(correlation(source_gap, target_gap), 0.9);
@@ -122,7 +136,7 @@ TEST(RetargetHeads, BundledHeadOntoBiwiScan) {
 
 TEST(RetargetHeads, BundledHeadOntoFacecapHead) {
   CT_REQUIRE_SHARED(path, "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb");
-  check_real_head(path, "head");
+  check_real_head(path, "head", false, /*max_stretch=*/3.0);
 }
 
 bool exists(const std::string& p) {
