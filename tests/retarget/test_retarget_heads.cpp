@@ -200,6 +200,21 @@ TEST(RetargetCli, FitApplyAndBadInput) {
     EXPECT_LT(report["face"]["mean_percent"].get<double>(), 0.5);
   }
 
+  // Landmarks by name only: the sources from the bundled head's default set (models/landmarks).
+  std::ofstream(dir + "/named_lm.json") << R"([{"name": "nose_tip", "target": 2073}, {"name": "mouth_right", "target": 1537},
+    {"name": "mouth_left", "target": 1580}, {"name": "chin", "target": 1116}])";
+  ASSERT_EQ(codetalker::test::run_command(codetalker::test::cli_path() + " retarget fit --no-png --source " + src + " --target " +
+                                              dir + "/head_cm.ply --landmarks " + dir + "/named_lm.json --out " + dir + "/named.fit",
+                                          &output),
+            0)
+      << output;
+  EXPECT_NE(output.find("landmark error"), std::string::npos) << output;
+  EXPECT_NE(output.find("mouth: open slit"), std::string::npos) << output;
+  std::ofstream(dir + "/named_bad.json") << R"([{"name": "ear_lobe", "target": 1}, {"name": "chin", "target": 2}, {"name": "nose_tip", "target": 3}])";
+  expect_refused("fit --source " + src + " --target " + dir + "/head_cm.ply --landmarks " + dir + "/named_bad.json --out " + dir +
+                     "/h.fit",
+                 "named_bad.json", "ear_lobe", dir + "/h.fit");
+
   // Bad input: exit 1, the file named, nothing written.
   std::ofstream(dir + "/nofaces.ply") << "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
                                          "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n";
