@@ -67,6 +67,18 @@ target_include_directories(codetalker_retarget PUBLIC include PRIVATE src)
 target_compile_options(codetalker_retarget PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_retarget PUBLIC codetalker_io
   PRIVATE codetalker_render Eigen3::Eigen nlohmann_json::nlohmann_json PkgConfig::XXHASH)
+# SuiteSparse's CHOLMOD (libsuitesparse-dev): the registration's sparse Cholesky, supernodal
+# (about 2.5x Eigen's simplicial one on a 23k-vertex template); without it, Eigen's.
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse)
+find_library(CHOLMOD_LIBRARY cholmod)
+if(CHOLMOD_INCLUDE_DIR AND CHOLMOD_LIBRARY)
+  find_library(SUITESPARSE_AMD amd)
+  find_library(SUITESPARSE_COLAMD colamd)
+  find_library(SUITESPARSE_CONFIG suitesparseconfig)
+  target_compile_definitions(codetalker_retarget PRIVATE CODETALKER_WITH_CHOLMOD)
+  target_include_directories(codetalker_retarget SYSTEM PRIVATE ${CHOLMOD_INCLUDE_DIR})
+  target_link_libraries(codetalker_retarget PRIVATE ${CHOLMOD_LIBRARY} ${SUITESPARSE_AMD} ${SUITESPARSE_COLAMD} ${SUITESPARSE_CONFIG})
+endif()
 
 # ---- codetalker_rig: blendshape rigs driven by vertex animation (bounded least squares on
 # the morph targets; ARKit names; JSON / Live Link CSV weights), no LibTorch ----

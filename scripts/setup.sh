@@ -32,6 +32,7 @@ PACKAGES=(
   python3-pip python3-venv python3-mypy # pip install/wheel of it (pyproject.toml), a venv, its stubs checked (tests/packaging)
   libtinygltf-dev libmeshoptimizer-dev libdraco-dev libassimp-dev  # characters: glTF (meshopt, Draco), FBX/DAE/...
   libeigen3-dev                         # retargeting: sparse solves of the non-rigid registration
+  libsuitesparse-dev                    # ... factorised by CHOLMOD (supernodal; Eigen's own without it)
 )
 
 missing=()

@@ -2,6 +2,9 @@
 
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
+#ifdef CODETALKER_WITH_CHOLMOD
+#include <Eigen/CholmodSupport>
+#endif
 
 #include <algorithm>
 #include <set>
@@ -49,7 +52,13 @@ NonrigidResult nonrigid_icp(const Points& source, const std::vector<int32_t>& tr
   Eigen::MatrixXd x = Eigen::MatrixXd::Zero(4 * n, 3);  // identity transforms
   for (int i = 0; i < n; ++i) x.block<3, 3>(4 * i, 0).setIdentity();
 
+  // CHOLMOD's supernodal Cholesky (SuiteSparse, BLAS on the dense blocks the 4x4 vertex
+  // blocks make) when built with it: several times faster than Eigen's simplicial one.
+#ifdef CODETALKER_WITH_CHOLMOD
+  Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>> solver;
+#else
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
+#endif
   bool analysed = false;
   NonrigidResult result;
   Points current(source.size());

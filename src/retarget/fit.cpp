@@ -27,6 +27,9 @@ constexpr double kNearEnd = 0.015, kFarEnd = 0.05;
 // good part of the target (a sphere, a cube or a cloud meets the face only in a patch).
 // The registration may bend the source's face only so far (mean, % of the diagonal): onto
 // a sphere or a cube it fits closely, but bent out of shape.
+// A target vertex on one lip's side takes the nearest point off the other lip unless that
+// is this much farther (fraction of the diagonal) than the nearest point: its side was misjudged.
+constexpr double kSideSlack = 0.02;
 constexpr double kMaxAlignmentResidual = 4.0, kMaxFaceMean = 1.5, kMinFaceFraction = 0.35, kMaxDeformation = 5.0;
 
 double smooth_falloff(double d) {
@@ -140,8 +143,7 @@ std::vector<geometry::SurfacePoint> correspondences(const geometry::Surface& fit
     if (side == geometry::kEither) continue;
     const SideSurface& own = side == geometry::kUpper ? upper : lower;
     std::vector<geometry::SurfacePoint> c = own.surface.closest_candidates(q, 5e-3 * diag);
-    // A lip's own side much farther than the nearest point: the side was misjudged.
-    if (c.empty() || c[0].distance > cand[j][0].distance + 0.02 * diag) continue;
+    if (c.empty() || c[0].distance > cand[j][0].distance + kSideSlack * diag) continue;
     for (auto& p : c) p.triangle = own.index[static_cast<size_t>(p.triangle)];
     cand[j] = std::move(c);
   }
