@@ -3,8 +3,9 @@
 // lowers step by step, each source vertex pulled to its closest target point. Pairs whose
 // target point lies on the target's open border, whose normals disagree or that are far
 // apart are dropped, so parts either mesh lacks (shoulders, the back of the head, a neck)
-// neither pull nor get pulled. Sparse normal equations, factorised with Eigen's
-// simplicial LDLT (the pattern is analysed once).
+// neither pull nor get pulled. Sparse normal equations, factorised with CHOLMOD's
+// supernodal Cholesky when built with SuiteSparse, else Eigen's simplicial LDLT (the
+// pattern is analysed once).
 #pragma once
 
 #include <vector>

@@ -30,6 +30,8 @@ constexpr double kNearEnd = 0.015, kFarEnd = 0.05;
 // A target vertex on one lip's side takes the nearest point off the other lip unless that
 // is this much farther (fraction of the diagonal) than the nearest point: its side was misjudged.
 constexpr double kSideSlack = 0.02;
+// A similarity this close (trimmed mean distance, fraction of the diagonal) is taken as is.
+constexpr double kExactAlignment = 0.002;
 constexpr double kMaxAlignmentResidual = 4.0, kMaxFaceMean = 1.5, kMinFaceFraction = 0.35, kMaxDeformation = 5.0;
 
 double smooth_falloff(double d) {
@@ -76,8 +78,13 @@ geometry::AlignResult checked_alignment(const geometry::Surface& src, const geom
   std::vector<geometry::AlignResult> candidates = {geometry::align_conventional(src, tgt, 1),
                                                    geometry::align_conventional(src, tgt, 0)};
   const size_t conventional = candidates.size();
-  for (const auto& c : geometry::align_candidates(src, tgt, 3)) candidates.push_back(c);
   const double diag = tgt.diagonal(), cap = 0.05 * diag;
+  // A conventional candidate that fits all but exactly (a template onto its own mesh, or a
+  // scan of the same head) needs no check: a head upside down or turned cannot fit so close.
+  const auto closer = [](const geometry::AlignResult& a, const geometry::AlignResult& b) { return a.residual < b.residual; };
+  const geometry::AlignResult& nearest = *std::min_element(candidates.begin(), candidates.end(), closer);
+  if (nearest.residual <= kExactAlignment * diag) return nearest;
+  for (const auto& c : geometry::align_candidates(src, tgt, 3)) candidates.push_back(c);
   double zmin = 1e300, zmax = -1e300;
   for (const auto& p : src.vertices()) zmin = std::min(zmin, p.z()), zmax = std::max(zmax, p.z());
   geometry::NonrigidOptions quick;

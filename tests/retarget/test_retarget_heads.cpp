@@ -34,14 +34,6 @@ std::vector<float> clip(const synth::Face& face, int frames) {
   return out;
 }
 
-double correlation(const std::vector<double>& a, const std::vector<double>& b) {
-  double ma = 0, mb = 0;
-  for (size_t i = 0; i < a.size(); ++i) ma += a[i], mb += b[i];
-  ma /= static_cast<double>(a.size()), mb /= static_cast<double>(b.size());
-  double sab = 0, saa = 0, sbb = 0;
-  for (size_t i = 0; i < a.size(); ++i) sab += (a[i] - ma) * (b[i] - mb), saa += (a[i] - ma) * (a[i] - ma), sbb += (b[i] - mb) * (b[i] - mb);
-  return sab / std::sqrt(saa * sbb);
-}
 
 // joined_lips: a target whose lips are one sheet (BIWI.ply): its mouth is cut, but the
 // registration leaves the fitted lip line above BIWI's lips (docs/RETARGET.md, Limits), so
@@ -106,7 +98,7 @@ void check_real_head(const std::string& path, const std::string& mesh_name, bool
   }
   if (!joined_lips) {
     EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
-    EXPECT_GE(correlation(source_gap, target_gap), 0.9);
+    EXPECT_GE(codetalker::test::correlation(source_gap, target_gap), 0.9);
   }
   // The top of the head (highest along the source's up axis, in the target's frame) stays still.
   int64_t top = 0;

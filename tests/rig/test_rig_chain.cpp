@@ -19,14 +19,6 @@ namespace {
 
 const char* const kFacecap = "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb";
 
-double correlation(const std::vector<double>& a, const std::vector<double>& b) {
-  double ma = 0, mb = 0;
-  for (size_t i = 0; i < a.size(); ++i) ma += a[i], mb += b[i];
-  ma /= static_cast<double>(a.size()), mb /= static_cast<double>(b.size());
-  double sab = 0, saa = 0, sbb = 0;
-  for (size_t i = 0; i < a.size(); ++i) sab += (a[i] - ma) * (b[i] - mb), saa += (a[i] - ma) * (a[i] - ma), sbb += (b[i] - mb) * (b[i] - mb);
-  return sab / std::sqrt(saa * sbb);
-}
 
 TEST(RigChain, DemoClipOntoFacecap) {
   if (test::cli_path().empty()) GTEST_SKIP() << "the CLI is not built";
@@ -70,12 +62,12 @@ TEST(RigChain, DemoClipOntoFacecap) {
                                  std::pow(f[3 * upper + 2] - f[3 * lower + 2], 2)));
     jaw_open.push_back(s.frame(t)[jaw]);
   }
-  EXPECT_GE(correlation(aperture, jaw_open), 0.85);
+  EXPECT_GE(test::correlation(aperture, jaw_open), 0.85);
   // Measured 67.8 % (68.7 % before the lip sides); the issue asks for <= 15 %, which this
   // synthetic motion does not reach on facecap (docs/RETARGET.md). A guard against worse.
   EXPECT_LE(s.report.residual_percent, 70) << "residual " << s.report.residual_percent << " %";
   std::printf("chain: %lld frames, residual %.1f %% of the motion, jawOpen/aperture correlation %.3f\n",
-              static_cast<long long>(T), s.report.residual_percent, correlation(aperture, jaw_open));
+              static_cast<long long>(T), s.report.residual_percent, test::correlation(aperture, jaw_open));
 }
 
 }  // namespace

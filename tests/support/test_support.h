@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <string>
+#include <vector>
 
 namespace codetalker::test {
 
@@ -25,6 +26,8 @@ std::string binary_dir();
 bool have_python_torch();
 // Runs a shell command, returns its exit status; stdout+stderr go to *output.
 int run_command(const std::string& cmd, std::string* output = nullptr);
+// Pearson's correlation of two equally long series.
+double correlation(const std::vector<double>& a, const std::vector<double>& b);
 
 }  // namespace codetalker::test
 
