@@ -31,6 +31,7 @@ set(CODETALKER_SHARE ${CMAKE_INSTALL_DATADIR}/codetalker)
 install(FILES ${PROJECT_SOURCE_DIR}/models/synth_stage1.pth.tar ${PROJECT_SOURCE_DIR}/models/synth_stage2.pth.tar
               ${PROJECT_SOURCE_DIR}/models/synth_face.ply ${PROJECT_SOURCE_DIR}/models/README.md
   DESTINATION ${CODETALKER_SHARE}/models)
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/models/landmarks DESTINATION ${CODETALKER_SHARE}/models)  # retarget fit --landmarks
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/config DESTINATION ${CODETALKER_SHARE})
 
 # ---- The Debian package: `cpack -G DEB --config build/CPackConfig.cmake -B DIR` writes

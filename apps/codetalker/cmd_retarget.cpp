@@ -128,7 +128,8 @@ Command retarget_command() {
             fit->add_option("--target", a->target, "Target head: .glb/.gltf/.fbx/.dae/.obj/.ply")->required()->check(CLI::ExistingFile);
             fit->add_option("--target-mesh", a->target_mesh,
                             "Mesh of the target scene, by name or index (default: most morph targets, else largest)");
-            fit->add_option("--landmarks", a->landmarks, "JSON list of {name, source, target}: vertex index or [x,y,z]")
+            fit->add_option("--landmarks", a->landmarks, "JSON list of {name, source, target}: vertex index or [x,y,z]; without source, the name's in the "
+                            "template's default set (models/landmarks)")
                 ->check(CLI::ExistingFile);
             fit->add_flag("--force", a->force, "Keep the fit even when the target does not look like a head");
             fit->add_flag("--no-cut", a->no_cut, "Keep joined lips as they are (by default the mouth seam is cut along the fitted source's lip line)");
