@@ -34,18 +34,14 @@ std::vector<float> clip(const synth::Face& face, int frames) {
   return out;
 }
 
-double correlation(const std::vector<double>& a, const std::vector<double>& b) {
-  double ma = 0, mb = 0;
-  for (size_t i = 0; i < a.size(); ++i) ma += a[i], mb += b[i];
-  ma /= static_cast<double>(a.size()), mb /= static_cast<double>(b.size());
-  double sab = 0, saa = 0, sbb = 0;
-  for (size_t i = 0; i < a.size(); ++i) sab += (a[i] - ma) * (b[i] - mb), saa += (a[i] - ma) * (a[i] - ma), sbb += (b[i] - mb) * (b[i] - mb);
-  return sab / std::sqrt(saa * sbb);
-}
 
-// joined_lips: a target whose lips are one sheet (BIWI.ply) cannot open its mouth until the
-// mouth seam is cut (not done yet, docs/RETARGET.md): its aperture is not checked.
-void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false) {
+// joined_lips: a target whose lips are one sheet (BIWI.ply): its mouth is cut, but the
+// registration leaves the fitted lip line above BIWI's lips (docs/RETARGET.md, Limits), so
+// its aperture is not checked.
+// max_stretch: the largest an edge of the target may stretch at the most open frame (a
+// target vertex of one lip that followed the other lip stretches its triangles across the
+// opened mouth into strands); 0: not checked.
+void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false, double max_stretch = 0) {
   const synth::Face face = synth::make_face(synth::FaceShape{});
   const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
   ASSERT_EQ(bundled.num_vertices(), face.mesh.num_vertices());  // the bundled head is the default synthetic face
@@ -90,9 +86,19 @@ void check_real_head(const std::string& path, const std::string& mesh_name, bool
   ASSERT_GE(upper, 0);
   for (int t = 0; t < frames; ++t)
     target_gap.push_back(dist(&out[static_cast<size_t>(t * 3 * vt + 3 * upper)], &out[static_cast<size_t>(t * 3 * vt + 3 * lower)]));
+  if (max_stretch > 0) {
+    double most = 0;
+    for (size_t t = 0; t < f.target_triangles.size(); t += 3)
+      for (size_t k = 0; k < 3; ++k) {
+        const int64_t a = f.target_triangles[t + k], b = f.target_triangles[t + (k + 1) % 3];
+        const double rest = dist(&f.target_rest[static_cast<size_t>(3 * a)], &f.target_rest[static_cast<size_t>(3 * b)]);
+        if (rest > 0) most = std::max(most, dist(&out[static_cast<size_t>(open * 3 * vt + 3 * a)], &out[static_cast<size_t>(open * 3 * vt + 3 * b)]) / rest);
+      }
+    EXPECT_LE(most, max_stretch) << "triangles stretched across the opened lips";
+  }
   if (!joined_lips) {
     EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
-    EXPECT_GE(correlation(source_gap, target_gap), 0.9);
+    EXPECT_GE(codetalker::test::correlation(source_gap, target_gap), 0.9);
   }
   // The top of the head (highest along the source's up axis, in the target's frame) stays still.
   int64_t top = 0;
@@ -122,7 +128,7 @@ TEST(RetargetHeads, BundledHeadOntoBiwiScan) {
 
 TEST(RetargetHeads, BundledHeadOntoFacecapHead) {
   CT_REQUIRE_SHARED(path, "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb");
-  check_real_head(path, "head");
+  check_real_head(path, "head", false, /*max_stretch=*/3.0);
 }
 
 bool exists(const std::string& p) {
@@ -185,6 +191,21 @@ TEST(RetargetCli, FitApplyAndBadInput) {
     EXPECT_GT(report["landmark_error_percent"].get<double>(), -1e-9);
     EXPECT_LT(report["face"]["mean_percent"].get<double>(), 0.5);
   }
+
+  // Landmarks by name only: the sources from the bundled head's default set (models/landmarks).
+  std::ofstream(dir + "/named_lm.json") << R"([{"name": "nose_tip", "target": 2073}, {"name": "mouth_right", "target": 1537},
+    {"name": "mouth_left", "target": 1580}, {"name": "chin", "target": 1116}])";
+  ASSERT_EQ(codetalker::test::run_command(codetalker::test::cli_path() + " retarget fit --no-png --source " + src + " --target " +
+                                              dir + "/head_cm.ply --landmarks " + dir + "/named_lm.json --out " + dir + "/named.fit",
+                                          &output),
+            0)
+      << output;
+  EXPECT_NE(output.find("landmark error"), std::string::npos) << output;
+  EXPECT_NE(output.find("mouth: open slit"), std::string::npos) << output;
+  std::ofstream(dir + "/named_bad.json") << R"([{"name": "ear_lobe", "target": 1}, {"name": "chin", "target": 2}, {"name": "nose_tip", "target": 3}])";
+  expect_refused("fit --source " + src + " --target " + dir + "/head_cm.ply --landmarks " + dir + "/named_bad.json --out " + dir +
+                     "/h.fit",
+                 "named_bad.json", "ear_lobe", dir + "/h.fit");
 
   // Bad input: exit 1, the file named, nothing written.
   std::ofstream(dir + "/nofaces.ply") << "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"

@@ -1,0 +1,113 @@
+#include "retarget/fit_mouth.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace codetalker::retarget {
+
+namespace {
+
+using geometry::LipSide;
+using geometry::Points;
+
+// Fractions of the mouth's width (corner to corner): how far from the lip line lip sides
+// are decided (the lips, the chin's top, the nose's base), the band where the two sides
+// are too close to tell (the corners), how far a target vertex must lie above or below
+// the line to seed its side, the neighbourhood the joined-lips probe and the cut look at.
+constexpr double kSideRadius = 0.4, kTie = 0.03, kSeedHeight = 0.08, kJoinedProbe = 0.25, kCutBand = 0.15;
+// The target's opening: its centre this near the fitted source's (fraction of the width),
+// its width within this factor of the source's.
+// its border on average this near the fitted lip line.
+constexpr double kMouthOffset = 0.5, kMouthWidthFactor = 2.0, kMouthDepth = 0.25;
+
+// The lip line halfway between the upper and the lower lip's border (they coincide where
+// the lips meet at rest), corner to corner, in positions v.
+geometry::Polyline midline(const geometry::LipLine& lips, const Points& v) {
+  geometry::Polyline line;
+  for (int k = 0; k <= 40; ++k) line.points.push_back(0.5 * (lips.at(v, true, k / 40.0) + lips.at(v, false, k / 40.0)));
+  return line;
+}
+
+double width_of(const geometry::LipLine& lips, const Points& v) {
+  return (v[static_cast<size_t>(lips.left)] - v[static_cast<size_t>(lips.right)]).norm();
+}
+
+}  // namespace
+
+geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const Points& fitted, const geometry::Surface& target,
+                                    const Eigen::Vector3d& up, const Eigen::Vector3d& across) {
+  if (!source_lips.found()) return {};
+  const Points& v = target.vertices();
+  const double width = width_of(source_lips, fitted);
+  const Eigen::Vector3d centre = 0.5 * (fitted[static_cast<size_t>(source_lips.left)] + fitted[static_cast<size_t>(source_lips.right)]);
+  const geometry::Polyline line = midline(source_lips, fitted);
+  geometry::LipLine best;
+  double best_offset = kMouthOffset * width;
+  for (const auto& loop : geometry::boundary_loops(target.triangles(), v.size())) {
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    double lo = 1e300, hi = -1e300;
+    for (int i : loop) c += v[static_cast<size_t>(i)], lo = std::min(lo, v[static_cast<size_t>(i)].dot(across)), hi = std::max(hi, v[static_cast<size_t>(i)].dot(across));
+    c /= static_cast<double>(loop.size());
+    const double offset = (c - centre).norm();
+    if (offset >= best_offset || hi - lo < width / kMouthWidthFactor || hi - lo > width * kMouthWidthFactor) continue;
+    double off_line = 0;  // an opening at the lip line, not one inside the mouth behind joined lips
+    for (int i : loop) off_line += line.distance(v[static_cast<size_t>(i)]);
+    if (off_line / static_cast<double>(loop.size()) > kMouthDepth * width) continue;
+    const geometry::LipLine lips = geometry::split_loop(loop, v, across, up);
+    if (lips.found()) best = lips, best_offset = offset;
+  }
+  return best;
+}
+
+MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_triangles, const geometry::LipLine& lips,
+                   const Points& fitted, const geometry::Surface& target, const geometry::LipLine& target_lips,
+                   const Eigen::Vector3d& up, bool cut) {
+  MouthFit m;
+  m.target = target.vertices();
+  m.target_triangles = target.triangles();
+  m.source_side.assign(source.size(), geometry::kEither);
+  m.target_side.assign(m.target.size(), geometry::kEither);
+  if (!lips.found()) return m;  // a template without a mouth opening: nearest points only
+  const double source_width = width_of(lips, source);
+  m.source_side = geometry::lip_sides_from(source, source_triangles, lips.upper, lips.lower, kSideRadius * source_width,
+                                           kTie * source_width);
+
+  const geometry::Polyline line = midline(lips, fitted);
+  const double width = (line.points.front() - line.points.back()).norm();
+  m.report.width = 100 * width / target.diagonal();
+  // Seeds of the target's sides: its opening's two borders, else (joined lips) the cut's
+  // two sides; and the vertices clearly above or below the fitted lip line (between its
+  // corners). The rest near the mouth take the side nearer along the target's surface,
+  // which an opening (or the cut) separates.
+  std::vector<int> above, below;
+  if (target_lips.found()) {
+    m.report.state = "open slit";
+    above = target_lips.upper, below = target_lips.lower;
+  } else if (!geometry::lips_joined(target, line, up, kJoinedProbe * width)) {
+    m.report.state = "open slit";  // lips apart, their opening's border away from the line
+  } else {
+    m.report.state = "lips joined";
+    if (cut) {
+      const std::vector<int> path = geometry::cut_along(m.target, m.target_triangles, line, up, kCutBand * width, &m.copies);
+      m.report.cut = !m.copies.empty();
+      m.report.cut_vertices = static_cast<int64_t>(m.copies.size());
+      for (size_t k = 1; k + 1 < path.size(); ++k) above.push_back(path[k]);  // the originals keep the upper side
+      for (int32_t k = 0; k < static_cast<int32_t>(m.copies.size()); ++k) below.push_back(static_cast<int>(target.vertices().size()) + k);
+    }
+  }
+  for (size_t j = 0; j < m.target.size(); ++j) {
+    double t = 0;
+    Eigen::Vector3d q;
+    if (line.distance(m.target[j], &t, &q) > kSideRadius * width || t < 0.03 || t > 0.97) continue;
+    const double h = (m.target[j] - q).dot(up);
+    if (h > kSeedHeight * width) above.push_back(static_cast<int>(j));
+    if (h < -kSeedHeight * width) below.push_back(static_cast<int>(j));
+  }
+  m.target_side = geometry::lip_sides_from(m.target, m.target_triangles, above, below, kSideRadius * width, kTie * width);
+  for (size_t j = 0; j < m.target.size(); ++j)  // only near the mouth
+    if (line.distance(m.target[j]) > kSideRadius * width) m.target_side[j] = geometry::kEither;
+  for (LipSide s : m.target_side) m.report.upper += s == geometry::kUpper, m.report.lower += s == geometry::kLower;
+  return m;
+}
+
+}  // namespace codetalker::retarget
