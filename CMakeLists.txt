@@ -141,7 +141,7 @@ if(CODETALKER_WITH_TORCH)
   add_library(codetalker_export STATIC ${CODETALKER_EXPORT_SOURCES})
   target_include_directories(codetalker_export PUBLIC include PRIVATE src)
   target_compile_options(codetalker_export PRIVATE ${CODETALKER_WARNINGS})
-  target_link_libraries(codetalker_export PUBLIC codetalker_io
+  target_link_libraries(codetalker_export PUBLIC codetalker_io codetalker_retarget
     PRIVATE codetalker codetalker_render nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_export)
 

@@ -72,7 +72,8 @@ if(CODETALKER_WITH_TORCH)
   add_test(NAME study_browser
     COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/study_e2e.mjs
             --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/study_browser
-            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply)
+            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply
+            --facecap ${PROJECT_SOURCE_DIR}/../shared/data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb)
   set_tests_properties(study_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
   # The web viewer of `codetalker serve`: a .glb played in sync with its audio, the fake
   # microphone's recording animated (headless Chromium, WebGL through SwiftShader).
@@ -121,12 +122,14 @@ if(TARGET codetalker_export)
   add_dependencies(test_export codetalker_cli)
   gtest_discover_tests(test_export DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
   # The Khronos glTF validator (npm gltf-validator, tests/gltf) on the .glb files of
-  # `codetalker demo` and `codetalker export`: 0 errors. Fails loudly when node or
+  # `codetalker demo` and `codetalker export`, and (with the shared facecap rig) of
+  # `retarget apply` and `rig solve`: 0 errors. Fails loudly when node or
   # tests/gltf/node_modules is missing, unless CODETALKER_SKIP_GLTF_VALIDATOR=1 (skip, 77).
   add_test(NAME gltf_validator
     COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/gltf/validate.mjs
             --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/gltf_validator
-            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply)
+            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply
+            --facecap ${PROJECT_SOURCE_DIR}/../shared/data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb)
   set_tests_properties(gltf_validator PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
 

@@ -4,6 +4,8 @@
 #include "codetalker/infer/bench.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
+#include "codetalker/retarget/bench.h"
+#include "codetalker/rig/bench.h"
 #include "codetalker/runtime.h"
 #include "bench_serve.h"
 #include "command.h"
@@ -104,9 +106,36 @@ Command bench_command() {
                          "--stream: skip the offline cached run each clip's deviation is measured against");
             auto serve_bench = std::make_shared<ServeBenchArgs>();
             serve_bench->add_to(sub);
+            auto rb = std::make_shared<retarget::BenchOptions>();
+            auto retarget_bench = std::make_shared<bool>(false);
+            sub.add_flag("--retarget", *retarget_bench,
+                         "Instead: retarget fit time onto each --retarget-target, and apply frames/s for a "
+                         "10,000-vertex target (docs/RETARGET.md)");
+            sub.add_option("--retarget-source", rb->source, "--retarget: the template fitted")->capture_default_str();
+            sub.add_option("--retarget-target", rb->targets,
+                           "--retarget: target meshes, repeatable (default: the source x100, turned a quarter turn)");
+            auto gb = std::make_shared<rig::BenchOptions>();
+            auto rig_bench = std::make_shared<bool>(false);
+            sub.add_flag("--rig", *rig_bench, "Instead: rig solve frames/s on each --rig-file (docs/RIG.md)");
+            sub.add_option("--rig-file", gb->rigs,
+                           "--rig: rigs, repeatable (default: a synthetic 52-target rig on the bundled head)");
             return [o, clips, modes, dev, json, components, wp, whole, save_dir, serve_bench, sb, stream, stream_mode,
-                    stream_encoders, &sub, &g]() {
+                    stream_encoders, rb, retarget_bench, gb, rig_bench, &sub, &g]() {
               if (serve_bench->enabled) return serve_bench->run(g.quiet);
+              if (*retarget_bench || *rig_bench) {
+                std::cout << format_runtime_info(runtime_info());
+                if (*retarget_bench) {
+                  rb->quiet = g.quiet;
+                  retarget::run_bench(*rb, std::cout);
+                }
+                if (*rig_bench) {
+                  gb->quiet = g.quiet;
+                  if (*retarget_bench) std::cout << "\n";
+                  rig::run_bench(*gb, std::cout);
+                  // (end-to-end `predict --rig` rows go here)
+                }
+                return 0;
+              }
               if (*stream) {
                 sb->configs = o->configs;
                 if (sub.count("--clips")) sb->clips = parse_list<double>(*clips, "--clips");

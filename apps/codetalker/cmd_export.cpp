@@ -1,11 +1,7 @@
 // codetalker export: an animation .npy + its face mesh → glTF 2.0 binary (.glb) with
 // morph targets and an animation channel (docs/EXPORT.md).
-#include <cmath>
-#include <cstdio>
-
 #include "codetalker/data/traits.h"
 #include "codetalker/export/gltf.h"
-#include "codetalker/io/audio.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
@@ -56,14 +52,7 @@ Command export_command() {
                 const data::DatasetTraits* t = data::dataset_traits_for_vertices(mesh.num_vertices());
                 fps = t ? t->fps : data::vocaset_traits().fps;
               }
-              if (!a->wav.empty()) {
-                const io::Audio audio = io::read_audio(a->wav);  // refuses what is not audio, naming the file
-                const double seconds = double(audio.samples.size()) / audio.sample_rate;
-                if (!g.quiet && std::abs(seconds - anim.num_frames / fps) > 2.0 / fps)
-                  std::fprintf(stderr, "note: %s lasts %.2f s, the animation %.2f s (%lld frames at %g fps)\n",
-                               a->wav.c_str(), seconds, anim.num_frames / fps,
-                               static_cast<long long>(anim.num_frames), fps);
-              }
+              if (!a->wav.empty()) check_speech(a->wav, anim.num_frames, fps, g.quiet);
               exporter::GlbInput in;
               in.base = mesh.vertices;
               in.faces = mesh.faces;

@@ -5,12 +5,14 @@
 #include <filesystem>
 #include <iostream>
 
-#include "codetalker/export/gltf.h"
+#include "codetalker/export/character.h"
+#include "codetalker/export/gltf_scene.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/io/scene.h"
 #include "codetalker/retarget.h"
 #include "command.h"
+#include "glb_output.h"
 
 namespace codetalker::cli {
 
@@ -48,8 +50,8 @@ int run_fit(const std::string& source_path, const std::string& target_path, cons
   return 0;
 }
 
-int run_apply(const std::string& fit_path, const std::string& vertices, const std::string& out, const std::string& obj_dir,
-              const std::string& wav, const std::string& preview, double fps, bool quiet) {
+int run_apply(const std::string& fit_path, const std::string& vertices, const std::string& out, const std::string& scene,
+              const std::string& obj_dir, const std::string& wav, const std::string& preview, double fps, bool quiet) {
   const retarget::Retarget rt(fit_path);
   const io::Array anim = io::read_npy(vertices);
   if (anim.ndim() < 2 || anim.shape[0] < 1)
@@ -64,15 +66,17 @@ int run_apply(const std::string& fit_path, const std::string& vertices, const st
   const int64_t vt = rt.target_vertices();
   const retarget::Fit& fit = rt.fit();
   if (ends_with(out, ".glb")) {
-    exporter::GlbInput in;
-    in.base = fit.target_rest;
-    in.faces = fit.target_triangles;
-    in.frames = target.data();
-    in.num_frames = t;
-    in.fps = fps;
-    in.frames_name = vertices;
-    in.mesh_name = fit_path;
-    const exporter::GlbStats stats = exporter::write_glb(in, out, wav);
+    // The whole target scene: the head retargeted, its other meshes moved with it.
+    const std::string scene_path = scene.empty() ? fit.target_name : scene;
+    if (!std::filesystem::exists(scene_path))
+      throw FormatError(scene_path, "the fit's target scene is not there (--scene names where it is)");
+    if (!wav.empty()) check_speech(wav, t, fps, quiet);
+    exporter::SceneGlbInput options;
+    options.fps = fps;
+    options.frames_name = vertices;
+    const exporter::SceneGlbInput in =
+        exporter::retarget_scene_input(io::read_scene(scene_path), fit, target.data(), t, options);
+    const exporter::SceneGlbStats stats = exporter::write_scene_glb(in, out, wav);
     if (!quiet) std::cout << exporter::describe(stats, out) << "\n";
   } else if (ends_with(out, ".npy")) {
     io::write_npy(out, io::Array::from_floats(target, {t, 3 * vt}));
@@ -106,7 +110,7 @@ int run_apply(const std::string& fit_path, const std::string& vertices, const st
 
 Command retarget_command() {
   struct Args {
-    std::string source, target, target_mesh, landmarks, out, fit, vertices, obj_dir, wav, preview;
+    std::string source, target, target_mesh, landmarks, out, fit, vertices, scene, obj_dir, wav, preview;
     bool force = false, no_cut = false, no_png = false;
     double fps = 30;
   };
@@ -132,7 +136,12 @@ Command retarget_command() {
             apply->add_option("--vertices", a->vertices, "Source animation .npy (T, Vs*3), template included")
                 ->required()
                 ->check(CLI::ExistingFile);
-            apply->add_option("--out", a->out, "Target animation: .npy (T, Vt*3) float32, or .glb (the target head)")->required();
+            apply->add_option("--out", a->out,
+                              "Target animation: .npy (T, Vt*3) float32, or .glb (the target scene: head animated, "
+                              "teeth with the jaw, eyes with the skull)")
+                ->required();
+            apply->add_option("--scene", a->scene, "A .glb's scene: the fit's target file (default: as the FIT names it)")
+                ->check(CLI::ExistingFile);
             apply->add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame into this folder");
             apply->add_option("--wav", a->wav, "Speech to put beside a .glb")->check(CLI::ExistingFile);
             apply->add_option("--fps", a->fps, "Frame rate of a .glb")->check(CLI::PositiveNumber)->capture_default_str();
@@ -141,7 +150,7 @@ Command retarget_command() {
               if (fit->parsed())
                 return run_fit(a->source, a->target, a->target_mesh, a->landmarks, a->force, a->no_png, a->out, g.quiet);
               if (apply->parsed())
-                return run_apply(a->fit, a->vertices, a->out, a->obj_dir, a->wav, a->preview, a->fps, g.quiet);
+                return run_apply(a->fit, a->vertices, a->out, a->scene, a->obj_dir, a->wav, a->preview, a->fps, g.quiet);
               return 1;
             };
           }};

@@ -1,15 +1,20 @@
 // codetalker rig solve: a vertex animation of a rig's mesh -> its blendshape weights per
-// frame, as JSON or a Live Link Face CSV (docs/RIG.md). Flags only; the work is in src/rig.
+// frame, as JSON, a Live Link Face CSV or the rig scene animated (.glb) (docs/RIG.md). Flags
+// only; the work is in src/rig and src/export.
 #include <cstdio>
 #include <string>
 
+#include "codetalker/export/character.h"
+#include "codetalker/export/gltf_scene.h"
 #include "codetalker/io/error.h"
+#include "codetalker/io/scene.h"
 #include "codetalker/render/animation.h"
 #include "codetalker/rig.h"
 #include "codetalker/rig/arkit.h"
 #include "codetalker/rig/blinks.h"
 #include "codetalker/rig/weights_file.h"
 #include "command.h"
+#include "glb_output.h"
 
 namespace codetalker::cli {
 
@@ -22,7 +27,7 @@ std::string joined(const std::vector<std::string>& names) {
 }
 
 struct SolveArgs {
-  std::string rig, mesh, vertices, out;
+  std::string rig, mesh, vertices, out, wav, interpolation = "linear";
   double fps = 30;
   rig::SolveOptions options;
   bool blinks = false;
@@ -30,13 +35,27 @@ struct SolveArgs {
 };
 
 int run_solve(const SolveArgs& a, bool quiet) {
-  rig::weights_format(a.out);  // refuses another extension before any work
-  const rig::Rig rig = rig::Rig::load(a.rig, a.mesh, a.options);
+  const bool glb = rig::weights_format(a.out) == rig::WeightsFormat::Glb;  // refuses another extension before any work
+  if (!a.wav.empty() && !glb) throw Error("--wav " + a.wav + ": the speech goes beside a .glb only (--out " + a.out + ")");
+  const exporter::Interpolation interpolation = exporter::parse_interpolation(a.interpolation);
+  const io::Scene scene = io::read_scene(a.rig);
+  const size_t mesh = io::pick_scene_mesh(scene, a.mesh);
+  const rig::Rig rig(rig::blendshapes_of(scene, mesh), a.options);
   const render::Animation anim = render::load_animation(a.vertices, rig.num_vertices());
+  if (!a.wav.empty()) check_speech(a.wav, anim.num_frames, a.fps, quiet);
   rig::Solution solution = rig.solve(anim.frames.data(), anim.num_frames, rig.num_vertices() * 3, a.vertices);
   // After the solve: the report's residual is the solve's; blinks deliberately move off the frames.
   const int64_t blinks = a.blinks ? rig::add_blinks(solution, a.fps, a.blink) : 0;
-  rig::write_weights(a.out, solution, a.fps);
+  exporter::SceneGlbStats glb_stats;
+  if (glb) {
+    exporter::SceneGlbInput in =
+        exporter::rig_scene_input(scene, mesh, solution.names, solution.weights.data(), solution.num_frames, a.fps);
+    in.interpolation = interpolation;
+    in.frames_name = a.vertices;
+    glb_stats = exporter::write_scene_glb(in, a.out, a.wav);
+  } else {
+    rig::write_weights(a.out, solution, a.fps);
+  }
   if (quiet) return 0;
   const rig::SolveReport& r = solution.report;
   const rig::ArkitMapping map = rig::map_to_arkit(solution.names);
@@ -56,7 +75,8 @@ int run_solve(const SolveArgs& a, bool quiet) {
               r.at_one_percent);
   if (a.blinks) std::printf("added %lld blinks (seed %llu) on eyeBlink*\n", static_cast<long long>(blinks),
                             static_cast<unsigned long long>(a.blink.seed));
-  std::printf("wrote %s\n", a.out.c_str());
+  if (glb) std::printf("%s\n", exporter::describe(glb_stats, a.out).c_str());
+  else std::printf("wrote %s\n", a.out.c_str());
   return 0;
 }
 
@@ -84,7 +104,14 @@ Command rig_command() {
                 ->capture_default_str();
             solve->add_flag("--blinks", a->blinks, "Add natural blinks (17/min, 200-400 ms, seeded) on the eyeBlink targets");
             solve->add_option("--seed", a->blink.seed, "Seed of --blinks")->capture_default_str();
-            solve->add_option("--out", a->out, "Weights: .json (rig names, ARKit map) or .csv (Live Link Face)")->required();
+            solve->add_option("--out", a->out,
+                              "Weights: .json (rig names, ARKit map), .csv (Live Link Face) or .glb (the rig scene "
+                              "animated by them)")
+                ->required();
+            solve->add_option("--wav", a->wav, "Speech to put beside a .glb")->check(CLI::ExistingFile);
+            solve->add_option("--interpolation", a->interpolation, "A .glb's weights between frames: linear or step")
+                ->check(CLI::IsMember({"linear", "step"}))
+                ->capture_default_str();
             return [a, &g, solve]() { return solve->parsed() ? run_solve(*a, g.quiet) : 1; };
           }};
 }

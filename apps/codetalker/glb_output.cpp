@@ -1,7 +1,10 @@
 #include "glb_output.h"
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
+
+#include "codetalker/io/audio.h"
 
 namespace codetalker::cli {
 
@@ -23,6 +26,14 @@ exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out,
   const std::filesystem::path parent = std::filesystem::path(out).parent_path();
   if (!parent.empty()) std::filesystem::create_directories(parent);
   return exporter::write_glb(in, out, wav);
+}
+
+void check_speech(const std::string& wav, int64_t num_frames, double fps, bool quiet) {
+  const io::Audio audio = io::read_audio(wav);  // refuses what is not audio, naming the file
+  const double seconds = double(audio.samples.size()) / audio.sample_rate;
+  if (!quiet && std::abs(seconds - double(num_frames) / fps) > 2.0 / fps)
+    std::fprintf(stderr, "note: %s lasts %.2f s, the animation %.2f s (%lld frames at %g fps)\n", wav.c_str(), seconds,
+                 double(num_frames) / fps, static_cast<long long>(num_frames), fps);
 }
 
 void print_glb_written(const exporter::GlbStats& s, const std::string& out, const std::string& wav) {

@@ -19,6 +19,10 @@ exporter::GlbInput glb_input(const Animation& res, const std::vector<float>& bas
 // Creates the output's folder, writes `out` (and the audio `wav` beside it when not empty).
 // `frames`: num_frames × base.size().
 exporter::GlbStats write_glb_file(exporter::GlbInput in, const std::string& out, const std::string& wav);
+// The speech to put beside a .glb: it must decode (FormatError naming it otherwise); unless
+// quiet, a note on stderr when its length and the animation's differ by more than 2 frames.
+void check_speech(const std::string& wav, int64_t num_frames, double fps, bool quiet);
+
 // exporter::describe on stderr, and where the audio went: once the file is in place at `out`.
 void print_glb_written(const exporter::GlbStats& s, const std::string& out, const std::string& wav);
 

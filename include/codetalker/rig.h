@@ -21,6 +21,8 @@
 #include <string>
 #include <vector>
 
+#include "codetalker/io/scene.h"
+
 namespace codetalker::rig {
 
 // What a rig is made of: the base mesh and its morph targets (world space).
@@ -37,6 +39,9 @@ struct Blendshapes {
 // most morph targets, as io::pick_scene_mesh). Throws FormatError naming the file when it
 // cannot be read or the mesh has no morph targets.
 Blendshapes load_blendshapes(const std::string& path, const std::string& mesh = "");
+// The same from a scene already read: mesh `mesh` of it (FormatError naming scene.path when
+// that mesh has no morph targets).
+Blendshapes blendshapes_of(const io::Scene& scene, size_t mesh);
 
 struct SolveOptions {
   double smooth = 0.01;     // S: weight on (w_t - w_{t-1})^2 relative to each target's size

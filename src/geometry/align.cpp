@@ -16,7 +16,7 @@ Similarity Similarity::inverse() const {
   return inv;
 }
 
-Similarity fit_similarity(const Points& src, const Points& dst, const std::vector<double>* weights) {
+Similarity fit_similarity(const Points& src, const Points& dst, const std::vector<double>* weights, bool scaling) {
   double wsum = 0;
   Eigen::Vector3d ms = Eigen::Vector3d::Zero(), md = Eigen::Vector3d::Zero();
   for (size_t i = 0; i < src.size(); ++i) {
@@ -38,7 +38,7 @@ Similarity fit_similarity(const Points& src, const Points& dst, const std::vecto
   Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
   if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0) d(2, 2) = -1;
   s.rotation = svd.matrixU() * d * svd.matrixV().transpose();
-  s.scale = var > 0 ? (svd.singularValues().asDiagonal() * d).trace() / var : 1.0;
+  s.scale = scaling && var > 0 ? (svd.singularValues().asDiagonal() * d).trace() / var : 1.0;
   if (!(s.scale > 0)) s.scale = 1;
   s.translation = md - s.scale * (s.rotation * ms);
   return s;

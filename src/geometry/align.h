@@ -21,8 +21,10 @@ struct Similarity {
   Similarity inverse() const;
 };
 
-// Least-squares similarity mapping src onto dst (Umeyama 1991), optional weights.
-Similarity fit_similarity(const Points& src, const Points& dst, const std::vector<double>* weights = nullptr);
+// Least-squares similarity mapping src onto dst (Umeyama 1991), optional weights;
+// scaling = false: the rigid motion (scale 1).
+Similarity fit_similarity(const Points& src, const Points& dst, const std::vector<double>* weights = nullptr,
+                          bool scaling = true);
 
 struct AlignResult {
   Similarity transform;   // source -> target

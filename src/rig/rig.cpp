@@ -18,25 +18,29 @@ constexpr int64_t kChunk = 256;  // frames projected per matrix product
 
 }  // namespace
 
-Blendshapes load_blendshapes(const std::string& path, const std::string& mesh_spec) {
-  io::Scene scene = io::read_scene(path);
-  const size_t index = io::pick_scene_mesh(scene, mesh_spec);
-  io::SceneMesh& m = scene.meshes[index];
-  if (m.targets.empty())
-    throw FormatError(path, mesh_spec.empty() ? "no morph targets (blendshapes) in any of its meshes:\n" +
-                                                    io::describe_scene(scene)
-                                              : "mesh \"" + m.name + "\" has no morph targets (blendshapes); it has:\n" +
-                                                    io::describe_scene(scene));
+Blendshapes blendshapes_of(const io::Scene& scene, size_t mesh) {
+  const io::SceneMesh& m = scene.meshes.at(mesh);
+  if (m.targets.empty()) {
+    const bool none = std::all_of(scene.meshes.begin(), scene.meshes.end(), [](const io::SceneMesh& x) { return x.targets.empty(); });
+    throw FormatError(scene.path, none ? "no morph targets (blendshapes) in any of its meshes:\n" + io::describe_scene(scene)
+                                       : "mesh \"" + m.name + "\" has no morph targets (blendshapes); it has:\n" +
+                                             io::describe_scene(scene));
+  }
   Blendshapes shapes;
-  shapes.source = path;
+  shapes.source = scene.path;
   shapes.mesh = m.name;
-  shapes.base = std::move(m.positions);
-  shapes.triangles = std::move(m.triangles);
-  for (io::MorphTarget& t : m.targets) {
+  shapes.base = m.positions;
+  shapes.triangles = m.triangles;
+  for (const io::MorphTarget& t : m.targets) {
     shapes.names.push_back(t.name);
-    shapes.deltas.push_back(std::move(t.deltas));
+    shapes.deltas.push_back(t.deltas);
   }
   return shapes;
+}
+
+Blendshapes load_blendshapes(const std::string& path, const std::string& mesh_spec) {
+  const io::Scene scene = io::read_scene(path);
+  return blendshapes_of(scene, io::pick_scene_mesh(scene, mesh_spec));
 }
 
 struct Rig::Impl {

@@ -98,14 +98,16 @@ WeightsFormat weights_format(const std::string& path) {
   std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   if (ext == ".json") return WeightsFormat::Json;
   if (ext == ".csv") return WeightsFormat::Csv;
-  if (ext == ".glb" || ext == ".gltf")
-    throw FormatError(path, "glTF output of the rig is not available yet (use .json or .csv)");
-  throw FormatError(path, "unknown weights format \"" + ext + "\" (use .json or .csv)");
+  if (ext == ".glb") return WeightsFormat::Glb;
+  if (ext == ".gltf") throw FormatError(path, "the rig scene is written as a glTF binary: use .glb");
+  throw FormatError(path, "unknown weights format \"" + ext + "\" (use .json, .csv or .glb)");
 }
 
 void write_weights(const std::string& path, const Solution& solution, double fps) {
-  const std::string text =
-      weights_format(path) == WeightsFormat::Json ? weights_json(solution, fps) : live_link_csv(solution, fps);
+  const WeightsFormat format = weights_format(path);
+  if (format == WeightsFormat::Glb)
+    throw Error(path + ": a .glb of the rig is written by exporter::write_rig_glb, with the rig scene");
+  const std::string text = format == WeightsFormat::Json ? weights_json(solution, fps) : live_link_csv(solution, fps);
   io::write_file_atomic(path, text.data(), text.size());
 }
 

@@ -4,10 +4,15 @@
 //   1. `codetalker demo --no-video` → WORK/demo/out.glb (PCA morph targets, speech.wav);
 //   2. `codetalker export` of that animation with the default basis and the speech copied
 //      beside it → WORK/export.glb (+ export.wav);
-//   3. `codetalker export --basis 0 --interpolation step` → WORK/frames.glb.
+//   3. `codetalker export --basis 0 --interpolation step` → WORK/frames.glb;
+//   4. with --facecap (the shared facecap.glb rig, when it is there): the demo's animation
+//      retargeted onto its head (`retarget fit`, then `retarget apply --out` the whole scene with
+//      the speech → WORK/facecap_scene.glb), and that head animation solved on the rig
+//      (`rig solve --out` the rig scene with a weights animation → WORK/facecap_rig.glb).
 // Each must have 0 errors; the warnings and infos are printed with their codes.
 //
-// usage: node validate.mjs --cli build/codetalker --work DIR --mesh models/synth_face.ply [--glb F.glb ...]
+// usage: node validate.mjs --cli build/codetalker --work DIR --mesh models/synth_face.ply [--facecap F.glb]
+//        [--glb F.glb ...]
 // (--glb: validate these files instead of making them). Exit 0 pass, 1 fail, 77 skipped
 // (only with CODETALKER_SKIP_GLTF_VALIDATOR=1 when node_modules is missing).
 import { execFileSync } from 'node:child_process';
@@ -51,6 +56,18 @@ if (files.length === 0) {
   run([...exp, '--basis', '0', '--interpolation', 'step', '--out', path.join(work, 'frames.glb')]);
   if (!fs.existsSync(path.join(work, 'export.wav'))) { console.error('FAIL  export.wav was not copied beside export.glb'); process.exit(1); }
   files = [path.join(demo, 'out.glb'), path.join(work, 'export.glb'), path.join(work, 'frames.glb')];
+  if (args.facecap && fs.existsSync(args.facecap)) {
+    const fit = path.join(work, 'facecap.fit'), head = path.join(work, 'facecap_head.npy');
+    run(['retarget', 'fit', '-q', '--source', args.mesh, '--target', args.facecap, '--no-png', '--out', fit]);
+    run(['retarget', 'apply', '--fit', fit, '--vertices', npy, '--out', head]);
+    run(['retarget', 'apply', '--fit', fit, '--vertices', npy, '--wav', wav, '--out', path.join(work, 'facecap_scene.glb')]);
+    run(['rig', 'solve', '--rig', args.facecap, '--vertices', head, '--wav', wav, '--out', path.join(work, 'facecap_rig.glb')]);
+    for (const f of ['facecap_scene.wav', 'facecap_rig.wav'])
+      if (!fs.existsSync(path.join(work, f))) { console.error('FAIL  ' + f + ' was not copied beside its .glb'); process.exit(1); }
+    files.unshift(path.join(work, 'facecap_scene.glb'), path.join(work, 'facecap_rig.glb'));
+  } else {
+    console.log('note: no --facecap rig (' + (args.facecap || 'not given') + '): the character scenes are not validated');
+  }
 }
 
 let failures = 0;

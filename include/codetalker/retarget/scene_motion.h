@@ -10,8 +10,8 @@
 //   - a teeth/gum/mouth mesh not named upper or lower is split into its connected pieces (after
 //     welding coincident vertices) and each piece follows the jaw when it lies below the head's
 //     lip line, else the skull. The lip line is the notch of the head's front profile between
-//     the lips (or the gap between them when the mouth is open), searched in front of those
-//     meshes within their height range (facecap.glb's teeth are one upper arch: all skull);
+//     the lips (or the gap between them when the mouth is open) nearest those meshes' middle
+//     height, searched in front of them (facecap.glb's teeth are one upper arch: all skull);
 //   - every other mesh follows the skull.
 // Per frame, the skull's motion is a robust rigid fit (iteratively reweighted) of the head
 // vertices above the lip line, the jaw's a robust rigid fit of the head vertices below the lip

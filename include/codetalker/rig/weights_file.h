@@ -20,12 +20,13 @@ std::string live_link_csv(const Solution& solution, double fps);
 // its second, mmm the thousandths of a frame).
 std::string live_link_timecode(int64_t frame, double fps);
 
-enum class WeightsFormat { Json, Csv };
-// The format `path`'s extension names (.json or .csv, any case); throws FormatError naming the
-// file for any other (.glb/.gltf: not available yet).
+enum class WeightsFormat { Json, Csv, Glb };
+// The format `path`'s extension names (.json, .csv or .glb, any case); throws FormatError naming
+// the file for any other (.gltf: "use .glb").
 WeightsFormat weights_format(const std::string& path);
 
-// Writes `path` in weights_format(path), atomically.
+// Writes `path` in weights_format(path), atomically. A .glb (the rig scene animated) is
+// written by exporter::write_rig_glb (include/codetalker/export/character.h), not here: Error.
 void write_weights(const std::string& path, const Solution& solution, double fps);
 
 }  // namespace codetalker::rig
