@@ -280,13 +280,15 @@ SceneMotion::SceneMotion(const io::Scene& scene, size_t head, std::vector<float>
       }
   }
 
-  // Anchors. The skull: head vertices above the lip line (all of them without a mouth mesh).
-  // The jaw: head vertices below it within the jaw pieces' size of their centre, weighted
-  // down with the distance.
+  // Anchors. The skull: the head's upper part, from 40 % of the way from the lip line to the
+  // top (without a mouth mesh: its upper half), away from what the jaw and the lips pull.
+  // The jaw: head vertices below the lip line within the jaw pieces' size of their centre,
+  // weighted down with the distance.
   const double margin = 0.02 * (h_hi - h_lo);
+  const double skull_from = std::isnan(lip_height_) ? 0.5 * (h_lo + h_hi) : lip_height_ + 0.4 * (h_hi - lip_height_);
   for (size_t i = 0; i < Vh; ++i) {
     const double h = point(hr, i).dot(up);
-    if (std::isnan(lip_height_) || h > lip_height_ + margin) {
+    if (h >= skull_from) {
       skull_.index.push_back(int32_t(i));
       skull_.weight.push_back(1.0);
     }

@@ -95,17 +95,21 @@ TEST_F(SceneMotionFacecap, UpperTeethAndEyesFollowTheSkullAndStayWhenTheJawOpens
   EXPECT_FALSE(motion.has_jaw());
   EXPECT_NE(motion.describe().find("0 of 14 pieces below the lip line"), std::string::npos) << motion.describe();
 
-  std::vector<float> frame = scene_.meshes[head_].positions;
-  const std::vector<float>& jaw = target(scene_.meshes[head_], "jawOpen");
-  for (size_t i = 0; i < frame.size(); ++i) frame[i] += jaw[i];
-  std::vector<std::vector<float>> pose;
-  motion.pose(frame.data(), pose);
-  ASSERT_EQ(pose.size(), 4u);
-  EXPECT_EQ(pose[head_], frame);
-  for (size_t m = 0; m < 4; ++m)
-    if (m != head_) {
-      EXPECT_LT(max_distance(pose[m], scene_.meshes[m].positions), 1e-3 * diagonal_) << scene_.meshes[m].name;
-    }
+  // jawOpen at -0.8 … 1 (closing past the rest too), with a smile: nothing but the head moves.
+  for (const float w : {1.0f, 0.4f, -0.8f}) {
+    std::vector<float> frame = scene_.meshes[head_].positions;
+    const std::vector<float>& jaw = target(scene_.meshes[head_], "jawOpen");
+    const std::vector<float>& smile = target(scene_.meshes[head_], "mouthSmile_L");
+    for (size_t i = 0; i < frame.size(); ++i) frame[i] += w * jaw[i] + 0.5f * smile[i];
+    std::vector<std::vector<float>> pose;
+    motion.pose(frame.data(), pose);
+    ASSERT_EQ(pose.size(), 4u);
+    EXPECT_EQ(pose[head_], frame);
+    for (size_t m = 0; m < 4; ++m)
+      if (m != head_) {
+        EXPECT_LT(max_distance(pose[m], scene_.meshes[m].positions), 1e-5 * diagonal_) << scene_.meshes[m].name << " " << w;
+      }
+  }
 }
 
 TEST_F(SceneMotionFacecap, ALowerArchFollowsAJawOpenedByAKnownRotation) {

@@ -13,8 +13,8 @@
 //     the lips (or the gap between them when the mouth is open) nearest those meshes' middle
 //     height, searched in front of them (facecap.glb's teeth are one upper arch: all skull);
 //   - every other mesh follows the skull.
-// Per frame, the skull's motion is a robust rigid fit (iteratively reweighted) of the head
-// vertices above the lip line, the jaw's a robust rigid fit of the head vertices below the lip
+// Per frame, the skull's motion is a robust rigid fit (iteratively reweighted) of the head's
+// upper part (forehead, scalp), the jaw's a robust rigid fit of the head vertices below the lip
 // line near the jaw-following pieces.
 //
 // The head is given as it is animated (`head_rest`, Vh*3): it may differ from the scene's
