@@ -58,7 +58,7 @@ if (files.length === 0) {
   files = [path.join(demo, 'out.glb'), path.join(work, 'export.glb'), path.join(work, 'frames.glb')];
   if (args.facecap && fs.existsSync(args.facecap)) {
     const fit = path.join(work, 'facecap.fit'), head = path.join(work, 'facecap_head.npy');
-    run(['retarget', 'fit', '-q', '--source', args.mesh, '--target', args.facecap, '--no-png', '--out', fit]);
+    run(['-q', 'retarget', 'fit', '--source', args.mesh, '--target', args.facecap, '--no-png', '--out', fit]);
     run(['retarget', 'apply', '--fit', fit, '--vertices', npy, '--out', head]);
     run(['retarget', 'apply', '--fit', fit, '--vertices', npy, '--wav', wav, '--out', path.join(work, 'facecap_scene.glb')]);
     run(['rig', 'solve', '--rig', args.facecap, '--vertices', head, '--wav', wav, '--out', path.join(work, 'facecap_rig.glb')]);
