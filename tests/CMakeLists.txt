@@ -76,11 +76,14 @@ if(CODETALKER_WITH_TORCH)
             --facecap ${PROJECT_SOURCE_DIR}/../shared/data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb)
   set_tests_properties(study_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
   # The web viewer of `codetalker serve`: a .glb played in sync with its audio, the fake
-  # microphone's recording animated (headless Chromium, WebGL through SwiftShader).
+  # microphone's recording animated, a character (the facecap rig scene) played (headless
+  # Chromium, WebGL through SwiftShader).
   add_test(NAME viewer_browser
     COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/viewer_e2e.mjs
-            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/viewer_browser)
-  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+            --cli $<TARGET_FILE:codetalker_cli> --work ${PROJECT_BINARY_DIR}/viewer_browser
+            --mesh ${PROJECT_SOURCE_DIR}/models/synth_face.ply
+            --facecap ${PROJECT_SOURCE_DIR}/../shared/data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb)
+  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 400 SKIP_RETURN_CODE 77)
 endif()
 gtest_discover_tests(test_serve DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 

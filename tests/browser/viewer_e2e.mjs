@@ -10,10 +10,13 @@
 //   4. Play runs the animation on the audio clock (the clip time follows audio.currentTime);
 //   5. Record, with Chromium's fake microphone playing the speech file, animates the recording
 //      through /v1/animate and plays it;
-//   6. the one-click sample sentence is animated and plays on the audio clock.
-// Screenshots: <work>/viewer_t1.png, viewer_t2.png, viewer_recorded.png.
+//   6. the one-click sample sentence is animated and plays on the audio clock;
+//   7. with --facecap (the shared facecap.glb rig, when it is there): the sentence retargeted
+//      onto its head and solved on the rig (`rig solve --out` the rig scene as a .glb) plays, and
+//      its mouth region changes more than its forehead.
+// Screenshots: <work>/viewer_t1.png, viewer_t2.png, viewer_recorded.png, viewer_rig_open.png.
 //
-// usage: node viewer_e2e.mjs --cli build/codetalker --work DIR
+// usage: node viewer_e2e.mjs --cli build/codetalker --work DIR [--mesh models/synth_face.ply --facecap F.glb]
 // Exit 0 pass, 1 fail, 77 skipped (only with CODETALKER_SKIP_BROWSER_TEST=1).
 import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
@@ -40,7 +43,7 @@ function cleanup() {
   if (server && server.exitCode === null) server.kill('SIGTERM');
 }
 process.on('exit', cleanup);
-const watchdog = setTimeout(() => { console.error('viewer_e2e: timed out'); cleanup(); process.exit(1); }, 285000);
+const watchdog = setTimeout(() => { console.error('viewer_e2e: timed out'); cleanup(); process.exit(1); }, 385000);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 const work = path.resolve(args.work);
@@ -52,6 +55,26 @@ const cli = path.resolve(args.cli);
 execFileSync(cli, ['-q', 'demo', '--no-video', '--out', path.join(work, 'demo'),
   '--text', 'Hello there, how are you doing today?'], { stdio: 'inherit' });
 const wav = path.join(work, 'demo', 'speech.wav');
+
+// ---- a character: the sentence on the facecap rig (fit, apply, solve → the rig scene .glb) ----
+let rigGlb = null, rigOpen = 0;
+if (args.facecap && args.mesh && fs.existsSync(args.facecap)) {
+  const fit = path.join(work, 'facecap.fit'), head = path.join(work, 'facecap_head.npy');
+  rigGlb = path.join(work, 'facecap_rig.glb');
+  execFileSync(cli, ['-q', 'retarget', 'fit', '--source', args.mesh, '--target', args.facecap, '--no-png', '--out', fit],
+    { stdio: 'inherit' });
+  execFileSync(cli, ['-q', 'retarget', 'apply', '--fit', fit, '--vertices', path.join(work, 'demo', 'out.npy'), '--out', head],
+    { stdio: 'inherit' });
+  execFileSync(cli, ['-q', 'rig', 'solve', '--rig', args.facecap, '--vertices', head, '--out', rigGlb], { stdio: 'inherit' });
+  // The frame where the solved jaw opens most (the same solve, as JSON).
+  const weights = path.join(work, 'facecap_rig.json');
+  execFileSync(cli, ['-q', 'rig', 'solve', '--rig', args.facecap, '--vertices', head, '--out', weights], { stdio: 'inherit' });
+  const w = JSON.parse(fs.readFileSync(weights, 'utf8')), jaw = w.names.indexOf('jawOpen');
+  rigOpen = w.weights.reduce((best, f, t) => (f[jaw] > w.weights[best][jaw] ? t : best), 0);
+  console.log(`the character's jaw opens most at frame ${rigOpen} (jawOpen ${w.weights[rigOpen][jaw]})`);
+} else {
+  console.log('note: no --facecap rig (' + (args.facecap || 'not given') + '): the character is not checked');
+}
 
 // ---- codetalker serve ----
 ({ child: server, base } = await startServer(cli, ['serve', '--port', '0', '--access-log', path.join(work, 'access.jsonl')]));
@@ -202,6 +225,21 @@ try {
   check(Math.abs(sample.s.time - sample.audio) < 0.05, 'the sample follows the audio clock (' +
     sample.s.time.toFixed(3) + ' vs ' + sample.audio.toFixed(3) + ' s)');
   await page.screenshot({ path: path.join(work, 'viewer_page.png') });
+
+  // ---- the character (rig scene, weights animation) plays and its mouth moves ----
+  if (rigGlb) {
+    await page.click('#pause');
+    await page.setInputFiles('#audio-file', wav);
+    await page.setInputFiles('#glb-file', rigGlb);
+    await page.waitForFunction(() => /facecap_rig\.glb/.test(window.viewer.state().status), null, { timeout: 20000 });
+    const rs0 = await capture(page, 0.0, 'viewer_rig_t0.png');
+    check(rs0.count > 0.05 * rs0.w * rs0.h, `the character is drawn: ${rs0.count} pixels unlike the background`);
+    const open = await capture(page, rigOpen / 30, 'viewer_rig_open.png');
+    const dm = regionDiff(rs0, open, mouth), df = regionDiff(rs0, open, forehead), rigMoved = dm;
+    check(dm > 3 * df, `the character from 0 s to ${(rigOpen / 30).toFixed(2)} s (its jaw most open): the mouth region ` +
+      `changes (${dm.toFixed(2)}) more than the forehead (${df.toFixed(2)})`);
+    check(rigMoved > 1.0, `the character's mouth moves clearly at one of the two times (largest change ${rigMoved.toFixed(2)})`);
+  }
   check(errors.length === 0, 'no errors in the page' + (errors.length ? ': ' + errors.join(' | ') : ''));
 } catch (e) {
   console.error(e);
