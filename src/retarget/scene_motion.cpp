@@ -343,8 +343,8 @@ std::string SceneMotion::describe() const {
 }
 
 // A rigid motion fitted to the anchors' rest and current positions, iteratively reweighted
-// (Cauchy weights at robust_scale_): parts that move on their own (brows on the forehead, a
-// lower lip that rolls) lose their pull on the bone they sit on.
+// from the rest pose (Cauchy weights at robust_scale_): parts that move on their own (brows on
+// the forehead, a lower lip that rolls) lose their pull on the bone they sit on.
 RigidMotion SceneMotion::fit_rigid(const Anchors& a, const float* head_frame) const {
   const std::vector<float>& hr = rest_[head_];
   geometry::Points src(a.index.size()), dst(a.index.size());
@@ -353,13 +353,15 @@ RigidMotion SceneMotion::fit_rigid(const Anchors& a, const float* head_frame) co
     src[i] = point(hr, v);
     dst[i] = Vec(double(head_frame[3 * v]), double(head_frame[3 * v + 1]), double(head_frame[3 * v + 2]));
   }
+  // From the rest pose (no motion): what moves least pulls most from the first step on.
+  geometry::Similarity s;
   std::vector<double> w = a.weight;
-  geometry::Similarity s = geometry::fit_similarity(src, dst, &w, false);
   const double c2 = robust_scale_ * robust_scale_;
   for (int iteration = 0; iteration < 6 && c2 > 0; ++iteration) {
     for (size_t i = 0; i < src.size(); ++i) w[i] = a.weight[i] / (1 + (s.apply(src[i]) - dst[i]).squaredNorm() / c2);
     s = geometry::fit_similarity(src, dst, &w, false);
   }
+  if (!(c2 > 0)) s = geometry::fit_similarity(src, dst, &w, false);
   RigidMotion r;
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) r.rotation[3 * i + j] = s.rotation(i, j);

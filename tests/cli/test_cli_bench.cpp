@@ -4,7 +4,9 @@
 
 #include <filesystem>
 #include <fstream>
+#include <cmath>
 #include <cstring>
+#include <sstream>
 
 #include <nlohmann/json.hpp>
 
@@ -99,4 +101,46 @@ TEST(CliBench, StreamRowsOnTheSynthConfig) {
                               &bad),
             0);
   EXPECT_NE(bad.find("unknown stream encoder 'nope'"), std::string::npos) << bad;
+}
+
+// `bench --retarget --rig` with their defaults (the bundled head fitted onto itself ×100 and
+// turned; a 10,000-point apply; a synthetic 52-target rig): each table has its rows, and the
+// rows' numbers are what the measured work gives (a close fit, a small residual).
+TEST(CliBench, RetargetAndRigTables) {
+  std::string out;
+  ASSERT_EQ(test::run_command("cd '" + test::source_dir() + "' && '" + test::cli_path() + "' -q bench --retarget --rig", &out),
+            0)
+      << out;
+  auto row = [&](const std::string& start) -> std::vector<double> {
+    const size_t at = out.find("\n" + start);
+    if (at == std::string::npos) return {};
+    std::istringstream line(out.substr(at + 1 + start.size(), out.find('\n', at + 1) - at - 1 - start.size()));
+    std::vector<double> v;
+    std::string word;
+    while (line >> word) {
+      try {
+        v.push_back(std::stod(word));
+      } catch (const std::exception&) {
+        v.push_back(NAN);  // a word (the motion's name)
+      }
+    }
+    return v;
+  };
+  const std::vector<double> fit = row("synth_face.ply x100 turned");
+  ASSERT_EQ(fit.size(), 7u) << out;  // vertices, wall, cpu, align, register, face mean, face p95
+  EXPECT_EQ(fit[0], 4036);
+  EXPECT_GT(fit[1], 0);
+  EXPECT_LT(fit[5], 1.5);  // the face residual, % of the diagonal
+  const std::vector<double> apply = row("points on synth_face.ply");
+  ASSERT_EQ(apply.size(), 4u) << out;  // vertices, frames, seconds, frames/s
+  EXPECT_EQ(apply[0], 10000);
+  EXPECT_EQ(apply[1], 5000);
+  EXPECT_NEAR(apply[3], apply[1] / apply[2], 0.01 * apply[3] + 1);
+  const std::vector<double> smooth = row("52 bumps on synth_face.ply");
+  ASSERT_EQ(smooth.size(), 7u) << out;  // vertices, targets, motion, seconds, frames/s, steps, residual
+  EXPECT_EQ(smooth[0], 4036);
+  EXPECT_EQ(smooth[1], 52);
+  EXPECT_GT(smooth[4], 0);
+  EXPECT_LT(smooth[6], 2.0);  // residual % of the motion: weights in [0, 1] reproduce the frames
+  EXPECT_NE(out.find("jumps/4"), std::string::npos) << out;
 }
