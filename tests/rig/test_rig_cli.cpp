@@ -144,7 +144,7 @@ TEST_F(RigCli, RefusesBadInputAndWritesNothing) {
   };
   for (size_t i = 0; i < cases.size(); ++i) {
     const Case& c = cases[i];
-    const std::string out = dir_ + (i % 2 ? "/out.csv" : "/out.json");
+    const std::string out = dir_ + (i % 3 == 0 ? "/out.json" : i % 3 == 1 ? "/out.csv" : "/out.glb");
     std::string output;
     EXPECT_EQ(solve(c.rig, c.frames, out, &output), 1) << c.what << ": " << output;
     EXPECT_NE(output.find(c.needle), std::string::npos) << c.what << ": " << output;
