@@ -121,6 +121,8 @@ Command serve_command() {
                   out.flush();
                 };
               a->server.max_body = static_cast<size_t>(a->max_body_mb * 1024 * 1024);
+              if (const std::filesystem::path root = checkout_root_with("models/landmarks"); !root.empty())
+                a->server.landmarks_dir = (root / "models/landmarks").string();
               serve::AnimationServer server(model, face, a->server);
               const int port = server.bind();
               // The first stdout line: what scripts (and the tests) read for the port.

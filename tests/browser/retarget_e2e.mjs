@@ -113,6 +113,10 @@ function announce(route, length) {
 const sourceMesh = await (await fetch(base + '/v1/retarget/source')).json();
 const targetMesh = (await post('/v1/retarget/mesh', form([{ name: 'mesh', filename: 'facecap.glb', bytes: fs.readFileSync(targetFile) }]))).json;
 check(targetMesh.vertices === 2694 && targetMesh.name === 'head', `facecap.glb: mesh ${targetMesh.name}, ${targetMesh.vertices} vertices`);
+// The server's template is the bundled head: its default landmark set (models/landmarks) comes with it.
+const defaults = sourceMesh.landmarks || [];
+check(defaults.length === 10 && defaults.every((l) => Number.isInteger(l.source) && l.source >= 0 && l.source < sourceMesh.vertices),
+  `the template's default landmarks: ${defaults.map((l) => l.name + '=' + l.source).join(' ')}`);
 
 // ---- geometry for choosing clickable vertices ----
 const sub = (a, b) => [a[0] - b[0], a[1] - b[1], a[2] - b[2]];

@@ -62,6 +62,9 @@ struct AnimationServerOptions {
   std::vector<std::string> allowed_hosts;  // Host names accepted besides IP literals and localhost
   std::string model_name;     // what /v1/models (and the viewer) call the model ("" = its dataset)
   std::string temp_dir;       // uploads are decoded from files here ("" = $TMPDIR or /tmp)
+  // The bundled templates' default landmark sets (models/landmarks, retarget::default_landmarks):
+  // the /retarget page starts its rows with the face's set, if it is one of them ("" = none).
+  std::string landmarks_dir;
   // One JSON object per request (method, path, status, ms, bytes, ...); null = none.
   std::function<void(const std::string&)> log;
 };

@@ -29,6 +29,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/export/gltf.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/retarget.h"
 #include "codetalker/serve/secret.h"
 
 namespace fs = std::filesystem;
@@ -510,6 +511,9 @@ struct AnimationServer::Impl {
     rc.face = &face;
     rc.temp_dir = options.temp_dir;
     rc.max_body = options.max_body;
+    if (!options.landmarks_dir.empty())
+      for (const auto& l : retarget::default_landmarks(options.landmarks_dir, static_cast<int64_t>(face.vertices.size() / 3)))
+        rc.landmarks.emplace_back(l.name, l.source_vertex);
     rc.admitted = [this](const std::function<void()>& work) {
       if (!admission.enter()) throw HttpError{429, "every worker is busy and the queue is full; retry later"};
       struct Leave {
