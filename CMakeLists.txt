@@ -76,6 +76,15 @@ target_include_directories(codetalker_rig PUBLIC include PRIVATE src)
 target_compile_options(codetalker_rig PRIVATE ${CODETALKER_WARNINGS})
 target_link_libraries(codetalker_rig PUBLIC codetalker_io PRIVATE Eigen3::Eigen nlohmann_json::nlohmann_json)
 
+# ---- codetalker_character: a user's character (a retarget fit, cached beside the mesh, and
+# optionally a rig) driven by the model's frames, no LibTorch ----
+file(GLOB CODETALKER_CHARACTER_SOURCES CONFIGURE_DEPENDS src/character/*.cpp)
+add_library(codetalker_character STATIC ${CODETALKER_CHARACTER_SOURCES})
+target_include_directories(codetalker_character PUBLIC include PRIVATE src)
+target_compile_options(codetalker_character PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(codetalker_character PUBLIC codetalker_io codetalker_retarget codetalker_rig
+  PRIVATE nlohmann_json::nlohmann_json)
+
 # ---- codetalker_serve: the user study (web server, SQLite store, report), no LibTorch ----
 # Both servers: Boost.Beast (header-only; docs/SERVING.md says why not cpp-httplib). cpp-httplib
 # stays as the HTTP client of the tests and of `bench --serve`.
@@ -172,14 +181,14 @@ if(CODETALKER_WITH_TORCH)
   target_include_directories(codetalker_server PUBLIC include PRIVATE src src/serve)
   target_compile_options(codetalker_server PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_server PUBLIC codetalker codetalker_export codetalker_serve codetalker_render
-    PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+    codetalker_character PRIVATE PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
 
   file(GLOB CODETALKER_CLI_SOURCES CONFIGURE_DEPENDS apps/codetalker/*.cpp)
   add_executable(codetalker_cli ${CODETALKER_CLI_SOURCES})
   set_target_properties(codetalker_cli PROPERTIES OUTPUT_NAME codetalker)
   target_compile_options(codetalker_cli PRIVATE ${CODETALKER_WARNINGS})
   target_link_libraries(codetalker_cli PRIVATE codetalker_server codetalker_export codetalker codetalker_render codetalker_serve
-    codetalker_retarget codetalker_rig nlohmann_json::nlohmann_json)
+    codetalker_character codetalker_retarget codetalker_rig nlohmann_json::nlohmann_json)
   codetalker_reuse_pch(codetalker_cli)
 
   include(cmake/shared_library.cmake)  # libcodetalker.so (C API) and examples/c

@@ -58,6 +58,13 @@ if(TARGET codetalker_cli)
 endif()
 gtest_discover_tests(test_rig DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
+# A user's character: the fit cached beside the mesh, retarget + rig solve (no LibTorch).
+file(GLOB TEST_CHARACTER_SOURCES CONFIGURE_DEPENDS character/*.cpp)
+add_executable(test_character ${TEST_CHARACTER_SOURCES})
+target_compile_options(test_character PRIVATE ${CODETALKER_WARNINGS})
+target_link_libraries(test_character PRIVATE codetalker_character codetalker_test_support GTest::gtest_main)
+gtest_discover_tests(test_character DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
 # User study: statistics, store, HTTP server over loopback (no LibTorch), and
 # the end-to-end browser test (headless Chromium + playwright-core).
 file(GLOB TEST_SERVE_SOURCES CONFIGURE_DEPENDS serve/*.cpp)
@@ -103,7 +110,7 @@ if(CODETALKER_WITH_TORCH)
   if(TEST_MODEL_SOURCES)
     add_executable(test_models ${TEST_MODEL_SOURCES} support/runtime_threads.cpp)
     target_compile_options(test_models PRIVATE ${CODETALKER_WARNINGS})
-    target_link_libraries(test_models PRIVATE codetalker codetalker_test_support GTest::gtest_main)
+    target_link_libraries(test_models PRIVATE codetalker codetalker_render codetalker_test_support GTest::gtest_main)
     target_include_directories(test_models PRIVATE ${PROJECT_SOURCE_DIR}/src)  # internal kernels (gemv)
     codetalker_reuse_pch(test_models)
     add_dependencies(test_models codetalker_cli)

@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "codetalker/character.h"
 #include "codetalker/codetalker.h"
 #include "codetalker/data/synth.h"
 #include "codetalker/io/audio.h"
@@ -11,6 +12,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/rig/weights_file.h"
 #include "checkout.h"
 #include "command.h"
 #include "glb_output.h"
@@ -22,7 +24,7 @@ namespace codetalker::cli {
 Command demo_command() {
   struct Args {
     std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
-                out = "demo", condition = "SynthFace_01", styles, frames_dir;
+                out = "demo", condition = "SynthFace_01", styles, frames_dir, character, character_mesh, fit;
     bool no_video = false;
   };
   return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
@@ -41,7 +43,17 @@ Command demo_command() {
                            "Output folder: out.npy, out.glb, out.mp4 (unless --no-video), the speech beside out.glb "
                            "(speech.wav from eSpeak, or with --wav a copy out.<ext>), out_<style>.npy for each "
                            "--styles style after the first");
-            sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
+            sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4s");
+            auto* character = sub.add_option("--character", a->character,
+                                             "Also drive your blendshape rig (.glb/.gltf/.fbx/...): the clip retargeted onto "
+                                             "its mesh and solved into its weights (out/character.json), the whole scene "
+                                             "rendered to out/character.mp4 (the fit cached beside the rig)")
+                                  ->check(CLI::ExistingFile);
+            sub.add_option("--character-mesh", a->character_mesh, "Mesh of the --character rig, by name or index")
+                ->needs(character);
+            sub.add_option("--fit", a->fit, "A FIT of the bundled face onto the --character mesh (default: fitted once, cached)")
+                ->check(CLI::ExistingFile)
+                ->needs(character);
             sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...)");
             return [a, &g]() {
               const BundledModel bundled = bundled_model();
@@ -70,6 +82,15 @@ Command demo_command() {
               ao.wav2vec2 = bundled.wav2vec2;
               Animator anim(ao);
               io::Mesh face = io::read_mesh(bundled.face);
+              std::unique_ptr<character::Character> rig_character;
+              if (!a->character.empty()) {  // before the speech: a rig that cannot be used costs no inference
+                character::CharacterOptions co;
+                co.rig = a->character;
+                co.rig_mesh = a->character_mesh;
+                co.fit = a->fit;
+                co.quiet = g.quiet;
+                rig_character = std::make_unique<character::Character>(face, bundled.face, co);
+              }
               std::vector<std::string> styles;
               for (size_t p = 0; !a->styles.empty() && p <= a->styles.size();) {
                 const size_t q = std::min(a->styles.find(',', p), a->styles.size());
@@ -112,6 +133,28 @@ Command demo_command() {
                 dv.quiet = g.quiet;
                 render::render_demo_video(dv);
               }
+              rig::Solution weights;
+              if (rig_character) {
+                weights = rig_character->weights(res.vertices.data(), res.frames, res.vertex_dim, "the demo's animation");
+                rig::write_weights((staged / "character.json").string(), weights, res.fps);
+                if (!a->no_video) {
+                  std::vector<float> posed;
+                  for (int64_t t = 0; t < weights.num_frames; ++t) {
+                    const std::vector<float> p = rig_character->rig().pose(weights.frame(t));
+                    posed.insert(posed.end(), p.begin(), p.end());
+                  }
+                  const character::SceneAnimation scene = character::scene_animation(*rig_character, posed.data(), res.frames);
+                  render::DemoVideo cv;
+                  cv.faces = scene.triangles;
+                  cv.num_vertices = scene.num_vertices;
+                  cv.clips.push_back({scene.frames.data(), scene.num_frames, fs::path(a->character).filename().string()});
+                  cv.wav = wav;
+                  cv.video_path = (staged / "character.mp4").string();
+                  cv.fps = static_cast<int>(std::lround(res.fps));
+                  cv.quiet = g.quiet;
+                  render::render_demo_video(cv);
+                }
+              }
               outputs.commit();
               std::printf("animated %.1f s of speech: %lld frames at %.0f fps\n", speech.size() / 16000.0,
                           static_cast<long long>(res.frames), res.fps);
@@ -123,6 +166,14 @@ Command demo_command() {
               if (!a->no_video)
                 std::printf("  video:    %s  (H.264 + AAC, %zu x 800x800, the head turning between three-quarter views)\n",
                             mp4.c_str(), results.size());
+              if (rig_character) {
+                std::printf("  rig:      %s  (%lld weights of %s mesh %s, residual %.1f %% of the motion)\n",
+                            (out / "character.json").string().c_str(), static_cast<long long>(weights.names.size()),
+                            a->character.c_str(), rig_character->target_mesh().c_str(), weights.report.residual_percent);
+                if (!a->no_video)
+                  std::printf("  video:    %s  (the rig posed by its weights, the whole scene)\n",
+                              (out / "character.mp4").string().c_str());
+              }
               std::printf("animate your own speech:  codetalker demo --wav my.wav\n"
                           "the bundled model is trained on synthetic speech and faces (see models/README.md);\n"
                           "for VOCASET/BIWI checkpoints use `codetalker predict` (README.md).\n");

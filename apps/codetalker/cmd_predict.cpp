@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "codetalker/character.h"
 #include "codetalker/codetalker.h"
 #include "codetalker/io/config.h"
 #include "codetalker/io/error.h"
@@ -10,6 +11,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/rig/weights_file.h"
 #include "codetalker/runtime.h"
 #include "command.h"
 #include "glb_output.h"
@@ -24,6 +26,7 @@ namespace {
 
 struct PredictArgs {
   std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh, render, glb;
+  std::string retarget, retarget_mesh, rig, rig_mesh, fit, vertices_out;  // a user's character
   double style_weight = 1.0;
   std::string mode = "exact";
   int64_t window = 32;
@@ -49,6 +52,33 @@ void apply_demo_keys(PredictArgs& a, const io::Config& cfg) {
   }
   if (a.out.empty() && cfg.has("demo_npy_save_folder") && !cfg.is_null("demo_npy_save_folder") && !a.wav.empty())
     a.out = (fs::path(cfg.get_string("demo_npy_save_folder")) / (fs::path(a.wav).stem().string() + ".npy")).string();
+}
+
+// The character's frames (a retargeted head, or the rig posed by its weights): what --glb,
+// --render and --obj-dir show with a character.
+struct CharacterFrames {
+  std::vector<float> base, frames;  // Vt*3, T*Vt*3
+  std::vector<int32_t> faces;
+  std::string name;
+};
+
+CharacterFrames character_frames(const character::Character& c, const Animation& res, const rig::Solution* weights) {
+  CharacterFrames out;
+  out.name = c.target_path();
+  if (weights) {
+    const rig::Rig& r = c.rig();
+    out.base = r.shapes().base;
+    out.faces = r.shapes().triangles;
+    for (int64_t t = 0; t < weights->num_frames; ++t) {
+      const std::vector<float> pose = r.pose(weights->frame(t));
+      out.frames.insert(out.frames.end(), pose.begin(), pose.end());
+    }
+  } else {
+    out.base = c.retarget().fit().target_rest;
+    out.faces = c.target_triangles();
+    out.frames = c.vertices(res.vertices.data(), res.frames, res.vertex_dim, "the predicted animation");
+  }
+  return out;
 }
 
 }  // namespace
@@ -85,12 +115,31 @@ Command predict_command() {
                 ->check(CLI::Range(0.0, 1.0))
                 ->capture_default_str();
             sub.add_option("--seed", a->seed, "Decoder ce sampling: random seed")->capture_default_str();
-            sub.add_option("--out", a->out, "Animation .npy (T, V*3) float32");
+            sub.add_option("--out", a->out,
+                           "Animation .npy (T, V*3) float32; with --retarget the target's (T, Vt*3); with --rig the "
+                           "weights: .json (rig names, ARKit map) or .csv (Live Link Face)");
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
             sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render/--glb use (default: --template)");
             sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
             sub.add_option("--glb", a->glb,
                            "Also write glTF 2.0 (.glb): morph targets + animation, the speech copied beside it");
+            auto* retarget = sub.add_option("--retarget", a->retarget,
+                           "Animate your head instead: a mesh/scene (.glb/.gltf/.fbx/.obj/.ply; the fit of the template "
+                           "onto it is computed once and cached beside it) or a FIT from `retarget fit`")
+                ->check(CLI::ExistingFile);
+            sub.add_option("--retarget-mesh", a->retarget_mesh,
+                           "Mesh of the --retarget scene, by name or index (default: most morph targets, else largest)");
+            auto* rig = sub.add_option("--rig", a->rig,
+                           "Drive a blendshape rig (.glb/.gltf/.fbx/...): predict, retarget onto its mesh, solve its "
+                           "weights per frame into --out")
+                ->check(CLI::ExistingFile)
+                ->excludes(retarget);
+            sub.add_option("--rig-mesh", a->rig_mesh, "Mesh of the rig, by name or index (default: most morph targets)");
+            sub.add_option("--fit", a->fit, "With --rig: a FIT onto the rig's mesh (default: fitted once, cached beside the rig)")
+                ->check(CLI::ExistingFile)
+                ->needs(rig);
+            sub.add_option("--vertices-out", a->vertices_out,
+                           "With --retarget/--rig: also the model's own animation .npy (T, V*3)");
             a->precision.add_to(sub);
             sub.add_flag("--timings", a->timings,
                          "Print to stderr: timings: load X s (models, derived weights), predict Y s (speech file and "
@@ -105,17 +154,24 @@ Command predict_command() {
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
               // Every output staged before any work (a path that cannot be written fails now) and
               // committed together at the end: a failure on the way leaves none of them.
+              const bool with_character = !a->retarget.empty() || !a->rig.empty();
+              if (!a->vertices_out.empty() && !with_character)
+                throw Error("--vertices-out is for --retarget/--rig (without them --out is the model's animation)");
+              if (!a->rig.empty()) rig::weights_format(a->out);  // refuses another extension before any work
               io::OutputSet outputs;
               const std::string out = outputs.stage(a->out);
+              const std::string vertices_out = a->vertices_out.empty() ? "" : outputs.stage(a->vertices_out);
               const std::string glb = a->glb.empty() ? "" : outputs.stage(a->glb);
               const std::string render = a->render.empty() ? "" : outputs.stage(a->render);
               const std::string obj_dir = a->obj_dir.empty() ? "" : outputs.stage(a->obj_dir);
               std::vector<int32_t> faces;
-              if (!a->obj_dir.empty() || !a->render.empty() || !a->glb.empty()) {
+              if (with_character || !a->obj_dir.empty() || !a->render.empty() || !a->glb.empty()) {
                 faces = a->mesh.empty() ? a->face.faces() : io::read_mesh(a->mesh).faces;
                 if (faces.empty())
-                  throw Error("--obj-dir/--render/--glb need faces: give --mesh FILE.ply (or a mesh --template)");
+                  throw Error(with_character ? "--retarget/--rig fit the template's surface: give --mesh FILE.ply (or a mesh --template)"
+                                             : "--obj-dir/--render/--glb need faces: give --mesh FILE.ply (or a mesh --template)");
               }
+              const std::string source_name = !a->mesh.empty() ? a->mesh : !a->face.file.empty() ? a->face.file : a->face.templates;
               AnimatorOptions ao{a->config, a->checkpoint, a->vqvae, a->wav2vec2, a->overrides};
               ao.mode = parse_engine_mode(a->mode);
               ao.window = a->window;
@@ -125,6 +181,18 @@ Command predict_command() {
               a->precision.apply(ao);
               const auto t_load = std::chrono::steady_clock::now();
               Animator anim(ao);
+              std::unique_ptr<character::Character> target;
+              if (with_character) {  // before the speech: a fit that fails (not a head) costs no inference
+                character::CharacterOptions co;
+                co.target = a->retarget;
+                co.target_mesh = a->retarget_mesh;
+                co.rig = a->rig;
+                co.rig_mesh = a->rig_mesh;
+                co.fit = a->fit;
+                co.quiet = g.quiet;
+                const std::vector<float> rest = a->face.load(anim.vertex_dim() / 3);
+                target = std::make_unique<character::Character>(io::Mesh{rest, faces}, source_name, co);
+              }
               const auto t_predict = std::chrono::steady_clock::now();
               Progress progress("predict", 0, "frames", g.quiet);
               auto tmpl = a->face.load(anim.vertex_dim() / 3);
@@ -136,25 +204,49 @@ Command predict_command() {
                                                 });
               progress.finish();
               const auto t_write = std::chrono::steady_clock::now();
-              io::write_npy(out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              // What --glb/--render/--obj-dir show: the model's face, or the character.
+              std::vector<float> shown_base = tmpl;
+              const std::vector<float>* shown = &res.vertices;
+              std::vector<int32_t> shown_faces = faces;
+              std::string shown_name = source_name;
+              CharacterFrames character;
+              std::unique_ptr<rig::Solution> weights;
+              if (!target) {
+                io::write_npy(out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+              } else {
+                if (!vertices_out.empty())
+                  io::write_npy(vertices_out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
+                if (target->has_rig()) {
+                  weights = std::make_unique<rig::Solution>(
+                      target->weights(res.vertices.data(), res.frames, res.vertex_dim, "the predicted animation"));
+                  rig::write_weights(out, *weights, res.fps);
+                }
+                if (!target->has_rig() || !glb.empty() || !render.empty() || !obj_dir.empty())
+                  character = character_frames(*target, res, weights.get());
+                if (!target->has_rig())
+                  io::write_npy(out, io::Array::from_floats(character.frames, {res.frames, 3 * target->target_vertices()}));
+                shown_base = character.base, shown = &character.frames, shown_faces = character.faces;
+                shown_name = character.name;
+              }
+              const int64_t shown_vertices = static_cast<int64_t>(shown_base.size() / 3);
               exporter::GlbStats glb_stats;
               if (!glb.empty()) {
-                const std::string mesh_name =
-                    !a->mesh.empty() ? a->mesh : !a->face.file.empty() ? a->face.file : a->face.templates;
-                glb_stats = write_glb_file(glb_input(res, tmpl, faces, a->out, mesh_name), glb, a->wav);
+                exporter::GlbInput in = glb_input(res, shown_base, shown_faces, a->out, shown_name);
+                in.frames = shown->data();
+                in.frame_floats = 3 * shown_vertices;
+                glb_stats = write_glb_file(in, glb, a->wav);
               }
               if (!render.empty()) {
                 auto d = render::parse_dataset(anim.dataset());
-                render::render_video(faces, res.vertex_dim / 3, res.vertices.data(), res.frames, d, a->wav, render,
-                                     g.quiet);
+                render::render_video(shown_faces, shown_vertices, shown->data(), res.frames, d, a->wav, render, g.quiet);
               }
               if (!obj_dir.empty()) {
                 fs::create_directories(obj_dir);
                 for (int64_t t = 0; t < res.frames; ++t) {
                   char name[32];
                   std::snprintf(name, sizeof name, "frame_%05lld.obj", static_cast<long long>(t));
-                  io::write_obj_vertices((fs::path(obj_dir) / name).string(), res.vertices.data() + t * res.vertex_dim,
-                                         res.vertex_dim / 3, faces);
+                  io::write_obj_vertices((fs::path(obj_dir) / name).string(), shown->data() + t * 3 * shown_vertices,
+                                         shown_vertices, shown_faces);
                 }
               }
               outputs.commit();
@@ -166,9 +258,18 @@ Command predict_command() {
                              secs(t_predict - t_load), secs(t_write - t_predict),
                              secs(std::chrono::steady_clock::now() - t_write), peak_rss_mb());
               }
-              if (!g.quiet)
-                std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps (%lld vertices)\n", a->out.c_str(),
-                             static_cast<long long>(res.frames), res.fps, static_cast<long long>(res.vertex_dim / 3));
+              if (!g.quiet && weights)
+                std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps, %lld weights of %s mesh %s (residual %.2f %% of the motion)\n",
+                             a->out.c_str(), static_cast<long long>(res.frames), res.fps,
+                             static_cast<long long>(weights->names.size()), a->rig.c_str(), target->target_mesh().c_str(),
+                             weights->report.residual_percent);
+              else if (!g.quiet)
+                std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps (%lld vertices%s)\n", a->out.c_str(),
+                             static_cast<long long>(res.frames), res.fps, static_cast<long long>(shown_vertices),
+                             target ? (" of " + target->target_path()).c_str() : "");
+              if (!g.quiet && !vertices_out.empty())
+                std::fprintf(stderr, "wrote %s: the model's own animation (%lld vertices)\n", a->vertices_out.c_str(),
+                             static_cast<long long>(res.vertex_dim / 3));
               return 0;
             };
           }};

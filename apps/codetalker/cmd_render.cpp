@@ -4,6 +4,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "codetalker/data/traits.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
@@ -81,7 +82,10 @@ int run_render(const RenderArgs& a, bool quiet) {
   const std::string frames_dir = a.frames_dir.empty() ? "" : outputs.stage(a.frames_dir);
   const std::string& mesh_path = a.meshes[0];
   io::Mesh mesh = io::read_mesh(mesh_path);
-  const render::Dataset d = render::dataset_for_mesh(a.dataset, mesh.num_vertices(), mesh_path);
+  // A mesh of neither dataset gets VOCASET's intrinsics and fps, and a camera framing its box.
+  const bool known = !a.dataset.empty() || data::dataset_traits_for_vertices(mesh.num_vertices()) != nullptr;
+  const render::Dataset d =
+      known ? render::dataset_for_mesh(a.dataset, mesh.num_vertices(), mesh_path) : render::Dataset::Vocaset;
 
   std::vector<std::string> paths = {a.vertices};
   paths.insert(paths.end(), a.side_by_side.begin(), a.side_by_side.end());
@@ -103,7 +107,9 @@ int run_render(const RenderArgs& a, bool quiet) {
   for (size_t i = 0; i < anims.size(); ++i)
     job.clips.push_back({anims[i].frames.data(), anims[i].num_frames, labels.empty() ? "" : labels[i]});
   job.labels = !labels.empty();
-  job.settings = render::settings_for(d, a.size, a.background == "white");
+  // The released camera when the mesh sits in its view as the datasets' do, else its box framed.
+  job.settings = render::camera_for_mesh(render::settings_for(d, a.size, a.background == "white"),
+                                         anims[0].frames.data(), mesh.num_vertices());
   job.settings.aa = a.aa.empty() ? render::AntiAliasing::Fxaa : render::parse_antialiasing(a.aa);
   job.settings.msaa = a.msaa;
   if (!a.rotation.empty()) job.settings.rotation = parse_rotation(a.rotation);
@@ -134,13 +140,13 @@ Command render_command() {
           [](CLI::App& sub, const GlobalOptions& g) {
             auto a = std::make_shared<RenderArgs>();
             sub.add_option("--vertices", a->vertices, "Animation .npy, (T, V*3) or (T, V, 3)");
-            sub.add_option("--mesh", a->meshes, "Template mesh whose faces are drawn (.ply/.obj)")
+            sub.add_option("--mesh", a->meshes, "Template mesh whose faces are drawn (.ply/.obj, any size and position)")
                 ->check(CLI::ExistingFile);
             sub.add_option("--wav", a->wav, "Speech to mux as AAC (padded/cut to the animation)")
                 ->check(CLI::ExistingFile);
             sub.add_option("--out", a->out, "Output video (.mp4)");
             sub.add_option("--dataset", a->dataset,
-                           "vocaset or BIWI: camera and fps (default: from the vertex count)");
+                           "vocaset or BIWI: camera and fps (default: from the vertex count; any other mesh is framed by its bounding box at 30 fps)");
             sub.add_option("--fps", a->fps, "Frame rate (default: 30 vocaset, 25 BIWI)")
                 ->check(CLI::Range(1, 240));
             sub.add_option("--background", a->background, "black or white");

@@ -39,7 +39,8 @@ struct CharacterOptions {
   bool quiet = true;         // no fit progress/report on stderr
 };
 
-// True when `path` is a FIT file (its content, not its name: JSON with "format": "codetalker-fit").
+// True when `path` is taken for a FIT: a JSON file (its first character '{') that is not a .gltf.
+// retarget::read_fit then says what is wrong with one that is no FIT.
 bool is_fit_file(const std::string& path);
 
 // The cache file of the fit of `source` onto mesh `target_mesh` of `target_path`:
@@ -62,7 +63,7 @@ class Character {
  public:
   // `source`: the model's neutral face with its triangles (what its frames animate); `source_name`
   // names it in the FIT. Throws Error/FormatError naming the file for an unreadable target/rig/FIT,
-  // a FIT of another source (vertex count or hash) or, with a rig, of another mesh than the rig's.
+  // a FIT of another source (its vertex count) or, with a rig, of another mesh than the rig's.
   Character(const io::Mesh& source, const std::string& source_name, const CharacterOptions& options);
   ~Character();
   Character(Character&&) noexcept;
@@ -107,5 +108,17 @@ class Character {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+// The character's whole scene per frame, for pictures: its mesh moved by `frames` (num_frames x
+// target_vertices()*3, e.g. vertices() or the rig posed by weights()), every other mesh of its file
+// (eyes, teeth, ...) at rest, joined into one vertex list and one triangle list (the character's
+// mesh first). A FIT whose target file is gone gives the character's mesh alone.
+struct SceneAnimation {
+  std::vector<float> frames;  // num_frames x num_vertices*3
+  int64_t num_frames = 0, num_vertices = 0;
+  std::vector<int32_t> triangles;
+  std::vector<std::string> meshes;  // the meshes drawn, the character's first
+};
+SceneAnimation scene_animation(const Character& character, const float* frames, int64_t num_frames);
 
 }  // namespace codetalker::character

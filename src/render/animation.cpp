@@ -348,7 +348,12 @@ RenderSummary render_demo_video(const DemoVideo& d) {
   job.faces = d.faces;
   job.num_vertices = d.num_vertices;
   job.clips = d.clips;
-  job.settings = demo_look(d.size);
+  // A head of another size or place than the bundled one (a user's character): framed by its
+  // box, with room for the turn.
+  const RenderSettings look = demo_look(d.size);
+  job.settings = d.clips.empty() || in_view(look, d.clips[0].frames, d.num_vertices)
+                     ? look
+                     : frame_bounding_box(look, d.clips[0].frames, d.num_vertices, 0.7);
   job.fps = d.fps;
   job.set_audio(d.wav);
   job.video_path = d.video_path;
@@ -371,7 +376,7 @@ RenderSummary render_video(const std::vector<int32_t>& faces, int64_t num_vertic
   job.faces = faces;
   job.num_vertices = num_vertices;
   job.clips.push_back({frames, num_frames, ""});
-  job.settings = settings_for(dataset);
+  job.settings = num_frames > 0 ? camera_for_mesh(settings_for(dataset), frames, num_vertices) : settings_for(dataset);
   job.fps = dataset_fps(dataset);
   job.set_audio(wav);
   job.video_path = video_path;

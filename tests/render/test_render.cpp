@@ -656,3 +656,52 @@ TEST(RenderVideo, SpeechIsReadFromAVideosAudioTrack) {
   }
   EXPECT_GT(best, 15.0);
 }
+
+// ---------------------------------------------------------------- framing
+namespace {
+// Foreground bounding box (pixels) of an image on a black background.
+struct Extent {
+  int x0 = 1 << 30, y0 = 1 << 30, x1 = -1, y1 = -1;
+  int width() const { return x1 - x0 + 1; }
+  int height() const { return y1 - y0 + 1; }
+};
+Extent foreground(const Image& img) {
+  Extent e;
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < img.width; ++x)
+      if (!is_background(img.pixel(x, y), 0)) e.x0 = std::min(e.x0, x), e.y0 = std::min(e.y0, y), e.x1 = std::max(e.x1, x), e.y1 = std::max(e.y1, y);
+  return e;
+}
+}  // namespace
+
+TEST(RenderFraming, AnyMeshFillsTheFrameWhateverItsSizeAndPlace) {
+  const io::Mesh face = io::read_mesh(test::source_dir() + "/models/synth_face.ply");
+  std::vector<float> big = face.vertices;  // x100 and far from the origin (centimetres, a scene)
+  for (size_t i = 0; i < big.size(); ++i) big[i] = big[i] * 100.f + (i % 3 == 0 ? 500.f : i % 3 == 1 ? -300.f : 200.f);
+  const RenderSettings released = settings_for(Dataset::Vocaset, 400);
+  // The bundled head sits in the released camera's view: kept as it is.
+  EXPECT_TRUE(in_view(released, face.vertices.data(), face.num_vertices()));
+  EXPECT_EQ(camera_for_mesh(released, face.vertices.data(), face.num_vertices()).camera_position, released.camera_position);
+  // The moved one does not (off camera: nothing of it would be drawn); its box is framed.
+  EXPECT_FALSE(in_view(released, big.data(), face.num_vertices()));
+  Renderer off(face.faces, face.num_vertices(), released);
+  EXPECT_EQ(stats(off.render(big.data()), 0).face_pixels, 0);
+  const RenderSettings framed = camera_for_mesh(released, big.data(), face.num_vertices());
+  EXPECT_TRUE(in_view(framed, big.data(), face.num_vertices()));
+  Renderer r(face.faces, face.num_vertices(), framed);
+  const Image img = r.render(big.data());
+  const Extent e = foreground(img);
+  // The head fills ~80 % of the frame's larger side, centred, nothing cut at the edges.
+  EXPECT_NEAR(std::max(e.width(), e.height()), 0.8 * 400, 0.08 * 400) << e.x0 << "," << e.y0 << " " << e.x1 << "," << e.y1;
+  EXPECT_GT(e.x0, 0);
+  EXPECT_GT(e.y0, 0);
+  EXPECT_LT(e.x1, 399);
+  EXPECT_LT(e.y1, 399);
+  EXPECT_NEAR(0.5 * (e.x0 + e.x1), 200, 10);
+  EXPECT_NEAR(0.5 * (e.y0 + e.y1), 200, 10);
+  // Framing is scale and place invariant: the bundled head framed the same way looks the same.
+  Renderer r0(face.faces, face.num_vertices(), frame_bounding_box(released, face.vertices.data(), face.num_vertices()));
+  const Stats a = stats(img, 0), b = stats(r0.render(face.vertices.data()), 0);
+  EXPECT_NEAR(double(a.face_pixels), double(b.face_pixels), 0.01 * double(b.face_pixels));
+  write_png(test::temp_dir("render_framing") + "/framed.png", img);
+}

@@ -69,6 +69,16 @@ RenderSettings demo_look(int size = 800);
 // (800 gives the demo's exact intrinsics: f = 4754.97941935/2 or /8, c = 400).
 RenderSettings settings_for(Dataset d, int size = 800, bool white_background = false);
 
+// Framing a mesh of any size and position (its bounding box; `vertices` num_vertices*3):
+// frame_bounding_box moves the camera of `s` (intrinsics kept, still looking along -z) in front
+// of the box so that its larger side fills `fill` of the image, near/far planes around it;
+// in_view says whether the box lies wholly inside `s`'s image and fills at least a quarter of
+// it; camera_for_mesh keeps `s` (a dataset's released camera) when the mesh is in its view and
+// frames the box otherwise (a mesh in centimetres, a scene far from the origin, a scan).
+RenderSettings frame_bounding_box(RenderSettings s, const float* vertices, int64_t num_vertices, double fill = 0.8);
+bool in_view(const RenderSettings& s, const float* vertices, int64_t num_vertices);
+RenderSettings camera_for_mesh(RenderSettings s, const float* vertices, int64_t num_vertices);
+
 // An 8-bit RGB image, rows top to bottom, tightly packed (stride = 3*width).
 struct Image {
   int width = 0, height = 0;

@@ -8,18 +8,20 @@
 //   GET  /v1/face.glb                   the server's face at rest (404 when it has no triangles)
 //   GET  /v1/sample.wav                 a spoken sentence (eSpeak NG) to animate with one click
 //   POST /v1/animate?condition=X[&condition2=Y&style_weight=W][&mode=exact|cached|window|reference]
-//                   [&format=npy|json|glb|mp4]
+//                   [&format=npy|json|glb|mp4|arkit][&csv=1]
 //        body: the audio file (any format load_audio reads), or multipart/form-data with the
 //        part `audio` and optionally `template` (.npy/.ply/.obj, the neutral face to animate)
 //        → npy (default): float32 (T, V*3), template included; json: {"fps", "frames",
 //          "vertex_dim", "vertices": [[...], ...]}; glb: glTF 2.0 with morph targets; mp4: video
-//          with the speech
+//          with the speech; arkit (a server started with a rig): the rig's weights per frame as
+//          `rig solve` writes them, {"fps", "names", "weights", "arkit", ...}, or with csv=1 the
+//          Live Link Face CSV (include/codetalker/rig/weights_file.h)
 //   Streaming over plain HTTP requests, 16 kHz mono s16le PCM in:
 //   POST   /v1/streams?condition=X[&condition2=Y&style_weight=W]   201 {"id", "fps", "vertex_dim",
 //                                                                      "latency_s", "sample_rate"}
-//   POST   /v1/streams/<id>[?format=raw|json]   body: PCM (any length up to the stream's max_seconds,
+//   POST   /v1/streams/<id>[?format=raw|json|arkit]   body: PCM (any length up to the stream's max_seconds,
 //          chunked upload allowed; checked whole before any of it is fed) → the frames it completed: raw = float32 rows of
-//          vertex_dim values (header X-Frames: count, X-First-Frame: index), json = {"first", "frames"}
+//          vertex_dim values (header X-Frames: count, X-First-Frame: index), json = {"first", "frames"}, arkit (with a rig) = {"first", "names", "weights": [[K] per frame]}
 //   POST   /v1/streams/<id>/finish[?format=…]   the remaining frames; the stream is closed
 //   DELETE /v1/streams/<id>                     204, the stream is dropped
 //   GET    /                                    the web viewer (plays a .glb with its audio; records
@@ -38,6 +40,7 @@
 #include <string>
 #include <vector>
 
+#include "codetalker/character.h"
 #include "codetalker/codetalker.h"
 
 namespace codetalker::serve {
@@ -57,6 +60,9 @@ struct AnimationServerOptions {
   int max_connections = 256;  // open connections (503 and close beyond); also the listen backlog
   int max_per_address = 32;   // open connections from one client address
   std::vector<std::string> allowed_hosts;  // Host names accepted besides IP literals and localhost
+  // A character with a rig (character::Character of the server's face): format=arkit answers its
+  // weights, for /v1/animate and streams. null = none (format=arkit is a 400).
+  std::shared_ptr<const character::Character> character;
   std::string model_name;     // what /v1/models (and the viewer) call the model ("" = its dataset)
   std::string temp_dir;       // uploads are decoded from files here ("" = $TMPDIR or /tmp)
   // One JSON object per request (method, path, status, ms, bytes, ...); null = none.

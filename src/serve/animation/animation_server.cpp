@@ -27,6 +27,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/export/gltf.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/rig/weights_file.h"
 #include "codetalker/serve/secret.h"
 
 namespace fs = std::filesystem;
@@ -155,10 +156,21 @@ json frames_array(const float* rows, int64_t count, int64_t dim) {
 // A live stream: one request at a time (409 otherwise), dropped after stream_idle_s.
 struct StreamSession {
   Stream stream;
+  // With a rig: every emitted frame is solved in order (whatever format a request asks), so the
+  // weights follow the whole stream as `predict --rig` solves the whole clip.
+  std::unique_ptr<character::Character::Stream> weights;
   std::mutex busy;
   Clock::time_point last_used = Clock::now();
   int64_t samples = 0;
   explicit StreamSession(Stream s) : stream(std::move(s)) {}
+  // `rows`: frames of `dim` values just emitted -> their weights (K each; empty without a rig).
+  std::vector<std::vector<float>> solve(const std::vector<float>& rows, int64_t dim) {
+    std::vector<std::vector<float>> out;
+    if (!weights || dim == 0) return out;
+    for (size_t t = 0; t * static_cast<size_t>(dim) < rows.size(); ++t)
+      out.push_back(weights->weights_next(rows.data() + t * static_cast<size_t>(dim)));
+    return out;
+  }
 };
 
 }  // namespace
@@ -184,6 +196,15 @@ struct AnimationServer::Impl {
     if (static_cast<int64_t>(face.vertices.size()) != model.vertex_dim())
       throw Error("serve: the face has " + std::to_string(face.vertices.size() / 3) + " vertices, the model expects " +
                   std::to_string(model.vertex_dim() / 3));
+    if (options.character && (!options.character->has_rig() || 3 * options.character->source_vertices() != model.vertex_dim()))
+      throw Error("serve: the character must have a rig and be fitted to the model's face");
+  }
+
+  // format=arkit needs a rig.
+  const character::Character& rig_character(const std::string& format) const {
+    if (!options.character)
+      throw HttpError{400, "format " + format + " answers a rig's weights: start the server with --rig RIG.glb"};
+    return *options.character;
   }
 
   // ------------------------------------------------------------ request parsing
@@ -261,11 +282,15 @@ struct AnimationServer::Impl {
 
   void animate(const Request& req, Response& res) {
     const BlasSection blas;  // the pool is parked when the last request ends
-    check_params(req, {"condition", "condition2", "style_weight", "mode", "format"});
+    check_params(req, {"condition", "condition2", "style_weight", "mode", "format", "csv"});
     const StyleChoice style = style_of(req);
     const std::string format = req.has_param("format") ? req.param("format") : "npy";
-    if (format != "npy" && format != "json" && format != "glb" && format != "mp4")
-      throw HttpError{400, "format must be npy, json, glb or mp4, got '" + utf8_prefix(format, 32) + "'"};
+    if (format != "npy" && format != "json" && format != "glb" && format != "mp4" && format != "arkit")
+      throw HttpError{400, "format must be npy, json, glb, mp4 or arkit, got '" + utf8_prefix(format, 32) + "'"};
+    const std::string csv = req.param("csv");
+    if (req.has_param("csv") && (format != "arkit" || (csv != "0" && csv != "1")))
+      throw HttpError{400, "csv is 0 or 1, with format=arkit (the Live Link Face CSV)"};
+    if (format == "arkit") rig_character(format);
     Animator run = model;
     if (req.has_param("mode")) {
       try {
@@ -291,6 +316,8 @@ struct AnimationServer::Impl {
         else throw HttpError{400, "unknown multipart part '" + utf8_prefix(p.name, 64) + "' (accepted: audio, template)"};
       }
       if (!audio_bytes) throw HttpError{400, "the multipart body has no part 'audio'"};
+      if (template_part && format == "arkit")
+        throw HttpError{400, "format arkit animates the server's rig, fitted to the server's face: send no 'template'"};
     } else if (!(type.empty() || type == "application/octet-stream" || type.rfind("audio/", 0) == 0 ||
                  type.rfind("video/", 0) == 0)) {
       throw HttpError{415, "the body must be an audio file or multipart/form-data, not '" + escape_text(utf8_prefix(type, 64)) +
@@ -327,6 +354,11 @@ struct AnimationServer::Impl {
       json j{{"fps", a.fps}, {"frames", a.frames}, {"vertex_dim", a.vertex_dim}};
       j["vertices"] = frames_array(a.vertices.data(), a.frames, a.vertex_dim);
       res.set_content(j.dump(), "application/json");
+    } else if (format == "arkit") {
+      const rig::Solution w = options.character->weights(a.vertices.data(), a.frames, a.vertex_dim, "the animation");
+      if (csv == "1") res.set_content(rig::live_link_csv(w, a.fps), "text/csv");
+      else res.set_content(rig::weights_json(w, a.fps), "application/json");
+      res.set_header("X-Residual-Percent", std::to_string(w.report.residual_percent));
     } else if (format == "glb") {
       exporter::GlbInput in;
       in.base = tmpl->vertices;
@@ -395,6 +427,7 @@ struct AnimationServer::Impl {
       }
     }();
     auto session = std::make_shared<StreamSession>(std::move(s));
+    if (options.character) session->weights = std::make_unique<character::Character::Stream>(*options.character);
     const std::string id = random_hex(16);  // 128 bits from the OS: a stream's id is its only key
     {
       std::lock_guard<std::mutex> lock(streams_mutex);
@@ -412,12 +445,15 @@ struct AnimationServer::Impl {
   }
 
   void reply_frames(Response& res, const std::string& format, const std::vector<float>& rows, int64_t first,
-                    int64_t dim) {
+                    int64_t dim, const std::vector<std::vector<float>>& weights) {
     const int64_t count = dim ? static_cast<int64_t>(rows.size()) / dim : 0;
     res.set_header("X-Frames", std::to_string(count));
     res.set_header("X-First-Frame", std::to_string(first));
     res.set_header("Cache-Control", "no-store");
-    if (format == "json")
+    if (format == "arkit")
+      res.set_content(json{{"first", first}, {"names", options.character->rig().names()}, {"weights", weights}}.dump(),
+                      "application/json");
+    else if (format == "json")
       res.set_content(json{{"first", first}, {"frames", frames_array(rows.data(), count, dim)}}.dump(), "application/json");
     else res.set_content(std::string(reinterpret_cast<const char*>(rows.data()), rows.size() * sizeof(float)),
                          "application/octet-stream");
@@ -426,7 +462,9 @@ struct AnimationServer::Impl {
   std::string frames_format(const Request& req) {
     check_params(req, {"format"});
     const std::string f = req.has_param("format") ? req.param("format") : "raw";
-    if (f != "raw" && f != "json") throw HttpError{400, "format must be raw or json, got '" + utf8_prefix(f, 32) + "'"};
+    if (f != "raw" && f != "json" && f != "arkit")
+      throw HttpError{400, "format must be raw, json or arkit, got '" + utf8_prefix(f, 32) + "'"};
+    if (f == "arkit") rig_character(f);
     return f;
   }
 
@@ -455,8 +493,9 @@ struct AnimationServer::Impl {
     }
     session->samples += samples;
     const std::vector<float> out = session->stream.push(pcm.data(), pcm.size());
+    const auto weights = session->solve(out, session->stream.vertex_dim());
     session->last_used = Clock::now();
-    reply_frames(res, format, out, first, session->stream.vertex_dim());
+    reply_frames(res, format, out, first, session->stream.vertex_dim(), weights);
   }
 
   void finish_stream(const Request& req, Response& res, const std::string& id) {
@@ -474,7 +513,7 @@ struct AnimationServer::Impl {
       throw HttpError{400, e.what()};
     }
     close_stream(id);
-    reply_frames(res, format, out, first, session->stream.vertex_dim());
+    reply_frames(res, format, out, first, session->stream.vertex_dim(), session->solve(out, session->stream.vertex_dim()));
   }
 
   void close_stream(const std::string& id) {
@@ -529,7 +568,11 @@ struct AnimationServer::Impl {
             {"modes", {"exact", "cached", "window", "reference"}},
             {"min_samples", model.min_samples()},
             {"sample_rate", 16000},
-            {"formats", {"npy", "json", "glb", "mp4"}},
+            {"formats", options.character ? json{"npy", "json", "glb", "mp4", "arkit"} : json{"npy", "json", "glb", "mp4"}},
+            {"rig", options.character ? json{{"file", fs::path(options.character->target_path()).filename().string()},
+                                             {"mesh", options.character->target_mesh()},
+                                             {"names", options.character->rig().names()}}
+                                      : json(nullptr)},
             {"face_has_triangles", !face.faces.empty()},
             {"limits",
              {{"workers", options.workers},
