@@ -54,7 +54,7 @@ Command demo_command() {
             sub.add_option("--fit", a->fit, "A FIT of the bundled face onto the --character mesh (default: fitted once, cached)")
                 ->check(CLI::ExistingFile)
                 ->needs(character);
-            sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...)");
+            sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...; with --character its video's in DIR/character/)");
             return [a, &g]() {
               const BundledModel bundled = bundled_model();
               data::synth::Voice voice;
@@ -150,6 +150,7 @@ Command demo_command() {
                   cv.clips.push_back({scene.frames.data(), scene.num_frames, fs::path(a->character).filename().string()});
                   cv.wav = wav;
                   cv.video_path = (staged / "character.mp4").string();
+                  if (!frames_dir.empty()) cv.frames_dir = (fs::path(frames_dir) / "character").string();
                   cv.fps = static_cast<int>(std::lround(res.fps));
                   cv.quiet = g.quiet;
                   render::render_demo_video(cv);

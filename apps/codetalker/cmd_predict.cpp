@@ -152,12 +152,12 @@ Command predict_command() {
               if (a->wav.empty()) throw Error("no speech clip: --wav or demo_wav_path in the config");
               if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
-              // Every output staged before any work (a path that cannot be written fails now) and
-              // committed together at the end: a failure on the way leaves none of them.
               const bool with_character = !a->retarget.empty() || !a->rig.empty();
               if (!a->vertices_out.empty() && !with_character)
                 throw Error("--vertices-out is for --retarget/--rig (without them --out is the model's animation)");
               if (!a->rig.empty()) rig::weights_format(a->out);  // refuses another extension before any work
+              // Every output staged before any work (a path that cannot be written fails now) and
+              // committed together at the end: a failure on the way leaves none of them.
               io::OutputSet outputs;
               const std::string out = outputs.stage(a->out);
               const std::string vertices_out = a->vertices_out.empty() ? "" : outputs.stage(a->vertices_out);
