@@ -55,9 +55,13 @@ bool in_view(const RenderSettings& s, const float* vertices, int64_t num_vertice
     const double px[2] = {s.cx + s.fx * (p[0] - c[0]) / z, s.cy - s.fy * (p[1] - c[1]) / z};
     for (int k = 0; k < 2; ++k) lo[k] = std::min(lo[k], px[k]), hi[k] = std::max(hi[k], px[k]);
   }
-  // Wholly inside the image, and not a speck: at least a quarter of it high or wide.
-  const bool inside = lo[0] >= 0 && lo[1] >= 0 && hi[0] <= s.width && hi[1] <= s.height;
-  return inside && std::max((hi[0] - lo[0]) / s.width, (hi[1] - lo[1]) / s.height) >= 0.25;
+  // As the datasets' heads sit in their cameras: centred (the box's middle in the image's
+  // middle half), neither a speck nor a close-up (its larger side 1/4 to 2 images; FLAME's
+  // neck runs off the bottom of the released frame).
+  const double mid_x = 0.5 * (lo[0] + hi[0]), mid_y = 0.5 * (lo[1] + hi[1]);
+  const bool centred = std::abs(mid_x - 0.5 * s.width) <= 0.25 * s.width && std::abs(mid_y - 0.5 * s.height) <= 0.25 * s.height;
+  const double size = std::max((hi[0] - lo[0]) / s.width, (hi[1] - lo[1]) / s.height);
+  return centred && size >= 0.25 && size <= 2.0;
 }
 
 RenderSettings camera_for_mesh(RenderSettings s, const float* vertices, int64_t num_vertices) {

@@ -199,7 +199,8 @@ TEST_F(CliCharacter, DemoCharacterRendersTheRigBesideTheFace) {
   if (rig.empty()) CT_SHARED_ABSENT << "shared file absent: " << kFacecap;
   std::string log;
   const std::string out = dir_ + "/demo";
-  ASSERT_EQ(test::run_command(cli() + " -q demo --wav " + wav_ + " --character " + rig + " --out " + out, &log), 0) << log;
+  ASSERT_EQ(test::run_command(cli() + " -q demo --text 'Speech driven animation.' --character " + rig + " --out " + out, &log), 0)
+      << log;
   EXPECT_GT(fs::file_size(out + "/out.mp4"), 10000u);
   EXPECT_GT(fs::file_size(out + "/character.mp4"), 10000u);
   const nlohmann::json w = read_json(out + "/character.json");
@@ -208,11 +209,11 @@ TEST_F(CliCharacter, DemoCharacterRendersTheRigBesideTheFace) {
   floats(out + "/out.npy", &T);
   ASSERT_EQ(w["weights"].size(), static_cast<size_t>(T)) << "a weight row per frame of the bundled face";
   const auto names = w["names"].get<std::vector<std::string>>();
-  const size_t jaw = static_cast<size_t>(std::find(names.begin(), names.end(), "jawOpen") - names.begin());
-  ASSERT_LT(jaw, names.size());
-  float most = 0;
-  for (const auto& row : w["weights"]) most = std::max(most, row[jaw].get<float>());
-  EXPECT_GT(most, 0.05f) << "the character's jaw opens with the speech";
+  float most = 0;  // of the jaw's and the mouth's targets: the character speaks
+  for (const auto& row : w["weights"])
+    for (size_t k = 0; k < names.size(); ++k)
+      if (names[k].rfind("jaw", 0) == 0 || names[k].rfind("mouth", 0) == 0) most = std::max(most, row[k].get<float>());
+  EXPECT_GT(most, 0.2f) << "the character's mouth moves with the speech";
 }
 
 }  // namespace

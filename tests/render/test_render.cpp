@@ -679,8 +679,13 @@ TEST(RenderFraming, AnyMeshFillsTheFrameWhateverItsSizeAndPlace) {
   std::vector<float> big = face.vertices;  // x100 and far from the origin (centimetres, a scene)
   for (size_t i = 0; i < big.size(); ++i) big[i] = big[i] * 100.f + (i % 3 == 0 ? 500.f : i % 3 == 1 ? -300.f : 200.f);
   const RenderSettings released = settings_for(Dataset::Vocaset, 400);
-  // The bundled head sits in the released camera's view: kept as it is.
+  // The bundled head and FLAME sit in the released camera's view: kept as they are.
   EXPECT_TRUE(in_view(released, face.vertices.data(), face.num_vertices()));
+  const std::string flame = test::shared_path(kFlame);
+  if (!flame.empty()) {
+    const io::Mesh f = io::read_mesh(flame);
+    EXPECT_TRUE(in_view(released, f.vertices.data(), f.num_vertices())) << "FLAME keeps the released camera";
+  }
   EXPECT_EQ(camera_for_mesh(released, face.vertices.data(), face.num_vertices()).camera_position, released.camera_position);
   // The moved one does not (off camera: nothing of it would be drawn); its box is framed.
   EXPECT_FALSE(in_view(released, big.data(), face.num_vertices()));

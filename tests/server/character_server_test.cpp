@@ -100,8 +100,11 @@ TEST_F(CharacterServer, ArkitWeightsEqualPredictRigAndTheLiveLinkCsv) {
   ASSERT_TRUE(r);
   ASSERT_EQ(r->status, 200) << r->body;
   const rig::Solution want = expected();
-  EXPECT_EQ(r->body, rig::weights_json(want, sh_->model.fps())) << "the weights `rig solve` writes, for this clip";
-  const json j = json::parse(r->body);
+  // The JSON `rig solve` writes for this clip (but the solve's time in its report).
+  json j = json::parse(r->body), expect = json::parse(rig::weights_json(want, sh_->model.fps()));
+  ASSERT_TRUE(j.contains("report"));
+  j["report"].erase("seconds"), expect["report"].erase("seconds");
+  EXPECT_TRUE(j == expect) << "the server's weights are not the library's for this clip";
   EXPECT_EQ(j["names"].size(), 52u);
   EXPECT_EQ(j["arkit"]["jawOpen"], "jawOpen");
   ASSERT_EQ(j["weights"].size(), static_cast<size_t>(want.num_frames));
@@ -166,7 +169,9 @@ TEST_F(CharacterServer, StreamsGiveTheWeightsPerFrame) {
   auto fin = client_->Post(("/v1/streams/" + id + "/finish?format=arkit").c_str(), "", "application/octet-stream");
   ASSERT_TRUE(fin);
   ASSERT_EQ(fin->status, 200) << fin->body;
-  for (const auto& w : json::parse(fin->body)["weights"]) weights.push_back(w.get<std::vector<float>>());
+  const json last = json::parse(fin->body);
+  EXPECT_EQ(last["first"].get<int64_t>(), static_cast<int64_t>(weights.size()));
+  for (const auto& w : last["weights"]) weights.push_back(w.get<std::vector<float>>());
 
   // In process: the same stream's frames, solved as one clip.
   Stream local = sh_->model.stream(sh_->face.vertices.data(), sh_->face.vertices.size(), {cond});
@@ -174,7 +179,7 @@ TEST_F(CharacterServer, StreamsGiveTheWeightsPerFrame) {
   const std::vector<float> rest = local.finish();
   all.insert(all.end(), rest.begin(), rest.end());
   const int64_t T = static_cast<int64_t>(all.size()) / dim;
-  ASSERT_EQ(static_cast<int64_t>(weights.size()), T);
+  ASSERT_EQ(static_cast<int64_t>(weights.size()), T) << "the finish emitted " << last["weights"].size();
   const rig::Solution whole = sh_->character->weights(all.data(), T, dim);
   float worst = 0;
   int64_t compared = 0;

@@ -72,8 +72,9 @@ RenderSettings settings_for(Dataset d, int size = 800, bool white_background = f
 // Framing a mesh of any size and position (its bounding box; `vertices` num_vertices*3):
 // frame_bounding_box moves the camera of `s` (intrinsics kept, still looking along -z) in front
 // of the box so that its larger side fills `fill` of the image, near/far planes around it;
-// in_view says whether the box lies wholly inside `s`'s image and fills at least a quarter of
-// it; camera_for_mesh keeps `s` (a dataset's released camera) when the mesh is in its view and
+// in_view says whether the box sits in `s`'s image as the datasets' heads do in their cameras
+// (in front of it, its middle in the image's middle half, its larger side 1/4 to 2 images:
+// FLAME's neck runs off the bottom); camera_for_mesh keeps `s` (a dataset's released camera) when the mesh is in its view and
 // frames the box otherwise (a mesh in centimetres, a scene far from the origin, a scan).
 RenderSettings frame_bounding_box(RenderSettings s, const float* vertices, int64_t num_vertices, double fill = 0.8);
 bool in_view(const RenderSettings& s, const float* vertices, int64_t num_vertices);
