@@ -13,6 +13,7 @@
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
 #include "codetalker/rig/weights_file.h"
+#include "character_args.h"
 #include "checkout.h"
 #include "command.h"
 #include "glb_output.h"
@@ -24,7 +25,8 @@ namespace codetalker::cli {
 Command demo_command() {
   struct Args {
     std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
-                out = "demo", condition = "SynthFace_01", styles, frames_dir, character, character_mesh, fit;
+                out = "demo", condition = "SynthFace_01", styles, frames_dir;
+    CharacterArgs character;
     bool no_video = false;
   };
   return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
@@ -44,16 +46,9 @@ Command demo_command() {
                            "(speech.wav from eSpeak, or with --wav a copy out.<ext>), out_<style>.npy for each "
                            "--styles style after the first");
             sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4s");
-            auto* character = sub.add_option("--character", a->character,
-                                             "Also drive your blendshape rig (.glb/.gltf/.fbx/...): the clip retargeted onto "
-                                             "its mesh and solved into its weights (out/character.json), the whole scene "
-                                             "rendered to out/character.mp4 (the fit cached beside the rig)")
-                                  ->check(CLI::ExistingFile);
-            sub.add_option("--character-mesh", a->character_mesh, "Mesh of the --character rig, by name or index")
-                ->needs(character);
-            sub.add_option("--fit", a->fit, "A FIT of the bundled face onto the --character mesh (default: fitted once, cached)")
-                ->check(CLI::ExistingFile)
-                ->needs(character);
+            a->character.add_to(sub, "--character",
+                                "Also drive your blendshape rig (.glb/.gltf/.fbx/...): the clip retargeted onto its mesh and "
+                                "solved into its weights (out/character.json), the whole scene rendered to out/character.mp4");
             sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...; with --character its video's in DIR/character/)");
             return [a, &g]() {
               const BundledModel bundled = bundled_model();
@@ -83,14 +78,8 @@ Command demo_command() {
               Animator anim(ao);
               io::Mesh face = io::read_mesh(bundled.face);
               std::unique_ptr<character::Character> rig_character;
-              if (!a->character.empty()) {  // before the speech: a rig that cannot be used costs no inference
-                character::CharacterOptions co;
-                co.rig = a->character;
-                co.rig_mesh = a->character_mesh;
-                co.fit = a->fit;
-                co.quiet = g.quiet;
-                rig_character = std::make_unique<character::Character>(face, bundled.face, co);
-              }
+              if (a->character.given())  // before the speech: a rig that cannot be used costs no inference
+                rig_character = std::make_unique<character::Character>(face, bundled.face, a->character.options(g.quiet));
               std::vector<std::string> styles;
               for (size_t p = 0; !a->styles.empty() && p <= a->styles.size();) {
                 const size_t q = std::min(a->styles.find(',', p), a->styles.size());
@@ -147,7 +136,7 @@ Command demo_command() {
                   render::DemoVideo cv;
                   cv.faces = scene.triangles;
                   cv.num_vertices = scene.num_vertices;
-                  cv.clips.push_back({scene.frames.data(), scene.num_frames, fs::path(a->character).filename().string()});
+                  cv.clips.push_back({scene.frames.data(), scene.num_frames, fs::path(a->character.rig).filename().string()});
                   cv.wav = wav;
                   cv.video_path = (staged / "character.mp4").string();
                   if (!frames_dir.empty()) cv.frames_dir = (fs::path(frames_dir) / "character").string();
@@ -170,7 +159,7 @@ Command demo_command() {
               if (rig_character) {
                 std::printf("  rig:      %s  (%lld weights of %s mesh %s, residual %.1f %% of the motion)\n",
                             (out / "character.json").string().c_str(), static_cast<long long>(weights.names.size()),
-                            a->character.c_str(), rig_character->target_mesh().c_str(), weights.report.residual_percent);
+                            a->character.rig.c_str(), rig_character->target_mesh().c_str(), weights.report.residual_percent);
                 if (!a->no_video)
                   std::printf("  video:    %s  (the rig posed by its weights, the whole scene)\n",
                               (out / "character.mp4").string().c_str());

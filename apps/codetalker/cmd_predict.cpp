@@ -13,6 +13,7 @@
 #include "codetalker/render/animation.h"
 #include "codetalker/rig/weights_file.h"
 #include "codetalker/runtime.h"
+#include "character_args.h"
 #include "command.h"
 #include "glb_output.h"
 #include "precision_args.h"
@@ -26,7 +27,8 @@ namespace {
 
 struct PredictArgs {
   std::string config, checkpoint, vqvae, wav2vec2, wav, condition, condition2, out, obj_dir, mesh, render, glb;
-  std::string retarget, retarget_mesh, rig, rig_mesh, fit, vertices_out;  // a user's character
+  std::string retarget, retarget_mesh, vertices_out;  // a user's character: a head, or a rig
+  CharacterArgs rig;
   double style_weight = 1.0;
   std::string mode = "exact";
   int64_t window = 32;
@@ -129,15 +131,10 @@ Command predict_command() {
                 ->check(CLI::ExistingFile);
             sub.add_option("--retarget-mesh", a->retarget_mesh,
                            "Mesh of the --retarget scene, by name or index (default: most morph targets, else largest)");
-            auto* rig = sub.add_option("--rig", a->rig,
-                           "Drive a blendshape rig (.glb/.gltf/.fbx/...): predict, retarget onto its mesh, solve its "
-                           "weights per frame into --out")
-                ->check(CLI::ExistingFile)
+            a->rig.add_to(sub, "--rig",
+                          "Drive a blendshape rig (.glb/.gltf/.fbx/...): predict, retarget onto its mesh, solve its "
+                          "weights per frame into --out")
                 ->excludes(retarget);
-            sub.add_option("--rig-mesh", a->rig_mesh, "Mesh of the rig, by name or index (default: most morph targets)");
-            sub.add_option("--fit", a->fit, "With --rig: a FIT onto the rig's mesh (default: fitted once, cached beside the rig)")
-                ->check(CLI::ExistingFile)
-                ->needs(rig);
             sub.add_option("--vertices-out", a->vertices_out,
                            "With --retarget/--rig: also the model's own animation .npy (T, V*3)");
             a->precision.add_to(sub);
@@ -152,10 +149,10 @@ Command predict_command() {
               if (a->wav.empty()) throw Error("no speech clip: --wav or demo_wav_path in the config");
               if (a->condition.empty()) throw Error("no style: --condition SUBJECT or condition in the config");
               if (a->out.empty()) throw Error("no output: --out FILE.npy");
-              const bool with_character = !a->retarget.empty() || !a->rig.empty();
+              const bool with_character = !a->retarget.empty() || a->rig.given();
               if (!a->vertices_out.empty() && !with_character)
                 throw Error("--vertices-out is for --retarget/--rig (without them --out is the model's animation)");
-              if (!a->rig.empty()) rig::weights_format(a->out);  // refuses another extension before any work
+              if (a->rig.given()) rig::weights_format(a->out);  // refuses another extension before any work
               // Every output staged before any work (a path that cannot be written fails now) and
               // committed together at the end: a failure on the way leaves none of them.
               io::OutputSet outputs;
@@ -183,13 +180,9 @@ Command predict_command() {
               Animator anim(ao);
               std::unique_ptr<character::Character> target;
               if (with_character) {  // before the speech: a fit that fails (not a head) costs no inference
-                character::CharacterOptions co;
+                character::CharacterOptions co = a->rig.options(g.quiet);
                 co.target = a->retarget;
                 co.target_mesh = a->retarget_mesh;
-                co.rig = a->rig;
-                co.rig_mesh = a->rig_mesh;
-                co.fit = a->fit;
-                co.quiet = g.quiet;
                 const std::vector<float> rest = a->face.load(anim.vertex_dim() / 3);
                 target = std::make_unique<character::Character>(io::Mesh{rest, faces}, source_name, co);
               }
@@ -261,7 +254,7 @@ Command predict_command() {
               if (!g.quiet && weights)
                 std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps, %lld weights of %s mesh %s (residual %.2f %% of the motion)\n",
                              a->out.c_str(), static_cast<long long>(res.frames), res.fps,
-                             static_cast<long long>(weights->names.size()), a->rig.c_str(), target->target_mesh().c_str(),
+                             static_cast<long long>(weights->names.size()), a->rig.rig.c_str(), target->target_mesh().c_str(),
                              weights->report.residual_percent);
               else if (!g.quiet)
                 std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps (%lld vertices%s)\n", a->out.c_str(),

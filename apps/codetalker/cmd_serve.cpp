@@ -10,6 +10,7 @@
 #include "codetalker/codetalker.h"
 #include "codetalker/io/error.h"
 #include "codetalker/serve/animation_server.h"
+#include "character_args.h"
 #include "checkout.h"
 #include "command.h"
 #include "precision_args.h"
@@ -21,7 +22,8 @@ namespace codetalker::cli {
 namespace {
 
 struct ServeArgs {
-  std::string config, checkpoint, vqvae, wav2vec2, mode = "exact", access_log = "-", rig, rig_mesh, fit;
+  std::string config, checkpoint, vqvae, wav2vec2, mode = "exact", access_log = "-";
+  CharacterArgs rig;
   std::vector<std::string> overrides;
   TemplateArgs face;
   PrecisionArgs precision;
@@ -45,15 +47,9 @@ Command serve_command() {
             sub.add_option("--mode", a->mode, "Default engine mode (a request may ask for another with mode=)")
                 ->check(CLI::IsMember({"exact", "cached", "window", "reference"}))
                 ->capture_default_str();
-            auto* rig = sub.add_option("--rig", a->rig,
-                                       "A blendshape rig (.glb/.gltf/.fbx/...) to drive: format=arkit answers its weights "
-                                       "(/v1/animate and streams)")
-                            ->check(CLI::ExistingFile);
-            sub.add_option("--rig-mesh", a->rig_mesh, "Mesh of the rig, by name or index (default: most morph targets)")
-                ->needs(rig);
-            sub.add_option("--fit", a->fit, "A FIT of the face onto the rig's mesh (default: fitted once, cached beside the rig)")
-                ->check(CLI::ExistingFile)
-                ->needs(rig);
+            a->rig.add_to(sub, "--rig",
+                          "A blendshape rig (.glb/.gltf/.fbx/...) to drive: format=arkit answers its weights (/v1/animate "
+                          "and streams)");
             sub.add_option("--host", a->server.host, "Address to listen on")->capture_default_str();
             sub.add_option("--port", a->server.port, "Port (0 = any free port; the first stdout line says which)")
                 ->check(CLI::Range(0, 65535))
@@ -131,25 +127,21 @@ Command serve_command() {
                   out.flush();
                 };
               a->server.max_body = static_cast<size_t>(a->max_body_mb * 1024 * 1024);
-              if (!a->rig.empty()) {
+              if (a->rig.given()) {
                 if (face.faces.empty())
                   throw Error("serve --rig: the face must be a mesh with triangles (.ply/.obj --template) to fit onto the rig");
-                character::CharacterOptions co;
-                co.rig = a->rig;
-                co.rig_mesh = a->rig_mesh;
-                co.fit = a->fit;
-                co.quiet = g.quiet;
                 const std::string face_name = a->face.file.empty() ? (a->face.templates.empty() ? "the bundled face" : a->face.templates)
                                                                    : a->face.file;
                 a->server.character =
-                    std::make_shared<const character::Character>(io::Mesh{face.vertices, face.faces}, face_name, co);
+                    std::make_shared<const character::Character>(io::Mesh{face.vertices, face.faces}, face_name,
+                                                                 a->rig.options(g.quiet));
               }
               serve::AnimationServer server(model, face, a->server);
               const int port = server.bind();
               // The first stdout line: what scripts (and the tests) read for the port.
               std::cout << "listening on http://" << a->server.host << ":" << port << "/" << std::endl;
               if (!g.quiet && a->server.character)
-                std::cerr << "serve: rig " << a->rig << " mesh " << a->server.character->target_mesh() << ", "
+                std::cerr << "serve: rig " << a->rig.rig << " mesh " << a->server.character->target_mesh() << ", "
                           << a->server.character->rig().num_targets() << " targets (format=arkit)\n";
               if (!g.quiet)
                 std::cerr << "serve: " << model.dataset() << ", " << model.vertex_dim() / 3 << " vertices at "

@@ -27,6 +27,7 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/render/video.h"
 #include "codetalker/serve/animation_server.h"
+#include "bundled_model.h"
 #include "raw_http.h"
 #include "test_support.h"
 
@@ -38,16 +39,8 @@ namespace fs = std::filesystem;
 using test::raw_request;
 using test::Reply;
 
-std::string bundled(const std::string& rel) { return test::source_dir() + "/" + rel; }
-
-AnimatorOptions bundled_options() {
-  AnimatorOptions o;
-  o.config = bundled("config/synth/stage2.yaml");
-  o.checkpoint = bundled("models/synth_stage2.pth.tar");
-  o.vqvae = bundled("models/synth_stage1.pth.tar");
-  o.wav2vec2 = bundled("config/synth/wav2vec2");
-  return o;
-}
+using test::bundled;
+using test::bundled_options;
 
 // One model and one spoken sentence for every test (loading takes a while).
 struct Shared {

@@ -17,6 +17,7 @@
 #include "codetalker/io/file.h"
 #include "codetalker/rig/weights_file.h"
 #include "codetalker/serve/animation_server.h"
+#include "bundled_model.h"
 #include "test_support.h"
 
 namespace {
@@ -26,18 +27,11 @@ using nlohmann::json;
 namespace fs = std::filesystem;
 const char* const kFacecap = "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb";
 
-std::string bundled(const std::string& rel) { return test::source_dir() + "/" + rel; }
+using test::bundled;
 
 // The bundled model, its face, a spoken sentence and the facecap rig fitted to the face (once).
 struct Shared {
-  Animator model{[] {
-    AnimatorOptions o;
-    o.config = bundled("config/synth/stage2.yaml");
-    o.checkpoint = bundled("models/synth_stage2.pth.tar");
-    o.vqvae = bundled("models/synth_stage1.pth.tar");
-    o.wav2vec2 = bundled("config/synth/wav2vec2");
-    return o;
-  }()};
+  Animator model{test::bundled_options()};
   Face face = load_face(bundled("models/synth_face.ply"));
   std::string dir = test::temp_dir("serve-character"), wav = dir + "/speech.wav", rig = dir + "/facecap.glb";
   std::vector<float> speech;
