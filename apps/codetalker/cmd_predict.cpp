@@ -4,11 +4,14 @@
 
 #include "codetalker/character.h"
 #include "codetalker/codetalker.h"
+#include "codetalker/export/gltf_scene.h"
+#include "codetalker/export/character.h"
 #include "codetalker/io/config.h"
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
 #include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
+#include "codetalker/io/scene.h"
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
 #include "codetalker/rig/weights_file.h"
@@ -119,7 +122,8 @@ Command predict_command() {
             sub.add_option("--seed", a->seed, "Decoder ce sampling: random seed")->capture_default_str();
             sub.add_option("--out", a->out,
                            "Animation .npy (T, V*3) float32; with --retarget the target's (T, Vt*3); with --rig the "
-                           "weights: .json (rig names, ARKit map) or .csv (Live Link Face)");
+                           "weights: .json (rig names, ARKit map), .csv (Live Link Face) or .glb (the rig scene animated by them, the speech "
+                           "beside it)");
             sub.add_option("--obj-dir", a->obj_dir, "Also write one OBJ per frame");
             sub.add_option("--mesh", a->mesh, "Mesh whose faces --obj-dir/--render/--glb use (default: --template)");
             sub.add_option("--render", a->render, "Also render a video with the speech (.mp4)");
@@ -152,7 +156,8 @@ Command predict_command() {
               const bool with_character = !a->retarget.empty() || a->rig.given();
               if (!a->vertices_out.empty() && !with_character)
                 throw Error("--vertices-out is for --retarget/--rig (without them --out is the model's animation)");
-              if (a->rig.given()) rig::weights_format(a->out);  // refuses another extension before any work
+              // With a rig, --out's extension names the weights' format (another is refused before any work).
+              const bool weights_glb = a->rig.given() && rig::weights_format(a->out) == rig::WeightsFormat::Glb;
               // Every output staged before any work (a path that cannot be written fails now) and
               // committed together at the end: a failure on the way leaves none of them.
               io::OutputSet outputs;
@@ -204,6 +209,7 @@ Command predict_command() {
               std::string shown_name = source_name;
               CharacterFrames character;
               std::unique_ptr<rig::Solution> weights;
+              exporter::SceneGlbStats rig_glb_stats;
               if (!target) {
                 io::write_npy(out, io::Array::from_floats(res.vertices, {res.frames, res.vertex_dim}));
               } else {
@@ -212,7 +218,16 @@ Command predict_command() {
                 if (target->has_rig()) {
                   weights = std::make_unique<rig::Solution>(
                       target->weights(res.vertices.data(), res.frames, res.vertex_dim, "the predicted animation"));
-                  rig::write_weights(out, *weights, res.fps);
+                  if (weights_glb) {  // the rig scene animated by its weights, the speech beside it
+                    const io::Scene scene = io::read_scene(a->rig.rig);
+                    exporter::SceneGlbInput in = exporter::rig_scene_input(
+                        scene, io::pick_scene_mesh(scene, target->target_mesh()), weights->names, weights->weights.data(),
+                        weights->num_frames, res.fps);
+                    in.frames_name = "the predicted animation";
+                    rig_glb_stats = exporter::write_scene_glb(in, out, a->wav);
+                  } else {
+                    rig::write_weights(out, *weights, res.fps);
+                  }
                 }
                 if (!target->has_rig() || !glb.empty() || !render.empty() || !obj_dir.empty())
                   character = character_frames(*target, res, weights.get());
@@ -251,6 +266,7 @@ Command predict_command() {
                              secs(t_predict - t_load), secs(t_write - t_predict),
                              secs(std::chrono::steady_clock::now() - t_write), peak_rss_mb());
               }
+              if (!g.quiet && weights_glb) std::fprintf(stderr, "%s\n", exporter::describe(rig_glb_stats, a->out).c_str());
               if (!g.quiet && weights)
                 std::fprintf(stderr, "wrote %s: %lld frames at %.0f fps, %lld weights of %s mesh %s (residual %.2f %% of the motion)\n",
                              a->out.c_str(), static_cast<long long>(res.frames), res.fps,

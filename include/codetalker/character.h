@@ -111,8 +111,9 @@ class Character {
 
 // The character's whole scene per frame, for pictures: its mesh moved by `frames` (num_frames x
 // target_vertices()*3, e.g. vertices() or the rig posed by weights()), every other mesh of its file
-// (eyes, teeth, ...) at rest, joined into one vertex list and one triangle list (the character's
-// mesh first). A FIT whose target file is gone gives the character's mesh alone.
+// moved with it by retarget::SceneMotion (eyes and upper teeth with the skull, lower teeth and
+// tongue with the jaw), joined into one vertex list and one triangle list (the character's mesh
+// first). A FIT whose target file is gone gives the character's mesh alone.
 struct SceneAnimation {
   std::vector<float> frames;  // num_frames x num_vertices*3
   int64_t num_frames = 0, num_vertices = 0;

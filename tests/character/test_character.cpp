@@ -2,6 +2,7 @@
 // given instead of a mesh, the rig's weights for whole clips and streamed frames, bad input.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 
@@ -130,6 +131,24 @@ TEST_F(CharacterRig, WeightsAreTheRigSolveOfTheRetargetedFramesWholeOrStreamed) 
   }
   stream.reset();  // a reset stream starts from rest again
   EXPECT_EQ(stream.weights_next(frames.data()), std::vector<float>(s.frame(0), s.frame(0) + s.names.size()));
+
+  // The whole scene for pictures: the head as given, then the eyes and the teeth moved with it
+  // (facecap's teeth are one upper arch: they follow the skull, which the jaw does not move).
+  const character::SceneAnimation scene = character::scene_animation(c, target.data(), T);
+  EXPECT_EQ(scene.meshes, (std::vector<std::string>{"head", "eyeLeft", "eyeRight", "teeth"}));
+  ASSERT_EQ(scene.num_vertices, c.target_vertices() + 530 + 530 + 614);
+  ASSERT_EQ(scene.frames.size(), static_cast<size_t>(T * scene.num_vertices * 3));
+  const size_t head = static_cast<size_t>(3 * c.target_vertices());
+  for (int64_t t : {int64_t(0), T / 2}) {
+    const float* f = scene.frames.data() + t * 3 * scene.num_vertices;
+    EXPECT_TRUE(std::equal(f, f + head, target.data() + t * static_cast<int64_t>(head))) << "frame " << t;
+    // The others: near their rest, as the skull stays still when only the jaw moves.
+    const float* rest = scene.frames.data();
+    float drift = 0;
+    for (size_t k = head; k < static_cast<size_t>(3 * scene.num_vertices); ++k) drift = std::max(drift, std::fabs(f[k] - rest[k]));
+    EXPECT_LT(drift, 0.05f) << "frame " << t;
+  }
+  for (int32_t i : scene.triangles) ASSERT_LT(i, scene.num_vertices);
 
   // The cached fit is reused, and given as --fit it is accepted for this rig.
   character::CharacterOptions with_fit = o;

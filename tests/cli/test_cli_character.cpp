@@ -140,8 +140,13 @@ TEST_F(CliCharacter, PredictRigWritesWeightsEqualToRetargetApplyAndRigSolve) {
   ASSERT_EQ(test::run_command(predict() + " --rig " + rig + " --fit " + fit + " --out " + dir_ + "/w2.json", &log), 0) << log;
   EXPECT_EQ(read_json(dir_ + "/w2.json")["weights"], w["weights"]);
 
-  // Refused before any work, nothing written: an extension that names no weights format, .glb
-  // (not yet), --fit without --rig, a FIT of another mesh.
+  // .glb: the rig scene animated by the weights, the speech beside it.
+  ASSERT_EQ(test::run_command(predict() + " --rig " + rig + " --out " + dir_ + "/glb/w.glb", &log), 0) << log;
+  EXPECT_GT(fs::file_size(dir_ + "/glb/w.glb"), 100000u);
+  EXPECT_TRUE(fs::exists(dir_ + "/glb/w.wav")) << "the speech beside the .glb";
+
+  // Refused before any work, nothing written: an extension that names no weights format, .gltf,
+  // --fit without --rig, a FIT of another mesh.
   const std::string bad = dir_ + "/bad";
   fs::create_directories(bad);
   struct Case { std::string args, needle; };
@@ -153,7 +158,7 @@ TEST_F(CliCharacter, PredictRigWritesWeightsEqualToRetargetApplyAndRigSolve) {
     if (e.path().extension() == ".fit" && e.path().string().find("other.ply") != std::string::npos) other_fit = e.path().string();
   ASSERT_FALSE(other_fit.empty());
   for (const Case& c : {Case{" --rig " + rig + " --out " + bad + "/w.txt", "unknown weights format"},
-                        Case{" --rig " + rig + " --out " + bad + "/w.glb", "w.glb"},
+                        Case{" --rig " + rig + " --out " + bad + "/w.gltf", "use .glb"},
                         Case{" --fit " + fit + " --out " + bad + "/w.json", "--fit"},
                         Case{" --rig " + rig + " --fit " + other_fit + " --out " + bad + "/w.json", "not the rig's mesh"}}) {
     EXPECT_NE(test::run_command(predict() + c.args, &log), 0) << c.args << "\n" << log;
