@@ -7,6 +7,7 @@
 #include "codetalker/retarget/bench.h"
 #include "codetalker/rig/bench.h"
 #include "codetalker/runtime.h"
+#include "bench_character.h"
 #include "bench_serve.h"
 #include "command.h"
 #include "precision_args.h"
@@ -116,7 +117,7 @@ Command bench_command() {
                            "--retarget: target meshes, repeatable (default: the source x100, turned a quarter turn)");
             auto gb = std::make_shared<rig::BenchOptions>();
             auto rig_bench = std::make_shared<bool>(false);
-            sub.add_flag("--rig", *rig_bench, "Instead: rig solve frames/s on each --rig-file (docs/RIG.md)");
+            sub.add_flag("--rig", *rig_bench, "Instead: rig solve frames/s on each --rig-file, then `predict --rig` end to end (docs/RIG.md)");
             sub.add_option("--rig-file", gb->rigs,
                            "--rig: rigs, repeatable (default: a synthetic 52-target rig on the bundled head)");
             return [o, clips, modes, dev, json, components, wp, whole, save_dir, serve_bench, sb, stream, stream_mode,
@@ -132,7 +133,7 @@ Command bench_command() {
                   gb->quiet = g.quiet;
                   if (*retarget_bench) std::cout << "\n";
                   rig::run_bench(*gb, std::cout);
-                  // (end-to-end `predict --rig` rows go here)
+                  predict_rig_bench(gb->rigs, std::cout, g.quiet);
                 }
                 return 0;
               }

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "codetalker/io/audio.h"
 #include "codetalker/io/file.h"
@@ -219,6 +220,24 @@ TEST_F(CliCharacter, DemoCharacterRendersTheRigBesideTheFace) {
     for (size_t k = 0; k < names.size(); ++k)
       if (names[k].rfind("jaw", 0) == 0 || names[k].rfind("mouth", 0) == 0) most = std::max(most, row[k].get<float>());
   EXPECT_GT(most, 0.2f) << "the character's mouth moves with the speech";
+}
+
+TEST_F(CliCharacter, BenchRigHasTheEndToEndPredictRigRow) {
+  const std::string rig = facecap();
+  if (rig.empty()) CT_SHARED_ABSENT << "shared file absent: " << kFacecap;
+  std::string out;
+  ASSERT_EQ(test::run_command(cli() + " -q bench --rig --rig-file " + rig, &out), 0) << out;
+  const size_t table = out.find("predict --rig end to end");
+  ASSERT_NE(table, std::string::npos) << out;
+  const size_t at = out.find("\nfacecap.glb head", table);
+  ASSERT_NE(at, std::string::npos) << out;
+  std::istringstream line(out.substr(at + 18, out.find('\n', at + 1) - at - 18));
+  std::string speech;
+  double load = 0, fit = 0, cached = 0, predict = 0, solve = 0, total = 0;
+  ASSERT_TRUE(line >> speech >> load >> fit >> cached >> predict >> solve >> total) << out.substr(at, 200);
+  EXPECT_GT(fit, cached) << "the first fit is computed, the second read from its cache";
+  EXPECT_GT(predict, 0);
+  EXPECT_NEAR(total, load + cached + predict + solve, 0.02);
 }
 
 }  // namespace
