@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "codetalker/character.h"
 #include "codetalker/codetalker.h"
 #include "codetalker/data/synth.h"
 #include "codetalker/io/audio.h"
@@ -11,6 +12,8 @@
 #include "codetalker/io/npy.h"
 #include "codetalker/progress.h"
 #include "codetalker/render/animation.h"
+#include "codetalker/rig/weights_file.h"
+#include "character_args.h"
 #include "checkout.h"
 #include "command.h"
 #include "glb_output.h"
@@ -23,6 +26,7 @@ Command demo_command() {
   struct Args {
     std::string wav, text = "Speech driven facial animation with a discrete motion prior.", voice = "en+m3",
                 out = "demo", condition = "SynthFace_01", styles, frames_dir;
+    CharacterArgs character;
     bool no_video = false;
   };
   return {"demo", "Animate the bundled face with the bundled model (synthetic speech, or --wav yours)",
@@ -41,8 +45,11 @@ Command demo_command() {
                            "Output folder: out.npy, out.glb, out.mp4 (unless --no-video), the speech beside out.glb "
                            "(speech.wav from eSpeak, or with --wav a copy out.<ext>), out_<style>.npy for each "
                            "--styles style after the first");
-            sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4");
-            sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...)");
+            sub.add_flag("--no-video", a->no_video, "Skip rendering the MP4s");
+            a->character.add_to(sub, "--character",
+                                "Also drive your blendshape rig (.glb/.gltf/.fbx/...): the clip retargeted onto its mesh and "
+                                "solved into its weights (out/character.json), the whole scene rendered to out/character.mp4");
+            sub.add_option("--frames-dir", a->frames_dir, "Also write the video's frames as PNGs (frame_000000.png ...; with --character its video's in DIR/character/)");
             return [a, &g]() {
               const BundledModel bundled = bundled_model();
               data::synth::Voice voice;
@@ -70,6 +77,9 @@ Command demo_command() {
               ao.wav2vec2 = bundled.wav2vec2;
               Animator anim(ao);
               io::Mesh face = io::read_mesh(bundled.face);
+              std::unique_ptr<character::Character> rig_character;
+              if (a->character.given())  // before the speech: a rig that cannot be used costs no inference
+                rig_character = std::make_unique<character::Character>(face, bundled.face, a->character.options(g.quiet));
               std::vector<std::string> styles;
               for (size_t p = 0; !a->styles.empty() && p <= a->styles.size();) {
                 const size_t q = std::min(a->styles.find(',', p), a->styles.size());
@@ -112,6 +122,29 @@ Command demo_command() {
                 dv.quiet = g.quiet;
                 render::render_demo_video(dv);
               }
+              rig::Solution weights;
+              if (rig_character) {
+                weights = rig_character->weights(res.vertices.data(), res.frames, res.vertex_dim, "the demo's animation");
+                rig::write_weights((staged / "character.json").string(), weights, res.fps);
+                if (!a->no_video) {
+                  std::vector<float> posed;
+                  for (int64_t t = 0; t < weights.num_frames; ++t) {
+                    const std::vector<float> p = rig_character->rig().pose(weights.frame(t));
+                    posed.insert(posed.end(), p.begin(), p.end());
+                  }
+                  const character::SceneAnimation scene = character::scene_animation(*rig_character, posed.data(), res.frames);
+                  render::DemoVideo cv;
+                  cv.faces = scene.triangles;
+                  cv.num_vertices = scene.num_vertices;
+                  cv.clips.push_back({scene.frames.data(), scene.num_frames, fs::path(a->character.rig).filename().string()});
+                  cv.wav = wav;
+                  cv.video_path = (staged / "character.mp4").string();
+                  if (!frames_dir.empty()) cv.frames_dir = (fs::path(frames_dir) / "character").string();
+                  cv.fps = static_cast<int>(std::lround(res.fps));
+                  cv.quiet = g.quiet;
+                  render::render_demo_video(cv);
+                }
+              }
               outputs.commit();
               std::printf("animated %.1f s of speech: %lld frames at %.0f fps\n", speech.size() / 16000.0,
                           static_cast<long long>(res.frames), res.fps);
@@ -123,6 +156,14 @@ Command demo_command() {
               if (!a->no_video)
                 std::printf("  video:    %s  (H.264 + AAC, %zu x 800x800, the head turning between three-quarter views)\n",
                             mp4.c_str(), results.size());
+              if (rig_character) {
+                std::printf("  rig:      %s  (%lld weights of %s mesh %s, residual %.1f %% of the motion)\n",
+                            (out / "character.json").string().c_str(), static_cast<long long>(weights.names.size()),
+                            a->character.rig.c_str(), rig_character->target_mesh().c_str(), weights.report.residual_percent);
+                if (!a->no_video)
+                  std::printf("  video:    %s  (the rig posed by its weights, the whole scene)\n",
+                              (out / "character.mp4").string().c_str());
+              }
               std::printf("animate your own speech:  codetalker demo --wav my.wav\n"
                           "the bundled model is trained on synthetic speech and faces (see models/README.md);\n"
                           "for VOCASET/BIWI checkpoints use `codetalker predict` (README.md).\n");

@@ -6,9 +6,11 @@
 #include <iostream>
 #include <mutex>
 
+#include "codetalker/character.h"
 #include "codetalker/codetalker.h"
 #include "codetalker/io/error.h"
 #include "codetalker/serve/animation_server.h"
+#include "character_args.h"
 #include "checkout.h"
 #include "command.h"
 #include "precision_args.h"
@@ -21,6 +23,7 @@ namespace {
 
 struct ServeArgs {
   std::string config, checkpoint, vqvae, wav2vec2, mode = "exact", access_log = "-";
+  CharacterArgs rig;
   std::vector<std::string> overrides;
   TemplateArgs face;
   PrecisionArgs precision;
@@ -44,6 +47,9 @@ Command serve_command() {
             sub.add_option("--mode", a->mode, "Default engine mode (a request may ask for another with mode=)")
                 ->check(CLI::IsMember({"exact", "cached", "window", "reference"}))
                 ->capture_default_str();
+            a->rig.add_to(sub, "--rig",
+                          "A blendshape rig (.glb/.gltf/.fbx/...) to drive: format=arkit answers its weights (/v1/animate "
+                          "and streams)");
             sub.add_option("--host", a->server.host, "Address to listen on")->capture_default_str();
             sub.add_option("--port", a->server.port, "Port (0 = any free port; the first stdout line says which)")
                 ->check(CLI::Range(0, 65535))
@@ -123,10 +129,22 @@ Command serve_command() {
               a->server.max_body = static_cast<size_t>(a->max_body_mb * 1024 * 1024);
               if (const std::filesystem::path root = checkout_root_with("models/landmarks"); !root.empty())
                 a->server.landmarks_dir = (root / "models/landmarks").string();
+              if (a->rig.given()) {
+                if (face.faces.empty())
+                  throw Error("serve --rig: the face must be a mesh with triangles (.ply/.obj --template) to fit onto the rig");
+                const std::string face_name = a->face.file.empty() ? (a->face.templates.empty() ? "the bundled face" : a->face.templates)
+                                                                   : a->face.file;
+                a->server.character =
+                    std::make_shared<const character::Character>(io::Mesh{face.vertices, face.faces}, face_name,
+                                                                 a->rig.options(g.quiet));
+              }
               serve::AnimationServer server(model, face, a->server);
               const int port = server.bind();
               // The first stdout line: what scripts (and the tests) read for the port.
               std::cout << "listening on http://" << a->server.host << ":" << port << "/" << std::endl;
+              if (!g.quiet && a->server.character)
+                std::cerr << "serve: rig " << a->rig.rig << " mesh " << a->server.character->target_mesh() << ", "
+                          << a->server.character->rig().num_targets() << " targets (format=arkit)\n";
               if (!g.quiet)
                 std::cerr << "serve: " << model.dataset() << ", " << model.vertex_dim() / 3 << " vertices at "
                           << model.fps() << " fps, " << model.conditions().size() << " conditions, "
