@@ -110,10 +110,11 @@ std::string last_component(const std::string& key) {
   return dot == std::string::npos ? key : key.substr(dot + 1);
 }
 
-// --quick: the synthetic configs' network sizes and a few hundred steps per stage. At 100
-// stage-II steps the cross-entropy decoder still predicts one code per head (a still face,
-// reported degenerate); at 300 every Table 3 row moved (issue 31, on synth-data output).
-constexpr int64_t kQuickHidden = 64, kQuickSteps1 = 400, kQuickSteps2 = 300;
+// --quick: the synthetic configs' network sizes and a few hundred steps per stage. On the
+// default synth-data set at 400 stage-I / 300 stage-II steps the three cross-entropy rows
+// still predicted one code per head (a still face, reported degenerate); at 600 / 600 every
+// Table 3 row moved (issue 31; docs/ABLATIONS.md).
+constexpr int64_t kQuickHidden = 64, kQuickSteps1 = 600, kQuickSteps2 = 600;
 
 // ------------------------------------------------------------------ plans
 

@@ -53,7 +53,7 @@ struct AblationOptions {
   std::string stage1_config, stage2_config;  // base configs (config/<dataset>/stage{1,2}.yaml)
   std::string out;
   int64_t epochs_stage1 = 0, epochs_stage2 = 0;  // > 0: override the configs' epochs
-  bool quick = false;                        // tiny sizes, 400 stage-I / 300 stage-II steps
+  bool quick = false;                        // tiny sizes, 600 steps a stage
   std::string grid;                          // codebook grid (parse_codebook_grid); "" = default
   // KEY VALUE pairs applied to every variant, to each stage config that has the key
   // (a key neither has is an error), after the --quick sizes and before the variant's own keys.
