@@ -66,6 +66,7 @@ NonrigidResult nonrigid_icp(const Points& source, const std::vector<int32_t>& tr
     for (int i = 0; i < n; ++i) current[static_cast<size_t>(i)] = (x.block<4, 3>(4 * i, 0).transpose() * d_of(i)) * diag;
   };
   update_current();
+  double winding = 0;  // +1: the meshes wind their triangles the same way, -1: the opposite ways; 0: not known yet
   for (double alpha : o.stiffness)
     for (int it = 0; it < o.iterations; ++it) {
       const Points normals = vertex_normals(current, triangles);
@@ -73,12 +74,22 @@ NonrigidResult nonrigid_icp(const Points& source, const std::vector<int32_t>& tr
       t.reserve(static_cast<size_t>(n) * 16);
       Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(4 * n, 3);
       int pairs = 0;
+      std::vector<SurfacePoint> closest(static_cast<size_t>(n));
+      double agree = 0;
       for (int i = 0; i < n; ++i) {
-        const SurfacePoint c = target.closest(current[static_cast<size_t>(i)]);
+        closest[static_cast<size_t>(i)] = target.closest(current[static_cast<size_t>(i)]);
+        const SurfacePoint& c = closest[static_cast<size_t>(i)];
+        if (winding == 0 && c.triangle >= 0 && c.distance <= o.max_distance * diag)
+          agree += normals[static_cast<size_t>(i)].dot(target.normal_at(c));
+      }
+      if (winding == 0) winding = agree < 0 ? -1 : 1;
+      for (int i = 0; i < n; ++i) {
+        const SurfacePoint& c = closest[static_cast<size_t>(i)];
         double w = 1;
         if (c.triangle < 0 || c.on_boundary || c.distance > o.max_distance * diag) w = 0;
-        // Unsigned: the two meshes may wind their triangles the opposite ways.
-        if (w > 0 && std::abs(normals[static_cast<size_t>(i)].dot(target.normal_at(c))) < o.min_normal_dot) w = 0;
+        // Unsigned unless asked: the two meshes may wind their triangles the opposite ways.
+        const double facing = normals[static_cast<size_t>(i)].dot(target.normal_at(c));
+        if (w > 0 && (o.signed_normals ? winding * facing : std::abs(facing)) < o.min_normal_dot) w = 0;
         const Eigen::Vector4d d = d_of(i);
         add_block(t, i, i, w * d * d.transpose());
         if (w > 0) rhs.block<4, 3>(4 * i, 0) += w * d * (c.point / diag).transpose(), ++pairs;

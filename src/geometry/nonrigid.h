@@ -19,6 +19,9 @@ struct NonrigidOptions {
   int iterations = 2;               // per stiffness
   double max_distance = 0.1;        // pairs farther apart are dropped (units of the target diagonal)
   double min_normal_dot = 0.5;      // pairs whose normals make a larger angle are dropped
+  // Whether a pair facing the other way is dropped too (the meshes' winding taken from the
+  // first step's pairs): a source sheet facing backwards then does not stick to a target's front.
+  bool signed_normals = false;
   double landmark_weight = 10;
 };
 

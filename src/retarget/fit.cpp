@@ -224,10 +224,7 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     const int v = l.source_vertex >= 0 ? static_cast<int>(l.source_vertex) : src.nearest_vertex(pairs[k].first);
     nonrigid_landmarks.emplace_back(v, pairs[k].second);
   }
-  const geometry::NonrigidResult nr = geometry::nonrigid_icp(aligned, source.faces, tgt, geometry::NonrigidOptions{},
-                                                             nonrigid_landmarks);
-  const geometry::Surface fitted(nr.vertices, source.faces);
-  const auto registered_at = std::chrono::steady_clock::now();
+  geometry::NonrigidResult nr = geometry::nonrigid_icp(aligned, source.faces, tgt, geometry::NonrigidOptions{}, nonrigid_landmarks);
 
   // The source's face: its front half (the template faces +z).
   double zmin = sp[0].z(), zmax = zmin;
@@ -245,9 +242,23 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   // The mouth: the source's lip line, the target's opening near the fitted one, lip sides,
   // and joined lips cut (the target written is then the cut mesh).
   const geometry::LipLine source_lips = geometry::find_template_mouth(sp, source.faces);
-  const geometry::LipLine target_lips =
-      find_target_mouth(source_lips, nr.vertices, tgt, al.transform.rotation.col(1), al.transform.rotation.col(0));
-  const MouthFit mouth = fit_mouth(sp, source.faces, source_lips, nr.vertices, tgt, target_lips, al.transform.rotation.col(1), options.cut);
+  auto mouth_of = [&] {
+    const geometry::LipLine target_lips =
+        find_target_mouth(source_lips, nr.vertices, tgt, al.transform.rotation.col(1), al.transform.rotation.col(0));
+    return fit_mouth(sp, source.faces, source_lips, nr.vertices, tgt, target_lips, al.transform.rotation.col(1), options.cut);
+  };
+  MouthFit mouth = mouth_of();
+  if (mouth.report.cut) {
+    // Joined lips protrude where the source has its mouth cavity (a sheet behind its lips,
+    // facing backwards), which the registration presses onto them unless the normals' sign
+    // counts: registered again so, the cavity stays inside and the lips meet the lips.
+    geometry::NonrigidOptions facing;
+    facing.signed_normals = true;
+    nr = geometry::nonrigid_icp(aligned, source.faces, tgt, facing, nonrigid_landmarks);
+    mouth = mouth_of();
+  }
+  const geometry::Surface fitted(nr.vertices, source.faces);
+  const auto registered_at = std::chrono::steady_clock::now();
   f.target_rest = geometry::to_floats(mouth.target);
   std::copy(target.vertices.begin(), target.vertices.end(), f.target_rest.begin());  // bit-exact originals
   f.target_triangles = mouth.target_triangles;

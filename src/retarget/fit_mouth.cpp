@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 namespace codetalker::retarget {
 
@@ -19,6 +20,8 @@ constexpr double kSideRadius = 0.4, kTie = 0.03, kSeedHeight = 0.08, kJoinedProb
 // its width within this factor of the source's.
 // its border on average this near the fitted lip line.
 constexpr double kMouthOffset = 0.5, kMouthWidthFactor = 2.0, kMouthDepth = 0.25;
+// Cut lips: the corners (this fraction of the line at each end) are not separated.
+constexpr double kCutCorner = 0.05;
 
 // The lip line halfway between the upper and the lower lip's border (they coincide where
 // the lips meet at rest), corner to corner, in positions v.
@@ -30,6 +33,36 @@ geometry::Polyline midline(const geometry::LipLine& lips, const Points& v) {
 
 double width_of(const geometry::LipLine& lips, const Points& v) {
   return (v[static_cast<size_t>(lips.left)] - v[static_cast<size_t>(lips.right)]).norm();
+}
+
+// Joined lips may be one sheet behind their seam too (BIWI.ply: the lips' inner walls meet
+// in a bag behind the cut): wherever an upper-lip and a lower-lip vertex still share a
+// triangle, the triangle keeps the side of most of its vertices and its vertex of the other
+// side is replaced by a copy on its side (one per vertex and side), so no triangle spans the
+// opened lips. `originals`: the target's own vertex count (copies refer to originals).
+void separate_sides(MouthFit& m, int originals) {
+  std::map<std::pair<int, LipSide>, int> copy_of;
+  for (size_t t = 0; t + 2 < m.target_triangles.size(); t += 3) {
+    int nu = 0, nl = 0;
+    for (size_t k = 0; k < 3; ++k) {
+      const LipSide s = m.target_side[static_cast<size_t>(m.target_triangles[t + k])];
+      nu += s == geometry::kUpper, nl += s == geometry::kLower;
+    }
+    if (nu == 0 || nl == 0) continue;
+    const LipSide keep = nu >= nl ? geometry::kUpper : geometry::kLower, other = keep == geometry::kUpper ? geometry::kLower : geometry::kUpper;
+    for (size_t k = 0; k < 3; ++k) {
+      int32_t& x = m.target_triangles[t + k];
+      if (m.target_side[static_cast<size_t>(x)] != other) continue;
+      auto [it, added] = copy_of.try_emplace({x, keep}, static_cast<int>(m.target.size()));
+      if (added) {
+        m.target.push_back(m.target[static_cast<size_t>(x)]);
+        m.copies.push_back(x < originals ? x : m.copies[static_cast<size_t>(x - originals)]);
+        m.target_side.push_back(keep);
+      }
+      x = it->second;
+    }
+  }
+  m.report.cut_vertices = static_cast<int64_t>(m.copies.size());
 }
 
 }  // namespace
@@ -79,11 +112,14 @@ MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_tria
   // two sides; and the vertices clearly above or below the fitted lip line (between its
   // corners). The rest near the mouth take the side nearer along the target's surface,
   // which an opening (or the cut) separates.
+  // Lips joined along the line hide any opening found behind them (a scan's inner-mouth
+  // border): the slit is cut along the line then, not taken from that border.
   std::vector<int> above, below;
-  if (target_lips.found()) {
+  const bool joined = geometry::lips_joined(target, line, up, kJoinedProbe * width);
+  if (target_lips.found() && !joined) {
     m.report.state = "open slit";
     above = target_lips.upper, below = target_lips.lower;
-  } else if (!geometry::lips_joined(target, line, up, kJoinedProbe * width)) {
+  } else if (!joined) {
     m.report.state = "open slit";  // lips apart, their opening's border away from the line
   } else {
     m.report.state = "lips joined";
@@ -103,9 +139,16 @@ MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_tria
     if (h > kSeedHeight * width) above.push_back(static_cast<int>(j));
     if (h < -kSeedHeight * width) below.push_back(static_cast<int>(j));
   }
-  m.target_side = geometry::lip_sides_from(m.target, m.target_triangles, above, below, kSideRadius * width, kTie * width);
-  for (size_t j = 0; j < m.target.size(); ++j)  // only near the mouth
-    if (line.distance(m.target[j]) > kSideRadius * width) m.target_side[j] = geometry::kEither;
+  // Cut lips are separated where their sides meet (separate_sides): no tie to leave between
+  // them but at the corners.
+  m.target_side = geometry::lip_sides_from(m.target, m.target_triangles, above, below, kSideRadius * width,
+                                           m.report.cut ? 0.0 : kTie * width);
+  for (size_t j = 0; j < m.target.size(); ++j) {  // only near the mouth
+    double t = 0;
+    if (line.distance(m.target[j], &t) > kSideRadius * width || (m.report.cut && (t < kCutCorner || t > 1 - kCutCorner)))
+      m.target_side[j] = geometry::kEither;
+  }
+  if (m.report.cut) separate_sides(m, static_cast<int>(target.vertices().size()));
   for (LipSide s : m.target_side) m.report.upper += s == geometry::kUpper, m.report.lower += s == geometry::kLower;
   return m;
 }

@@ -41,13 +41,15 @@ std::vector<float> clip(const synth::Face& face, int frames) {
 // max_stretch: the largest an edge of the target may stretch at the most open frame (a
 // target vertex of one lip that followed the other lip stretches its triangles across the
 // opened mouth into strands); 0: not checked.
-void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false, double max_stretch = 0) {
+// options: the fit's (landmarks).
+void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false, double max_stretch = 0,
+                     const rt::FitOptions& options = {}) {
   const synth::Face face = synth::make_face(synth::FaceShape{});
   const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
   ASSERT_EQ(bundled.num_vertices(), face.mesh.num_vertices());  // the bundled head is the default synthetic face
   const codetalker::io::Scene scene = codetalker::io::read_scene(path);
   const auto& target = scene.meshes[codetalker::io::pick_scene_mesh(scene, mesh_name)];
-  const rt::Fit f = rt::fit(face.mesh, "synth_face", target.as_mesh(), path, target.name, {});
+  const rt::Fit f = rt::fit(face.mesh, "synth_face", target.as_mesh(), path, target.name, options);
   EXPECT_LE(f.report.face.mean, 1.5) << rt::describe(f.report);
   const rt::Retarget r(f);
   const int frames = 24;
@@ -88,13 +90,17 @@ void check_real_head(const std::string& path, const std::string& mesh_name, bool
     target_gap.push_back(dist(&out[static_cast<size_t>(t * 3 * vt + 3 * upper)], &out[static_cast<size_t>(t * 3 * vt + 3 * lower)]));
   if (max_stretch > 0) {
     double most = 0;
+    int strands = 0;  // edges (each counted from both its triangles) stretched more than 3x
     for (size_t t = 0; t < f.target_triangles.size(); t += 3)
       for (size_t k = 0; k < 3; ++k) {
         const int64_t a = f.target_triangles[t + k], b = f.target_triangles[t + (k + 1) % 3];
         const double rest = dist(&f.target_rest[static_cast<size_t>(3 * a)], &f.target_rest[static_cast<size_t>(3 * b)]);
-        if (rest > 0) most = std::max(most, dist(&out[static_cast<size_t>(open * 3 * vt + 3 * a)], &out[static_cast<size_t>(open * 3 * vt + 3 * b)]) / rest);
+        if (rest <= 0) continue;
+        const double s = dist(&out[static_cast<size_t>(open * 3 * vt + 3 * a)], &out[static_cast<size_t>(open * 3 * vt + 3 * b)]) / rest;
+        most = std::max(most, s), strands += s > 3;
       }
-    EXPECT_LE(most, max_stretch) << "triangles stretched across the opened lips";
+    EXPECT_LE(most, max_stretch) << "triangles stretched across the opened lips (" << strands << " edge sides over 3x)\n"
+                                 << rt::describe(f.report);
   }
   if (!joined_lips) {
     EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
@@ -124,6 +130,23 @@ TEST(RetargetHeads, BundledHeadOntoFlameSample) {
 TEST(RetargetHeads, BundledHeadOntoBiwiScan) {
   CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
   check_real_head(path, "", /*joined_lips=*/true);
+}
+
+// BIWI.ply with the default landmarks of both templates (the BIWI template's set names its
+// vertices): the joined lips are cut along their seam and open without strands.
+TEST(RetargetHeads, BundledHeadOntoBiwiScanWithLandmarks) {
+  CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
+  const std::string dir = codetalker::test::source_dir() + "/models/landmarks";
+  rt::FitOptions options;
+  options.force = true;
+  const auto biwi = rt::default_landmarks(dir, 23370);
+  for (rt::Landmark l : rt::default_landmarks(dir, synth::make_face(synth::FaceShape{}).mesh.num_vertices())) {
+    for (const auto& b : biwi)
+      if (b.name == l.name) l.target_vertex = b.source_vertex;
+    options.landmarks.push_back(l);
+  }
+  ASSERT_EQ(options.landmarks.size(), 10u);
+  check_real_head(path, "", false, /*max_stretch=*/12.0, options);
 }
 
 TEST(RetargetHeads, BundledHeadOntoFacecapHead) {
