@@ -34,15 +34,11 @@ std::vector<float> clip(const synth::Face& face, int frames) {
   return out;
 }
 
-
-// joined_lips: a target whose lips are one sheet (BIWI.ply): its mouth is cut, but the
-// registration leaves the fitted lip line above BIWI's lips (docs/RETARGET.md, Limits), so
-// its aperture is not checked.
 // max_stretch: the largest an edge of the target may stretch at the most open frame (a
 // target vertex of one lip that followed the other lip stretches its triangles across the
 // opened mouth into strands); 0: not checked.
 // options: the fit's (landmarks).
-void check_real_head(const std::string& path, const std::string& mesh_name, bool joined_lips = false, double max_stretch = 0,
+void check_real_head(const std::string& path, const std::string& mesh_name, double max_stretch = 0,
                      const rt::FitOptions& options = {}) {
   const synth::Face face = synth::make_face(synth::FaceShape{});
   const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
@@ -102,10 +98,8 @@ void check_real_head(const std::string& path, const std::string& mesh_name, bool
     EXPECT_LE(most, max_stretch) << "triangles stretched across the opened lips (" << strands << " edge sides over 3x)\n"
                                  << rt::describe(f.report);
   }
-  if (!joined_lips) {
-    EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
-    EXPECT_GE(codetalker::test::correlation(source_gap, target_gap), 0.9);
-  }
+  EXPECT_GT(target_gap[static_cast<size_t>(open)] - target_gap[0], 0.01 * f.report.target_diagonal);  // the mouth opens
+  EXPECT_GE(codetalker::test::correlation(source_gap, target_gap), 0.9);
   // The top of the head (highest along the source's up axis, in the target's frame) stays still.
   int64_t top = 0;
   double best = -1e300;
@@ -129,11 +123,11 @@ TEST(RetargetHeads, BundledHeadOntoFlameSample) {
 
 TEST(RetargetHeads, BundledHeadOntoBiwiScan) {
   CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
-  check_real_head(path, "", /*joined_lips=*/true);
+  check_real_head(path, "", /*max_stretch=*/5.0);  // its joined lips cut and opened (docs/RETARGET.md, Limits)
 }
 
 // BIWI.ply with the default landmarks of both templates (the BIWI template's set names its
-// vertices): the joined lips are cut along their seam and open without strands.
+// vertices): the joined lips are cut and open (a few strands remain: docs/RETARGET.md, Limits).
 TEST(RetargetHeads, BundledHeadOntoBiwiScanWithLandmarks) {
   CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
   const std::string dir = codetalker::test::source_dir() + "/models/landmarks";
@@ -146,12 +140,12 @@ TEST(RetargetHeads, BundledHeadOntoBiwiScanWithLandmarks) {
     options.landmarks.push_back(l);
   }
   ASSERT_EQ(options.landmarks.size(), 10u);
-  check_real_head(path, "", false, /*max_stretch=*/12.0, options);
+  check_real_head(path, "", /*max_stretch=*/12.0, options);
 }
 
 TEST(RetargetHeads, BundledHeadOntoFacecapHead) {
   CT_REQUIRE_SHARED(path, "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb");
-  check_real_head(path, "head", false, /*max_stretch=*/3.0);
+  check_real_head(path, "head", /*max_stretch=*/3.0);
 }
 
 bool exists(const std::string& p) {
