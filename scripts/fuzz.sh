@@ -8,7 +8,7 @@ SECONDS_PER_TARGET=${1:-60}
 shift || true
 TARGETS=("$@")
 [ ${#TARGETS[@]} -gt 0 ] || TARGETS=(fuzz_npy fuzz_ply fuzz_pickle fuzz_checkpoint fuzz_safetensors fuzz_yaml fuzz_audio fuzz_overrides
-                                   fuzz_prepare_vocaset)
+                                   fuzz_prepare_vocaset fuzz_scene)
 
 CC=clang CXX=clang++ cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCODETALKER_WITH_TORCH=OFF -DCODETALKER_FUZZ=ON >/dev/null
@@ -28,6 +28,11 @@ for t in "${TARGETS[@]}"; do
     "build-fuzz/tests/$t" -max_total_time="$SECONDS_PER_TARGET" -max_len=65536 -rss_limit_mb=2048 -timeout=10 \
     -artifact_prefix=build-fuzz/artifacts/"$t"- -print_final_stats=1 "$corpus" "$seeds" ${regressions:+"$regressions"} >"build-fuzz/$t.log" 2>&1 || rc=$?
   grep -E "^(#[0-9]+ +DONE|stat::number_of_executed_units|stat::peak_rss_mb)" "build-fuzz/$t.log" || true
-  if [ $rc -ne 0 ]; then echo "!! $t exited $rc: see build-fuzz/$t.log and build-fuzz/artifacts/"; status=1; fi
+  if [ $rc -ne 0 ]; then
+    echo "!! $t exited $rc: see build-fuzz/$t.log and build-fuzz/artifacts/"
+    # The report itself, so that a CI log names the fault and the input that found it.
+    grep -E "ERROR:|SUMMARY:|^ +#[0-9]+ 0x|Test unit written to" "build-fuzz/$t.log" | head -24 || true
+    status=1
+  fi
 done
 exit $status

@@ -66,6 +66,7 @@ struct Residuals { double mean = 0, p95 = 0, max = 0; int64_t vertices = 0; };  
 struct MouthReport {
   std::string state = "not found";  // "open slit", "lips joined" or "not found"
   bool cut = false;                 // the joined lips were cut along the fitted source's lip line
+  std::string not_cut;              // joined but not cut: why ("--no-cut", or the cut found no path)
   int64_t cut_vertices = 0;         // vertices the cut added (copies of the seam's vertices)
   int64_t upper = 0, lower = 0;     // target vertices held to the source's upper / lower lip
   double width = 0;                 // corner to corner, % of the target's diagonal

@@ -162,7 +162,9 @@ static Audio decode_audio_file(const std::string& path, double max_seconds) {
   const int ch = info.channels;
   Audio out;
   out.sample_rate = info.samplerate;
-  out.samples.reserve(size_t(info.frames));
+  // A header may promise hours (a FLAC's STREAMINFO): reserve no more than a minute at
+  // that rate up front; a longer clip grows as it decodes.
+  out.samples.reserve(std::min<size_t>(size_t(info.frames), size_t(60) * size_t(info.samplerate)));
   constexpr sf_count_t kChunk = 8192;
   std::vector<float> buf(size_t(kChunk) * size_t(ch));
   for (;;) {

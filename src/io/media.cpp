@@ -8,6 +8,7 @@ extern "C" {
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <memory>
 
 #include "codetalker/io/audio.h"
@@ -75,23 +76,37 @@ static MediaAudio decode_media_audio(const std::string& path, const MediaReadOpt
   avcodec_parameters_to_context(dec.get(), fmt->streams[si]->codecpar);
   if ((err = avcodec_open2(dec.get(), codec, nullptr)) < 0)
     throw FormatError(path, std::string("cannot open the ") + codec->name + " decoder: " + error_text(err));
-  if (dec->ch_layout.nb_channels <= 0 || dec->ch_layout.nb_channels > 64)
-    throw FormatError(path, "audio stream has " + std::to_string(dec->ch_layout.nb_channels) + " channels");
-  if (dec->sample_rate < kMinSampleRate || dec->sample_rate > kMaxSampleRate)
-    throw FormatError(path, "unsupported sample rate " + std::to_string(dec->sample_rate) + " Hz (allowed " +
-                                std::to_string(kMinSampleRate) + ".." + std::to_string(kMaxSampleRate) + ")");
-  AVChannelLayout layout{};  // zeroed: av_channel_layout_copy uninits the destination first
-  if (dec->ch_layout.order == AV_CHANNEL_ORDER_UNSPEC) av_channel_layout_default(&layout, dec->ch_layout.nb_channels);
-  else av_channel_layout_copy(&layout, &dec->ch_layout);
-  const int channels = layout.nb_channels;
   const int out_rate = opts.sample_rate > 0 ? opts.sample_rate : dec->sample_rate;
-  SwrContext* sraw = nullptr;
-  err = swr_alloc_set_opts2(&sraw, &layout, AV_SAMPLE_FMT_FLT, out_rate, &layout, dec->sample_fmt, dec->sample_rate, 0,
-                            nullptr);
-  av_channel_layout_uninit(&layout);
-  SwrPtr swr(sraw);
-  if (err < 0 || !swr || (err = swr_init(swr.get())) < 0)
-    throw FormatError(path, "cannot set up resampling: " + error_text(err));
+  const double max_seconds = opts.max_seconds > 0 ? opts.max_seconds : kMaxAudioSeconds;
+  const size_t max_frames = static_cast<size_t>(max_seconds * out_rate) + 1;
+
+  // The resampler's input as the stream now is. A stream may change its channel layout,
+  // sample rate or sample format between frames (an MP3 going from stereo to mono, a
+  // broadcast recording): the resampler is then flushed and set up again for the new
+  // frames, which it would otherwise read with the old layout's planes.
+  struct Input { AVChannelLayout layout{}; int rate = 0; int format = -1; };
+  Input in_now;
+  SwrPtr swr;
+  int channels = 0;
+  const auto set_up = [&](const AVChannelLayout& given, int rate, int format) {
+    if (given.nb_channels <= 0 || given.nb_channels > 64)
+      throw FormatError(path, "audio stream has " + std::to_string(given.nb_channels) + " channels");
+    if (rate < kMinSampleRate || rate > kMaxSampleRate)
+      throw FormatError(path, "unsupported sample rate " + std::to_string(rate) + " Hz (allowed " +
+                                  std::to_string(kMinSampleRate) + ".." + std::to_string(kMaxSampleRate) + ")");
+    av_channel_layout_uninit(&in_now.layout);
+    if (given.order == AV_CHANNEL_ORDER_UNSPEC) av_channel_layout_default(&in_now.layout, given.nb_channels);
+    else if (av_channel_layout_copy(&in_now.layout, &given) < 0) throw_out_of_memory(path);
+    in_now.rate = rate, in_now.format = format;
+    SwrContext* sraw = nullptr;
+    int e = swr_alloc_set_opts2(&sraw, &in_now.layout, AV_SAMPLE_FMT_FLT, out_rate, &in_now.layout,
+                                static_cast<AVSampleFormat>(format), rate, 0, nullptr);
+    swr.reset(sraw);
+    if (e < 0 || !swr || (e = swr_init(swr.get())) < 0) throw FormatError(path, "cannot set up resampling: " + error_text(e));
+    channels = in_now.layout.nb_channels;
+  };
+  struct LayoutFree { AVChannelLayout* l; ~LayoutFree() { av_channel_layout_uninit(l); } } free_layout{&in_now.layout};
+  set_up(dec->ch_layout, dec->sample_rate, dec->sample_fmt);
 
   MediaAudio out;
   out.sample_rate = out_rate;
@@ -99,10 +114,14 @@ static MediaAudio decode_media_audio(const std::string& path, const MediaReadOpt
   out.source_channels = channels;
   out.codec = codec->name;
   out.container = fmt->iformat->name;
-  const double max_seconds = opts.max_seconds > 0 ? opts.max_seconds : kMaxAudioSeconds;
-  const size_t max_frames = static_cast<size_t>(max_seconds * out_rate) + 1;
   std::vector<float> buf;  // interleaved float from the resampler
-  auto convert = [&](const AVFrame* f) {
+  std::function<void(const AVFrame*)> convert = [&](const AVFrame* f) {
+    if (f && (f->sample_rate != in_now.rate || f->format != in_now.format ||
+              f->ch_layout.nb_channels != in_now.layout.nb_channels ||
+              (f->ch_layout.order != AV_CHANNEL_ORDER_UNSPEC && av_channel_layout_compare(&f->ch_layout, &in_now.layout) != 0))) {
+      convert(nullptr);  // what the old resampler still holds
+      set_up(f->ch_layout, f->sample_rate, f->format);
+    }
     const int in = f ? f->nb_samples : 0;
     const int cap = swr_get_out_samples(swr.get(), in) + 16;
     if (cap <= 0) throw FormatError(path, "resampling failed");

@@ -107,6 +107,7 @@ class GltfReader {
         if (size < 20) fail("GLB shorter than its header");
         const uint32_t total = le32(data + 8), json_len = le32(data + 12);
         if (total > size) fail("GLB header states " + std::to_string(total) + " bytes, the file has " + std::to_string(size));
+        if (total < 20) fail("GLB header states " + std::to_string(total) + " bytes, less than its own header and first chunk's");
         if (le32(data + 16) != kChunkJson || json_len > total - 20) fail("GLB's first chunk is not a JSON chunk that fits");
         j = json::parse(data + 20, data + 20 + json_len);
         size_t at = 20 + ((json_len + 3) & ~size_t(3));

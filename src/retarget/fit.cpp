@@ -2,6 +2,8 @@
 // per target vertex (src/geometry does the geometry; this file decides what to keep).
 #include <xxhash.h>
 
+#include <Eigen/Geometry>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -69,10 +71,69 @@ Points transformed(const Points& p, const geometry::Similarity& s) {
   return out;
 }
 
+// `r`, an alignment onto the target turned back by `turn` (target = turn * turned), as the
+// same alignment onto the target itself.
+geometry::AlignResult turned_forward(geometry::AlignResult r, const Eigen::Matrix3d& turn) {
+  r.transform.rotation = turn * r.transform.rotation;
+  r.transform.translation = turn * r.transform.translation;
+  return r;
+}
+
+geometry::Surface turned_back(const geometry::Surface& tgt, const Eigen::Matrix3d& turn) {
+  Points back(tgt.vertices().size());
+  for (size_t i = 0; i < back.size(); ++i) back[i] = turn.transpose() * tgt.vertices()[i];
+  return geometry::Surface(std::move(back), tgt.triangles());
+}
+
+// The rotation among the 24 that only permute and flip axes nearest to `r` (the
+// orientation a DCC tool's export gives a head: z up, facing -z or +x, ...) and its angle from r.
+Eigen::Matrix3d nearest_axis_rotation(const Eigen::Matrix3d& r, double* angle) {
+  static const int perms[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+  Eigen::Matrix3d best = Eigen::Matrix3d::Identity();
+  double best_trace = -1e300;
+  for (const auto& perm : perms)
+    for (int signs = 0; signs < 8; ++signs) {
+      Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+      for (int k = 0; k < 3; ++k) a(perm[k], k) = (signs >> k) & 1 ? -1 : 1;
+      if (a.determinant() < 0) continue;
+      const double trace = (a.transpose() * r).trace();
+      if (trace > best_trace) best_trace = trace, best = a;
+    }
+  *angle = std::acos(std::clamp((best_trace - 1) / 2, -1.0, 1.0));
+  return best;
+}
+
+// A head far from every axis-aligned orientation: the conventional alignment (its nose-tip
+// start and long two-way refinement) of the target turned back by the winning candidate's
+// rotation, then once more by that result's finer one, turned forward again. The candidate
+// stays when no result lies within 30 degrees of it.
+geometry::AlignResult refined_in_turned_frame(const geometry::Surface& src, const geometry::Surface& tgt,
+                                              const geometry::AlignResult& candidate) {
+  const auto conventional_turned_by = [&](const Eigen::Matrix3d& turn, geometry::AlignResult* out) {
+    const geometry::Surface turned = turned_back(tgt, turn);
+    bool found = false;
+    for (int axis : {1, 0}) {
+      const geometry::AlignResult r = turned_forward(geometry::align_conventional(src, turned, axis), turn);
+      const double cos_angle = ((candidate.transform.rotation.transpose() * r.transform.rotation).trace() - 1) / 2;
+      if (cos_angle > std::cos(30 * M_PI / 180) && (!found || r.residual < out->residual)) *out = r, found = true;
+    }
+    return found;
+  };
+  geometry::AlignResult first, second;
+  if (!conventional_turned_by(candidate.transform.rotation, &first)) return candidate;
+  if (conventional_turned_by(first.transform.rotation, &second) && second.residual < first.residual) return second;
+  return first;
+}
+
 // The alignment's candidates checked by a quick, stiff registration each: the one whose
 // face then lies closest to the target (and the target to it) wins. A head's outline alone
 // can fit upside down or turned; its registered face cannot.
-geometry::AlignResult checked_alignment(const geometry::Surface& src, const geometry::Surface& tgt) {
+//
+// A head that wins in another orientation is then fitted as if it were upright: turned back
+// exactly (axes permuted and flipped, so an export with z up or facing -z is the very mesh
+// upright) and checked again, so it aligns as precisely as the upright head would; the
+// candidates' own refinement is coarser (a 6-degree miss sends the lips' line astray).
+geometry::AlignResult checked_alignment(const geometry::Surface& src, const geometry::Surface& tgt, bool turned = false) {
   // First the conventional orientation (glTF's and the datasets': y up, facing +z), then
   // the principal-axes candidates; another orientation must fit clearly better to win.
   std::vector<geometry::AlignResult> candidates = {geometry::align_conventional(src, tgt, 1),
@@ -107,7 +168,11 @@ geometry::AlignResult checked_alignment(const geometry::Surface& src, const geom
     const double cost = a / std::max(1, na) + b / std::max(1, nb) + bend / std::max(1, nb);
     if (c == 0 || (c < conventional ? cost < best_cost : cost < 0.8 * best_cost)) best_cost = cost, best = c;
   }
-  return candidates[best];
+  if (best < conventional || turned) return candidates[best];
+  double angle = 0;
+  const Eigen::Matrix3d axes = nearest_axis_rotation(candidates[best].transform.rotation, &angle);
+  if (angle > 30 * M_PI / 180) return refined_in_turned_frame(src, tgt, candidates[best]);
+  return turned_forward(checked_alignment(src, turned_back(tgt, axes), true), axes);
 }
 
 // The fitted source restricted to one lip's side: the triangles with no vertex on the

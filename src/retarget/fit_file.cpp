@@ -22,8 +22,10 @@ json residuals_json(const Residuals& r) {
 }
 
 json mouth_json(const MouthReport& m) {
-  return {{"state", m.state}, {"cut", m.cut}, {"cut_vertices", m.cut_vertices}, {"upper_lip_vertices", m.upper},
-          {"lower_lip_vertices", m.lower}, {"width_percent", m.width}};
+  json j = {{"state", m.state}, {"cut", m.cut}, {"cut_vertices", m.cut_vertices}, {"upper_lip_vertices", m.upper},
+            {"lower_lip_vertices", m.lower}, {"width_percent", m.width}};
+  if (!m.not_cut.empty()) j["not_cut"] = m.not_cut;
+  return j;
 }
 
 json report_object(const FitReport& r) {
@@ -197,11 +199,12 @@ std::string describe(const FitReport& r) {
   if (m.state == "not found")
     out += "mouth: not found on the target (its lips follow the nearest source points)\n";
   else {
+    const std::string how = m.cut ? ", cut along the fitted source's lip line (" + std::to_string(m.cut_vertices) + " new vertices)"
+                            : m.state == "lips joined" ? ", not cut (" + (m.not_cut.empty() ? std::string("--no-cut") : m.not_cut) +
+                                                             "): it cannot open; landmarks (--landmarks) can place the lip line"
+                                                       : "";
     std::snprintf(buf, sizeof buf, "mouth: %s, %.1f %% of the diagonal wide%s; %lld / %lld target vertices follow the upper / lower lip\n",
-                  m.state.c_str(), m.width,
-                  m.cut ? (", cut along the fitted source's lip line (" + std::to_string(m.cut_vertices) + " new vertices)").c_str()
-                  : m.state == "lips joined" ? ", not cut (--no-cut): it cannot open" : "",
-                  static_cast<long long>(m.upper), static_cast<long long>(m.lower));
+                  m.state.c_str(), m.width, how.c_str(), static_cast<long long>(m.upper), static_cast<long long>(m.lower));
     out += buf;
   }
   if (r.landmark_error > 0) {
@@ -295,6 +298,7 @@ Fit read_fit(const std::string& path) {
       f.report.mouth.state = m.value("state", f.report.mouth.state);
       f.report.mouth.cut = m.value("cut", false);
       f.report.mouth.cut_vertices = m.value("cut_vertices", int64_t(0));
+      f.report.mouth.not_cut = m.value("not_cut", "");
     }
   }
   return f;

@@ -123,9 +123,11 @@ MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_tria
     m.report.state = "open slit";  // lips apart, their opening's border away from the line
   } else {
     m.report.state = "lips joined";
+    m.report.not_cut = cut ? "no path of the target's edges follows the fitted lip line" : "--no-cut";
     if (cut) {
       const std::vector<int> path = geometry::cut_along(m.target, m.target_triangles, line, up, kCutBand * width, &m.copies);
       m.report.cut = !m.copies.empty();
+      if (m.report.cut) m.report.not_cut.clear();
       m.report.cut_vertices = static_cast<int64_t>(m.copies.size());
       for (size_t k = 1; k + 1 < path.size(); ++k) above.push_back(path[k]);  // the originals keep the upper side
       for (int32_t k = 0; k < static_cast<int32_t>(m.copies.size()); ++k) below.push_back(static_cast<int>(target.vertices().size()) + k);

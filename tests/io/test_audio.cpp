@@ -336,6 +336,56 @@ TEST(Audio, ReadsTheContainersUsersHave) {
   }
 }
 
+namespace {
+
+// FLV audio tags of raw PCM (s16le), each tag with its own rate and channel count, as FLV
+// allows: SoundFormat 3, SoundRate (0..3: 5.5/11/22/44 kHz), 16-bit, mono or stereo.
+void append_flv_pcm_tag(std::vector<uint8_t>* flv, uint32_t ms, int rate_code, bool stereo, const std::vector<int16_t>& pcm) {
+  std::vector<uint8_t> data = {uint8_t(3 << 4 | rate_code << 2 | 1 << 1 | (stereo ? 1 : 0))};
+  for (int16_t v : pcm) data.push_back(uint8_t(v & 0xff)), data.push_back(uint8_t((v >> 8) & 0xff));
+  const size_t start = flv->size();
+  const uint32_t n = uint32_t(data.size());
+  const uint8_t head[11] = {8, uint8_t(n >> 16), uint8_t(n >> 8), uint8_t(n), uint8_t(ms >> 16), uint8_t(ms >> 8), uint8_t(ms), uint8_t(ms >> 24), 0, 0, 0};
+  flv->insert(flv->end(), head, head + 11);
+  flv->insert(flv->end(), data.begin(), data.end());
+  const uint32_t tag = uint32_t(flv->size() - start);
+  const uint8_t prev[4] = {uint8_t(tag >> 24), uint8_t(tag >> 16), uint8_t(tag >> 8), uint8_t(tag)};
+  flv->insert(flv->end(), prev, prev + 4);
+}
+
+}  // namespace
+
+// A stream whose sample rate changes between frames (FLV tags: 44.1 kHz, then 22.05 kHz, as
+// a recording spliced from two sources is): each part resampled from its own rate, the
+// whole at the first part's rate. (FFmpeg hands FLV PCM's channel changes on as the first
+// layout, so the channels stay 2 here; a decoder that reports a new layout gets the same
+// treatment.)
+TEST(Audio, MediaStreamChangingRateMidway) {
+  const std::string dir = test::temp_dir("audio_media_change");
+  const auto first = voiced_stereo(44100, 1.0);
+  const auto second = voiced_stereo(22050, 1.0);
+  std::vector<uint8_t> flv = {'F', 'L', 'V', 1, 4, 0, 0, 0, 9, 0, 0, 0, 0};
+  uint32_t ms = 0;
+  for (size_t at = 0; at < first.size(); at += 2048, ms += 23)
+    append_flv_pcm_tag(&flv, ms, 3, true, std::vector<int16_t>(first.begin() + long(at), first.begin() + long(std::min(first.size(), at + 2048))));
+  for (size_t at = 0; at < second.size(); at += 1024, ms += 23)
+    append_flv_pcm_tag(&flv, ms, 2, true, std::vector<int16_t>(second.begin() + long(at), second.begin() + long(std::min(second.size(), at + 1024))));
+  write_file_atomic(dir + "/change.flv", flv.data(), flv.size());
+  const Audio a = read_audio(dir + "/change.flv");
+  EXPECT_EQ(a.sample_rate, 44100);
+  EXPECT_NEAR(double(a.samples.size()) / 44100, 2.0, 0.01);
+  // The first second is the first part averaged; the second the second part at 44.1 kHz.
+  const auto mono = [](const std::vector<int16_t>& s) {
+    std::vector<float> m(s.size() / 2);
+    for (size_t i = 0; i < m.size(); ++i) m[i] = (float(s[2 * i]) / 32768.f + float(s[2 * i + 1]) / 32768.f) / 2;
+    return m;
+  };
+  const std::vector<float> want1 = mono(first), want2 = resample(mono(second), 22050, 44100);
+  ASSERT_GT(a.samples.size(), want1.size() + 10000);
+  EXPECT_GT(best_snr_db(want1, std::vector<float>(a.samples.begin(), a.samples.begin() + long(want1.size())), 100), 40.0);
+  EXPECT_GT(best_snr_db(want2, std::vector<float>(a.samples.begin() + long(want1.size()), a.samples.end()), 3000), 20.0);
+}
+
 TEST(Audio, MediaReaderRefusesWhatItMustNotOpen) {
   const std::string dir = test::temp_dir("audio_media_bad");
   const auto pcm = voiced_stereo(16000, 0.5);

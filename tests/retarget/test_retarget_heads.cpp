@@ -255,3 +255,45 @@ TEST(RetargetCli, FitApplyAndBadInput) {
 }
 
 }  // namespace
+
+// FLAME_sample as DCC tools export it: in centimetres, z up (Blender, 3ds Max), or turned
+// to face -z, moved off the origin. Turned back exactly, each fits as the upright head does
+// (same similarity up to the turn, same mouth, the same face residual), and its mouth opens.
+TEST(RetargetHeads, FlameSampleExportedZUpOrFacingBackFitsAsUpright) {
+  CT_REQUIRE_SHARED(path, "data/TimoBolkart+voca/template/FLAME_sample.ply");
+  const codetalker::io::Mesh flame = codetalker::io::read_mesh(path);
+  const synth::Face face = synth::make_face(synth::FaceShape{});
+  const rt::Fit upright = rt::fit(face.mesh, "synth_face", flame, path, "", {});
+  const std::string dir = codetalker::test::temp_dir("retarget_turned");
+  struct Turn { const char* name; double r[9]; };
+  const Turn turns[] = {{"z_up", {1, 0, 0, 0, 0, -1, 0, 1, 0}}, {"facing_back", {-1, 0, 0, 0, 1, 0, 0, 0, -1}}};
+  for (const Turn& turn : turns) {
+    SCOPED_TRACE(turn.name);
+    const std::string obj = dir + "/" + turn.name + ".obj";
+    {
+      std::ofstream out(obj);
+      for (int64_t v = 0; v < flame.num_vertices(); ++v) {
+        const float* p = &flame.vertices[static_cast<size_t>(3 * v)];
+        double q[3];
+        for (int r = 0; r < 3; ++r) q[r] = 100 * (turn.r[3 * r] * p[0] + turn.r[3 * r + 1] * p[1] + turn.r[3 * r + 2] * p[2]);
+        out << "v " << q[0] + 3 << " " << q[1] - 5 << " " << q[2] + 2 << "\n";
+      }
+      for (size_t f = 0; f < flame.faces.size(); f += 3)
+        out << "f " << flame.faces[f] + 1 << " " << flame.faces[f + 1] + 1 << " " << flame.faces[f + 2] + 1 << "\n";
+    }
+    const rt::Fit f = rt::fit(face.mesh, "synth_face", codetalker::io::read_mesh(obj), obj, "", {});
+    EXPECT_NEAR(f.scale, 100 * upright.scale, 1e-3 * f.scale) << rt::describe(f.report);
+    // The fit's rotation is the turn times the upright one.
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) {
+        double want = 0;
+        for (int k = 0; k < 3; ++k) want += turn.r[3 * r + k] * upright.rotation[3 * k + c];
+        EXPECT_NEAR(f.rotation[3 * r + c], want, 1e-3);
+      }
+    EXPECT_EQ(f.report.mouth.state, upright.report.mouth.state);
+    EXPECT_NEAR(f.report.face.mean, upright.report.face.mean, 0.05) << rt::describe(f.report);
+    EXPECT_NEAR(static_cast<double>(f.report.mouth.upper), static_cast<double>(upright.report.mouth.upper), 5);
+    EXPECT_NEAR(static_cast<double>(f.report.mouth.lower), static_cast<double>(upright.report.mouth.lower), 5);
+    check_real_head(obj, "");
+  }
+}

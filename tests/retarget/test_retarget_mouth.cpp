@@ -105,6 +105,10 @@ TEST(RetargetMouth, JoinedLipsAreCutAndOpen) {
   EXPECT_TRUE(uncut.cut_copies.empty());
   EXPECT_EQ(static_cast<int64_t>(uncut.target_rest.size() / 3), vt);
   EXPECT_EQ(uncut.target_triangles, target.faces);
+  // The report says why it was not cut: the option, not a failed cut.
+  EXPECT_EQ(uncut.report.mouth.not_cut, "--no-cut");
+  EXPECT_NE(rt::describe(uncut.report).find("not cut (--no-cut)"), std::string::npos) << rt::describe(uncut.report);
+  EXPECT_TRUE(f.report.mouth.not_cut.empty());  // the default fit cut it
 }
 
 TEST(RetargetMouth, OpenLipsAreNotCut) {
