@@ -72,6 +72,10 @@ int run_apply(const std::string& fit_path, const std::string& vertices, const st
   const std::vector<float> target = rt.apply(frames.data(), t, width, vertices);
   const int64_t vt = rt.target_vertices();
   const retarget::Fit& fit = rt.fit();
+  const auto inside = static_cast<int64_t>(rt.inside_vertices().size());
+  if (!quiet && inside > 0)
+    std::cout << inside << " vertices of separate pieces inside the head (teeth, gums, tongue) move rigidly: "
+              << rt.jaw_following_vertices() << " with the jaw, " << inside - rt.jaw_following_vertices() << " with the skull\n";
   if (ends_with(out, ".glb")) {
     // The whole target scene: the head retargeted, its other meshes moved with it.
     const std::string scene_path = scene.empty() ? fit.target_name : scene;

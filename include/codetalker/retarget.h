@@ -133,6 +133,13 @@ void write_fit_png(const std::string& path, const Fit& fit);
 void write_frame_png(const std::string& path, const Fit& fit, const float* target_vertices);
 
 // A fit loaded once, applied to any number of clips or streamed frames.
+// The target's separate pieces inside the head (teeth, gums, a tongue behind the lips,
+// eyeballs in their sockets) that the fitted source's surface does not lie on: the largest
+// piece's surface ahead of and to both sides of most of their vertices, their mean offset
+// from the fitted source over 0.2 % of the target's diagonal. Their vertices, ascending.
+// A Retarget moves them rigidly (with the jaw below the lip line, else with the skull).
+std::vector<int32_t> inside_pieces(const Fit& fit);
+
 class Retarget {
  public:
   explicit Retarget(const std::string& fit_path);
@@ -146,6 +153,11 @@ class Retarget {
   const Fit& fit() const;
   // One frame: source vertices (Vs*3, template included) -> target vertices (Vt*3).
   void apply_frame(const float* source, float* target) const;
+  // Target vertices in separate pieces inside the head (teeth, gums, tongue, a mouth
+  // cavity), moved rigidly rather than by the source's surface: their indices (ascending),
+  // and how many of them move with the jaw (the rest with the skull).
+  const std::vector<int32_t>& inside_vertices() const;
+  int64_t jaw_following_vertices() const;
   // (T, width) frames, width must be Vs*3 and every value finite (else FormatError naming
   // `name`) -> (T, Vt*3).
   std::vector<float> apply(const float* frames, int64_t num_frames, int64_t width,

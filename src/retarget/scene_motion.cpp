@@ -36,12 +36,59 @@ void RigidMotion::apply(const float* in, int64_t n, float* out) const {
   }
 }
 
-SceneMotionOptions scene_motion_options(const Fit& fit) {
+std::vector<int32_t> connected_pieces(const std::vector<float>& positions, const std::vector<int32_t>& triangles, int32_t* count) {
+  const int64_t V = static_cast<int64_t>(positions.size() / 3);
+  std::vector<int32_t> parent(static_cast<size_t>(V));
+  std::iota(parent.begin(), parent.end(), 0);
+  auto find = [&](int32_t x) {
+    while (parent[size_t(x)] != x) x = parent[size_t(x)] = parent[size_t(parent[size_t(x)])];
+    return x;
+  };
+  auto join = [&](int32_t a, int32_t b) { parent[size_t(find(a))] = find(b); };
+  for (size_t i = 0; i + 2 < triangles.size(); i += 3) {
+    join(triangles[i], triangles[i + 1]);
+    join(triangles[i], triangles[i + 2]);
+  }
+  struct Key {
+    float x, y, z;
+    bool operator==(const Key& o) const { return std::memcmp(this, &o, sizeof(Key)) == 0; }
+  };
+  struct Hash {
+    size_t operator()(const Key& k) const {
+      uint32_t b[3];
+      std::memcpy(b, &k, sizeof b);
+      return (size_t(b[0]) * 73856093u) ^ (size_t(b[1]) * 19349663u) ^ (size_t(b[2]) * 83492791u);
+    }
+  };
+  std::unordered_map<Key, int32_t, Hash> seen;
+  for (int64_t v = 0; v < V; ++v) {
+    const Key k{positions[size_t(3 * v)] + 0.0f, positions[size_t(3 * v + 1)] + 0.0f, positions[size_t(3 * v + 2)] + 0.0f};
+    auto [it, inserted] = seen.emplace(k, int32_t(v));
+    if (!inserted) join(int32_t(v), it->second);
+  }
+  std::vector<int32_t> label(size_t(V), -1), id(size_t(V), -1);
+  int32_t n = 0;
+  for (int64_t v = 0; v < V; ++v) {
+    const int32_t r = find(int32_t(v));
+    if (id[size_t(r)] < 0) id[size_t(r)] = n++;
+    label[size_t(v)] = id[size_t(r)];
+  }
+  *count = n;
+  return label;
+}
+
+SceneMotionOptions scene_motion_directions(const Fit& fit) {
   SceneMotionOptions o;
   for (int k = 0; k < 3; ++k) {
     o.up[k] = fit.rotation[3 * k + 1];     // R · (0, 1, 0)
     o.front[k] = fit.rotation[3 * k + 2];  // R · (0, 0, 1)
   }
+  return o;
+}
+
+SceneMotionOptions scene_motion_options(const Fit& fit) {
+  SceneMotionOptions o = scene_motion_directions(fit);
+  o.not_anchors = inside_pieces(fit);
   return o;
 }
 
@@ -73,48 +120,6 @@ NameRole role_by_name(const std::string& name) {
     return NameRole::Split;
   }
   return NameRole::Skull;
-}
-
-// Connected pieces of a mesh, coincident vertices welded (glTF splits vertices at UV seams).
-std::vector<int32_t> pieces(const io::SceneMesh& m, int32_t* count) {
-  const int64_t V = m.num_vertices();
-  std::vector<int32_t> parent(static_cast<size_t>(V));
-  std::iota(parent.begin(), parent.end(), 0);
-  auto find = [&](int32_t x) {
-    while (parent[size_t(x)] != x) x = parent[size_t(x)] = parent[size_t(parent[size_t(x)])];
-    return x;
-  };
-  auto join = [&](int32_t a, int32_t b) { parent[size_t(find(a))] = find(b); };
-  for (size_t i = 0; i + 2 < m.triangles.size(); i += 3) {
-    join(m.triangles[i], m.triangles[i + 1]);
-    join(m.triangles[i], m.triangles[i + 2]);
-  }
-  struct Key {
-    float x, y, z;
-    bool operator==(const Key& o) const { return std::memcmp(this, &o, sizeof(Key)) == 0; }
-  };
-  struct Hash {
-    size_t operator()(const Key& k) const {
-      uint32_t b[3];
-      std::memcpy(b, &k, sizeof b);
-      return (size_t(b[0]) * 73856093u) ^ (size_t(b[1]) * 19349663u) ^ (size_t(b[2]) * 83492791u);
-    }
-  };
-  std::unordered_map<Key, int32_t, Hash> seen;
-  for (int64_t v = 0; v < V; ++v) {
-    const Key k{m.positions[size_t(3 * v)] + 0.0f, m.positions[size_t(3 * v + 1)] + 0.0f, m.positions[size_t(3 * v + 2)] + 0.0f};
-    auto [it, inserted] = seen.emplace(k, int32_t(v));
-    if (!inserted) join(int32_t(v), it->second);
-  }
-  std::vector<int32_t> label(size_t(V), -1), id(size_t(V), -1);
-  int32_t n = 0;
-  for (int64_t v = 0; v < V; ++v) {
-    const int32_t r = find(int32_t(v));
-    if (id[size_t(r)] < 0) id[size_t(r)] = n++;
-    label[size_t(v)] = id[size_t(r)];
-  }
-  *count = n;
-  return label;
 }
 
 // The lip line's height: on the head's front profile along the midline of the mouth meshes
@@ -217,6 +222,9 @@ SceneMotion::SceneMotion(const io::Scene& scene, size_t head, std::vector<float>
   follow_[head].assign(rest_[head].size() / 3, Follow::Head);
   const std::vector<float>& hr = rest_[head];
   const size_t Vh = hr.size() / 3;
+  std::vector<bool> anchor(Vh, true);
+  for (int32_t j : options.not_anchors)
+    if (j >= 0 && static_cast<size_t>(j) < Vh) anchor[static_cast<size_t>(j)] = false;
 
   // The head's extent along up, and its diagonal (for the robust fits' scale).
   double h_lo = std::numeric_limits<double>::infinity(), h_hi = -h_lo;
@@ -255,7 +263,7 @@ SceneMotion::SceneMotion(const io::Scene& scene, size_t head, std::vector<float>
     char note[160];
     if (roles[m] == NameRole::Split) {
       int32_t count = 0;
-      const std::vector<int32_t> label = pieces(scene.meshes[m], &count);
+      const std::vector<int32_t> label = connected_pieces(scene.meshes[m].positions, scene.meshes[m].triangles, &count);
       std::vector<double> top(size_t(count), -std::numeric_limits<double>::infinity()), bottom(size_t(count), -top[0]);
       for (size_t i = 0; i < V; ++i) {
         const double h = point(rest_[m], i).dot(up);
@@ -288,7 +296,7 @@ SceneMotion::SceneMotion(const io::Scene& scene, size_t head, std::vector<float>
   const double skull_from = std::isnan(lip_height_) ? 0.5 * (h_lo + h_hi) : lip_height_ + 0.4 * (h_hi - lip_height_);
   for (size_t i = 0; i < Vh; ++i) {
     const double h = point(hr, i).dot(up);
-    if (h >= skull_from) {
+    if (h >= skull_from && anchor[i]) {
       skull_.index.push_back(int32_t(i));
       skull_.weight.push_back(1.0);
     }
@@ -304,7 +312,7 @@ SceneMotion::SceneMotion(const io::Scene& scene, size_t head, std::vector<float>
     for (size_t i = 0; i < Vh; ++i) {
       const Vec p = point(hr, i);
       const double d = (p - jaw_centre).norm() / radius;
-      if (p.dot(up) < lip_height_ - margin && d < 1) {
+      if (p.dot(up) < lip_height_ - margin && d < 1 && anchor[i]) {
         jaw_.index.push_back(int32_t(i));
         jaw_.weight.push_back((1 - d * d) * (1 - d * d));
       }

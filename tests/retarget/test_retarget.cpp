@@ -130,6 +130,7 @@ void check_known_answer(const data::Face& source, const data::Face& target_ident
   for (size_t v = 0; v < still.size(); ++v)  // the source's scalp: vertices no channel moves
     for (const auto& field : source.fields)
       if (std::abs(field[3 * v]) + std::abs(field[3 * v + 1]) + std::abs(field[3 * v + 2]) > 0) still[v] = false;
+  EXPECT_TRUE(r.inside_vertices().empty()) << "the source's own mouth cavity, remeshed: its motion is the source's";
   double lip_motion = 0, lip_error = 0, scalp_motion = 0;
   int64_t lip_n = 0, scalp_n = 0;
   const size_t vs3 = source.mesh.vertices.size(), vt3 = target.vertices.size();
@@ -150,7 +151,6 @@ void check_known_answer(const data::Face& source, const data::Face& target_ident
       }
       if (lip[static_cast<size_t>(a)] && lip[static_cast<size_t>(b)]) {
         lip_motion += std::sqrt(mag), lip_error += std::sqrt(err), ++lip_n;
-        if (getenv("DBG") && t == 3) fprintf(stderr, "%zu %d %d err %.4f mag %.4f w %.3f\n", k, a, b, std::sqrt(err), std::sqrt(mag), f.weight[k]);
       }
       if (still[static_cast<size_t>(a)] && still[static_cast<size_t>(b)]) scalp_motion += std::sqrt(moved), ++scalp_n;
     }

@@ -297,3 +297,54 @@ TEST(RetargetHeads, FlameSampleExportedZUpOrFacingBackFitsAsUpright) {
     check_real_head(obj, "");
   }
 }
+
+// facecap.glb's head mesh holds the lower teeth and the tongue as separate pieces inside the
+// head, which the bundled head has no part for (its mouth cavity is elsewhere): they move as
+// rigid bodies with the jaw, fitted to the chin, rather than staying still while the lips part.
+TEST(RetargetHeads, FacecapsTeethAndTongueInsideTheHeadFollowTheJaw) {
+  CT_REQUIRE_SHARED(path, "data/ddcat-ai+open-ai-canvas/web/public/canvas/models/facecap.glb");
+  const synth::Face face = synth::make_face(synth::FaceShape{});
+  const codetalker::io::Scene scene = codetalker::io::read_scene(path);
+  const auto& head = scene.meshes[codetalker::io::pick_scene_mesh(scene, "head")];
+  const rt::Retarget r(rt::fit(face.mesh, "synth_face", head.as_mesh(), path, head.name, {}));
+  const std::vector<int32_t>& inside = r.inside_vertices();
+  EXPECT_EQ(inside.size(), 740u);  // 14 tooth pieces and the tongue
+  EXPECT_EQ(r.jaw_following_vertices(), 740);
+  const int frames = 24;
+  const std::vector<float> src = clip(face, frames);
+  const std::vector<float> out = r.apply(src.data(), frames, static_cast<int64_t>(face.mesh.vertices.size()));
+  const rt::Fit& f = r.fit();
+  const int64_t vt = r.target_vertices();
+  const double up[3] = {f.rotation[1], f.rotation[4], f.rotation[7]};
+  const auto at = [&](int t, int64_t j, int c) {
+    return t < 0 ? f.target_rest[static_cast<size_t>(3 * j + c)] : out[static_cast<size_t>(t * 3 * vt + 3 * j + c)];
+  };
+  const auto drop = [&](int t, int64_t j) {
+    double d = 0;
+    for (int c = 0; c < 3; ++c) d -= up[c] * (at(t, j, c) - at(-1, j, c));
+    return d;
+  };
+  // The frame the chin (the target's lowest vertex) drops most.
+  int64_t chin = 0;
+  for (int64_t j = 0; j < vt; ++j)
+    if (-(up[0] * at(-1, j, 0) + up[1] * at(-1, j, 1) + up[2] * at(-1, j, 2)) >
+        -(up[0] * at(-1, chin, 0) + up[1] * at(-1, chin, 1) + up[2] * at(-1, chin, 2)))
+      chin = j;
+  int open = 0;
+  for (int t = 1; t < frames; ++t)
+    if (drop(t, chin) > drop(open, chin)) open = t;
+  ASSERT_GT(drop(open, chin), 0.005 * f.report.target_diagonal);
+  double mean_drop = 0;
+  for (int32_t j : inside) mean_drop += drop(open, j) / static_cast<double>(inside.size());
+  EXPECT_GT(mean_drop, 0.5 * drop(open, chin));  // they go down with the jaw
+  // ... as rigid bodies: distances between their vertices kept.
+  double worst = 0;
+  for (size_t i = 0; i + 7 < inside.size(); i += 7) {
+    double rest = 0, now = 0;
+    for (int c = 0; c < 3; ++c)
+      rest += std::pow(at(-1, inside[i], c) - at(-1, inside[i + 7], c), 2),
+          now += std::pow(at(open, inside[i], c) - at(open, inside[i + 7], c), 2);
+    worst = std::max(worst, std::abs(std::sqrt(now) - std::sqrt(rest)));
+  }
+  EXPECT_LT(worst, 1e-4 * f.report.target_diagonal);
+}

@@ -1,11 +1,12 @@
 // From speech to the facecap rig (issue 30, "From speech"): the bundled demo clip (the CLI's
 // `demo`), the bundled head fitted onto facecap's head and its motion moved there
 // (retarget), then solved for facecap's 52 weights (rig::Rig): jawOpen follows the source's
-// mouth aperture, every weight in [0, 1], and the residual as measured (docs/RETARGET.md:
-// the synthetic head's jaw drops its chin more, relative to the lips, than facecap's
-// jawOpen does, so the residual is far above the issue's 15 %).
+// mouth aperture, every weight in [0, 1], and the residual as measured (docs/RIG.md: this
+// synthetic motion lies outside the span of facecap's 52 shapes, so the residual is above
+// the issue's 15 % whatever the weights).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "codetalker/io/npy.h"
@@ -63,9 +64,13 @@ TEST(RigChain, DemoClipOntoFacecap) {
     jaw_open.push_back(s.frame(t)[jaw]);
   }
   EXPECT_GE(test::correlation(aperture, jaw_open), 0.85);
-  // Measured 67.8 % (68.7 % before the lip sides); the issue asks for <= 15 %, which this
-  // synthetic motion does not reach on facecap (docs/RETARGET.md). A guard against worse.
-  EXPECT_LE(s.report.residual_percent, 70) << "residual " << s.report.residual_percent << " %";
+  // The jaw opens: facecap's lower teeth and tongue (pieces inside its head mesh) follow the
+  // jaw, so jawOpen is not held back by them (its largest weight was 0.09 while they stayed).
+  EXPECT_GE(*std::max_element(jaw_open.begin(), jaw_open.end()), 0.3);
+  // Measured 36.5 % (67.8 % while the teeth stayed still); the issue asks for <= 15 %, which
+  // this synthetic motion cannot reach on facecap: the unbounded least-squares fit of all 52
+  // targets leaves 33.4 % (docs/RIG.md). A guard against worse.
+  EXPECT_LE(s.report.residual_percent, 38) << "residual " << s.report.residual_percent << " %";
   std::printf("chain: %lld frames, residual %.1f %% of the motion, jawOpen/aperture correlation %.3f\n",
               static_cast<long long>(T), s.report.residual_percent, test::correlation(aperture, jaw_open));
 }

@@ -54,11 +54,22 @@ struct SceneMotionOptions {
   // Default: glTF's and the datasets' convention, y up, facing +z.
   double up[3] = {0, 1, 0};
   double front[3] = {0, 0, 1};
+  // Head vertices (indices into head_rest) the skull's and the jaw's rigid motions are not
+  // fitted to: pieces that are moved rigidly themselves (the teeth inside a head mesh).
+  std::vector<int32_t> not_anchors;
 };
 // The directions of a retarget fit's target: the source template's y-up, +z-facing
 // axes through the fit's rotation (a target stored in any orientation).
+SceneMotionOptions scene_motion_directions(const Fit& fit);
+// Those directions, and the head's pieces inside it (retarget::inside_pieces: moved rigidly
+// themselves) left out of the anchors: the options for a scene whose head a Retarget of
+// `fit` animates.
 SceneMotionOptions scene_motion_options(const Fit& fit);
 
+// The connected pieces of a mesh (V*3 positions, F*3 triangles), coincident vertices welded
+// (glTF splits vertices at UV seams): per vertex its piece, 0..count-1.
+std::vector<int32_t> connected_pieces(const std::vector<float>& positions, const std::vector<int32_t>& triangles,
+                                      int32_t* count);
 class SceneMotion {
  public:
   // `scene`: the character as read; `head`: the index of the animated head in
