@@ -8,15 +8,17 @@
 // as facecap.glb's head has them) take no motion from the source's surface, which has no
 // such parts: they would stay still, or be dragged by whatever skin lies nearest, while the
 // lips part around them. They move rigidly instead, as a scene's teeth do (scene_motion.h):
-// each piece below the lip line with the jaw, the others with the skull, the rigid motions
-// fitted per frame to the rest of the head.
+// each piece below the lip line with the jaw (a rigid motion fitted per frame to the chin),
+// the others with the skull.
 #include <Eigen/Geometry>
 #include <Eigen/Sparse>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <utility>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/scene.h"
@@ -40,11 +42,11 @@ struct Retarget::Impl {
 };
 
 namespace {
+
 constexpr size_t kMinChinAnchors = 12;
 constexpr double kOnSourceSurface = 0.002;  // mean offset, of the target's diagonal (a remeshed source: 0.05 %)
-}  // namespace
-
-namespace {
+constexpr int kGrid = 64;                   // cells a side of the ray grids
+constexpr size_t kRaySamples = 24;          // vertices of a piece whose rays are cast
 
 Eigen::SparseMatrix<float, Eigen::RowMajor> build_operator(const Fit& f) {
   const int64_t vt = static_cast<int64_t>(f.target_rest.size() / 3), vs = f.source.vertices;
@@ -81,6 +83,48 @@ bool ray_hits(const Eigen::Vector3d& p, const Eigen::Vector3d& d, const Eigen::V
   return v >= 0 && u + v <= 1 && e2.dot(q) / det > 0;
 }
 
+// Triangles binned by their shadow on the plane of two axes: a ray along the third axis
+// (either way) meets only the triangles of its cell.
+class RayGrid {
+ public:
+  RayGrid(const std::vector<Eigen::Vector3d>& points, const std::vector<std::array<int32_t, 3>>& triangles,
+          const Eigen::Vector3d& u, const Eigen::Vector3d& v)
+      : points_(points), triangles_(triangles), u_(u), v_(v), cells_(kGrid * kGrid) {
+    lo_ = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()), hi_ = -lo_;
+    for (const auto& p : points) lo_ = lo_.cwiseMin(flat(p)), hi_ = hi_.cwiseMax(flat(p));
+    for (size_t t = 0; t < triangles.size(); ++t) {
+      Eigen::Vector2d a = flat(points[size_t(triangles[t][0])]), b = a;
+      for (int k = 1; k < 3; ++k) a = a.cwiseMin(flat(points[size_t(triangles[t][k])])), b = b.cwiseMax(flat(points[size_t(triangles[t][k])]));
+      const auto [x0, y0] = cell(a);
+      const auto [x1, y1] = cell(b);
+      for (int x = x0; x <= x1; ++x)
+        for (int y = y0; y <= y1; ++y) cells_[size_t(x * kGrid + y)].push_back(static_cast<int32_t>(t));
+    }
+  }
+  bool hits(const Eigen::Vector3d& p, const Eigen::Vector3d& d) const {
+    const Eigen::Vector2d q = flat(p);
+    if ((q.array() < lo_.array()).any() || (q.array() > hi_.array()).any()) return false;
+    const auto [x, y] = cell(q);
+    for (int32_t t : cells_[size_t(x * kGrid + y)]) {
+      const auto& tri = triangles_[size_t(t)];
+      if (ray_hits(p, d, points_[size_t(tri[0])], points_[size_t(tri[1])], points_[size_t(tri[2])])) return true;
+    }
+    return false;
+  }
+
+ private:
+  Eigen::Vector2d flat(const Eigen::Vector3d& p) const { return {p.dot(u_), p.dot(v_)}; }
+  std::pair<int, int> cell(const Eigen::Vector2d& q) const {
+    const Eigen::Vector2d r = ((q - lo_).array() / (hi_ - lo_).cwiseMax(1e-300).array() * kGrid).matrix();
+    return {std::clamp(int(r.x()), 0, kGrid - 1), std::clamp(int(r.y()), 0, kGrid - 1)};
+  }
+  const std::vector<Eigen::Vector3d>& points_;
+  const std::vector<std::array<int32_t, 3>>& triangles_;
+  Eigen::Vector3d u_, v_;
+  Eigen::Vector2d lo_, hi_;
+  std::vector<std::vector<int32_t>> cells_;
+};
+
 }  // namespace
 
 // The target's pieces inside the head: every piece but the largest whose vertices mostly
@@ -98,37 +142,42 @@ std::vector<int32_t> inside_pieces(const Fit& f) {
   const auto largest = static_cast<int32_t>(std::max_element(size.begin(), size.end()) - size.begin());
   const Eigen::Vector3d front(f.rotation[2], f.rotation[5], f.rotation[8]);  // R * (0, 0, 1)
   const Eigen::Vector3d side(f.rotation[0], f.rotation[3], f.rotation[6]);   // R * (1, 0, 0)
+  const Eigen::Vector3d up(f.rotation[1], f.rotation[4], f.rotation[7]);     // R * (0, 1, 0)
+  std::vector<Eigen::Vector3d> points(piece.size());
+  for (size_t v = 0; v < piece.size(); ++v)
+    points[v] = Eigen::Vector3d(f.target_rest[3 * v], f.target_rest[3 * v + 1], f.target_rest[3 * v + 2]);
+  std::vector<std::array<int32_t, 3>> surface;  // the largest piece's triangles
+  for (size_t t = 0; t + 2 < f.target_triangles.size(); t += 3)
+    if (piece[size_t(f.target_triangles[t])] == largest)
+      surface.push_back({f.target_triangles[t], f.target_triangles[t + 1], f.target_triangles[t + 2]});
   // Ahead and to both sides; not behind, where a head's mesh may be open (a throat, a mask).
-  const Eigen::Vector3d directions[3] = {front, side, -side};
-  const auto at = [&](size_t v) { return Eigen::Vector3d(f.target_rest[3 * v], f.target_rest[3 * v + 1], f.target_rest[3 * v + 2]); };
-  const auto hits_largest = [&](const Eigen::Vector3d& p, const Eigen::Vector3d& d) {
-    for (size_t t = 0; t + 2 < f.target_triangles.size(); t += 3) {
-      const auto a = static_cast<size_t>(f.target_triangles[t]);
-      if (piece[a] == largest &&
-          ray_hits(p, d, at(a), at(static_cast<size_t>(f.target_triangles[t + 1])), at(static_cast<size_t>(f.target_triangles[t + 2]))))
-        return true;
+  const RayGrid ahead(points, surface, side, up), across(points, surface, front, up);
+  // Per piece, up to kRaySamples of its vertices, spread over its index range.
+  std::vector<std::vector<size_t>> members(static_cast<size_t>(count));
+  for (size_t v = 0; v < piece.size(); ++v) members[size_t(piece[v])].push_back(v);
+  std::vector<bool> enclosed(static_cast<size_t>(count), false);
+  for (int32_t p = 0; p < count; ++p) {
+    if (p == largest) continue;
+    const std::vector<size_t>& m = members[size_t(p)];
+    const size_t n = std::min(m.size(), kRaySamples);
+    size_t covered = 0;
+    for (size_t k = 0; k < n; ++k) {
+      const Eigen::Vector3d& q = points[m[k * m.size() / n]];
+      covered += ahead.hits(q, front) && across.hits(q, side) && across.hits(q, -side);
     }
-    return false;
-  };
-  std::vector<int64_t> covered(static_cast<size_t>(count), 0);
-  for (size_t v = 0; v < piece.size(); ++v) {
-    if (piece[v] == largest) continue;
-    bool enclosed = true;
-    for (const Eigen::Vector3d& d : directions) enclosed = enclosed && hits_largest(at(v), d);
-    covered[static_cast<size_t>(piece[v])] += enclosed;
+    enclosed[size_t(p)] = 2 * covered > n;
   }
   // A piece the fitted source's surface lies on (the source has that part too: the same
   // head's mouth cavity, remeshed) keeps the source's own motion.
-  Eigen::Vector3d lo = at(0), hi = at(0);
-  for (size_t v = 1; v < piece.size(); ++v) lo = lo.cwiseMin(at(v)), hi = hi.cwiseMax(at(v));
+  Eigen::Vector3d lo = points[0], hi = points[0];
+  for (const auto& q : points) lo = lo.cwiseMin(q), hi = hi.cwiseMax(q);
   const double diagonal = (hi - lo).norm();
   std::vector<double> off(static_cast<size_t>(count), 0);
   for (size_t v = 0; v < piece.size(); ++v) off[static_cast<size_t>(piece[v])] += std::abs(f.offset[v]);
   std::vector<int32_t> out;
   for (size_t v = 0; v < piece.size(); ++v) {
     const auto p = static_cast<size_t>(piece[v]);
-    if (static_cast<int32_t>(p) != largest && 2 * covered[p] > size[p] &&
-        off[p] / static_cast<double>(size[p]) > kOnSourceSurface * diagonal)
+    if (enclosed[p] && off[p] / static_cast<double>(size[p]) > kOnSourceSurface * diagonal)
       out.push_back(static_cast<int32_t>(v));
   }
   return out;
