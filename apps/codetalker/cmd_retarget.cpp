@@ -74,7 +74,7 @@ int run_apply(const std::string& fit_path, const std::string& vertices, const st
   const retarget::Fit& fit = rt.fit();
   const auto inside = static_cast<int64_t>(rt.inside_vertices().size());
   if (!quiet && inside > 0)
-    std::cout << inside << " vertices of separate pieces inside the head (teeth, gums, tongue) move rigidly: "
+    std::cout << inside << " vertices of separate pieces inside the head (teeth, tongue, eyeballs) move rigidly: "
               << rt.jaw_following_vertices() << " with the jaw, " << inside - rt.jaw_following_vertices() << " with the skull\n";
   if (ends_with(out, ".glb")) {
     // The whole target scene: the head retargeted, its other meshes moved with it.
