@@ -11,6 +11,7 @@
 
 #include "codetalker/io/error.h"
 #include "codetalker/retarget.h"
+#include "codetalker/retarget/scene_motion.h"
 #include "geometry/align.h"
 #include "geometry/nonrigid.h"
 #include "retarget/fit_mouth.h"
@@ -32,6 +33,10 @@ constexpr double kNearEnd = 0.015, kFarEnd = 0.05;
 // A target vertex on one lip's side takes the nearest point off the other lip unless that
 // is this much farther (fraction of the diagonal) than the nearest point: its side was misjudged.
 constexpr double kSideSlack = 0.02;
+// ... and takes the source's skin on its side over a nearer point of another source piece
+// (its mouth cavity) unless that is this much nearer: a lip curling deep into the mouth
+// (FLAME's inner lips) stays with the cavity.
+constexpr double kSkinSlack = 0.005;
 // A similarity this close (trimmed mean distance, fraction of the diagonal) is taken as is.
 constexpr double kExactAlignment = 0.002;
 constexpr double kMaxAlignmentResidual = 4.0, kMaxFaceMean = 1.5, kMinFaceFraction = 0.35, kMaxDeformation = 5.0;
@@ -181,18 +186,31 @@ struct SideSurface {
   geometry::Surface surface;
   std::vector<int> index;
 };
-SideSurface side_surface(const geometry::Surface& fitted, const std::vector<geometry::LipSide>& side, geometry::LipSide other) {
+SideSurface side_surface(const geometry::Surface& fitted, const std::vector<geometry::LipSide>& side, geometry::LipSide other,
+                         const std::vector<bool>& skin) {
   std::vector<int32_t> tris;
   std::vector<int> index;
   const auto& all = fitted.triangles();
   for (size_t t = 0; t + 2 < all.size(); t += 3) {
     if (side[static_cast<size_t>(all[t])] == other || side[static_cast<size_t>(all[t + 1])] == other ||
-        side[static_cast<size_t>(all[t + 2])] == other)
+        side[static_cast<size_t>(all[t + 2])] == other || !skin[static_cast<size_t>(all[t])])
       continue;
     tris.insert(tris.end(), {all[t], all[t + 1], all[t + 2]});
     index.push_back(static_cast<int>(t / 3));
   }
   return {geometry::Surface(fitted.vertices(), std::move(tris)), std::move(index)};
+}
+
+// Per vertex: whether it lies in the mesh's largest connected piece (coincident vertices welded).
+std::vector<bool> largest_piece(const std::vector<float>& positions, const std::vector<int32_t>& triangles) {
+  int32_t count = 0;
+  const std::vector<int32_t> piece = connected_pieces(positions, triangles, &count);
+  std::vector<int64_t> size(static_cast<size_t>(std::max(count, 1)), 0);
+  for (int32_t p : piece) ++size[static_cast<size_t>(p)];
+  const auto largest = static_cast<int32_t>(std::max_element(size.begin(), size.end()) - size.begin());
+  std::vector<bool> out(piece.size());
+  for (size_t v = 0; v < piece.size(); ++v) out[v] = piece[v] == largest;
+  return out;
 }
 
 // The fitted source point of every target vertex. A target vertex on one lip's side (near
@@ -206,17 +224,31 @@ std::vector<geometry::SurfacePoint> correspondences(const geometry::Surface& fit
   const size_t nt = mouth.target.size();
   std::vector<std::vector<geometry::SurfacePoint>> cand(nt);
   std::vector<size_t> pick(nt, 0);
-  const SideSurface upper = side_surface(fitted, mouth.source_side, geometry::kLower),
-                    lower = side_surface(fitted, mouth.source_side, geometry::kUpper);
+  // The skins: each mesh's largest piece. A lip's vertex on the target's skin takes none of
+  // the source's other pieces (a mouth cavity behind the lips, which stands still): FLAME's
+  // lower lip turned 20 degrees took the bundled head's cavity, and stood still while the
+  // mouth opened. (A target's own cavity may take the source's.)
+  const std::vector<bool> source_skin = largest_piece(source.vertices, source.faces),
+                          target_skin = largest_piece(geometry::to_floats(mouth.target), mouth.target_triangles);
+  const std::vector<bool> anywhere(source_skin.size(), true);
+  const SideSurface upper = side_surface(fitted, mouth.source_side, geometry::kLower, anywhere),
+                    lower = side_surface(fitted, mouth.source_side, geometry::kUpper, anywhere),
+                    upper_skin = side_surface(fitted, mouth.source_side, geometry::kLower, source_skin),
+                    lower_skin = side_surface(fitted, mouth.source_side, geometry::kUpper, source_skin);
   for (size_t j = 0; j < nt; ++j) {
     const Eigen::Vector3d& q = mouth.target[j];
     cand[j] = fitted.closest_candidates(q, 5e-3 * diag);
     const geometry::LipSide side = mouth.target_side[j];
     if (side == geometry::kEither) continue;
-    const SideSurface& own = side == geometry::kUpper ? upper : lower;
-    std::vector<geometry::SurfacePoint> c = own.surface.closest_candidates(q, 5e-3 * diag);
+    const SideSurface* own = side == geometry::kUpper ? &upper : &lower;
+    std::vector<geometry::SurfacePoint> c = own->surface.closest_candidates(q, 5e-3 * diag);
+    if (target_skin[j]) {  // the skin of its lip when that is nearly as near
+      const SideSurface* skin = side == geometry::kUpper ? &upper_skin : &lower_skin;
+      std::vector<geometry::SurfacePoint> s = skin->surface.closest_candidates(q, 5e-3 * diag);
+      if (!s.empty() && (c.empty() || s[0].distance <= c[0].distance + kSkinSlack * diag)) own = skin, c = std::move(s);
+    }
     if (c.empty() || c[0].distance > cand[j][0].distance + kSideSlack * diag) continue;
-    for (auto& p : c) p.triangle = own.index[static_cast<size_t>(p.triangle)];
+    for (auto& p : c) p.triangle = own->index[static_cast<size_t>(p.triangle)];
     cand[j] = std::move(c);
   }
   const auto source_ring = io::vertex_neighbours(source.faces, source.num_vertices());

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -38,8 +39,9 @@ std::vector<float> clip(const synth::Face& face, int frames) {
 // target vertex of one lip that followed the other lip stretches its triangles across the
 // opened mouth into strands); 0: not checked.
 // options: the fit's (landmarks).
+// max_strands: the most edge sides that may stretch more than 3x there (-1: not checked).
 void check_real_head(const std::string& path, const std::string& mesh_name, double max_stretch = 0,
-                     const rt::FitOptions& options = {}) {
+                     const rt::FitOptions& options = {}, int max_strands = -1) {
   const synth::Face face = synth::make_face(synth::FaceShape{});
   const codetalker::io::Mesh bundled = codetalker::io::read_mesh(codetalker::test::source_dir() + "/models/synth_face.ply");
   ASSERT_EQ(bundled.num_vertices(), face.mesh.num_vertices());  // the bundled head is the default synthetic face
@@ -95,6 +97,10 @@ void check_real_head(const std::string& path, const std::string& mesh_name, doub
         const double s = dist(&out[static_cast<size_t>(open * 3 * vt + 3 * a)], &out[static_cast<size_t>(open * 3 * vt + 3 * b)]) / rest;
         most = std::max(most, s), strands += s > 3;
       }
+    std::printf("%s: largest stretch %.2f, %d edge sides over 3x\n", path.c_str(), most, strands);
+    if (max_strands >= 0) {
+      EXPECT_LE(strands, max_strands) << rt::describe(f.report);
+    }
     EXPECT_LE(most, max_stretch) << "triangles stretched across the opened lips (" << strands << " edge sides over 3x)\n"
                                  << rt::describe(f.report);
   }
@@ -347,4 +353,22 @@ TEST(RetargetHeads, FacecapsTeethAndTongueInsideTheHeadFollowTheJaw) {
     worst = std::max(worst, std::abs(std::sqrt(now) - std::sqrt(rest)));
   }
   EXPECT_LT(worst, 1e-4 * f.report.target_diagonal);
+}
+
+// FLAME_sample tilted 20 degrees about its facing axis (a scan taken with the head to one
+// side): no axis-aligned turn undoes it, and ICP leaves about 10 degrees of the roll; its lip
+// vertices then lay as near the bundled head's still mouth cavity as its lips, took the
+// cavity, and tore open at the lower lip (the demo clip: edges stretched 16x; this clip: 80
+// edge sides over 3x, 50 now). They take their lip's skin.
+TEST(RetargetHeads, FlameSampleTiltedOpensItsMouthWithoutTearing) {
+  CT_REQUIRE_SHARED(path, "data/TimoBolkart+voca/template/FLAME_sample.ply");
+  codetalker::io::Mesh flame = codetalker::io::read_mesh(path);
+  const double c = std::cos(20 * M_PI / 180), s = std::sin(20 * M_PI / 180);
+  for (size_t v = 0; v < flame.vertices.size(); v += 3) {
+    const double x = flame.vertices[v], y = flame.vertices[v + 1];
+    flame.vertices[v] = static_cast<float>(c * x - s * y), flame.vertices[v + 1] = static_cast<float>(s * x + c * y);
+  }
+  const std::string ply = codetalker::test::temp_dir("retarget_tilted") + "/tilted.ply";
+  codetalker::io::write_ply(ply, flame);
+  check_real_head(ply, "", /*max_stretch=*/10.0, {}, /*max_strands=*/60);
 }
