@@ -202,12 +202,10 @@ SideSurface side_surface(const geometry::Surface& fitted, const std::vector<geom
 }
 
 // Per vertex: whether it lies in the mesh's largest connected piece (coincident vertices welded).
-std::vector<bool> largest_piece(const std::vector<float>& positions, const std::vector<int32_t>& triangles) {
+std::vector<bool> in_largest_piece(const std::vector<float>& positions, const std::vector<int32_t>& triangles) {
   int32_t count = 0;
   const std::vector<int32_t> piece = connected_pieces(positions, triangles, &count);
-  std::vector<int64_t> size(static_cast<size_t>(std::max(count, 1)), 0);
-  for (int32_t p : piece) ++size[static_cast<size_t>(p)];
-  const auto largest = static_cast<int32_t>(std::max_element(size.begin(), size.end()) - size.begin());
+  const int32_t largest = largest_piece(piece, count);
   std::vector<bool> out(piece.size());
   for (size_t v = 0; v < piece.size(); ++v) out[v] = piece[v] == largest;
   return out;
@@ -228,8 +226,8 @@ std::vector<geometry::SurfacePoint> correspondences(const geometry::Surface& fit
   // the source's other pieces (a mouth cavity behind the lips, which stands still): FLAME's
   // lower lip turned 20 degrees took the bundled head's cavity, and stood still while the
   // mouth opened. (A target's own cavity may take the source's.)
-  const std::vector<bool> source_skin = largest_piece(source.vertices, source.faces),
-                          target_skin = largest_piece(geometry::to_floats(mouth.target), mouth.target_triangles);
+  const std::vector<bool> source_skin = in_largest_piece(source.vertices, source.faces),
+                          target_skin = in_largest_piece(geometry::to_floats(mouth.target), mouth.target_triangles);
   const std::vector<bool> anywhere(source_skin.size(), true);
   const SideSurface upper = side_surface(fitted, mouth.source_side, geometry::kLower, anywhere),
                     lower = side_surface(fitted, mouth.source_side, geometry::kUpper, anywhere),

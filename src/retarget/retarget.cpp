@@ -137,9 +137,8 @@ std::vector<int32_t> inside_pieces(const Fit& f) {
   int32_t count = 0;
   const std::vector<int32_t> piece = connected_pieces(f.target_rest, f.target_triangles, &count);
   if (count < 2) return {};
-  std::vector<int64_t> size(static_cast<size_t>(count), 0);
-  for (int32_t p : piece) ++size[static_cast<size_t>(p)];
-  const auto largest = static_cast<int32_t>(std::max_element(size.begin(), size.end()) - size.begin());
+  std::vector<int64_t> size;
+  const int32_t largest = largest_piece(piece, count, &size);
   const Eigen::Vector3d front(f.rotation[2], f.rotation[5], f.rotation[8]);  // R * (0, 0, 1)
   const Eigen::Vector3d side(f.rotation[0], f.rotation[3], f.rotation[6]);   // R * (1, 0, 0)
   const Eigen::Vector3d up(f.rotation[1], f.rotation[4], f.rotation[7]);     // R * (0, 1, 0)

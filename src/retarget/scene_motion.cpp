@@ -77,6 +77,14 @@ std::vector<int32_t> connected_pieces(const std::vector<float>& positions, const
   return label;
 }
 
+int32_t largest_piece(const std::vector<int32_t>& piece, int32_t count, std::vector<int64_t>* sizes) {
+  std::vector<int64_t> size(static_cast<size_t>(std::max(count, 1)), 0);
+  for (int32_t p : piece) ++size[static_cast<size_t>(p)];
+  const auto largest = static_cast<int32_t>(std::max_element(size.begin(), size.end()) - size.begin());
+  if (sizes) *sizes = std::move(size);
+  return largest;
+}
+
 SceneMotionOptions scene_motion_directions(const Fit& fit) {
   SceneMotionOptions o;
   for (int k = 0; k < 3; ++k) {

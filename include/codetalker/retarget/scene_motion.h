@@ -70,6 +70,9 @@ SceneMotionOptions scene_motion_options(const Fit& fit);
 // (glTF splits vertices at UV seams): per vertex its piece, 0..count-1.
 std::vector<int32_t> connected_pieces(const std::vector<float>& positions, const std::vector<int32_t>& triangles,
                                       int32_t* count);
+// The largest of those pieces (the skin of a head with teeth, eyeballs or a cavity inside);
+// *sizes, when given, receives every piece's vertex count.
+int32_t largest_piece(const std::vector<int32_t>& piece, int32_t count, std::vector<int64_t>* sizes = nullptr);
 class SceneMotion {
  public:
   // `scene`: the character as read; `head`: the index of the animated head in
