@@ -28,13 +28,20 @@ std::string lower(std::string s) {
   return s;
 }
 
-SceneMeshInput mesh_input(const io::SceneMesh& m, const std::string& file) {
+// A scene mesh as written, with its own material when it has one the writer can use (a
+// textured material needs the mesh's texture coordinates).
+SceneMeshInput mesh_input(const io::Scene& scene, const io::SceneMesh& m) {
   SceneMeshInput in;
   in.name = m.name;
   in.base = m.positions;
   in.faces = m.triangles;
-  in.source = file + " (mesh " + m.name + ")";
+  in.source = scene.path + " (mesh " + m.name + ")";
   character_colour(m.name, in.color);
+  if (m.material >= 0 && size_t(m.material) < scene.materials.size() &&
+      (scene.materials[size_t(m.material)].image < 0 || !m.texcoords.empty())) {
+    in.material = m.material;
+    in.texcoords = m.texcoords;
+  }
   return in;
 }
 
@@ -75,16 +82,28 @@ SceneGlbInput retarget_scene_input(const io::Scene& scene, const retarget::Fit& 
                                    int64_t num_frames, const SceneGlbInput& options) {
   SceneGlbInput out = options;
   out.meshes.clear();
+  out.materials = scene.materials;
+  out.images = scene.images;
   out.num_frames = num_frames;
   const size_t head = fit_target_mesh(scene, fit);
   const retarget::SceneMotion motion(scene, head, fit.target_rest, retarget::scene_motion_options(fit));
   std::vector<std::vector<float>> clip;
   if (scene.meshes.size() > 1) clip = motion.animate(head_frames, num_frames);
   for (size_t m = 0; m < scene.meshes.size(); ++m) {
-    SceneMeshInput mesh = mesh_input(scene.meshes[m], scene.path);
+    SceneMeshInput mesh = mesh_input(scene, scene.meshes[m]);
     if (m == head) {
       mesh.base = fit.target_rest;
       mesh.faces = fit.target_triangles;
+      // The cut's vertices are copies of seam vertices, at their texture coordinates.
+      const size_t uncut = mesh.texcoords.size() / 2;
+      if (uncut + fit.cut_copies.size() == fit.target_rest.size() / 3 &&
+          std::all_of(fit.cut_copies.begin(), fit.cut_copies.end(), [&](int32_t v) { return v >= 0 && size_t(v) < uncut; })) {
+        for (int32_t v : fit.cut_copies)
+          mesh.texcoords.insert(mesh.texcoords.end(), {mesh.texcoords[size_t(v) * 2], mesh.texcoords[size_t(v) * 2 + 1]});
+      } else if (!mesh.texcoords.empty()) {
+        mesh.texcoords.clear();
+        mesh.material = -1;
+      }
       mesh.frames = head_frames;
       out.primary = out.meshes.size();
     } else {
@@ -104,12 +123,14 @@ SceneGlbInput rig_scene_input(const io::Scene& scene, size_t rig_mesh, const std
   std::unordered_map<std::string, size_t> column;
   for (size_t k = 0; k < K; ++k) column.emplace(names[k], k);
   SceneGlbInput out;
+  out.materials = scene.materials;
+  out.images = scene.images;
   out.num_frames = num_frames;
   out.fps = fps;
   out.primary = rig_mesh;
   for (size_t mi = 0; mi < scene.meshes.size(); ++mi) {
     const io::SceneMesh& m = scene.meshes[mi];
-    SceneMeshInput mesh = mesh_input(m, scene.path);
+    SceneMeshInput mesh = mesh_input(scene, m);
     if (mi == rig_mesh && m.targets.size() != K)
       throw Error(scene.path + ": mesh " + m.name + " has " + std::to_string(m.targets.size()) + " morph targets, the weights " +
                   std::to_string(K));

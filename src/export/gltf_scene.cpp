@@ -44,6 +44,16 @@ void check_mesh(const SceneMeshInput& m, const SceneGlbInput& in) {
     if (m.faces[i] < 0 || m.faces[i] >= nv)
       throw FormatError(name, "face #" + std::to_string(i / 3) + " uses vertex " + std::to_string(m.faces[i]) +
                                   ", out of range for " + std::to_string(nv) + " vertices");
+  if (!m.texcoords.empty() && m.texcoords.size() != n / 3 * 2)
+    throw Error(name + ": " + std::to_string(m.texcoords.size() / 2) + " texture coordinates for " + std::to_string(n / 3) +
+                " vertices");
+  for (float x : m.texcoords)
+    if (!std::isfinite(x)) throw FormatError(name, "a texture coordinate is NaN or infinite");
+  if (m.material < -1 || m.material >= int64_t(in.materials.size()))
+    throw Error(name + ": material " + std::to_string(m.material) + " out of range for " +
+                std::to_string(in.materials.size()) + " materials");
+  if (m.material >= 0 && in.materials[size_t(m.material)].image >= 0 && m.texcoords.empty())
+    throw Error(name + ": its material has a texture and the mesh no texture coordinates");
   if (const float* frames = m.motion_frames()) {
     if (!m.targets.empty()) throw Error(name + ": a mesh moves by frames or by given targets, not both");
     if (m.frames == nullptr && m.frame_data.size() != size_t(in.num_frames) * n)
@@ -83,6 +93,10 @@ void check_input(const SceneGlbInput& in) {
   if (in.primary >= in.meshes.size())
     throw Error("primary mesh " + std::to_string(in.primary) + " out of range for " + std::to_string(in.meshes.size()));
   for (const SceneMeshInput& m : in.meshes) check_mesh(m, in);
+  for (const io::SceneMaterial& m : in.materials)
+    if (m.image < -1 || m.image >= int64_t(in.images.size()))
+      throw Error("material " + m.name + ": image " + std::to_string(m.image) + " out of range for " +
+                  std::to_string(in.images.size()) + " images");
   if (!(in.fps > 0) || !std::isfinite(in.fps)) throw Error("fps must be positive, got " + std::to_string(in.fps));
   if (in.basis < -1)
     throw Error("basis must be -1 (automatic), 0 (one target per frame) or K > 0, got " + std::to_string(in.basis));
@@ -112,7 +126,7 @@ struct BinWriter {
     json a = {{"bufferView", view},
               {"componentType", kFloat},
               {"count", count},
-              {"type", comps == 1 ? "SCALAR" : comps == 3 ? "VEC3" : "VEC4"}};
+              {"type", comps == 1 ? "SCALAR" : comps == 2 ? "VEC2" : comps == 3 ? "VEC3" : "VEC4"}};
     if (bounds) {
       std::vector<float> lo(size_t(comps), std::numeric_limits<float>::infinity()),
           hi(size_t(comps), -std::numeric_limits<float>::infinity());
@@ -168,6 +182,49 @@ struct MeshMorphs {
 
 }  // namespace
 
+// The character's own materials as glTF, their images embedded in the binary chunk; the
+// extensions they use are added to `used`.
+void write_materials(const SceneGlbInput& in, BinWriter& w, json& materials, json& textures, json& images,
+                     json& samplers, std::vector<std::string>& used) {
+  auto use = [&](const char* ext) {
+    if (std::find(used.begin(), used.end(), ext) == used.end()) used.push_back(ext);
+  };
+  std::vector<int> texture_of(in.images.size(), -1);
+  for (const io::SceneMaterial& m : in.materials) {
+    json pbr = {{"baseColorFactor", m.base_color}, {"metallicFactor", m.metallic}, {"roughnessFactor", m.roughness}};
+    if (m.image >= 0) {
+      int& texture = texture_of[size_t(m.image)];
+      if (texture < 0) {
+        const io::SceneImage& image = in.images[size_t(m.image)];
+        images.push_back({{"bufferView", w.add_view(image.bytes.data(), image.bytes.size(), 0)}, {"mimeType", image.mime_type}});
+        json sampler = {{"wrapS", m.wrap_s}, {"wrapT", m.wrap_t}};
+        if (m.mag_filter > 0) sampler["magFilter"] = m.mag_filter;
+        if (m.min_filter > 0) sampler["minFilter"] = m.min_filter;
+        samplers.push_back(sampler);
+        json t = {{"sampler", samplers.size() - 1}};
+        // KTX2 and WebP are only sources through their extensions (no PNG/JPEG fallback is had).
+        if (image.mime_type == "image/ktx2") t["extensions"] = {{"KHR_texture_basisu", {{"source", images.size() - 1}}}}, use("KHR_texture_basisu");
+        else if (image.mime_type == "image/webp") t["extensions"] = {{"EXT_texture_webp", {{"source", images.size() - 1}}}}, use("EXT_texture_webp");
+        else t["source"] = images.size() - 1;
+        textures.push_back(std::move(t));
+        texture = int(textures.size()) - 1;
+      }
+      json info = {{"index", texture}};
+      if (m.uv_transform) {
+        info["extensions"] = {{"KHR_texture_transform",
+                               {{"offset", m.uv_offset}, {"scale", m.uv_scale}, {"rotation", m.uv_rotation}}}};
+        use("KHR_texture_transform");
+      }
+      pbr["baseColorTexture"] = std::move(info);
+    }
+    json mj = {{"pbrMetallicRoughness", std::move(pbr)}, {"emissiveFactor", m.emissive}, {"doubleSided", m.double_sided},
+               {"alphaMode", m.alpha_mode}};
+    if (!m.name.empty()) mj["name"] = m.name;
+    if (m.alpha_mode == "MASK") mj["alphaCutoff"] = m.alpha_cutoff;
+    materials.push_back(std::move(mj));
+  }
+}
+
 std::string scene_glb_bytes(const SceneGlbInput& in, SceneGlbStats* stats) {
   const auto t0 = std::chrono::steady_clock::now();
   check_input(in);
@@ -184,7 +241,9 @@ std::string scene_glb_bytes(const SceneGlbInput& in, SceneGlbStats* stats) {
   for (int64_t t = 0; t < T; ++t) times[size_t(t)] = float(double(t) / in.fps);
   int input = -1;  // the frame times, written once when a mesh is animated
   json nodes = json::array(), meshes = json::array(), materials = json::array(), channels = json::array(),
-       samplers = json::array();
+       samplers = json::array(), textures = json::array(), images = json::array(), texture_samplers = json::array();
+  std::vector<std::string> extensions;
+  write_materials(in, w, materials, textures, images, texture_samplers, extensions);
   bool by_frames = false, by_targets = false;
   for (size_t mi = 0; mi < in.meshes.size(); ++mi) {
     const SceneMeshInput& m = in.meshes[mi];
@@ -230,7 +289,17 @@ std::string scene_glb_bytes(const SceneGlbInput& in, SceneGlbStats* stats) {
     std::vector<float> normals(static_cast<size_t>(N));
     render::vertex_normals(m.base.data(), V, m.faces, normals.data());
     attributes["NORMAL"] = w.add_floats(normals.data(), V, 3, kArrayBuffer, false);
-    json primitive = {{"attributes", attributes}, {"indices", w.add_indices(m.faces, V)}, {"material", mi}, {"mode", 4}};
+    if (!m.texcoords.empty()) attributes["TEXCOORD_0"] = w.add_floats(m.texcoords.data(), V, 2, kArrayBuffer, false);
+    if (m.material < 0) {
+      materials.push_back({{"name", m.name},
+                           {"pbrMetallicRoughness",
+                            {{"baseColorFactor", {m.color[0], m.color[1], m.color[2], m.color[3]}},
+                             {"metallicFactor", 0.0},
+                             {"roughnessFactor", 0.6}}},
+                           {"doubleSided", true}});
+    }
+    const size_t material = m.material >= 0 ? size_t(m.material) : materials.size() - 1;
+    json primitive = {{"attributes", attributes}, {"indices", w.add_indices(m.faces, V)}, {"material", material}, {"mode", 4}};
     json mesh = {{"name", m.name}};
     if (mm.count > 0) {
       json targets = json::array();
@@ -243,12 +312,6 @@ std::string scene_glb_bytes(const SceneGlbInput& in, SceneGlbStats* stats) {
     mesh["primitives"] = json::array({primitive});
     meshes.push_back(std::move(mesh));
     nodes.push_back({{"name", m.name}, {"mesh", mi}});
-    materials.push_back({{"name", m.name},
-                         {"pbrMetallicRoughness",
-                          {{"baseColorFactor", {m.color[0], m.color[1], m.color[2], m.color[3]}},
-                           {"metallicFactor", 0.0},
-                           {"roughnessFactor", 0.6}}},
-                         {"doubleSided", true}});
     if (ms.animated) {
       if (input < 0) input = w.add_floats(times.data(), T, 1, 0, true);
       const int output = w.add_floats(mm.weights.data(), T * mm.count, 1, 0, false);
@@ -275,6 +338,12 @@ std::string scene_glb_bytes(const SceneGlbInput& in, SceneGlbStats* stats) {
   doc["nodes"] = std::move(nodes);
   doc["meshes"] = std::move(meshes);
   doc["materials"] = std::move(materials);
+  if (!images.empty()) {
+    doc["images"] = std::move(images);
+    doc["textures"] = std::move(textures);
+    doc["samplers"] = std::move(texture_samplers);
+  }
+  if (!extensions.empty()) doc["extensionsUsed"] = extensions;
   if (!channels.empty())
     doc["animations"] = json::array({{{"name", "speech"}, {"channels", std::move(channels)}, {"samplers", std::move(samplers)}}});
   while (w.bin.size() % 4 != 0) w.bin.push_back('\0');

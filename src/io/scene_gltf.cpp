@@ -3,7 +3,8 @@
 // with meshoptimizer, their uncompressed "fallback" buffers, which hold no bytes, replaced
 // before tinygltf sees them), KHR_mesh_quantization (integer and normalized attributes),
 // KHR_draco_mesh_compression (Draco), and every bound tinygltf leaves to its caller
-// (bufferView and accessor ranges, index ranges).
+// (bufferView and accessor ranges, index ranges). Materials and images are read here from
+// the JSON (tinygltf is not given them: it cannot load KTX2 images).
 #include <tiny_gltf.h>
 
 #include <draco/compression/decode.h>
@@ -16,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/reading.h"
 #include "codetalker/io/scene.h"
 #include "scene_internal.h"
@@ -28,10 +30,43 @@ using nlohmann::json;
 constexpr uint32_t kGlbMagic = 0x46546C67, kChunkJson = 0x4E4F534A, kChunkBin = 0x004E4942;
 constexpr size_t kMaxElements = size_t(1) << 27;  // vertices or indices of one accessor
 constexpr size_t kMaxDecodedBytes = size_t(1) << 28;  // all meshopt-decoded bufferViews of one file
+constexpr size_t kMaxMaterials = 4096;
+constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;  // one image file beside a .gltf
 
 uint32_t le32(const uint8_t* p) { return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24; }
 void put32(std::vector<uint8_t>& out, uint32_t v) {
   for (int i = 0; i < 4; ++i) out.push_back(static_cast<uint8_t>(v >> (8 * i)));
+}
+
+// RFC 4648 base64 (a data URI's payload); false on a character outside the alphabet.
+bool base64_decode(const std::string& text, size_t from, std::vector<uint8_t>* out) {
+  uint32_t acc = 0;
+  int bits = 0;
+  for (size_t i = from; i < text.size(); ++i) {
+    const char c = text[i];
+    int v;
+    if (c >= 'A' && c <= 'Z') v = c - 'A';
+    else if (c >= 'a' && c <= 'z') v = c - 'a' + 26;
+    else if (c >= '0' && c <= '9') v = c - '0' + 52;
+    else if (c == '+' || c == '-') v = 62;
+    else if (c == '/' || c == '_') v = 63;
+    else if (c == '=') break;
+    else return false;
+    acc = (acc << 6) | uint32_t(v);
+    bits += 6;
+    if (bits >= 8) bits -= 8, out->push_back(static_cast<uint8_t>(acc >> bits));
+  }
+  return true;
+}
+
+// The image format by its first bytes ("" when none of those glTF allows).
+std::string image_mime(const std::vector<uint8_t>& b) {
+  auto starts = [&](const char* magic, size_t n, size_t at = 0) { return b.size() >= at + n && std::memcmp(b.data() + at, magic, n) == 0; };
+  if (starts("\x89PNG\r\n\x1a\n", 8)) return "image/png";
+  if (starts("\xff\xd8\xff", 3)) return "image/jpeg";
+  if (starts("\xabKTX 20\xbb\r\n\x1a\n", 12)) return "image/ktx2";
+  if (starts("RIFF", 4) && starts("WEBP", 4, 8)) return "image/webp";
+  return "";
 }
 
 // The JSON tinygltf is given: textures, materials, animations and skins dropped (not needed,
@@ -92,6 +127,7 @@ class GltfReader {
     std::vector<bool> seen(model_.nodes.size(), false);
     for (int r : roots) visit(r, identity_matrix(), "", seen, scene, 0);
     if (scene.meshes.empty()) fail("no node of the scene has a mesh with triangles");
+    read_materials(scene);
     return scene;
   }
 
@@ -123,6 +159,14 @@ class GltfReader {
       fail(std::string("not valid glTF JSON: ") + e.what());
     }
     if (!j.is_object()) fail("not a glTF JSON object");
+    for (const char* key : {"materials", "textures", "images", "samplers"})
+      if (j.contains(key) && j[key].is_array()) look_[key] = j[key];
+    if (j.contains("meshes") && j["meshes"].is_array())
+      for (const auto& m : j["meshes"]) {
+        primitive_materials_.emplace_back();
+        if (m.is_object() && m.contains("primitives") && m["primitives"].is_array())
+          for (const auto& p : m["primitives"]) primitive_materials_.back().push_back(index_of(p, "material"));
+      }
     const std::string text = patch_json(j, binary, &placeholder_);
     tinygltf::TinyGLTF loader;
     std::string err, warn;
@@ -335,6 +379,7 @@ class GltfReader {
     out.mesh = index;
     out.name = mesh.name;
     size_t num_targets = 0;
+    bool with_uv = false;
     for (size_t p = 0; p < mesh.primitives.size(); ++p) {
       const tinygltf::Primitive& prim = mesh.primitives[p];
       const int mode = prim.mode < 0 ? TINYGLTF_MODE_TRIANGLES : prim.mode;
@@ -342,13 +387,15 @@ class GltfReader {
       const std::string where = "mesh " + std::to_string(index) + " primitive " + std::to_string(p);
       auto pos = prim.attributes.find("POSITION");
       if (pos == prim.attributes.end()) fail(where + ": no POSITION attribute");
-      std::vector<double> positions;
+      std::vector<double> positions, uv;
       std::vector<int64_t> indices;
       if (prim.extensions.count("KHR_draco_mesh_compression")) {
         if (!prim.targets.empty()) fail(where + ": morph targets on a Draco-compressed primitive are not supported");
-        decode_draco(prim, where, &positions, &indices);
+        decode_draco(prim, where, &positions, &indices, &uv);
       } else {
         positions = accessor(pos->second, 3, where + " POSITION");
+        auto tex = prim.attributes.find("TEXCOORD_0");
+        if (tex != prim.attributes.end()) uv = accessor(tex->second, 2, where + " TEXCOORD_0");
         if (prim.indices >= 0) {
           for (double v : accessor(prim.indices, 1, where + " indices")) indices.push_back(static_cast<int64_t>(v));
         } else {
@@ -373,7 +420,15 @@ class GltfReader {
       if (out.positions.empty()) {
         num_targets = prim.targets.size();
         out.targets.resize(num_targets);
+        const auto& materials = index < static_cast<int>(primitive_materials_.size()) ? primitive_materials_[size_t(index)]
+                                                                                       : std::vector<int>();
+        out.material = p < materials.size() ? materials[p] : -1;
+        with_uv = true;
       }
+      // Texture coordinates only when every primitive has them (finite).
+      with_uv = with_uv && uv.size() / 2 == positions.size() / 3 &&
+                std::all_of(uv.begin(), uv.end(), [](double v) { return std::isfinite(v); });
+      if (with_uv) for (double v : uv) out.texcoords.push_back(static_cast<float>(v));
       for (size_t t = 0; t < prim.targets.size(); ++t) {
         auto tp = prim.targets[t].find("POSITION");
         std::vector<double> d = tp == prim.targets[t].end() ? std::vector<double>(positions.size(), 0.0)
@@ -386,6 +441,7 @@ class GltfReader {
       for (double v : positions) out.positions.push_back(static_cast<float>(v));
     }
     for (auto& t : out.targets) t.deltas.resize(out.positions.size(), 0.f);
+    if (!with_uv) out.texcoords.clear();
     // Names and default weights.
     const tinygltf::Value* names = mesh.extras.Has("targetNames") ? &mesh.extras.Get("targetNames") : nullptr;
     for (size_t t = 0; t < out.targets.size(); ++t) {
@@ -412,7 +468,7 @@ class GltfReader {
   }
 
   void decode_draco(const tinygltf::Primitive& prim, const std::string& where, std::vector<double>* positions,
-                    std::vector<int64_t>* indices) {
+                    std::vector<int64_t>* indices, std::vector<double>* uv) {
     const tinygltf::Value& e = prim.extensions.at("KHR_draco_mesh_compression");
     if (!e.Has("bufferView") || !e.Has("attributes") || !e.Get("attributes").Has("POSITION"))
       fail(where + ": KHR_draco_mesh_compression lacks bufferView or attributes.POSITION");
@@ -434,12 +490,143 @@ class GltfReader {
       if (!attr->ConvertValue<float>(attr->mapped_index(draco::PointIndex(i)), 3, v)) fail(where + ": Draco POSITION unreadable");
       for (int c = 0; c < 3; ++c) (*positions)[size_t(i) * 3 + c] = v[c];
     }
+    const tinygltf::Value& attributes = e.Get("attributes");
+    if (attributes.Has("TEXCOORD_0") && attributes.Get("TEXCOORD_0").IsNumber()) {
+      const draco::PointAttribute* tex =
+          mesh->GetAttributeByUniqueId(static_cast<uint32_t>(attributes.Get("TEXCOORD_0").GetNumberAsInt()));
+      if (tex && tex->num_components() == 2) {
+        uv->resize(size_t(np) * 2);
+        for (uint32_t i = 0; i < np; ++i) {
+          float v[2];
+          if (!tex->ConvertValue<float>(tex->mapped_index(draco::PointIndex(i)), 2, v)) {
+            uv->clear();
+            break;
+          }
+          (*uv)[size_t(i) * 2] = v[0], (*uv)[size_t(i) * 2 + 1] = v[1];
+        }
+      }
+    }
     indices->reserve(size_t(mesh->num_faces()) * 3);
     for (draco::FaceIndex f(0); f < mesh->num_faces(); ++f)
       for (int k = 0; k < 3; ++k) indices->push_back(mesh->face(f)[k].value());
   }
 
+  // A number of a material's JSON, or `fallback` when absent or not a finite number.
+  static float number(const json& o, const char* key, float fallback) {
+    if (!o.is_object() || !o.contains(key) || !o[key].is_number()) return fallback;
+    const double v = o[key].get<double>();
+    return std::isfinite(v) ? static_cast<float>(v) : fallback;
+  }
+  template <size_t N>
+  static void numbers(const json& o, const char* key, std::array<float, N>* out) {
+    if (!o.is_object() || !o.contains(key) || !o[key].is_array() || o[key].size() != N) return;
+    for (size_t i = 0; i < N; ++i)
+      if (o[key][i].is_number() && std::isfinite(o[key][i].get<double>())) (*out)[i] = o[key][i].get<float>();
+  }
+  static int index_of(const json& o, const char* key) {
+    if (!o.is_object() || !o.contains(key) || !o[key].is_number_integer()) return -1;
+    const int64_t v = o[key].get<int64_t>();
+    return v >= 0 && v < (int64_t(1) << 30) ? static_cast<int>(v) : -1;
+  }
+  static const json& element(const json& array, int i) {
+    static const json none;
+    return array.is_array() && i >= 0 && static_cast<size_t>(i) < array.size() ? array[static_cast<size_t>(i)] : none;
+  }
+
+  // The materials the scene's meshes use, and their base-colour images. A material that
+  // does not exist, or an image that cannot be had (a missing file, an unknown format),
+  // drops only that material or texture: the mesh still animates.
+  void read_materials(Scene& scene) {
+    const json& materials = look_["materials"];
+    std::map<int, int> material_of, image_of;  // file index -> Scene index
+    for (SceneMesh& m : scene.meshes) {
+      if (m.material < 0 || !element(materials, m.material).is_object()) {
+        m.material = -1;
+        continue;
+      }
+      auto known = material_of.find(m.material);
+      if (known != material_of.end()) {
+        m.material = known->second;
+        continue;
+      }
+      if (scene.materials.size() >= kMaxMaterials) fail("more than " + std::to_string(kMaxMaterials) + " materials");
+      const json& mj = element(materials, m.material);
+      SceneMaterial out;
+      if (mj.contains("name") && mj["name"].is_string()) out.name = mj["name"].get<std::string>();
+      const json& pbr = mj.contains("pbrMetallicRoughness") ? mj["pbrMetallicRoughness"] : json();
+      numbers(pbr, "baseColorFactor", &out.base_color);
+      out.metallic = number(pbr, "metallicFactor", 1.f);
+      out.roughness = number(pbr, "roughnessFactor", 1.f);
+      numbers(mj, "emissiveFactor", &out.emissive);
+      if (mj.contains("alphaMode") && mj["alphaMode"].is_string()) {
+        const std::string mode = mj["alphaMode"].get<std::string>();
+        if (mode == "MASK" || mode == "BLEND") out.alpha_mode = mode;
+      }
+      out.alpha_cutoff = number(mj, "alphaCutoff", 0.5f);
+      out.double_sided = mj.contains("doubleSided") && mj["doubleSided"].is_boolean() && mj["doubleSided"].get<bool>();
+      if (pbr.is_object() && pbr.contains("baseColorTexture") && index_of(pbr["baseColorTexture"], "texCoord") <= 0) {
+        const json& info = pbr["baseColorTexture"];
+        const json& texture = element(look_["textures"], index_of(info, "index"));
+        int source = index_of(texture, "source");
+        if (texture.is_object() && texture.contains("extensions") && texture["extensions"].is_object())
+          for (const char* ext : {"KHR_texture_basisu", "EXT_texture_webp"})
+            if (texture["extensions"].contains(ext)) source = index_of(texture["extensions"][ext], "source");
+        const int image = source < 0 ? -1 : image_of.count(source) ? image_of[source] : read_image(scene, source);
+        image_of[source] = image;
+        out.image = image;
+        const json& sampler = element(look_["samplers"], index_of(texture, "sampler"));
+        out.mag_filter = std::max(index_of(sampler, "magFilter"), 0);
+        out.min_filter = std::max(index_of(sampler, "minFilter"), 0);
+        if (index_of(sampler, "wrapS") > 0) out.wrap_s = index_of(sampler, "wrapS");
+        if (index_of(sampler, "wrapT") > 0) out.wrap_t = index_of(sampler, "wrapT");
+        if (info.contains("extensions") && info["extensions"].is_object() && info["extensions"].contains("KHR_texture_transform")) {
+          const json& tt = info["extensions"]["KHR_texture_transform"];
+          out.uv_transform = true;
+          numbers(tt, "offset", &out.uv_offset);
+          numbers(tt, "scale", &out.uv_scale);
+          out.uv_rotation = number(tt, "rotation", 0.f);
+        }
+      }
+      material_of[m.material] = static_cast<int>(scene.materials.size());
+      m.material = static_cast<int>(scene.materials.size());
+      scene.materials.push_back(std::move(out));
+    }
+  }
+
+  // Image `source` of the file into scene.images: its index, or -1 when it cannot be had.
+  int read_image(Scene& scene, int source) {
+    const json& ij = element(look_["images"], source);
+    if (!ij.is_object()) return -1;
+    SceneImage image;
+    const int view = index_of(ij, "bufferView");
+    if (view >= 0) {
+      if (view >= static_cast<int>(model_.bufferViews.size())) return -1;
+      image.bytes = view_bytes(view);
+    } else if (ij.contains("uri") && ij["uri"].is_string()) {
+      const std::string uri = ij["uri"].get<std::string>();
+      if (uri.rfind("data:", 0) == 0) {
+        const size_t comma = uri.find(',');
+        if (comma == std::string::npos || uri.rfind(";base64", comma) == std::string::npos ||
+            !base64_decode(uri, comma + 1, &image.bytes))
+          return -1;
+      } else if (uri.find("://") == std::string::npos && !uri.empty() && uri[0] != '/') {
+        const size_t slash = name_.rfind('/');
+        try {
+          image.bytes = read_file((slash == std::string::npos ? std::string() : name_.substr(0, slash + 1)) + uri, kMaxImageBytes);
+        } catch (const Error&) {
+          return -1;
+        }
+      }
+    }
+    image.mime_type = image_mime(image.bytes);
+    if (image.mime_type.empty()) return -1;
+    scene.images.push_back(std::move(image));
+    return static_cast<int>(scene.images.size() - 1);
+  }
+
   std::string name_;
+  std::map<std::string, json> look_;  // the file's materials, textures, images and samplers
+  std::vector<std::vector<int>> primitive_materials_;  // per mesh, per primitive: its material
   tinygltf::Model model_;
   std::vector<bool> placeholder_;
   std::map<int, std::vector<uint8_t>> views_;

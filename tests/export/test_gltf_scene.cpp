@@ -18,6 +18,7 @@
 #include "codetalker/io/mesh.h"
 #include "codetalker/io/npy.h"
 #include "codetalker/io/scene.h"
+#include "codetalker/render/png.h"
 #include "codetalker/retarget.h"
 #include "glb_parse.h"
 #include "test_support.h"
@@ -139,6 +140,106 @@ TEST(GltfScene, MeshesMovingByFramesAreRebuiltAndAStillOneHasNoTargets) {
   EXPECT_LE(rebuilt_error(g, 1, s.teeth_frames, s.T), tol);
   EXPECT_EQ(rebuilt_error(g, 2, s.eye_frames, s.T), 0.0);
   EXPECT_NE(exporter::describe(stats, "x.glb").find("3 meshes (2 animated)"), std::string::npos);
+}
+
+std::string base64(const std::vector<uint8_t>& b) {
+  static const char* abc = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (size_t i = 0; i < b.size(); i += 3) {
+    const size_t n_bytes = std::min<size_t>(3, b.size() - i);
+    uint32_t n = uint32_t(b[i]) << 16;
+    if (n_bytes > 1) n |= uint32_t(b[i + 1]) << 8;
+    if (n_bytes > 2) n |= b[i + 2];
+    for (size_t k = 0; k < 4; ++k) out.push_back(k <= n_bytes ? abc[(n >> (18 - 6 * k)) & 63] : '=');
+  }
+  return out;
+}
+
+// A character's own materials survive the round trip: the writer embeds the textured one's
+// PNG with its KHR_texture_transform and sampler, TEXCOORD_0 and the untextured factors; the
+// reader gets the same back from the .glb, and from a .gltf whose image is a file beside it
+// or a data URI.
+TEST(GltfScene, TheCharactersMaterialsTexturesAndTexcoordsRoundTrip) {
+  const ThreeMeshes s;
+  const std::string dir = test::temp_dir("scene_materials");
+  render::Image tex;
+  tex.width = 4, tex.height = 2;
+  tex.rgb.resize(4 * 2 * 3);
+  for (size_t i = 0; i < tex.rgb.size(); ++i) tex.rgb[i] = static_cast<uint8_t>(37 * i);
+  render::write_png(dir + "/skin.png", tex);
+  const std::vector<uint8_t> png = io::read_file(dir + "/skin.png");
+  exporter::SceneGlbInput in = s.input();
+  io::SceneMaterial skin;
+  skin.name = "skin";
+  skin.base_color = {0.9f, 0.8f, 0.7f, 1.0f};
+  skin.metallic = 0, skin.roughness = 0.4f, skin.double_sided = true;
+  skin.image = 0, skin.mag_filter = 9729, skin.wrap_s = 33071;
+  skin.uv_transform = true, skin.uv_offset = {0.25f, 0.5f}, skin.uv_scale = {0.001f, 0.002f};
+  io::SceneMaterial enamel;
+  enamel.name = "enamel", enamel.base_color = {1, 1, 0.9f, 0.5f}, enamel.alpha_mode = "BLEND", enamel.emissive = {0.1f, 0, 0};
+  in.materials = {skin, enamel};
+  in.images = {{"image/png", png}};
+  const size_t V = in.meshes[0].base.size() / 3;
+  for (size_t v = 0; v < V; ++v) in.meshes[0].texcoords.insert(in.meshes[0].texcoords.end(), {float(v % 97), float(v / 97)});
+  in.meshes[0].material = 0, in.meshes[1].material = 1;  // the eye keeps its colour
+  const std::string bytes = exporter::scene_glb_bytes(in);
+  const Glb g = parse(bytes);
+  EXPECT_EQ(g.doc["extensionsUsed"], json::array({"KHR_texture_transform"}));
+  ASSERT_EQ(g.doc["materials"].size(), 3u);  // the two given, then the eye's colour
+
+  auto check = [&](const io::Scene& r, const std::string& where) {
+    SCOPED_TRACE(where);
+    ASSERT_EQ(r.meshes.size(), 3u);
+    ASSERT_EQ(r.materials.size(), 3u);
+    ASSERT_EQ(r.images.size(), 1u);
+    EXPECT_EQ(r.images[0].mime_type, "image/png");
+    EXPECT_EQ(r.images[0].bytes, png);
+    const io::SceneMaterial& a = r.materials[size_t(r.meshes[0].material)];
+    EXPECT_EQ(a.name, "skin");
+    EXPECT_EQ(a.image, 0);
+    EXPECT_FLOAT_EQ(a.base_color[1], 0.8f);
+    EXPECT_FLOAT_EQ(a.roughness, 0.4f);
+    EXPECT_TRUE(a.double_sided);
+    EXPECT_EQ(a.mag_filter, 9729);
+    EXPECT_EQ(a.wrap_s, 33071);
+    EXPECT_EQ(a.wrap_t, 10497);
+    EXPECT_TRUE(a.uv_transform);
+    EXPECT_FLOAT_EQ(a.uv_scale[1], 0.002f);
+    EXPECT_FLOAT_EQ(a.uv_offset[0], 0.25f);
+    EXPECT_EQ(r.meshes[0].texcoords, in.meshes[0].texcoords);
+    const io::SceneMaterial& b = r.materials[size_t(r.meshes[1].material)];
+    EXPECT_EQ(b.name, "enamel");
+    EXPECT_EQ(b.alpha_mode, "BLEND");
+    EXPECT_FLOAT_EQ(b.base_color[3], 0.5f);
+    EXPECT_FLOAT_EQ(b.emissive[0], 0.1f);
+    EXPECT_EQ(b.image, -1);
+    EXPECT_TRUE(r.meshes[1].texcoords.empty());
+    EXPECT_EQ(r.materials[size_t(r.meshes[2].material)].name, "eye");
+  };
+  check(io::read_gltf_bytes(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), "m.glb"), "glb");
+
+  // The same as .gltf + .bin, the image a file beside it, then a data URI.
+  json doc = g.doc;
+  const size_t json_len = *reinterpret_cast<const uint32_t*>(bytes.data() + 12);
+  const size_t bin_at = 20 + json_len + 8;
+  io::write_file_atomic(dir + "/m.bin", bytes.data() + bin_at, bytes.size() - bin_at);
+  doc["buffers"][0]["uri"] = "m.bin";
+  doc["images"][0] = {{"uri", "skin.png"}};
+  io::write_file_atomic(dir + "/m.gltf", doc.dump().data(), doc.dump().size());
+  check(io::read_scene(dir + "/m.gltf"), "gltf, image beside it");
+  doc["images"][0] = {{"uri", "data:image/png;base64," + base64(png)}};
+  io::write_file_atomic(dir + "/d.gltf", doc.dump().data(), doc.dump().size());
+  check(io::read_scene(dir + "/d.gltf"), "gltf, data URI");
+  // An image that cannot be had drops the texture, not the mesh.
+  doc["images"][0] = {{"uri", "missing.png"}};
+  io::write_file_atomic(dir + "/x.gltf", doc.dump().data(), doc.dump().size());
+  const io::Scene x = io::read_scene(dir + "/x.gltf");
+  ASSERT_EQ(x.meshes.size(), 3u);
+  EXPECT_TRUE(x.images.empty());
+  EXPECT_EQ(x.materials[size_t(x.meshes[0].material)].image, -1);
+  // A textured material on a mesh without texture coordinates is refused by the writer.
+  in.meshes[0].texcoords.clear();
+  EXPECT_THROW(exporter::scene_glb_bytes(in), Error);
 }
 
 TEST(GltfScene, GivenTargetsAndWeightsAreWrittenAsGiven) {
@@ -274,6 +375,16 @@ TEST_F(CliRetargetGlb, WritesTheWholeSceneWithTheHeadAnimatedAndTheSpeechBeside)
   for (const json& n : g.doc["nodes"]) names.push_back(n["name"]);
   EXPECT_EQ(names, (std::vector<std::string>{"eyeLeft", "eyeRight", "head", "teeth"}));
   EXPECT_EQ(g.doc["extras"]["audio"], "facecap_anim.wav");
+  // The character keeps its look: its material, KTX2 texture and texture coordinates.
+  ASSERT_EQ(g.doc["materials"].size(), 1u);
+  EXPECT_EQ(g.doc["materials"][0]["name"], "lambert5");
+  ASSERT_EQ(g.doc["images"].size(), 1u);
+  EXPECT_EQ(g.doc["images"][0]["mimeType"], "image/ktx2");
+  EXPECT_EQ(g.doc["textures"][0]["extensions"]["KHR_texture_basisu"]["source"], 0);
+  for (const json& m : g.doc["meshes"]) {
+    EXPECT_EQ(m["primitives"][0]["material"], 0) << m["name"];
+    EXPECT_TRUE(m["primitives"][0]["attributes"].contains("TEXCOORD_0")) << m["name"];
+  }
   const io::Scene scene = io::read_scene(facecap_);
   EXPECT_LE(rebuilt_error(g, head_, frames_, T_), 1e-4 * g.doc["extras"]["face_size"].get<double>() * 1.0001);
   for (size_t m = 0; m < 4; ++m) {

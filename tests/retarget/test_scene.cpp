@@ -59,6 +59,27 @@ TEST(Scene, FacecapHeadWithItsBlendshapes) {
   EXPECT_GT(centre(s.meshes[1], 1), centre(m, 1));
   EXPECT_GT(std::abs(centre(s.meshes[0], 0) - centre(s.meshes[1], 0)), 0.3);
   EXPECT_EQ(s.meshes[codetalker::io::pick_scene_mesh(s, "teeth")].num_vertices(), 614);
+  // Its one material and KTX2 texture, with the texture transform gltfpack's integer
+  // texture coordinates need; every mesh has its coordinates.
+  ASSERT_EQ(s.materials.size(), 1u);
+  ASSERT_EQ(s.images.size(), 1u);
+  EXPECT_EQ(s.images[0].mime_type, "image/ktx2");
+  EXPECT_GT(s.images[0].bytes.size(), 10000u);
+  EXPECT_EQ(s.materials[0].name, "lambert5");
+  EXPECT_EQ(s.materials[0].image, 0);
+  EXPECT_TRUE(s.materials[0].double_sided);
+  EXPECT_FLOAT_EQ(s.materials[0].metallic, 0.f);
+  ASSERT_TRUE(s.materials[0].uv_transform);
+  EXPECT_NEAR(s.materials[0].uv_scale[0], 0.000238723, 1e-9);
+  for (const auto& mm : s.meshes) {
+    EXPECT_EQ(mm.material, 0) << mm.name;
+    ASSERT_EQ(mm.texcoords.size(), size_t(mm.num_vertices()) * 2) << mm.name;
+    // Integers (quantized), which the transform maps into [0, 1].
+    for (size_t i = 0; i < mm.texcoords.size(); ++i) {
+      const double u = mm.texcoords[i] * s.materials[0].uv_scale[i % 2] + s.materials[0].uv_offset[i % 2];
+      ASSERT_TRUE(u > -0.01 && u < 1.01) << mm.name << " " << i << " " << mm.texcoords[i];
+    }
+  }
   EXPECT_EQ(codetalker::io::pick_scene_mesh(s, "3"), 3u);
   try {
     codetalker::io::pick_scene_mesh(s, "nose");

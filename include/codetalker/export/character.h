@@ -7,7 +7,8 @@
 //   - rig: the rig scene with its meshes' own morph targets as read, the solved mesh's weights
 //     per frame on a `weights` channel; another mesh with morph targets gets the weights of its
 //     targets named like a solved one (others keep their default weights, no channel).
-// Meshes are written in scene (world) space, nodes without transforms.
+// Meshes are written in scene (world) space, nodes without transforms, with the scene's own
+// materials, images and texture coordinates (a mesh without a material: a colour by its name).
 #pragma once
 
 #include <cstdint>

@@ -7,7 +7,9 @@
 //
 // Layout (docs/EXPORT.md, "Scenes"): one node per mesh, in the order given, with no
 // transform (positions are given in scene space); POSITION the mesh's base, NORMAL its smooth
-// normals, indices uint16 when they fit; one material per mesh (its colour, double-sided);
+// normals, TEXCOORD_0 when given, indices uint16 when they fit; a mesh's material is the
+// scene's material it names (the character's own, with its base-colour image embedded and
+// KHR_texture_transform / KHR_texture_basisu declared when used), else its colour;
 // one animation "speech" with one channel per animated mesh (sampler input = t / fps, shared).
 // A mesh moves in one of two ways:
 //   - `frames` (absolute positions per frame): morph targets by PCA or one per frame, as
@@ -23,6 +25,7 @@
 #include <vector>
 
 #include "codetalker/export/gltf.h"
+#include "codetalker/io/scene.h"
 
 namespace codetalker::exporter {
 
@@ -41,12 +44,16 @@ struct SceneMeshInput {
   std::vector<std::string> target_names;
   std::vector<float> weights;
   std::vector<float> default_weights;
-  float color[4] = {0.7f, 0.7f, 0.7f, 1.0f};  // base colour (linear RGBA)
+  float color[4] = {0.7f, 0.7f, 0.7f, 1.0f};  // base colour (linear RGBA) when material < 0
+  int material = -1;            // SceneGlbInput::materials index (-1: a material of `color`)
+  std::vector<float> texcoords;  // V*2 TEXCOORD_0 (empty: none)
   std::string source;  // where it came from, for error messages ("" = name)
 };
 
 struct SceneGlbInput {
   std::vector<SceneMeshInput> meshes;
+  std::vector<io::SceneMaterial> materials;  // the character's own (as read), by index
+  std::vector<io::SceneImage> images;        // their images
   int64_t num_frames = 0;
   double fps = 30.0;
   size_t primary = 0;  // the mesh whose size the tolerance and extras.face_size refer to (the head)
