@@ -127,6 +127,7 @@ function regionDiff(a, b, [fx0, fy0, fx1, fy1]) {
   return n ? sum / n : 0;
 }
 
+let errors = [];  // the page's console errors and uncaught exceptions
 try {
   const profile = fs.mkdtempSync(path.join(work, 'profile-'));
   context = await chromium.launchPersistentContext(profile, {
@@ -140,7 +141,7 @@ try {
   });
   await context.grantPermissions(['microphone'], { origin: base });
   const page = context.pages()[0] || await context.newPage();
-  const errors = [];
+  errors = [];
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   page.on('pageerror', (e) => errors.push(String(e)));
   await page.goto(base + '/');
@@ -243,6 +244,7 @@ try {
   check(errors.length === 0, 'no errors in the page' + (errors.length ? ': ' + errors.join(' | ') : ''));
 } catch (e) {
   console.error(e);
+  if (errors.length) console.error('errors in the page: ' + errors.join(' | '));
   fail();
 } finally {
   if (context) await context.close();
