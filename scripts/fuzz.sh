@@ -8,7 +8,7 @@ SECONDS_PER_TARGET=${1:-60}
 shift || true
 TARGETS=("$@")
 [ ${#TARGETS[@]} -gt 0 ] || TARGETS=(fuzz_npy fuzz_ply fuzz_pickle fuzz_checkpoint fuzz_safetensors fuzz_yaml fuzz_audio fuzz_overrides
-                                   fuzz_prepare_vocaset fuzz_scene)
+                                   fuzz_prepare_vocaset fuzz_scene fuzz_assimp)
 
 CC=clang CXX=clang++ cmake -S . -B build-fuzz -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCODETALKER_WITH_TORCH=OFF -DCODETALKER_FUZZ=ON >/dev/null

@@ -57,7 +57,11 @@ Scene read_scene(const std::string& path) {
     scene.meshes.push_back(std::move(m));
     return scene;
   }
-  return read_assimp_scene(path);
+  const auto& assimp = assimp_extensions();
+  if (std::find(assimp.begin(), assimp.end(), ext) == assimp.end())
+    return read_assimp_bytes(nullptr, 0, ext, path);  // refused, naming the formats read
+  const std::vector<uint8_t> bytes = read_file(path, uint64_t(1) << 31);
+  return read_assimp_bytes(bytes.data(), bytes.size(), ext, path);
 }
 
 size_t pick_scene_mesh(const Scene& scene, const std::string& spec) {

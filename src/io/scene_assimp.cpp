@@ -1,10 +1,23 @@
-// Meshes made in DCC tools (FBX, DAE, 3DS, ...) through Assimp: every node instancing
-// meshes becomes one SceneMesh (its meshes joined), morph targets from aiAnimMesh.
+// Meshes made in DCC tools (FBX, DAE, 3DS, STL) through Assimp: every node instancing
+// meshes becomes one SceneMesh (its meshes joined), morph targets from aiAnimMesh. Only
+// these formats reach Assimp (its other importers are not exposed to untrusted files), and
+// Assimp runs in a child process that hands the scene back through a pipe.
 #include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
 
+#include <poll.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
 #include <cmath>
+#include <csignal>
+#include <cstring>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/reading.h"
@@ -73,21 +86,242 @@ void visit(const aiScene* s, const aiNode* node, const aiMatrix4x4& parent, int 
   for (unsigned c = 0; c < node->mNumChildren; ++c) visit(s, node->mChildren[c], world, depth + 1, scene, counter);
 }
 
+// Assimp in this process: the scene, or FormatError / Error naming the file.
+Scene import_here(const uint8_t* data, size_t size, const std::string& extension, const std::string& name) {
+  Assimp::Importer importer;
+  importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE, aiPrimitiveType_POINT | aiPrimitiveType_LINE);
+  // From memory: the file is read once, bounded, and no importer opens other files.
+  const aiScene* s = importer.ReadFileFromMemory(data, size,
+                                                 aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
+                                                     aiProcess_SortByPType | aiProcess_ValidateDataStructure,
+                                                 extension.c_str());
+  if (!s || !s->mRootNode) {
+    const std::string error = importer.GetErrorString();
+    if (error.find("bad_alloc") != std::string::npos)
+      throw FormatError(name, "Assimp asked for more memory than reading a file of " + std::to_string(size) +
+                                  " bytes may take (1 GiB, or 64 times its size)");
+    throw FormatError(name, "Assimp cannot read it: " + error);
+  }
+  Scene scene;
+  scene.path = name;
+  int counter = 0;
+  visit(s, s->mRootNode, aiMatrix4x4(), 0, scene, &counter);
+  if (scene.meshes.empty()) throw FormatError(name, "no node of the scene has a mesh with triangles");
+  return scene;
+}
+
+// The scene as bytes through the pipe from the reading process (native layout: the same
+// binary writes and reads it).
+void put(std::string& out, const void* p, size_t n) { out.append(static_cast<const char*>(p), n); }
+void put_u64(std::string& out, uint64_t v) { put(out, &v, 8); }
+template <class T>
+void put_vector(std::string& out, const std::vector<T>& v) {
+  put_u64(out, v.size());
+  put(out, v.data(), v.size() * sizeof(T));
+}
+void put_string(std::string& out, const std::string& v) {
+  put_u64(out, v.size());
+  put(out, v.data(), v.size());
+}
+
+std::string encode(const Scene& scene) {
+  std::string out;
+  put_u64(out, scene.meshes.size());
+  for (const SceneMesh& m : scene.meshes) {
+    put_string(out, m.name);
+    put_u64(out, uint64_t(int64_t(m.node))), put_u64(out, uint64_t(int64_t(m.mesh)));
+    put(out, m.world.data(), sizeof m.world);
+    put_vector(out, m.positions), put_vector(out, m.triangles);
+    put_u64(out, m.targets.size());
+    for (const MorphTarget& t : m.targets) {
+      put_string(out, t.name);
+      put_vector(out, t.deltas);
+      put(out, &t.default_weight, sizeof t.default_weight);
+    }
+  }
+  return out;
+}
+
+class Decoder {
+ public:
+  Decoder(const std::string& bytes, const std::string& name) : b_(bytes), name_(name) {}
+  void take(void* p, size_t n) {
+    if (n > b_.size() - at_) throw Error(name_ + ": the Assimp reading process sent a truncated scene");
+    std::memcpy(p, b_.data() + at_, n);
+    at_ += n;
+  }
+  uint64_t u64() {
+    uint64_t v;
+    take(&v, 8);
+    return v;
+  }
+  size_t count(size_t element) {
+    const uint64_t n = u64();
+    if (n > (b_.size() - at_) / std::max<size_t>(element, 1)) throw Error(name_ + ": the Assimp reading process sent a malformed scene");
+    return static_cast<size_t>(n);
+  }
+  template <class T>
+  std::vector<T> vector() {
+    std::vector<T> v(count(sizeof(T)));
+    take(v.data(), v.size() * sizeof(T));
+    return v;
+  }
+  std::string string() {
+    std::string v(count(1), '\0');
+    take(v.data(), v.size());
+    return v;
+  }
+  Scene scene() {
+    Scene s;
+    s.path = name_;
+    s.meshes.resize(count(1));
+    for (SceneMesh& m : s.meshes) {
+      m.name = string();
+      m.node = int(int64_t(u64())), m.mesh = int(int64_t(u64()));
+      take(m.world.data(), sizeof m.world);
+      m.positions = vector<float>();
+      m.triangles = vector<int32_t>();
+      m.targets.resize(count(1));
+      for (MorphTarget& t : m.targets) {
+        t.name = string();
+        t.deltas = vector<float>();
+        take(&t.default_weight, sizeof t.default_weight);
+        if (t.deltas.size() != m.positions.size()) throw Error(name_ + ": the Assimp reading process sent a malformed scene");
+      }
+      for (int32_t v : m.triangles)
+        if (v < 0 || v >= m.num_vertices() || m.positions.size() % 3 || m.triangles.size() % 3)
+          throw Error(name_ + ": the Assimp reading process sent a malformed scene");
+    }
+    return s;
+  }
+
+ private:
+  const std::string& b_;
+  const std::string& name_;
+  size_t at_ = 0;
+};
+
+// In the child: its address space may grow by what the file can need (1 GiB, or 64 times its
+// size), so that a file asking Assimp for terabytes fails there instead of swapping the
+// machine. Not under AddressSanitizer, whose shadow memory is all address space.
+#if defined(__SANITIZE_ADDRESS__)
+#define CODETALKER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define CODETALKER_ASAN 1
+#endif
+#endif
+void limit_memory(size_t size) {
+#ifndef CODETALKER_ASAN
+  long pages = 0;
+  if (FILE* f = std::fopen("/proc/self/statm", "r")) {
+    if (std::fscanf(f, "%ld", &pages) != 1) pages = 0;
+    std::fclose(f);
+  }
+  if (pages <= 0) return;
+  const uint64_t now = uint64_t(pages) * uint64_t(::sysconf(_SC_PAGESIZE));
+  const uint64_t budget = std::max<uint64_t>(uint64_t(1) << 30, uint64_t(size) * 64);
+  const rlimit r{rlim_t(now + budget), rlim_t(now + budget)};
+  ::setrlimit(RLIMIT_AS, &r);
+#else
+  (void)size;
+#endif
+}
+
+// Writes all of `bytes` to `fd` (the child's end of the pipe).
+bool write_all(int fd, const std::string& bytes) {
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    done += size_t(n);
+  }
+  return true;
+}
+
 }  // namespace
 
-Scene read_assimp_scene(const std::string& path) {
-  return guard_reading(path, [&] {
-    Assimp::Importer importer;
-    importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE, aiPrimitiveType_POINT | aiPrimitiveType_LINE);
-    const aiScene* s = importer.ReadFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
-                                                   aiProcess_SortByPType | aiProcess_ValidateDataStructure);
-    if (!s || !s->mRootNode) throw FormatError(path, std::string("Assimp cannot read it: ") + importer.GetErrorString());
-    Scene scene;
-    scene.path = path;
-    int counter = 0;
-    visit(s, s->mRootNode, aiMatrix4x4(), 0, scene, &counter);
-    if (scene.meshes.empty()) throw FormatError(path, "no node of the scene has a mesh with triangles");
-    return scene;
+const std::vector<std::string>& assimp_extensions() {
+  static const std::vector<std::string> e = {"fbx", "dae", "3ds", "stl"};
+  return e;
+}
+
+// Assimp runs in a child process: its own crashes on malformed files (an FBX whose model is
+// its own parent recurses until the stack overflows) end as a FormatError here, not as the
+// death of the caller (a CLI command, a Python session).
+Scene read_assimp_bytes(const uint8_t* data, size_t size, const std::string& extension, const std::string& name,
+                        double seconds) {
+  return guard_reading(name, [&] {
+    if (std::find(assimp_extensions().begin(), assimp_extensions().end(), extension) == assimp_extensions().end())
+      throw FormatError(name, "unknown scene format \"." + extension +
+                                  "\": codetalker reads .glb, .gltf, .ply, .obj, .fbx, .dae, .3ds and .stl");
+    int fds[2];
+    if (::pipe(fds) != 0) throw Error(name + ": cannot start the Assimp reading process (pipe: " + std::strerror(errno) + ")");
+    const pid_t child = ::fork();
+    if (child < 0) {
+      ::close(fds[0]), ::close(fds[1]);
+      throw Error(name + ": cannot start the Assimp reading process (fork: " + std::strerror(errno) + ")");
+    }
+    if (child == 0) {
+      ::close(fds[0]);
+      limit_memory(size);
+      std::string reply;
+      try {
+        reply = "S" + encode(guard_reading(name, [&] { return import_here(data, size, extension, name); }));
+      } catch (const FormatError& e) {
+        reply = std::string("F") + e.what();
+      } catch (const std::exception& e) {
+        reply = std::string("E") + e.what();
+      }
+      ::_exit(write_all(fds[1], reply) ? 0 : 3);
+    }
+    ::close(fds[1]);
+    // The reply is bounded (a scene Assimp makes of a file is at most 64 times its size, 256
+    // MiB at least: binary FBX arrays are deflated) and so is the time: past either, the
+    // child is killed and the file refused.
+    const size_t max_reply = std::max<size_t>(size_t(256) << 20, size * 64);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    std::string reply, problem;
+    char buffer[1 << 16];
+    for (;;) {
+      const double left = std::chrono::duration<double>(deadline - std::chrono::steady_clock::now()).count();
+      pollfd pfd{fds[0], POLLIN, 0};
+      const int ready = left > 0 ? ::poll(&pfd, 1, int(std::min(left * 1000.0, 1e9)) + 1) : 0;
+      if (ready < 0 && errno == EINTR) continue;
+      if (ready == 0) {
+        problem = "Assimp took longer than " + std::to_string(int(seconds)) + " s reading it";
+        break;
+      }
+      const ssize_t n = ::read(fds[0], buffer, sizeof buffer);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) break;
+      if (reply.size() + size_t(n) > max_reply) {
+        problem = "Assimp made a scene of more than " + std::to_string(max_reply >> 20) + " MiB of it";
+        break;
+      }
+      reply.append(buffer, size_t(n));
+    }
+    ::close(fds[0]);
+    if (!problem.empty()) ::kill(child, SIGKILL);
+    int status = 0;
+    while (::waitpid(child, &status, 0) < 0 && errno == EINTR) {
+    }
+    if (!problem.empty()) throw FormatError(name, problem);
+    const bool clean = WIFEXITED(status) && WEXITSTATUS(status) == 0 && !reply.empty();
+    if (!clean) {
+      const std::string how = WIFSIGNALED(status) ? "signal " + std::to_string(WTERMSIG(status)) + " (" +
+                                                        std::string(strsignal(WTERMSIG(status))) + ")"
+                                                  : "exit status " + std::to_string(WEXITSTATUS(status));
+      throw FormatError(name, "Assimp crashed reading it (" + how + "): a malformed ." + extension + " file");
+    }
+    std::string what = reply.substr(1);
+    if (reply[0] == 'F') {  // "name: problem"
+      if (what.rfind(name + ": ", 0) == 0) what = what.substr(name.size() + 2);
+      throw FormatError(name, what);
+    }
+    if (reply[0] == 'E') throw Error(what);
+    return Decoder(what, name).scene();
   });
 }
 

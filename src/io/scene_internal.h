@@ -2,6 +2,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "codetalker/io/scene.h"
 
@@ -11,7 +12,7 @@ namespace codetalker::io {
 // `mesh.world`, morph deltas by its linear part.
 void transform_scene_mesh(SceneMesh& mesh);
 
-// FBX, DAE and whatever else Assimp reads (src/io/scene_assimp.cpp).
-Scene read_assimp_scene(const std::string& path);
+// The formats read through Assimp (lower-case extensions: fbx, dae, 3ds, stl).
+const std::vector<std::string>& assimp_extensions();
 
 }  // namespace codetalker::io

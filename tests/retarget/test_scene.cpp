@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/scene.h"
 #include "scene_files.h"
 #include "test_support.h"
@@ -184,6 +185,56 @@ TEST(Scene, ExternalBufferAndOtherFormats) {
   const Scene obj = read_scene(dir + "/quad.obj");
   EXPECT_EQ(obj.meshes[0].num_triangles(), 2);
   EXPECT_EQ(obj.meshes[0].name, "quad.obj");
+  // FBX (ASCII) and COLLADA through Assimp: a unit quad on a node moved 10 along x, the
+  // fuzz seeds without their first byte (which picks the importer).
+  for (const char* seed : {"quad.fbx", "quad.dae"}) {
+    const std::vector<uint8_t> bytes = codetalker::io::read_file(codetalker::test::source_dir() + "/tests/fuzz/seeds/assimp/" + seed);
+    const std::string path = dir + "/" + seed;
+    codetalker::io::write_file_atomic(path, bytes.data() + 1, bytes.size() - 1);
+    const Scene q = read_scene(path);
+    ASSERT_EQ(q.meshes.size(), 1u) << seed;
+    EXPECT_EQ(q.meshes[0].name, "quad") << seed;
+    EXPECT_EQ(q.meshes[0].num_triangles(), 2) << seed;
+    ASSERT_EQ(q.meshes[0].num_vertices(), 4) << seed;
+    double lo = 1e9, hi = -1e9;
+    for (int64_t v = 0; v < 4; ++v) lo = std::min(lo, double(q.meshes[0].positions[size_t(3 * v)])), hi = std::max(hi, double(q.meshes[0].positions[size_t(3 * v)]));
+    EXPECT_NEAR(lo, 10, 1e-5) << seed;
+    EXPECT_NEAR(hi, 11, 1e-5) << seed;
+  }
+  // Assimp's own crash (an FBX model connected as its own parent recurses until the stack
+  // overflows, found by fuzz_assimp) ends as an error naming the file: Assimp runs in a child.
+  {
+    const std::vector<uint8_t> bytes = codetalker::io::read_file(
+        codetalker::test::source_dir() + "/tests/fuzz/regressions/assimp/fbx-model-its-own-parent-stack-overflow");
+    codetalker::io::write_file_atomic(dir + "/self.fbx", bytes.data() + 1, bytes.size() - 1);
+    try {
+      read_scene(dir + "/self.fbx");
+      FAIL() << "self-parented FBX accepted";
+    } catch (const FormatError& e) {
+      EXPECT_NE(std::string(e.what()).find("self.fbx: Assimp crashed reading it"), std::string::npos) << e.what();
+    }
+    // An error Assimp reports comes back as it is, naming the file.
+    codetalker::io::write_file_atomic(dir + "/junk.dae", "<COLLADA>", 9);
+    try {
+      read_scene(dir + "/junk.dae");
+      FAIL() << "junk COLLADA accepted";
+    } catch (const FormatError& e) {
+      EXPECT_EQ(std::string(e.what()).rfind(dir + "/junk.dae: Assimp cannot read it", 0), 0u) << e.what();
+      EXPECT_EQ(e.path(), dir + "/junk.dae");
+    }
+  }
+  // Another extension never reaches Assimp's other importers.
+  {
+    std::ofstream o(dir + "/head.md5mesh");
+    o << "MD5Version 10\n";
+  }
+  try {
+    read_scene(dir + "/head.md5mesh");
+    FAIL() << ".md5mesh accepted";
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("head.md5mesh: unknown scene format \".md5mesh\""), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(".fbx, .dae"), std::string::npos) << e.what();
+  }
 }
 
 void expect_error(const std::vector<uint8_t>& bytes, const std::string& what) {

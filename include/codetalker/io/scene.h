@@ -6,7 +6,8 @@
 //     here; materials (their factors and base-colour texture), the images those use
 //     (embedded, or files beside the .gltf) and TEXCOORD_0 are kept, to be written back.
 //   - PLY and OBJ through io::read_mesh (vertices as stored, one mesh).
-//   - FBX, DAE and the other formats Assimp reads, through Assimp.
+//   - FBX, DAE, 3DS and STL through Assimp, run in a child process so that its crashes on
+//     malformed files are errors (other extensions are refused).
 // Every node transform is applied (positions: the whole affine map; morph deltas: its
 // linear part). Malformed input raises FormatError naming the file; every element count
 // is checked against the bytes that hold it before anything is allocated.
@@ -74,8 +75,13 @@ struct Scene {
   std::vector<SceneImage> images;
 };
 
-// Dispatches on the extension (any case): .gltf/.glb, .ply/.obj, else Assimp.
+// Dispatches on the extension (any case): .gltf/.glb, .ply/.obj, .fbx/.dae/.3ds/.stl;
+// another extension is refused naming the formats read. Files are read whole, at most 2 GiB.
 Scene read_scene(const std::string& path);
+// FBX, DAE, 3DS or STL bytes (`extension` lower-case, without the dot) through Assimp, in a
+// child process given `seconds` (then killed: a FormatError).
+Scene read_assimp_bytes(const uint8_t* data, size_t size, const std::string& extension, const std::string& name,
+                        double seconds = 300);
 // glTF bytes (a .glb, or the JSON of a .gltf whose buffers are data URIs or files beside
 // `name`); `name` is used in error messages and to resolve external buffers.
 Scene read_gltf_bytes(const uint8_t* data, size_t size, const std::string& name);
