@@ -265,6 +265,9 @@ Scene read_assimp_bytes(const uint8_t* data, size_t size, const std::string& ext
     }
     if (child == 0) {
       ::close(fds[0]);
+      // A crash here ends this process by its signal, which the parent reports (no handler
+      // of the caller's, e.g. a fuzzer's or a crash reporter's, runs for it).
+      for (int sig : {SIGSEGV, SIGBUS, SIGILL, SIGFPE, SIGABRT}) std::signal(sig, SIG_DFL);
       limit_memory(size);
       std::string reply;
       try {

@@ -4,23 +4,17 @@
 // this finds what our reading of its scenes does wrong, and Assimp's crashes.
 #include <cstddef>
 #include <cstdint>
-#include <cstdlib>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/scene.h"
+#include "scene_invariants.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size < 1) return 0;
   static const char* const kFormats[] = {"fbx", "dae", "3ds", "stl"};
   try {
     const codetalker::io::Scene s = codetalker::io::read_assimp_bytes(data + 1, size - 1, kFormats[data[0] % 4], "fuzz", 5.0);
-    for (const auto& m : s.meshes) {
-      if (m.positions.size() % 3 || m.triangles.size() % 3) std::abort();
-      for (int32_t t : m.triangles)
-        if (t < 0 || t >= m.num_vertices()) std::abort();
-      for (const auto& t : m.targets)
-        if (t.deltas.size() != m.positions.size()) std::abort();
-    }
+    check_scene_invariants(s);
   } catch (const codetalker::Error&) {
   }
   return 0;
