@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstring>
 
 #include "codetalker/io/error.h"
 #include "codetalker/io/file.h"
@@ -33,6 +34,16 @@ void transform_scene_mesh(SceneMesh& mesh) {
   };
   apply(mesh.positions, true);
   for (auto& t : mesh.targets) apply(t.deltas, false);
+}
+
+// The image format by its first bytes ("" when none of those glTF allows).
+std::string image_mime(const std::vector<uint8_t>& b) {
+  auto starts = [&](const char* magic, size_t n, size_t at = 0) { return b.size() >= at + n && std::memcmp(b.data() + at, magic, n) == 0; };
+  if (starts("\x89PNG\r\n\x1a\n", 8)) return "image/png";
+  if (starts("\xff\xd8\xff", 3)) return "image/jpeg";
+  if (starts("\xabKTX 20\xbb\r\n\x1a\n", 12)) return "image/ktx2";
+  if (starts("RIFF", 4) && starts("WEBP", 4, 8)) return "image/webp";
+  return "";
 }
 
 Scene read_scene(const std::string& path) {

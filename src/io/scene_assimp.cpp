@@ -1,8 +1,11 @@
 // Meshes made in DCC tools (FBX, DAE, 3DS, STL) through Assimp: every node instancing
-// meshes becomes one SceneMesh (its meshes joined), morph targets from aiAnimMesh. Only
+// meshes becomes one SceneMesh (its meshes joined), morph targets from aiAnimMesh, its first
+// mesh's material (colours, opacity, two-sided, the diffuse/base-colour texture: embedded
+// or a file beside the scene) and texture coordinates. Only
 // these formats reach Assimp (its other importers are not exposed to untrusted files), and
 // Assimp runs in a child process that hands the scene back through a pipe.
 #include <assimp/Importer.hpp>
+#include <assimp/material.h>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
 
@@ -18,8 +21,10 @@
 #include <cmath>
 #include <csignal>
 #include <cstring>
+#include <map>
 
 #include "codetalker/io/error.h"
+#include "codetalker/io/file.h"
 #include "codetalker/io/reading.h"
 #include "scene_internal.h"
 
@@ -27,10 +32,94 @@ namespace codetalker::io {
 
 namespace {
 
-void visit(const aiScene* s, const aiNode* node, const aiMatrix4x4& parent, int depth, Scene& scene, int* counter) {
+constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;  // one texture file beside the scene
+
+// What the node visit shares: the scene being built, materials and images already taken
+// (by Assimp's index, by path), the scene file's directory (textures are looked up there).
+struct Context {
+  const aiScene* s;
+  Scene& scene;
+  std::string dir;
+  std::map<unsigned, int> material_of;
+  std::map<std::string, int> image_of;
+  int counter = 0;
+};
+
+// A texture's image: embedded (Assimp's "*N" or a named embedded texture, compressed bytes
+// only), else a file beside the scene (an absolute or foreign path: its file name there).
+// -1 when it cannot be had or is not an image format glTF takes.
+int texture_image(Context& c, const std::string& path) {
+  auto known = c.image_of.find(path);
+  if (known != c.image_of.end()) return known->second;
+  SceneImage image;
+  if (const aiTexture* t = c.s->GetEmbeddedTexture(path.c_str())) {
+    if (t->mHeight == 0 && t->pcData && t->mWidth > 0)
+      image.bytes.assign(reinterpret_cast<const uint8_t*>(t->pcData), reinterpret_cast<const uint8_t*>(t->pcData) + t->mWidth);
+  } else if (!path.empty() && path[0] != '*') {
+    std::string file = path;
+    std::replace(file.begin(), file.end(), '\\', '/');
+    if (file[0] == '/' || (file.size() > 1 && file[1] == ':')) file = file.substr(file.rfind('/') + 1);
+    try {
+      image.bytes = read_file(c.dir + file, kMaxImageBytes);
+    } catch (const Error&) {
+      image.bytes.clear();
+    }
+  }
+  image.mime_type = image_mime(image.bytes);
+  int index = -1;
+  if (!image.mime_type.empty()) {
+    c.scene.images.push_back(std::move(image));
+    index = static_cast<int>(c.scene.images.size() - 1);
+  }
+  c.image_of[path] = index;
+  return index;
+}
+
+// Assimp's material `index` as a glTF-like one (classic materials: not metallic).
+int scene_material(Context& c, unsigned index) {
+  auto known = c.material_of.find(index);
+  if (known != c.material_of.end()) return known->second;
+  if (index >= c.s->mNumMaterials || !c.s->mMaterials[index]) return c.material_of[index] = -1;
+  const aiMaterial* a = c.s->mMaterials[index];
+  SceneMaterial m;
+  m.metallic = 0, m.roughness = 0.8f;
+  aiString name;
+  if (a->Get(AI_MATKEY_NAME, name) == AI_SUCCESS) m.name = name.C_Str();
+  aiColor4D colour;
+  if (a->Get(AI_MATKEY_BASE_COLOR, colour) == AI_SUCCESS || a->Get(AI_MATKEY_COLOR_DIFFUSE, colour) == AI_SUCCESS)
+    m.base_color = {colour.r, colour.g, colour.b, colour.a};
+  float value = 1;
+  if (a->Get(AI_MATKEY_OPACITY, value) == AI_SUCCESS && std::isfinite(value) && value < 1) m.base_color[3] = std::max(value, 0.f);
+  if (a->Get(AI_MATKEY_METALLIC_FACTOR, value) == AI_SUCCESS && std::isfinite(value)) m.metallic = value;
+  if (a->Get(AI_MATKEY_ROUGHNESS_FACTOR, value) == AI_SUCCESS && std::isfinite(value)) m.roughness = value;
+  aiColor3D emissive;
+  if (a->Get(AI_MATKEY_COLOR_EMISSIVE, emissive) == AI_SUCCESS) m.emissive = {emissive.r, emissive.g, emissive.b};
+  int two_sided = 0;
+  if (a->Get(AI_MATKEY_TWOSIDED, two_sided) == AI_SUCCESS) m.double_sided = two_sided != 0;
+  for (float& x : m.base_color) x = std::isfinite(x) ? std::clamp(x, 0.f, 1.f) : 1.f;
+  for (float& x : m.emissive) x = std::isfinite(x) ? std::clamp(x, 0.f, 1.f) : 0.f;
+  m.metallic = std::clamp(m.metallic, 0.f, 1.f), m.roughness = std::clamp(m.roughness, 0.f, 1.f);
+  if (m.base_color[3] < 1) m.alpha_mode = "BLEND";
+  aiString path;
+  aiTextureMapMode mode[2] = {aiTextureMapMode_Wrap, aiTextureMapMode_Wrap};
+  for (aiTextureType type : {aiTextureType_BASE_COLOR, aiTextureType_DIFFUSE})
+    if (a->GetTextureCount(type) > 0 &&
+        a->GetTexture(type, 0, &path, nullptr, nullptr, nullptr, nullptr, mode) == AI_SUCCESS) {
+      m.image = texture_image(c, path.C_Str());
+      auto wrap = [](aiTextureMapMode w) { return w == aiTextureMapMode_Clamp ? 33071 : w == aiTextureMapMode_Mirror ? 33648 : 10497; };
+      m.wrap_s = wrap(mode[0]), m.wrap_t = wrap(mode[1]);
+      break;
+    }
+  c.scene.materials.push_back(std::move(m));
+  return c.material_of[index] = static_cast<int>(c.scene.materials.size() - 1);
+}
+
+void visit(Context& ctx, const aiNode* node, const aiMatrix4x4& parent, int depth) {
+  const aiScene* s = ctx.s;
+  Scene& scene = ctx.scene;
   if (depth > 256) throw FormatError(scene.path, "node hierarchy deeper than 256 levels");
   const aiMatrix4x4 world = parent * node->mTransformation;
-  const int index = (*counter)++;
+  const int index = ctx.counter++;
   if (node->mNumMeshes > 0) {
     SceneMesh m;
     m.node = index;
@@ -38,10 +127,21 @@ void visit(const aiScene* s, const aiNode* node, const aiMatrix4x4& parent, int 
     m.name = node->mName.length ? node->mName.C_Str() : "";
     for (int c = 0; c < 4; ++c)
       for (int r = 0; r < 4; ++r) m.world[c * 4 + r] = world[r][c];
+    bool with_uv = true, first = true;
     for (unsigned k = 0; k < node->mNumMeshes; ++k) {
       if (node->mMeshes[k] >= s->mNumMeshes) throw FormatError(scene.path, "node refers to a mesh that does not exist");
       const aiMesh* mesh = s->mMeshes[node->mMeshes[k]];
       if (!(mesh->mPrimitiveTypes & aiPrimitiveType_TRIANGLE)) continue;
+      if (first) m.material = scene_material(ctx, mesh->mMaterialIndex), first = false;
+      // Texture coordinates when every mesh of the node has them, v flipped (glTF's origin
+      // is the image's top left, Assimp's its bottom left).
+      with_uv = with_uv && mesh->mTextureCoords[0] != nullptr;
+      if (with_uv)
+        for (unsigned i = 0; i < mesh->mNumVertices; ++i) {
+          const aiVector3D& t = mesh->mTextureCoords[0][i];
+          m.texcoords.push_back(std::isfinite(t.x) ? t.x : 0.f);
+          m.texcoords.push_back(std::isfinite(t.y) ? 1.f - t.y : 0.f);
+        }
       if (m.name.empty() && mesh->mName.length) m.name = mesh->mName.C_Str();
       const int32_t base = static_cast<int32_t>(m.num_vertices());
       if (k > 0 && mesh->mNumAnimMeshes != m.targets.size())
@@ -77,13 +177,14 @@ void visit(const aiScene* s, const aiNode* node, const aiMatrix4x4& parent, int 
       }
     }
     for (auto& t : m.targets) t.deltas.resize(m.positions.size(), 0.f);
+    if (!with_uv || m.texcoords.size() != m.positions.size() / 3 * 2) m.texcoords.clear();
     if (!m.triangles.empty()) {
       if (m.name.empty()) m.name = "mesh_" + std::to_string(m.mesh);
       transform_scene_mesh(m);
       scene.meshes.push_back(std::move(m));
     }
   }
-  for (unsigned c = 0; c < node->mNumChildren; ++c) visit(s, node->mChildren[c], world, depth + 1, scene, counter);
+  for (unsigned k = 0; k < node->mNumChildren; ++k) visit(ctx, node->mChildren[k], world, depth + 1);
 }
 
 // Assimp in this process: the scene, or FormatError / Error naming the file.
@@ -104,8 +205,9 @@ Scene import_here(const uint8_t* data, size_t size, const std::string& extension
   }
   Scene scene;
   scene.path = name;
-  int counter = 0;
-  visit(s, s->mRootNode, aiMatrix4x4(), 0, scene, &counter);
+  const size_t slash = name.rfind('/');
+  Context ctx{s, scene, slash == std::string::npos ? std::string() : name.substr(0, slash + 1), {}, {}, 0};
+  visit(ctx, s->mRootNode, aiMatrix4x4(), 0);
   if (scene.meshes.empty()) throw FormatError(name, "no node of the scene has a mesh with triangles");
   return scene;
 }
@@ -138,7 +240,20 @@ std::string encode(const Scene& scene) {
       put_vector(out, t.deltas);
       put(out, &t.default_weight, sizeof t.default_weight);
     }
+    put_vector(out, m.texcoords);
+    put_u64(out, uint64_t(int64_t(m.material)));
   }
+  put_u64(out, scene.materials.size());
+  for (const SceneMaterial& m : scene.materials) {
+    put_string(out, m.name);
+    put(out, m.base_color.data(), sizeof m.base_color), put(out, m.emissive.data(), sizeof m.emissive);
+    const float numbers[3] = {m.metallic, m.roughness, m.alpha_cutoff};
+    const int64_t ints[6] = {m.double_sided, m.image, m.mag_filter, m.min_filter, m.wrap_s, m.wrap_t};
+    put(out, numbers, sizeof numbers), put(out, ints, sizeof ints);
+    put_string(out, m.alpha_mode);
+  }
+  put_u64(out, scene.images.size());
+  for (const SceneImage& i : scene.images) put_string(out, i.mime_type), put_vector(out, i.bytes);
   return out;
 }
 
@@ -188,10 +303,32 @@ class Decoder {
         take(&t.default_weight, sizeof t.default_weight);
         if (t.deltas.size() != m.positions.size()) throw Error(name_ + ": the Assimp reading process sent a malformed scene");
       }
+      m.texcoords = vector<float>();
+      m.material = int(int64_t(u64()));
+      if (!m.texcoords.empty() && m.texcoords.size() != m.positions.size() / 3 * 2)
+        throw Error(name_ + ": the Assimp reading process sent a malformed scene");
       for (int32_t v : m.triangles)
         if (v < 0 || v >= m.num_vertices() || m.positions.size() % 3 || m.triangles.size() % 3)
           throw Error(name_ + ": the Assimp reading process sent a malformed scene");
     }
+    s.materials.resize(count(1));
+    for (SceneMaterial& m : s.materials) {
+      m.name = string();
+      take(m.base_color.data(), sizeof m.base_color), take(m.emissive.data(), sizeof m.emissive);
+      float numbers[3];
+      int64_t ints[6];
+      take(numbers, sizeof numbers), take(ints, sizeof ints);
+      m.metallic = numbers[0], m.roughness = numbers[1], m.alpha_cutoff = numbers[2];
+      m.double_sided = ints[0] != 0, m.image = int(ints[1]), m.mag_filter = int(ints[2]), m.min_filter = int(ints[3]);
+      m.wrap_s = int(ints[4]), m.wrap_t = int(ints[5]);
+      m.alpha_mode = string();
+    }
+    s.images.resize(count(1));
+    for (SceneImage& i : s.images) i.mime_type = string(), i.bytes = vector<uint8_t>();
+    for (const SceneMesh& m : s.meshes)
+      if (m.material < -1 || m.material >= int(s.materials.size())) throw Error(name_ + ": the Assimp reading process sent a malformed scene");
+    for (const SceneMaterial& m : s.materials)
+      if (m.image < -1 || m.image >= int(s.images.size())) throw Error(name_ + ": the Assimp reading process sent a malformed scene");
     return s;
   }
 

@@ -59,16 +59,6 @@ bool base64_decode(const std::string& text, size_t from, std::vector<uint8_t>* o
   return true;
 }
 
-// The image format by its first bytes ("" when none of those glTF allows).
-std::string image_mime(const std::vector<uint8_t>& b) {
-  auto starts = [&](const char* magic, size_t n, size_t at = 0) { return b.size() >= at + n && std::memcmp(b.data() + at, magic, n) == 0; };
-  if (starts("\x89PNG\r\n\x1a\n", 8)) return "image/png";
-  if (starts("\xff\xd8\xff", 3)) return "image/jpeg";
-  if (starts("\xabKTX 20\xbb\r\n\x1a\n", 12)) return "image/ktx2";
-  if (starts("RIFF", 4) && starts("WEBP", 4, 8)) return "image/webp";
-  return "";
-}
-
 // The JSON tinygltf is given: textures, materials, animations and skins dropped (not needed,
 // and KTX2 images would fail to load), meshopt fallback buffers given one placeholder byte.
 std::string patch_json(json& j, bool binary, std::vector<bool>* placeholder) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -222,6 +223,40 @@ TEST(Scene, ExternalBufferAndOtherFormats) {
       EXPECT_EQ(std::string(e.what()).rfind(dir + "/junk.dae: Assimp cannot read it", 0), 0u) << e.what();
       EXPECT_EQ(e.path(), dir + "/junk.dae");
     }
+  }
+  // A COLLADA character's materials: a textured one (its image a file in a folder beside it,
+  // texture coordinates flipped to glTF's top-left origin) and a coloured one.
+  {
+    const std::string cdir = dir + "/character";
+    std::filesystem::create_directories(cdir + "/textures");
+    const std::vector<uint8_t> dae = codetalker::io::read_file(codetalker::test::source_dir() + "/tests/retarget/data/textured_character.dae");
+    codetalker::io::write_file_atomic(cdir + "/char.dae", dae.data(), dae.size());
+    const std::string png = "\x89PNG\r\n\x1a\n(a PNG's bytes)";
+    codetalker::io::write_file_atomic(cdir + "/textures/skin.png", png.data(), png.size());
+    const Scene c = read_scene(cdir + "/char.dae");
+    ASSERT_EQ(c.meshes.size(), 2u);
+    ASSERT_EQ(c.materials.size(), 2u);
+    ASSERT_EQ(c.images.size(), 1u);
+    EXPECT_EQ(c.images[0].mime_type, "image/png");
+    EXPECT_EQ(std::string(c.images[0].bytes.begin(), c.images[0].bytes.end()), png);
+    const auto& face = c.meshes[0].name == "face" ? c.meshes[0] : c.meshes[1];
+    const auto& tooth = c.meshes[0].name == "face" ? c.meshes[1] : c.meshes[0];
+    ASSERT_GE(face.material, 0);
+    EXPECT_EQ(c.materials[size_t(face.material)].name, "skin");
+    EXPECT_EQ(c.materials[size_t(face.material)].image, 0);
+    EXPECT_FLOAT_EQ(c.materials[size_t(face.material)].metallic, 0.f);
+    ASSERT_EQ(face.texcoords.size(), size_t(face.num_vertices()) * 2);
+    for (int64_t v = 0; v < face.num_vertices(); ++v) {  // (s, t) = (x / 2, y / 4), t flipped
+      EXPECT_NEAR(face.texcoords[size_t(2 * v)], 0.5 * face.positions[size_t(3 * v)], 1e-6) << v;
+      EXPECT_NEAR(face.texcoords[size_t(2 * v + 1)], 1.0 - 0.25 * face.positions[size_t(3 * v + 1)], 1e-6) << v;
+    }
+    ASSERT_GE(tooth.material, 0);
+    const auto& enamel = c.materials[size_t(tooth.material)];
+    EXPECT_EQ(enamel.name, "enamel");
+    EXPECT_EQ(enamel.image, -1);
+    EXPECT_NEAR(enamel.base_color[0], 0.9, 1e-6);
+    EXPECT_NEAR(enamel.base_color[2], 0.7, 1e-6);
+    EXPECT_TRUE(tooth.texcoords.empty());
   }
   // Another extension never reaches Assimp's other importers.
   {

@@ -71,7 +71,7 @@ struct SceneMesh {
 struct Scene {
   std::string path;
   std::vector<SceneMesh> meshes;  // one per node instancing a mesh (all primitives joined)
-  std::vector<SceneMaterial> materials;  // glTF only; empty for PLY, OBJ and Assimp formats
+  std::vector<SceneMaterial> materials;  // glTF and Assimp formats; empty for PLY and OBJ
   std::vector<SceneImage> images;
 };
 
