@@ -21,6 +21,7 @@
 import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
+import zlib from 'node:zlib';
 
 import { checker, parseArgs, requireArgs, startServer, unavailable } from '../support/e2e.mjs';
 
@@ -56,6 +57,48 @@ execFileSync(cli, ['-q', 'demo', '--no-video', '--out', path.join(work, 'demo'),
   '--text', 'Hello there, how are you doing today?'], { stdio: 'inherit' });
 const wav = path.join(work, 'demo', 'speech.wav');
 
+// ---- a textured character: the demo's .glb given its own PNG texture (a red and blue
+// checker, planar texture coordinates) the way `retarget apply` writes a character's ----
+const texturedGlb = path.join(work, 'textured.glb');
+{
+  const src = fs.readFileSync(path.join(work, 'demo', 'out.glb'));
+  const jsonLen = src.readUInt32LE(12);
+  const doc = JSON.parse(src.subarray(20, 20 + jsonLen).toString('utf8'));
+  const binAt = 20 + jsonLen + 8;
+  let bin = Buffer.from(src.subarray(binAt, binAt + src.readUInt32LE(20 + jsonLen)));
+  const pos = doc.accessors[doc.meshes[0].primitives[0].attributes.POSITION];
+  const view = doc.bufferViews[pos.bufferView];
+  const p = new Float32Array(bin.buffer.slice(bin.byteOffset + (view.byteOffset || 0), bin.byteOffset + (view.byteOffset || 0) + pos.count * 12));
+  const uv = new Float32Array(pos.count * 2);
+  for (let i = 0; i < pos.count; i++) {
+    uv[2 * i] = (p[3 * i] - pos.min[0]) / (pos.max[0] - pos.min[0]);
+    uv[2 * i + 1] = 1 - (p[3 * i + 1] - pos.min[1]) / (pos.max[1] - pos.min[1]);
+  }
+  const png = checkerPng(64, 8, [230, 20, 20], [20, 20, 230]);
+  const add = (bytes) => {
+    const pad = (4 - (bin.length % 4)) % 4;
+    bin = Buffer.concat([bin, Buffer.alloc(pad), bytes]);
+    doc.bufferViews.push({ buffer: 0, byteOffset: bin.length - bytes.length, byteLength: bytes.length });
+    return doc.bufferViews.length - 1;
+  };
+  doc.accessors.push({ bufferView: add(Buffer.from(uv.buffer)), componentType: 5126, count: pos.count, type: 'VEC2' });
+  doc.meshes[0].primitives[0].attributes.TEXCOORD_0 = doc.accessors.length - 1;
+  doc.images = [{ bufferView: add(png), mimeType: 'image/png' }];
+  doc.samplers = [{}];
+  doc.textures = [{ source: 0, sampler: 0 }];
+  doc.materials[doc.meshes[0].primitives[0].material].pbrMetallicRoughness.baseColorTexture = { index: 0 };
+  doc.materials[doc.meshes[0].primitives[0].material].pbrMetallicRoughness.baseColorFactor = [1, 1, 1, 1];
+  bin = Buffer.concat([bin, Buffer.alloc((4 - (bin.length % 4)) % 4)]);
+  doc.buffers = [{ byteLength: bin.length }];
+  let text = Buffer.from(JSON.stringify(doc));
+  text = Buffer.concat([text, Buffer.alloc((4 - (text.length % 4)) % 4, 0x20)]);
+  const header = Buffer.alloc(12), jh = Buffer.alloc(8), bh = Buffer.alloc(8);
+  header.writeUInt32LE(0x46546c67, 0), header.writeUInt32LE(2, 4), header.writeUInt32LE(12 + 8 + text.length + 8 + bin.length, 8);
+  jh.writeUInt32LE(text.length, 0), jh.writeUInt32LE(0x4e4f534a, 4);
+  bh.writeUInt32LE(bin.length, 0), bh.writeUInt32LE(0x004e4942, 4);
+  fs.writeFileSync(texturedGlb, Buffer.concat([header, jh, text, bh, bin]));
+}
+
 // ---- a character: the sentence on the facecap rig (fit, apply, solve → the rig scene .glb) ----
 let rigGlb = null, rigOpen = 0;
 if (args.facecap && args.mesh && fs.existsSync(args.facecap)) {
@@ -90,6 +133,28 @@ check(frames > 30, 'the clip has ' + frames + ' frames');
 
 // Statistics of the canvas at clip time t, computed in the page from the WebGL pixels:
 // the face's box (pixels unlike the background) and the RGB bytes for region differences.
+// An RGB PNG of a checker of `cell`-pixel squares in colours a and b.
+function checkerPng(size, cell, a, b) {
+  const raw = Buffer.alloc(size * (1 + 3 * size));
+  for (let y = 0; y < size; y++)
+    for (let x = 0; x < size; x++) raw.set(((x / cell | 0) + (y / cell | 0)) % 2 ? a : b, y * (1 + 3 * size) + 1 + 3 * x);
+  const crcTable = Array.from({ length: 256 }, (_, n) => {
+    let c = n;
+    for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
+    return c >>> 0;
+  });
+  const crc = (buf) => { let c = 0xffffffff; for (const x of buf) c = crcTable[(c ^ x) & 0xff] ^ (c >>> 8); return (c ^ 0xffffffff) >>> 0; };
+  const chunk = (type, data) => {
+    const len = Buffer.alloc(4), sum = Buffer.alloc(4), td = Buffer.concat([Buffer.from(type), data]);
+    len.writeUInt32BE(data.length), sum.writeUInt32BE(crc(td));
+    return Buffer.concat([len, td, sum]);
+  };
+  const ihdr = Buffer.alloc(13);
+  ihdr.writeUInt32BE(size, 0), ihdr.writeUInt32BE(size, 4), ihdr.set([8, 2, 0, 0, 0], 8);
+  return Buffer.concat([Buffer.from([0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a]), chunk('IHDR', ihdr),
+    chunk('IDAT', zlib.deflateSync(raw)), chunk('IEND', Buffer.alloc(0))]);
+}
+
 async function capture(page, t, file) {
   await page.evaluate((time) => window.viewer.seek(time), t);
   await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
@@ -227,12 +292,30 @@ try {
     sample.s.time.toFixed(3) + ' vs ' + sample.audio.toFixed(3) + ' s)');
   await page.screenshot({ path: path.join(work, 'viewer_page.png') });
 
+  // ---- a character with its own PNG texture is drawn with it, the others in the skin tone ----
+  check(await page.evaluate(() => window.viewer.state().textured) === 0, 'the model\'s face is drawn in the skin tone (0 textured)');
+  await page.click('#pause');
+  await page.setInputFiles('#glb-file', texturedGlb);
+  await page.waitForFunction(() => /textured\.glb/.test(window.viewer.state().status), null, { timeout: 20000 });
+  const tx = await page.evaluate(() => window.viewer.state().textured);
+  const shot = await capture(page, 0.0, 'viewer_textured.png');
+  let red = 0, blue = 0;
+  for (let i = 0; i < shot.pixels.length; i += 4) {
+    const [r, g, bb] = [shot.pixels[i], shot.pixels[i + 1], shot.pixels[i + 2]];
+    if (r > 2 * g + 20 && r > 2 * bb + 20) red++;
+    if (bb > 2 * g + 20 && bb > 2 * r + 20) blue++;
+  }
+  check(tx === 1 && red > 0.05 * shot.count && blue > 0.05 * shot.count,
+    `the textured character keeps its checker: ${tx} textured mesh, red ${red} and blue ${blue} of ${shot.count} pixels`);
+
   // ---- the character (rig scene, weights animation) plays and its mouth moves ----
   if (rigGlb) {
     await page.click('#pause');
     await page.setInputFiles('#audio-file', wav);
     await page.setInputFiles('#glb-file', rigGlb);
     await page.waitForFunction(() => /facecap_rig\.glb/.test(window.viewer.state().status), null, { timeout: 20000 });
+    const rigStatus = await page.evaluate(() => window.viewer.state().status);
+    check(!/not a glTF/.test(rigStatus), 'the rig scene (its KTX2 skin kept, no fallback image) loads: ' + rigStatus);
     const rs0 = await capture(page, 0.0, 'viewer_rig_t0.png');
     check(rs0.count > 0.05 * rs0.w * rs0.h, `the character is drawn: ${rs0.count} pixels unlike the background`);
     const open = await capture(page, rigOpen / 30, 'viewer_rig_open.png');

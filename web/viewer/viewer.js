@@ -25,7 +25,19 @@ const fill = new THREE.DirectionalLight(0xdde4ff, 0.6);
 const rim = new THREE.DirectionalLight(0xffffff, 0.8);
 scene.add(key, fill, rim);
 
+// KTX2/WebP textures without a PNG/JPEG fallback (what `retarget apply` keeps of a gltfpack'd
+// character) load as no texture: three.js would otherwise look for the missing fallback image
+// and refuse the whole file.
+const gltfLoader = new GLTFLoader().register((parser) => ({
+  name: 'codetalker_texture_without_fallback',
+  loadTexture(index) {
+    const t = parser.json.textures[index];
+    return t && t.source === undefined ? Promise.resolve(null) : null;
+  },
+}));
+
 let face = null;    // the loaded scene root
+let textured = 0;   // meshes drawn with their own textured material
 let mixer = null;   // drives the morph weights
 let duration = 0;   // seconds
 let clockStart = 0; // playback without audio: performance.now() at t = 0
@@ -61,13 +73,18 @@ function setTime(t) {
 }
 
 async function loadGlb(buffer, label) {
-  const gltf = await new GLTFLoader().parseAsync(buffer, '');
+  const gltf = await gltfLoader.parseAsync(buffer, '');
   if (face) scene.remove(face);
   face = gltf.scene;
+  // A character whose own texture loaded (a PNG or JPEG one: `retarget apply` and `rig solve`
+  // keep the character's materials) keeps its look; the rest is drawn in one skin tone (the
+  // model's face has colours by name only; a KTX2 texture would need three.js's Basis
+  // transcoder, WebAssembly that evaluates strings, which the page's policy refuses).
+  textured = 0;
   face.traverse((o) => {
-    if (o.isMesh) {
-      o.material = new THREE.MeshStandardMaterial({ color: 0xc9a08a, roughness: 0.55, metalness: 0.0 });
-    }
+    if (!o.isMesh) return;
+    if (o.material && o.material.map) textured += 1;
+    else o.material = new THREE.MeshStandardMaterial({ color: 0xc9a08a, roughness: 0.55, metalness: 0.0 });
   });
   scene.add(face);
   frameCamera(face);
@@ -229,6 +246,6 @@ window.viewer = {
   loadGlb: (bytes, label = 'clip') => loadGlb(bytes, label),
   animateSpeech,
   play, pause, seek,
-  state: () => ({ loaded: !!mixer, duration, time: currentTime(), playing, status: $('status').textContent }),
+  state: () => ({ loaded: !!mixer, duration, time: currentTime(), playing, textured, status: $('status').textContent }),
 };
 window.dispatchEvent(new Event('viewer-ready'));
