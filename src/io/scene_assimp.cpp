@@ -214,7 +214,9 @@ Scene import_here(const uint8_t* data, size_t size, const std::string& extension
 
 // The scene as bytes through the pipe from the reading process (native layout: the same
 // binary writes and reads it).
-void put(std::string& out, const void* p, size_t n) { out.append(static_cast<const char*>(p), n); }
+void put(std::string& out, const void* p, size_t n) {
+  if (n > 0) out.append(static_cast<const char*>(p), n);
+}
 void put_u64(std::string& out, uint64_t v) { put(out, &v, 8); }
 template <class T>
 void put_vector(std::string& out, const std::vector<T>& v) {
@@ -262,7 +264,7 @@ class Decoder {
   Decoder(const std::string& bytes, const std::string& name) : b_(bytes), name_(name) {}
   void take(void* p, size_t n) {
     if (n > b_.size() - at_) throw Error(name_ + ": the Assimp reading process sent a truncated scene");
-    std::memcpy(p, b_.data() + at_, n);
+    if (n > 0) std::memcpy(p, b_.data() + at_, n);  // an empty vector's data() may be null
     at_ += n;
   }
   uint64_t u64() {
