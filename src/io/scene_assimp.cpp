@@ -32,7 +32,8 @@ namespace codetalker::io {
 
 namespace {
 
-constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;  // one texture file beside the scene
+constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;     // one texture file beside the scene
+constexpr uint64_t kMaxAllImageBytes = uint64_t(1) << 29;  // all the images kept of one file
 
 // What the node visit shares: the scene being built, materials and images already taken
 // (by Assimp's index, by path), the scene file's directory (textures are looked up there).
@@ -43,6 +44,7 @@ struct Context {
   std::map<unsigned, int> material_of;
   std::map<std::string, int> image_of;
   int counter = 0;
+  uint64_t image_bytes = 0;  // of the images kept
 };
 
 // A texture's image: embedded (Assimp's "*N" or a named embedded texture, compressed bytes
@@ -67,7 +69,8 @@ int texture_image(Context& c, const std::string& path) {
   }
   image.mime_type = image_mime(image.bytes);
   int index = -1;
-  if (!image.mime_type.empty()) {
+  if (!image.mime_type.empty() && image.bytes.size() <= kMaxAllImageBytes - c.image_bytes) {
+    c.image_bytes += image.bytes.size();
     c.scene.images.push_back(std::move(image));
     index = static_cast<int>(c.scene.images.size() - 1);
   }
@@ -206,7 +209,7 @@ Scene import_here(const uint8_t* data, size_t size, const std::string& extension
   Scene scene;
   scene.path = name;
   const size_t slash = name.rfind('/');
-  Context ctx{s, scene, slash == std::string::npos ? std::string() : name.substr(0, slash + 1), {}, {}, 0};
+  Context ctx{s, scene, slash == std::string::npos ? std::string() : name.substr(0, slash + 1), {}, {}, 0, 0};
   visit(ctx, s->mRootNode, aiMatrix4x4(), 0);
   if (scene.meshes.empty()) throw FormatError(name, "no node of the scene has a mesh with triangles");
   return scene;

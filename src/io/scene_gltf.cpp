@@ -32,6 +32,7 @@ constexpr size_t kMaxElements = size_t(1) << 27;  // vertices or indices of one 
 constexpr size_t kMaxDecodedBytes = size_t(1) << 28;  // all meshopt-decoded bufferViews of one file
 constexpr size_t kMaxMaterials = 4096;
 constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;  // one image file beside a .gltf
+constexpr uint64_t kMaxAllImageBytes = uint64_t(1) << 29;  // all the images kept of one file
 
 uint32_t le32(const uint8_t* p) { return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24; }
 void put32(std::vector<uint8_t>& out, uint32_t v) {
@@ -597,7 +598,7 @@ class GltfReader {
       if (uri.rfind("data:", 0) == 0) {
         const size_t comma = uri.find(',');
         if (comma == std::string::npos || uri.rfind(";base64", comma) == std::string::npos ||
-            !base64_decode(uri, comma + 1, &image.bytes))
+            (uri.size() - comma) / 4 * 3 > kMaxAllImageBytes - image_bytes_ || !base64_decode(uri, comma + 1, &image.bytes))
           return -1;
       } else if (uri.find("://") == std::string::npos && !uri.empty() && uri[0] != '/') {
         const size_t slash = name_.rfind('/');
@@ -609,7 +610,8 @@ class GltfReader {
       }
     }
     image.mime_type = image_mime(image.bytes);
-    if (image.mime_type.empty()) return -1;
+    if (image.mime_type.empty() || image.bytes.size() > kMaxAllImageBytes - image_bytes_) return -1;
+    image_bytes_ += image.bytes.size();
     scene.images.push_back(std::move(image));
     return static_cast<int>(scene.images.size() - 1);
   }
@@ -617,6 +619,7 @@ class GltfReader {
   std::string name_;
   std::map<std::string, json> look_;  // the file's materials, textures, images and samplers
   std::vector<std::vector<int>> primitive_materials_;  // per mesh, per primitive: its material
+  uint64_t image_bytes_ = 0;  // of the images kept
   tinygltf::Model model_;
   std::vector<bool> placeholder_;
   std::map<int, std::vector<uint8_t>> views_;
