@@ -45,6 +45,7 @@ struct Context {
   std::map<std::string, int> image_of;
   int counter = 0;
   uint64_t image_bytes = 0;  // of the images kept
+  bool fbx = false;
 };
 
 // A texture's image: embedded (Assimp's "*N" or a named embedded texture, compressed bytes
@@ -168,7 +169,9 @@ void visit(Context& ctx, const aiNode* node, const aiMatrix4x4& parent, int dept
         const aiAnimMesh* am = mesh->mAnimMeshes[t];
         auto& target = m.targets[t];
         if (target.name.empty()) target.name = am->mName.length ? am->mName.C_Str() : "target_" + std::to_string(t);
-        target.default_weight = std::isfinite(am->mWeight) ? am->mWeight : 0.f;
+        // FBX's anim-mesh weight is the shape's full weight within its channel (FullWeights,
+        // 1 for a channel of one shape), not the pose the file shows: no default pose then.
+        target.default_weight = ctx.fbx || !std::isfinite(am->mWeight) ? 0.f : am->mWeight;
         target.deltas.resize(static_cast<size_t>(base) * 3, 0.f);
         for (unsigned i = 0; i < mesh->mNumVertices; ++i)
           for (int c = 0; c < 3; ++c) {
@@ -209,7 +212,7 @@ Scene import_here(const uint8_t* data, size_t size, const std::string& extension
   Scene scene;
   scene.path = name;
   const size_t slash = name.rfind('/');
-  Context ctx{s, scene, slash == std::string::npos ? std::string() : name.substr(0, slash + 1), {}, {}, 0, 0};
+  Context ctx{s, scene, slash == std::string::npos ? std::string() : name.substr(0, slash + 1), {}, {}, 0, 0, extension == "fbx"};
   visit(ctx, s->mRootNode, aiMatrix4x4(), 0);
   if (scene.meshes.empty()) throw FormatError(name, "no node of the scene has a mesh with triangles");
   return scene;

@@ -258,6 +258,19 @@ TEST(Scene, ExternalBufferAndOtherFormats) {
     EXPECT_NEAR(enamel.base_color[2], 0.7, 1e-6);
     EXPECT_TRUE(tooth.texcoords.empty());
   }
+  // An FBX rig: its blendshape channel read as a named morph target with its deltas, and no
+  // default pose (the channel's DeformPercent of 25 is not what Assimp reports).
+  {
+    const Scene rig = read_scene(codetalker::test::source_dir() + "/tests/retarget/data/blendshape_quad.fbx");
+    ASSERT_EQ(rig.meshes.size(), 1u);
+    ASSERT_EQ(rig.meshes[0].targets.size(), 1u);
+    const auto& jaw = rig.meshes[0].targets[0];
+    EXPECT_EQ(jaw.name, "jawOpen");
+    EXPECT_EQ(jaw.default_weight, 0.f);
+    const std::vector<float> deltas = {0, -0.5f, 0, 0, -0.5f, 0, 0, 0, 0, 0, 0, 0};
+    ASSERT_EQ(jaw.deltas.size(), deltas.size());
+    for (size_t i = 0; i < deltas.size(); ++i) EXPECT_NEAR(jaw.deltas[i], deltas[i], 1e-6) << i;
+  }
   // Another extension never reaches Assimp's other importers.
   {
     std::ofstream o(dir + "/head.md5mesh");
