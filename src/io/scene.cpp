@@ -46,6 +46,28 @@ std::string image_mime(const std::vector<uint8_t>& b) {
   return "";
 }
 
+uint64_t image_bytes_left(const Scene& scene) {
+  uint64_t kept = 0;
+  for (const SceneImage& i : scene.images) kept += i.bytes.size();
+  return kept < kMaxSceneImageBytes ? kMaxSceneImageBytes - kept : 0;
+}
+
+std::vector<uint8_t> read_beside(const std::string& scene_path, const std::string& file) {
+  const size_t slash = scene_path.rfind('/');
+  try {
+    return read_file((slash == std::string::npos ? std::string() : scene_path.substr(0, slash + 1)) + file, kMaxImageBytes);
+  } catch (const Error&) {
+    return {};
+  }
+}
+
+int keep_image(Scene& scene, std::vector<uint8_t> bytes) {
+  std::string mime = image_mime(bytes);
+  if (mime.empty() || bytes.size() > image_bytes_left(scene)) return -1;
+  scene.images.push_back({std::move(mime), std::move(bytes)});
+  return static_cast<int>(scene.images.size() - 1);
+}
+
 Scene read_scene(const std::string& path) {
   const std::string ext = lower_extension(path);
   if (ext == "gltf" || ext == "glb") {

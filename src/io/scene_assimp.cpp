@@ -24,7 +24,6 @@
 #include <map>
 
 #include "codetalker/io/error.h"
-#include "codetalker/io/file.h"
 #include "codetalker/io/reading.h"
 #include "scene_internal.h"
 
@@ -32,20 +31,15 @@ namespace codetalker::io {
 
 namespace {
 
-constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;     // one texture file beside the scene
-constexpr uint64_t kMaxAllImageBytes = uint64_t(1) << 29;  // all the images kept of one file
-
-// What the node visit shares: the scene being built, materials and images already taken
-// (by Assimp's index, by path), the scene file's directory (textures are looked up there).
+// What the node visit shares: the scene being built (textures are looked up beside its
+// file), materials and images already taken (by Assimp's index, by path).
 struct Context {
   const aiScene* s;
   Scene& scene;
-  std::string dir;
+  bool fbx = false;
   std::map<unsigned, int> material_of;
   std::map<std::string, int> image_of;
   int counter = 0;
-  uint64_t image_bytes = 0;  // of the images kept
-  bool fbx = false;
 };
 
 // A texture's image: embedded (Assimp's "*N" or a named embedded texture, compressed bytes
@@ -54,29 +48,17 @@ struct Context {
 int texture_image(Context& c, const std::string& path) {
   auto known = c.image_of.find(path);
   if (known != c.image_of.end()) return known->second;
-  SceneImage image;
+  std::vector<uint8_t> bytes;
   if (const aiTexture* t = c.s->GetEmbeddedTexture(path.c_str())) {
     if (t->mHeight == 0 && t->pcData && t->mWidth > 0)
-      image.bytes.assign(reinterpret_cast<const uint8_t*>(t->pcData), reinterpret_cast<const uint8_t*>(t->pcData) + t->mWidth);
+      bytes.assign(reinterpret_cast<const uint8_t*>(t->pcData), reinterpret_cast<const uint8_t*>(t->pcData) + t->mWidth);
   } else if (!path.empty() && path[0] != '*') {
     std::string file = path;
     std::replace(file.begin(), file.end(), '\\', '/');
     if (file[0] == '/' || (file.size() > 1 && file[1] == ':')) file = file.substr(file.rfind('/') + 1);
-    try {
-      image.bytes = read_file(c.dir + file, kMaxImageBytes);
-    } catch (const Error&) {
-      image.bytes.clear();
-    }
+    bytes = read_beside(c.scene.path, file);
   }
-  image.mime_type = image_mime(image.bytes);
-  int index = -1;
-  if (!image.mime_type.empty() && image.bytes.size() <= kMaxAllImageBytes - c.image_bytes) {
-    c.image_bytes += image.bytes.size();
-    c.scene.images.push_back(std::move(image));
-    index = static_cast<int>(c.scene.images.size() - 1);
-  }
-  c.image_of[path] = index;
-  return index;
+  return c.image_of[path] = keep_image(c.scene, std::move(bytes));
 }
 
 // Assimp's material `index` as a glTF-like one (classic materials: not metallic).
@@ -211,8 +193,7 @@ Scene import_here(const uint8_t* data, size_t size, const std::string& extension
   }
   Scene scene;
   scene.path = name;
-  const size_t slash = name.rfind('/');
-  Context ctx{s, scene, slash == std::string::npos ? std::string() : name.substr(0, slash + 1), {}, {}, 0, 0, extension == "fbx"};
+  Context ctx{s, scene, extension == "fbx", {}, {}, 0};
   visit(ctx, s->mRootNode, aiMatrix4x4(), 0);
   if (scene.meshes.empty()) throw FormatError(name, "no node of the scene has a mesh with triangles");
   return scene;

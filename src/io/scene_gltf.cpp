@@ -17,7 +17,6 @@
 #include <nlohmann/json.hpp>
 
 #include "codetalker/io/error.h"
-#include "codetalker/io/file.h"
 #include "codetalker/io/reading.h"
 #include "codetalker/io/scene.h"
 #include "scene_internal.h"
@@ -31,8 +30,6 @@ constexpr uint32_t kGlbMagic = 0x46546C67, kChunkJson = 0x4E4F534A, kChunkBin = 
 constexpr size_t kMaxElements = size_t(1) << 27;  // vertices or indices of one accessor
 constexpr size_t kMaxDecodedBytes = size_t(1) << 28;  // all meshopt-decoded bufferViews of one file
 constexpr size_t kMaxMaterials = 4096;
-constexpr uint64_t kMaxImageBytes = uint64_t(1) << 28;  // one image file beside a .gltf
-constexpr uint64_t kMaxAllImageBytes = uint64_t(1) << 29;  // all the images kept of one file
 
 uint32_t le32(const uint8_t* p) { return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24; }
 void put32(std::vector<uint8_t>& out, uint32_t v) {
@@ -588,38 +585,28 @@ class GltfReader {
   int read_image(Scene& scene, int source) {
     const json& ij = element(look_["images"], source);
     if (!ij.is_object()) return -1;
-    SceneImage image;
+    std::vector<uint8_t> bytes;
     const int view = index_of(ij, "bufferView");
     if (view >= 0) {
       if (view >= static_cast<int>(model_.bufferViews.size())) return -1;
-      image.bytes = view_bytes(view);
+      bytes = view_bytes(view);
     } else if (ij.contains("uri") && ij["uri"].is_string()) {
       const std::string uri = ij["uri"].get<std::string>();
       if (uri.rfind("data:", 0) == 0) {
         const size_t comma = uri.find(',');
         if (comma == std::string::npos || uri.rfind(";base64", comma) == std::string::npos ||
-            (uri.size() - comma) / 4 * 3 > kMaxAllImageBytes - image_bytes_ || !base64_decode(uri, comma + 1, &image.bytes))
+            (uri.size() - comma) / 4 * 3 > image_bytes_left(scene) || !base64_decode(uri, comma + 1, &bytes))
           return -1;
       } else if (uri.find("://") == std::string::npos && !uri.empty() && uri[0] != '/') {
-        const size_t slash = name_.rfind('/');
-        try {
-          image.bytes = read_file((slash == std::string::npos ? std::string() : name_.substr(0, slash + 1)) + uri, kMaxImageBytes);
-        } catch (const Error&) {
-          return -1;
-        }
+        bytes = read_beside(name_, uri);
       }
     }
-    image.mime_type = image_mime(image.bytes);
-    if (image.mime_type.empty() || image.bytes.size() > kMaxAllImageBytes - image_bytes_) return -1;
-    image_bytes_ += image.bytes.size();
-    scene.images.push_back(std::move(image));
-    return static_cast<int>(scene.images.size() - 1);
+    return keep_image(scene, std::move(bytes));
   }
 
   std::string name_;
   std::map<std::string, json> look_;  // the file's materials, textures, images and samplers
   std::vector<std::vector<int>> primitive_materials_;  // per mesh, per primitive: its material
-  uint64_t image_bytes_ = 0;  // of the images kept
   tinygltf::Model model_;
   std::vector<bool> placeholder_;
   std::map<int, std::vector<uint8_t>> views_;
