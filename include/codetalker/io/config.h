@@ -72,6 +72,9 @@ std::optional<ConfigValue> parse_python_literal(const std::string& text);
 
 // PyYAML (YAML 1.1) resolution of a plain scalar: null/bool/int/float/str.
 ConfigValue resolve_yaml_scalar(const std::string& text);
+// Whether a plain scalar has YAML 1.1's int form, whatever its size (one beyond 64 bits
+// resolves to a string above; the loader refuses it).
+bool is_yaml_int(const std::string& text);
 
 class Config {
  public:

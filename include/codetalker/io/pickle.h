@@ -47,6 +47,7 @@ struct Value {
   io::Array array;                                     // Array
   bool ordered = false;                                // Dict: came from / write as OrderedDict
 
+  static ValuePtr of_kind(Kind k);  // empty: its items / fields are the caller's to fill
   static ValuePtr none();
   static ValuePtr boolean(bool v);
   static ValuePtr integer(int64_t v);
