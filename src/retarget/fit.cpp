@@ -296,6 +296,29 @@ MeshIdentity identity_of(const io::Mesh& mesh) {
   return {mesh.num_vertices(), hex};
 }
 
+// The source's eye openings: its open borders in front (z above zmid) and above the lip line
+// (by more than half the mouth's width), with the vertices next to them.
+std::vector<int> eye_borders(const Points& sp, const std::vector<int32_t>& faces, const geometry::LipLine& lips, double zmid) {
+  const Eigen::Vector3d& left = sp[static_cast<size_t>(lips.left)], &right = sp[static_cast<size_t>(lips.right)];
+  const double lip_y = 0.5 * (left.y() + right.y()), width = (left - right).norm();
+  const auto adjacent = geometry::adjacency(faces, sp.size());
+  std::vector<char> taken(sp.size(), 0);
+  for (const auto& loop : geometry::boundary_loops(faces, sp.size())) {
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (int i : loop) c += sp[static_cast<size_t>(i)];
+    c /= static_cast<double>(loop.size());
+    if (c.z() <= zmid || c.y() < lip_y + 0.5 * width || std::find(loop.begin(), loop.end(), lips.left) != loop.end()) continue;
+    for (int i : loop) {
+      taken[static_cast<size_t>(i)] = 1;
+      for (int j : adjacent[static_cast<size_t>(i)]) taken[static_cast<size_t>(j)] = 1;
+    }
+  }
+  std::vector<int> out;
+  for (size_t i = 0; i < taken.size(); ++i)
+    if (taken[i]) out.push_back(static_cast<int>(i));
+  return out;
+}
+
 Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& target,
         const std::string& target_name, const std::string& target_mesh, const FitOptions& options) {
   const auto start = std::chrono::steady_clock::now();
@@ -343,6 +366,7 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     return fit_mouth(sp, source.faces, source_lips, nr.vertices, tgt, target_lips, al.transform.rotation.col(1), options.cut);
   };
   MouthFit mouth = mouth_of();
+  Points judged;  // the registration the verdict's "face bent" measures (empty: the final one)
   if (mouth.report.cut) {
     // Joined lips protrude where the source has its mouth cavity (a sheet behind its lips,
     // facing backwards), which the registration presses onto them unless the normals' sign
@@ -350,6 +374,20 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     geometry::NonrigidOptions facing;
     facing.signed_normals = true;
     nr = geometry::nonrigid_icp(aligned, source.faces, tgt, facing, nonrigid_landmarks);
+    // Without the user's landmarks, the lips' junction found on the target holds the
+    // source's lips (the registration may leave them at the base of the nose), and its eye
+    // openings stay where they were registered (pulling the mouth alone drags them down the
+    // face, and blinks with them). That pull is a correction this
+    // head asked for, not a non-head bent into a face: "face bent" is judged without it.
+    auto landmarks = nonrigid_landmarks;
+    if (landmarks.empty())
+      landmarks = lip_junction_landmarks(source_lips, sp, nr.vertices, tgt, al.transform.rotation.col(1),
+                                         al.transform.rotation.col(2));
+    if (landmarks.size() > nonrigid_landmarks.size()) {
+      judged = nr.vertices;
+      for (int i : eye_borders(sp, source.faces, source_lips, zmid)) landmarks.emplace_back(i, nr.vertices[static_cast<size_t>(i)]);
+      nr = geometry::nonrigid_icp(aligned, source.faces, tgt, facing, landmarks);
+    }
     mouth = mouth_of();
   }
   const geometry::Surface fitted(nr.vertices, source.faces);
@@ -402,8 +440,9 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   {  // how far the registration had to bend the source's face (its front half)
     double bend = 0;
     int n = 0;
+    const Points& registered = judged.empty() ? nr.vertices : judged;
     for (size_t i = 0; i < sp.size(); ++i)
-      if (sp[i].z() > zmid) bend += (nr.vertices[i] - aligned[i]).norm(), ++n;
+      if (sp[i].z() > zmid) bend += (registered[i] - aligned[i]).norm(), ++n;
     r.deformation = 100 * bend / std::max(1, n) / diag;
   }
   const double fraction = static_cast<double>(r.face.vertices) / static_cast<double>(nt);

@@ -92,6 +92,63 @@ geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const 
   return best;
 }
 
+std::vector<std::pair<int, Eigen::Vector3d>> lip_junction_landmarks(const geometry::LipLine& source_lips, const Points& source,
+                                                                    const Points& fitted, const geometry::Surface& target,
+                                                                    const Eigen::Vector3d& up, const Eigen::Vector3d& forward) {
+  std::vector<std::pair<int, Eigen::Vector3d>> out;
+  if (!source_lips.found()) return out;
+  const Points& v = target.vertices();
+  const std::vector<int32_t>& tri = target.triangles();
+  const geometry::Polyline line = midline(source_lips, fitted);
+  const double width = (line.points.front() - line.points.back()).norm();
+  const Eigen::Vector3d across = (line.points.back() - line.points.front()).normalized();
+  // Profile bins, the notch's half width, the least depth a junction has, all in widths.
+  constexpr double kBin = 0.02, kHalf = 0.08, kMinDepth = 0.015, kReach = 0.5;
+  const int bins = static_cast<int>(2 * kReach / kBin), half = static_cast<int>(kHalf / kBin);
+  for (double s : {0.3, 0.5, 0.7}) {
+    const Eigen::Vector3d q = 0.5 * (source_lips.at(fitted, true, s) + source_lips.at(fitted, false, s));
+    // The target's section by the plane through q across the mouth: its front-most point per height.
+    std::vector<double> front(static_cast<size_t>(bins), -1e300);
+    std::vector<Eigen::Vector3d> point(static_cast<size_t>(bins));
+    for (size_t t = 0; t + 2 < tri.size(); t += 3) {
+      const Eigen::Vector3d* p[3];
+      double side[3];
+      for (size_t k = 0; k < 3; ++k) p[k] = &v[static_cast<size_t>(tri[t + k])], side[k] = (*p[k] - q).dot(across);
+      if ((*p[0] - q).norm() > 2 * kReach * width) continue;
+      Eigen::Vector3d ends[2];
+      int n = 0;
+      for (size_t k = 0; k < 3 && n < 2; ++k) {
+        const size_t l = (k + 1) % 3;
+        if ((side[k] < 0) != (side[l] < 0)) ends[n++] = *p[k] + (*p[l] - *p[k]) * (side[k] / (side[k] - side[l]));
+      }
+      if (n < 2) continue;
+      // The segment's points at the heights of the bins it spans (a steep one spans several).
+      const double h0 = (ends[0] - q).dot(up) / width, h1 = (ends[1] - q).dot(up) / width;
+      const int b0 = static_cast<int>(std::floor((std::min(h0, h1) + kReach) / kBin)),
+                b1 = static_cast<int>(std::floor((std::max(h0, h1) + kReach) / kBin));
+      for (int b = std::max(b0, 0); b <= std::min(b1, bins - 1); ++b) {
+        const double h = std::clamp((b + 0.5) * kBin - kReach, std::min(h0, h1), std::max(h0, h1));
+        const double a = h1 == h0 ? 0.0 : (h - h0) / (h1 - h0);
+        const Eigen::Vector3d x = ends[0] + a * (ends[1] - ends[0]);
+        if ((x - q).dot(forward) > front[static_cast<size_t>(b)]) front[static_cast<size_t>(b)] = (x - q).dot(forward), point[static_cast<size_t>(b)] = x;
+      }
+    }
+    int best = -1;
+    double best_depth = kMinDepth * width;
+    for (int b = half; b + half < bins; ++b) {
+      const size_t i = static_cast<size_t>(b), lo = i - static_cast<size_t>(half), hi = i + static_cast<size_t>(half);
+      if (front[i] < -1e299 || front[lo] < -1e299 || front[hi] < -1e299) continue;
+      const double depth = std::min(front[lo], front[hi]) - front[i];  // a groove: higher on both sides
+      if (depth > best_depth) best_depth = depth, best = b;
+    }
+    if (best < 0) continue;
+    const Eigen::Vector3d junction = point[static_cast<size_t>(best)];
+    out.emplace_back(source_lips.vertex_at(source, true, s), junction);
+    out.emplace_back(source_lips.vertex_at(source, false, s), junction);
+  }
+  return out;
+}
+
 MouthFit fit_mouth(const Points& source, const std::vector<int32_t>& source_triangles, const geometry::LipLine& lips,
                    const Points& fitted, const geometry::Surface& target, const geometry::LipLine& target_lips,
                    const Eigen::Vector3d& up, bool cut) {

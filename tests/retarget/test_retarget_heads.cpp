@@ -129,7 +129,61 @@ TEST(RetargetHeads, BundledHeadOntoFlameSample) {
 
 TEST(RetargetHeads, BundledHeadOntoBiwiScan) {
   CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
-  check_real_head(path, "", /*max_stretch=*/5.0);  // its joined lips cut and opened (docs/RETARGET.md, Limits)
+  // Its joined lips cut between its own lips and opened: the largest stretch 4.97 (its inner
+  // lip walls at the corners; docs/RETARGET.md, Limits).
+  check_real_head(path, "", /*max_stretch=*/6.0);
+}
+
+// BIWI.ply's lips are joined and its automatic registration leaves the source's mouth at the
+// base of the nose: the lips' junction found on the scan holds the source's lips there, so the
+// cut runs between BIWI's own central lip vertices (its template's landmark set names them;
+// before, it ran above the upper one) and those two part as the source's lips do.
+TEST(RetargetHeads, BiwiScanIsCutBetweenItsLips) {
+  CT_REQUIRE_SHARED(path, "data/Doubiiu+CodeTalker/BIWI/BIWI.ply");
+  int64_t upper = -1, lower = -1;
+  for (const auto& l : rt::default_landmarks(codetalker::test::source_dir() + "/models/landmarks", 23370)) {
+    if (l.name == "upper_lip") upper = l.source_vertex;
+    if (l.name == "lower_lip") lower = l.source_vertex;
+  }
+  ASSERT_GE(upper, 0);
+  ASSERT_GE(lower, 0);
+  const synth::Face face = synth::make_face(synth::FaceShape{});
+  const codetalker::io::Mesh biwi = codetalker::io::read_mesh(path);
+  const rt::Fit f = rt::fit(face.mesh, "synth_face", biwi, path, "", {});
+  ASSERT_TRUE(f.report.mouth.cut) << rt::describe(f.report);
+  ASSERT_GT(f.cut_copies.size(), 10u);
+  const double up[3] = {f.rotation[1], f.rotation[4], f.rotation[7]};
+  auto height = [&](const float* p) { return up[0] * p[0] + up[1] * p[1] + up[2] * p[2]; };
+  double cut = 0;
+  for (size_t k = 0; k < f.cut_copies.size(); ++k) cut += height(&f.target_rest[3 * (biwi.num_vertices() + k)]);
+  cut /= static_cast<double>(f.cut_copies.size());
+  const double h_upper = height(&biwi.vertices[3 * upper]), h_lower = height(&biwi.vertices[3 * lower]);
+  EXPECT_LT(cut, h_upper) << "the cut runs above BIWI's upper lip";
+  EXPECT_GT(cut, h_lower) << "the cut runs below BIWI's lower lip";
+  // They part: at the source's most open frame by at least half the source's aperture
+  // (scaled into BIWI's units).
+  const rt::Retarget r(f);
+  const int frames = 24;
+  const std::vector<float> src = clip(face, frames);
+  const std::vector<float> out = r.apply(src.data(), frames, static_cast<int64_t>(face.mesh.vertices.size()));
+  const int64_t vt = r.target_vertices();
+  const size_t vs3 = face.mesh.vertices.size();
+  auto gap = [](const float* a, const float* b) {
+    return std::sqrt(std::pow(a[0] - b[0], 2) + std::pow(a[1] - b[1], 2) + std::pow(a[2] - b[2], 2));
+  };
+  double source_open = 0, biwi_open = 0;
+  const double source_rest = gap(&face.mesh.vertices[3 * face.upper_lip_mid], &face.mesh.vertices[3 * face.lower_lip_mid]);
+  const double biwi_rest = gap(&biwi.vertices[3 * upper], &biwi.vertices[3 * lower]);
+  for (int t = 0; t < frames; ++t) {
+    const double s = gap(&src[t * vs3 + 3 * face.upper_lip_mid], &src[t * vs3 + 3 * face.lower_lip_mid]) - source_rest;
+    if (s <= source_open) continue;
+    source_open = s;
+    biwi_open = gap(&out[static_cast<size_t>(t * 3 * vt + 3 * upper)], &out[static_cast<size_t>(t * 3 * vt + 3 * lower)]) - biwi_rest;
+  }
+  ASSERT_GT(source_open, 0);
+  std::printf("BIWI: cut at %.4f between the lips at %.4f / %.4f; they part %.4f for the source's %.4f (x scale %.3f)\n", cut,
+              h_upper, h_lower, biwi_open, source_open, f.scale);
+  EXPECT_GE(biwi_open, 0.5 * source_open * f.scale);
 }
 
 // BIWI.ply with the default landmarks of both templates (the BIWI template's set names its
