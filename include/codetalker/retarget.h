@@ -76,6 +76,7 @@ struct FitReport {
   Residuals face, overall;     // target vertex -> fitted source surface
   double alignment_residual = 0;  // % of the diagonal, after the similarity alignment only
   double deformation = 0;      // mean displacement the registration gave the source's face, % of the diagonal
+  double nose_deformation = 0; // the displacement it gave the source's nose tip (front-most vertex), % of the diagonal
   double scale = 1;            // similarity: target = scale * R * source + t
   double rotation[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};  // row-major
   double translation[3] = {0, 0, 0};
@@ -84,6 +85,7 @@ struct FitReport {
   int64_t moving_vertices = 0; // target vertices with weight > 0
   bool head_like = true;
   std::string verdict;         // why it is or is not taken for a head
+  std::string region;          // "" or, for a head in a larger mesh, the part it was found in
   double seconds = 0, align_seconds = 0, register_seconds = 0;  // whole fit, similarity, non-rigid
   MouthReport mouth;
 };

@@ -15,6 +15,7 @@
 #include "geometry/align.h"
 #include "geometry/nonrigid.h"
 #include "retarget/fit_mouth.h"
+#include "retarget/fit_region.h"
 
 namespace codetalker::retarget {
 
@@ -39,6 +40,11 @@ constexpr double kSideSlack = 0.02;
 constexpr double kSkinSlack = 0.005;
 // A similarity this close (trimmed mean distance, fraction of the diagonal) is taken as is.
 constexpr double kExactAlignment = 0.002;
+// A head found in a part of a larger mesh: the registration moved the template's nose tip at
+// most this far (% of the part's diagonal; modelled heads 0.9-1.4, a tube's end 6.6, a face
+// fitted onto a torso 5.9). A whole elongated mesh beyond it is looked into too (not every
+// head: BIWI.ply's scan, not elongated, has a long nose, 6.8).
+constexpr double kMaxPartNoseDeformation = 3.0;
 constexpr double kMaxAlignmentResidual = 4.0, kMaxFaceMean = 1.5, kMinFaceFraction = 0.35, kMaxDeformation = 5.0;
 
 double smooth_falloff(double d) {
@@ -296,6 +302,8 @@ MeshIdentity identity_of(const io::Mesh& mesh) {
   return {mesh.num_vertices(), hex};
 }
 
+namespace {
+
 // The source's eye openings: its open borders in front (z above zmid) and above the lip line
 // (by more than half the mouth's width), with the vertices next to them.
 std::vector<int> eye_borders(const Points& sp, const std::vector<int32_t>& faces, const geometry::LipLine& lips, double zmid) {
@@ -319,8 +327,9 @@ std::vector<int> eye_borders(const Points& sp, const std::vector<int32_t>& faces
   return out;
 }
 
-Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& target,
-        const std::string& target_name, const std::string& target_mesh, const FitOptions& options) {
+// The fit of the whole target as it is, taken for a head or not (report.head_like).
+Fit fit_mesh(const io::Mesh& source, const std::string& source_name, const io::Mesh& target,
+             const std::string& target_name, const std::string& target_mesh, const FitOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   check_mesh(source, source_name);
   check_mesh(target, target_name);
@@ -444,6 +453,10 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
     for (size_t i = 0; i < sp.size(); ++i)
       if (sp[i].z() > zmid) bend += (registered[i] - aligned[i]).norm(), ++n;
     r.deformation = 100 * bend / std::max(1, n) / diag;
+    size_t nose = 0;  // the template's front-most vertex
+    for (size_t i = 0; i < sp.size(); ++i)
+      if (sp[i].z() > sp[nose].z()) nose = i;
+    r.nose_deformation = 100 * (registered[nose] - aligned[nose]).norm() / diag;
   }
   const double fraction = static_cast<double>(r.face.vertices) / static_cast<double>(nt);
   r.head_like = r.alignment_residual <= kMaxAlignmentResidual && r.face.mean <= kMaxFaceMean &&
@@ -457,9 +470,46 @@ Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& 
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   r.align_seconds = std::chrono::duration<double>(aligned_at - start).count();
   r.register_seconds = std::chrono::duration<double>(registered_at - aligned_at).count();
-  if (!r.head_like && !options.force)
-    throw FormatError(target_name, std::string("does not look like a head: ") + why + " (--force keeps the fit)");
   return f;
+}
+
+}  // namespace
+
+Fit fit(const io::Mesh& source, const std::string& source_name, const io::Mesh& target,
+        const std::string& target_name, const std::string& target_mesh, const FitOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  Fit whole = fit_mesh(source, source_name, target, target_name, target_mesh, options);
+  std::string also;
+  if (options.landmarks.empty() && may_hold_a_head(target) &&
+      (!whole.report.head_like || whole.report.nose_deformation > kMaxPartNoseDeformation)) {
+    // An elongated mesh (a character's whole body): not a head as a whole, or taken for one
+    // with the template's nose pressed flat (the face fitted onto a torso). Its head is
+    // looked for in either end, the first part taken for a head with its nose kept.
+    const std::vector<MeshRegion> regions = head_regions(target);
+    if (!options.quiet)
+      std::fprintf(stderr, "%s: %s as a whole (%s; the nose moved %.1f %%); looking for one in either end of it...\n",
+                   target_name.c_str(), whole.report.head_like ? "a doubtful head" : "not a head",
+                   whole.report.verdict.c_str(), whole.report.nose_deformation);
+    for (const MeshRegion& region : regions) {
+      if (!options.quiet) std::fprintf(stderr, "  %s\n", region.description.c_str());
+      Fit part;
+      try {
+        part = fit_mesh(source, source_name, region.mesh, target_name, target_mesh, options);
+      } catch (const Error&) {
+        continue;  // a part the fit cannot take (no extent, no triangles)
+      }
+      // A part passes the head check more easily than a whole mesh (a tube's end is round
+      // and face-sized): its nose must keep its shape too.
+      if (!part.report.head_like || part.report.nose_deformation > kMaxPartNoseDeformation) continue;
+      Fit f = fit_of_whole(std::move(part), target, region);
+      f.report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      return f;
+    }
+    also = "; nor does either end of it (" + std::to_string(regions.size()) + " parts looked at)";
+  }
+  if (!whole.report.head_like && !options.force)
+    throw FormatError(target_name, "does not look like a head: " + whole.report.verdict + also + " (--force keeps the fit)");
+  return whole;
 }
 
 }  // namespace codetalker::retarget

@@ -34,6 +34,7 @@ json report_object(const FitReport& r) {
           {"overall", residuals_json(r.overall)},
           {"alignment_residual_percent", r.alignment_residual},
           {"deformation_percent", r.deformation},
+          {"nose_deformation_percent", r.nose_deformation},
           {"similarity", {{"scale", r.scale},
                           {"rotation", std::vector<double>(r.rotation, r.rotation + 9)},
                           {"translation", std::vector<double>(r.translation, r.translation + 3)}}},
@@ -42,6 +43,7 @@ json report_object(const FitReport& r) {
           {"moving_vertices", r.moving_vertices},
           {"head_like", r.head_like},
           {"verdict", r.verdict},
+          {"region", r.region},
           {"seconds", r.seconds},
           {"align_seconds", r.align_seconds},
           {"register_seconds", r.register_seconds}};
@@ -195,6 +197,7 @@ std::string describe(const FitReport& r) {
                 static_cast<long long>(r.overall.vertices), static_cast<long long>(r.moving_vertices),
                 r.head_like ? "a head" : "NOT a head", r.landmark_error > 0 ? "" : "", r.verdict.c_str(), r.seconds, r.align_seconds, r.register_seconds);
   std::string out = buf;
+  if (!r.region.empty()) out += "head found in " + r.region + "; the rest of the mesh keeps still\n";
   const MouthReport& m = r.mouth;
   if (m.state == "not found")
     out += "mouth: not found on the target (its lips follow the nearest source points)\n";
@@ -293,6 +296,7 @@ Fit read_fit(const std::string& path) {
     f.report.seconds = r.value("seconds", 0.0);
     f.report.verdict = r.value("verdict", "");
     f.report.head_like = r.value("head_like", true);
+    f.report.region = r.value("region", "");
     if (r.contains("mouth") && r["mouth"].is_object()) {
       const json& m = r["mouth"];
       f.report.mouth.state = m.value("state", f.report.mouth.state);

@@ -197,6 +197,84 @@ TEST(Retarget, FitFileRoundTripAndIdentityChecks) {
   EXPECT_THROW(rt::read_landmarks(dir + "/lm2.json", 10, 10), codetalker::FormatError);
 }
 
+// A tube below a head's neck, `height` tall: a body (vertices then triangles appended to `m`).
+void add_torso(Mesh& m, double radius, double top, double height) {
+  const int around = 60, rows = 80;
+  const int base = static_cast<int>(m.num_vertices());
+  for (int i = 0; i < rows; ++i)
+    for (int j = 0; j < around; ++j) {
+      const double a = 2 * M_PI * j / around, y = top - height * i / (rows - 1);
+      m.vertices.insert(m.vertices.end(), {float(radius * std::cos(a)), float(y), float(0.7 * radius * std::sin(a))});
+    }
+  for (int i = 0; i + 1 < rows; ++i)
+    for (int j = 0; j < around; ++j) {
+      const int a = base + i * around + j, b = base + i * around + (j + 1) % around, c = a + around, d = b + around;
+      m.faces.insert(m.faces.end(), {a, b, c, b, d, c});
+    }
+}
+
+// A character's whole body in one mesh (another subject's head on a torso five heads tall):
+// as a whole it passes the head check with the face fitted onto the torso (its nose pressed
+// flat: 5.9 % of the diagonal), so its ends are looked at: its head found at the top, the torso kept still, the head moving as
+// it does fitted alone; the FIT is of the whole mesh. The torso alone (a tube) is refused,
+// its ends included.
+TEST(Retarget, HeadOnABodyIsFoundAndTheBodyKeepsStill) {
+  const data::Face source = data::make_face(data::FaceShape{}), other = data::make_face(data::subject_shape(3, 1));
+  double lo = 1e300, hi = -1e300, half_width = 0;
+  for (size_t i = 0; i < other.mesh.vertices.size(); i += 3) {
+    lo = std::min(lo, double(other.mesh.vertices[i + 1])), hi = std::max(hi, double(other.mesh.vertices[i + 1]));
+    half_width = std::max(half_width, std::abs(double(other.mesh.vertices[i])));
+  }
+  Mesh body = other.mesh;
+  add_torso(body, 1.2 * half_width, lo - 0.02 * (hi - lo), 5 * (hi - lo));
+  const int64_t head_vertices = other.mesh.num_vertices();
+  const rt::Fit f = rt::fit(source.mesh, "source", body, "body.obj", "", {});
+  EXPECT_NE(f.report.region.find("the top 20 % of the mesh along +y"), std::string::npos) << rt::describe(f.report);
+  EXPECT_EQ(f.target, rt::identity_of(body));
+  const std::string dir = codetalker::test::temp_dir("retarget_body");
+  rt::write_fit(dir + "/body.fit", f);
+  const rt::Retarget r(dir + "/body.fit");  // read back: the whole mesh's identity and triangles
+  ASSERT_EQ(r.target_vertices(), body.num_vertices() + static_cast<int64_t>(f.cut_copies.size()));
+  const rt::Retarget alone(rt::fit(source.mesh, "source", other.mesh, "head.obj", "", {}));
+
+  const int frames = 12;
+  const std::vector<float> src = speech_like(source, frames);
+  const std::vector<float> out = r.apply(src.data(), frames, static_cast<int64_t>(source.mesh.vertices.size()));
+  const std::vector<float> ref = alone.apply(src.data(), frames, static_cast<int64_t>(source.mesh.vertices.size()));
+  const size_t vb3 = static_cast<size_t>(r.target_vertices()) * 3, vh3 = static_cast<size_t>(alone.target_vertices()) * 3;
+  // The torso: still below the part looked at (the top 20 % of the body), all but still in it.
+  const double part_bottom = hi - 0.2 * (hi - (lo - 0.02 * (hi - lo) - 5 * (hi - lo)));
+  double torso_motion = 0, below_motion = 0, lip_motion = 0, lip_difference = 0, lip_most = 0;
+  for (int t = 0; t < frames; ++t) {
+    for (size_t k = static_cast<size_t>(3 * head_vertices); k < body.vertices.size(); ++k) {
+      const double d = std::abs(out[t * vb3 + k] - body.vertices[k]);
+      torso_motion = std::max(torso_motion, d);
+      if (body.vertices[k - k % 3 + 1] < part_bottom) below_motion = std::max(below_motion, d);
+    }
+    for (int64_t v : other.lips)
+      for (size_t c = 0; c < 3; ++c) {
+        const size_t k = 3 * static_cast<size_t>(v) + c;
+        lip_motion += std::abs(ref[t * vh3 + k] - other.mesh.vertices[k]);
+        lip_most = std::max(lip_most, double(std::abs(ref[t * vh3 + k] - other.mesh.vertices[k])));
+        lip_difference += std::abs(out[t * vb3 + k] - ref[t * vh3 + k]);
+      }
+  }
+  EXPECT_EQ(below_motion, 0);
+  EXPECT_LE(torso_motion, 0.01 * lip_most);
+  ASSERT_GT(lip_motion, 0);
+  EXPECT_LE(lip_difference, 0.15 * lip_motion) << "the head's lips on the body against the head fitted alone";
+
+  Mesh tube;
+  add_torso(tube, 1.2 * half_width, 0, 5 * (hi - lo));
+  try {
+    rt::fit(source.mesh, "source", tube, "tube.obj", "", {});
+    FAIL() << "a tube taken for a head";
+  } catch (const codetalker::FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("tube.obj: does not look like a head"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("nor does either end of it"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Retarget, NonHeadTargetIsRefused) {
   const data::Face face = data::make_face(data::FaceShape{});
   // A UV sphere of the head's size.
