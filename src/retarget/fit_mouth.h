@@ -22,12 +22,13 @@ geometry::LipLine find_target_mouth(const geometry::LipLine& source_lips, const 
 
 // Joined lips: where they meet, near the fitted source's lip line (a scan's registration may
 // leave the source's mouth at the base of the nose). Across the mouth at a few points, the
-// target's front profile (its most forward vertex per height, `forward`: the source's +z in
-// the target's frame) within half the mouth's width above and below the line; the lips'
-// junction is the profile's sharpest notch (a narrow deep groove; the nose's base and the
-// chin's groove are wider and shallower). Landmarks for the registration: the source's
-// upper and lower lip border vertex at each point, both to the junction's target vertex;
-// none where no notch is clear (a flat seam: the line is taken as it is).
+// target's front profile (its section by the plane across the mouth there, the front-most
+// point per height; `forward`: the source's +z in the target's frame) within half the
+// mouth's width above and below the line; the lips' junction is the profile's deepest
+// groove, lower than the profile on both sides (the nose's base is a step, the chin's groove
+// shallower). Landmarks for the registration: the source's upper and lower lip border vertex
+// at each point, both to the junction's point; none where no groove is clear (a flat seam:
+// the line is taken as it is).
 std::vector<std::pair<int, Eigen::Vector3d>> lip_junction_landmarks(const geometry::LipLine& source_lips,
                                                                     const geometry::Points& source,
                                                                     const geometry::Points& fitted,
