@@ -239,7 +239,9 @@ void write_fit(const std::string& path, const Fit& f) {
   io::write_file_atomic(path + ".json", report.data(), report.size());
 }
 
-Fit read_fit(const std::string& path) {
+namespace {
+
+Fit parse_fit(const std::string& path) {
   json j = read_json(path, uint64_t(1) << 31, "FIT file");
   if (!j.is_object() || j.value("format", "") != "codetalker-fit") throw FormatError(path, "not a FIT file (no \"format\": \"codetalker-fit\")");
   if (!j.contains("version") || !j["version"].is_number_integer() || j["version"].get<int>() != kVersion)
@@ -306,6 +308,16 @@ Fit read_fit(const std::string& path) {
     }
   }
   return f;
+}
+
+}  // namespace
+
+Fit read_fit(const std::string& path) {
+  try {
+    return parse_fit(path);
+  } catch (const json::exception& e) {  // a field of another JSON type than a FIT's (an edited file)
+    throw FormatError(path, std::string("FIT file field of the wrong type: ") + e.what());
+  }
 }
 
 }  // namespace codetalker::retarget

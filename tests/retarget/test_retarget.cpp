@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <random>
 
@@ -189,6 +190,23 @@ TEST(Retarget, FitFileRoundTripAndIdentityChecks) {
     FAIL() << "width of another mesh accepted";
   } catch (const codetalker::FormatError& e) {
     EXPECT_NE(std::string(e.what()).find("clip.npy"), std::string::npos);
+  }
+  // A field of another JSON type (an edited FIT: the report's region a number) is refused
+  // naming the file.
+  {
+    std::ifstream in(dir + "/a.fit");
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string field = "\"region\":\"\"";
+    const size_t at = text.find(field);
+    ASSERT_NE(at, std::string::npos);
+    text.replace(at, field.size(), "\"region\":5");
+    std::ofstream(dir + "/edited.fit") << text;
+    try {
+      rt::read_fit(dir + "/edited.fit");
+      FAIL() << "a FIT with a number for a string accepted";
+    } catch (const codetalker::FormatError& e) {
+      EXPECT_NE(std::string(e.what()).find("edited.fit: FIT file field of the wrong type"), std::string::npos) << e.what();
+    }
   }
   // Landmarks: out-of-range index and unknown field are refused naming the file.
   std::ofstream(dir + "/lm.json") << R"([{"name": "a", "source": 0, "target": 99999999}])";
